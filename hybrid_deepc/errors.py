@@ -1,0 +1,40 @@
+"""Typed errors of hybrid_deepc.
+
+Every layer raises its own subclass of :class:`HybridDeepcError`, with a message
+that names the offending signal, shape, index or rank.
+"""
+
+from __future__ import annotations
+
+
+class HybridDeepcError(Exception):
+    """Base class of every error raised by hybrid_deepc."""
+
+
+class DataError(HybridDeepcError, ValueError):
+    """Input/output data is malformed: wrong shape, non-finite values, too short."""
+
+
+class NotPersistentlyExcitingError(DataError):
+    """The input data is not persistently exciting of the order a predictor needs.
+
+    Attributes
+    ----------
+    rank : int
+        Numerical rank of the input Hankel matrix that was found.
+    required : int
+        Rank needed (``m * order``).
+    additional_samples : int
+        Lower bound on how many more samples are needed (0 when the data is
+        long enough but not exciting, e.g. a constant input).
+    """
+
+    def __init__(self, message: str, rank: int, required: int, additional_samples: int) -> None:
+        super().__init__(message)
+        self.rank = rank
+        self.required = required
+        self.additional_samples = additional_samples
+
+
+class PredictorError(HybridDeepcError, ValueError):
+    """A predictor was used with arguments that do not match its fit."""

@@ -1,0 +1,48 @@
+"""Shared test fixtures: hypothesis profile and exact LTI reference systems."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "default", deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.load_profile("default")
+
+
+class LTISystem:
+    """A random stable, controllable and observable discrete-time LTI system.
+
+    Simulation goes through :func:`scipy.signal.dlsim`, independent of the library.
+    """
+
+    def __init__(self, n: int, m: int, p: int, seed: int) -> None:
+        rng = np.random.default_rng(seed)
+        while True:
+            a = rng.standard_normal((n, n))
+            a *= 0.9 / max(abs(np.linalg.eigvals(a)))
+            b = rng.standard_normal((n, m))
+            c = rng.standard_normal((p, n))
+            ctrb = np.hstack([np.linalg.matrix_power(a, k) @ b for k in range(n)])
+            obsv = np.vstack([c @ np.linalg.matrix_power(a, k) for k in range(n)])
+            if np.linalg.matrix_rank(ctrb) == n and np.linalg.matrix_rank(obsv) == n:
+                break
+        self.a, self.b, self.c = a, b, c
+        self.d = np.zeros((p, m))
+        self.n, self.m, self.p = n, m, p
+        self.rng = rng
+
+    def simulate(self, u: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+        """Outputs ``(T, p)`` for inputs ``(T, m)`` from the initial state ``x0``."""
+        x0 = self.rng.standard_normal(self.n) if x0 is None else x0
+        _, y, _ = scipy.signal.dlsim((self.a, self.b, self.c, self.d, 1.0), u, x0=x0)
+        return np.asarray(y).reshape(u.shape[0], self.p)
+
+
+@pytest.fixture
+def lti() -> LTISystem:
+    """n=4, m=2, p=2 random LTI system."""
+    return LTISystem(4, 2, 2, seed=7)
