@@ -1,0 +1,1 @@
+"""Problem instantiations built on hybrid_deepc (PogoX, LTI demos)."""

@@ -1,0 +1,1 @@
+"""Linear time-invariant test systems and the predictor demo."""

@@ -1,0 +1,1 @@
+"""Benchmarks of hybrid_deepc: predictors, compiled QPs across solvers."""
