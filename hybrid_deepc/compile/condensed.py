@@ -1,0 +1,195 @@
+"""The condensed form: equality constraints eliminated, one dense QP per mode schedule.
+
+For a schedule, the active equality rows ``E x = e(theta)`` (dynamics, initial
+conditions, predictors, active mode equalities) are eliminated by writing
+
+    x = T w + t0 + T_theta theta
+
+and the QP becomes dense in ``w``:
+
+    min 1/2 w'Hw + f'w   s.t.  lo <= G w <= hi,
+    f = f0 + F_theta theta,  lo = lo0 + Lo_theta theta,  hi = hi0 + Hi_theta theta.
+
+Elimination through the dynamics: when the non-input variables form a square,
+well-conditioned block ``E_B`` of the equalities (the usual MPC case: states and
+auxiliary signals are determined by the inputs), the inputs are kept (``w`` =
+the inputs, so input bounds stay simple bounds) and everything else is
+eliminated. Otherwise ``w`` are coordinates in an orthonormal basis of the
+null space of ``E`` and ``t`` the minimum-norm particular solution.
+One condensation is computed per distinct schedule and cached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import scipy.linalg
+
+from hybrid_deepc.compile.sparse import CompiledQP, IntArray
+from hybrid_deepc.model.expressions import FloatArray
+
+#: Reciprocal condition number of ``E_B`` below which the null-space method is used.
+ELIMINATION_MIN_RCOND = 1e-10
+#: Rows of ``G`` with a norm below this fraction of the largest row norm are
+#: "fixed" rows: their value does not depend on ``w`` and is only checked.
+FIXED_ROW_RTOL = 1e-12
+
+
+@dataclass
+class CondensedQP:
+    """The dense QP in ``w`` for one schedule; see the module docstring.
+
+    Attributes
+    ----------
+    H : numpy.ndarray, shape (k, k)
+    f0, F_theta : constant and parameter parts of the linear cost.
+    G : numpy.ndarray, shape (r, k)
+        Remaining (inequality) rows.
+    lo0, Lo_theta, hi0, Hi_theta : their bounds (inf entries have zero map rows).
+    T, t0, T_theta : the map back to ``x``.
+    check_rows : numpy.ndarray of int
+        Rows of the sparse QP the condensed QP cannot enforce, verified after
+        each solve: inequality rows that do not depend on ``w`` ("fixed"), and
+        the equalities when they are rank deficient (possibly inconsistent).
+    check_A, check_l0, check_L_theta, check_u0, check_U_theta
+        Those rows of ``A`` (dense) and their bound maps.
+    method : {"inputs", "nullspace"}
+    """
+
+    H: FloatArray
+    f0: FloatArray
+    F_theta: FloatArray
+    G: FloatArray
+    lo0: FloatArray
+    Lo_theta: FloatArray
+    hi0: FloatArray
+    Hi_theta: FloatArray
+    T: FloatArray
+    t0: FloatArray
+    T_theta: FloatArray
+    check_rows: IntArray
+    check_A: FloatArray
+    check_l0: FloatArray
+    check_L_theta: FloatArray
+    check_u0: FloatArray
+    check_U_theta: FloatArray
+    method: Literal["inputs", "nullspace"]
+
+    @property
+    def n(self) -> int:
+        """Number of condensed variables."""
+        return self.H.shape[0]
+
+    def vectors(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``f``, ``lo``, ``hi`` for the parameter vector ``theta``."""
+        return (
+            self.f0 + self.F_theta @ theta,
+            self.lo0 + self.Lo_theta @ theta,
+            self.hi0 + self.Hi_theta @ theta,
+        )
+
+    def expand(self, w: FloatArray, theta: FloatArray) -> FloatArray:
+        """The full decision vector ``x`` for condensed variables ``w``."""
+        return self.T @ w + self.t0 + self.T_theta @ theta
+
+    def satisfies_checked_rows(self, x: FloatArray, theta: FloatArray, rtol: float) -> bool:
+        """Whether ``x`` satisfies the rows in ``check_rows`` (tolerance relative to the bounds)."""
+        if self.check_rows.size == 0:
+            return True
+        values = self.check_A @ x
+        lower = self.check_l0 + self.check_L_theta @ theta
+        upper = self.check_u0 + self.check_U_theta @ theta
+        scale = 1.0 + np.maximum(
+            np.abs(np.where(np.isfinite(lower), lower, 0.0)),
+            np.abs(np.where(np.isfinite(upper), upper, 0.0)),
+        )
+        return bool(
+            np.all(values >= lower - rtol * scale) and np.all(values <= upper + rtol * scale)
+        )
+
+
+def _elimination(
+    qp: CompiledQP, rows: IntArray
+) -> tuple[FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
+    """``T``, ``S`` with ``t(theta) = S e(theta)``, and whether ``E`` is rank deficient."""
+    n = qp.n
+    E = qp.A[rows].toarray()
+    inputs = np.zeros(n, dtype=bool)
+    for name, block in qp.variables.items():
+        if qp.variable_kinds[name] == "input":
+            inputs[block.indices] = True
+    free, basic = np.flatnonzero(inputs), np.flatnonzero(~inputs)
+    if basic.size == rows.size and free.size:
+        E_B = E[:, basic]
+        lu = scipy.linalg.lu_factor(E_B, check_finite=False)
+        norm = np.abs(E_B).sum(axis=0).max()
+        rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
+        if rcond >= ELIMINATION_MIN_RCOND:
+            T = np.zeros((n, free.size))
+            T[free, np.arange(free.size)] = 1.0
+            T[basic] = -scipy.linalg.lu_solve(lu, E[:, free], check_finite=False)
+            S = np.zeros((n, rows.size))
+            S[basic] = scipy.linalg.lu_solve(lu, np.eye(rows.size), check_finite=False)
+            return T, S, False, "inputs"
+    Q, R, _ = scipy.linalg.qr(E.T, pivoting=True)
+    diagonal = np.abs(np.diag(R)) if R.size else np.zeros(0)
+    rank = int(np.count_nonzero(diagonal > diagonal.max(initial=0.0) * max(E.shape) * 1e-14))
+    return Q[:, rank:], np.linalg.pinv(E), rank < rows.size, "nullspace"
+
+
+def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
+    """Condense the compiled QP for the encoded schedule ``codes`` (shape ``(horizon,)``)."""
+    active = np.ones(qp.m, dtype=bool)
+    active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
+    equality_rows = np.flatnonzero(active & qp.equality)
+    inequality_rows = np.flatnonzero(active & ~qp.equality)
+    T, S, deficient, method = _elimination(qp, equality_rows)
+    # t(theta) = S e(theta) with e = l0 + L_theta theta on the equality rows
+    t0 = S @ qp.l0[equality_rows]
+    T_theta = S @ qp.L_theta[equality_rows].toarray()
+    P = qp.P.toarray()
+    H = T.T @ P @ T
+    H = 0.5 * (H + H.T)
+    f0 = T.T @ (P @ t0 + qp.q0)
+    F_theta = T.T @ (P @ T_theta + qp.Q_theta.toarray())
+    A_in = qp.A[inequality_rows].toarray()
+    G = A_in @ T
+    norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(inequality_rows.size)
+    fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
+    kept = ~fixed
+    shift0 = A_in @ t0
+    shift_theta = A_in @ T_theta
+
+    def bound(constant: FloatArray, theta_map: FloatArray) -> tuple[FloatArray, FloatArray]:
+        finite = np.isfinite(constant[inequality_rows])
+        offset = np.where(finite, constant[inequality_rows] - shift0, constant[inequality_rows])
+        mapping = np.where(finite[:, None], theta_map - shift_theta, 0.0)
+        return offset[kept], mapping[kept]
+
+    lo0, Lo_theta = bound(qp.l0, qp.L_theta[inequality_rows].toarray())
+    hi0, Hi_theta = bound(qp.u0, qp.U_theta[inequality_rows].toarray())
+    check = inequality_rows[fixed]
+    if deficient:
+        check = np.concatenate([equality_rows, check])
+    return CondensedQP(
+        H=H,
+        f0=f0,
+        F_theta=F_theta,
+        G=G[kept],
+        lo0=lo0,
+        Lo_theta=Lo_theta,
+        hi0=hi0,
+        Hi_theta=Hi_theta,
+        T=T,
+        t0=t0,
+        T_theta=T_theta,
+        check_rows=check,
+        check_A=qp.A[check].toarray(),
+        check_l0=qp.l0[check],
+        check_L_theta=qp.L_theta[check].toarray(),
+        check_u0=qp.u0[check],
+        check_U_theta=qp.U_theta[check].toarray(),
+        method=method,
+    )
