@@ -1,0 +1,121 @@
+"""Clarabel backend: interior point on the cone form, one set-up solver per row pattern.
+
+Clarabel solves ``min 1/2 x'Px + q'x`` s.t. ``S x + s = b``, ``s`` in a product
+of cones. Equality rows go to the zero cone and inequality rows to the
+nonnegative cone (:class:`~hybrid_deepc.backends.base.StackedRows`), so the
+cone layout depends on which rows are equalities, one-sided, two-sided or
+free. Setup: once per distinct row-type pattern (a
+:class:`~hybrid_deepc.backends.base.PatternCachedBackend`); within a pattern
+only ``q`` and ``b`` are updated (``DefaultSolver.update``, which needs
+``presolve_enable=False``, forced here). Revisiting a pattern never sets up
+again unless it was evicted (``max_patterns``).
+
+Warm start: none (interior point); ``x0``/``y0`` are ignored.
+
+Statuses: Clarabel certifies primal and dual infeasibility; its
+``Almost*`` infeasibility verdicts are reported as the plain ones (the raw
+status is in ``info["raw_status"]``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import clarabel
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from hybrid_deepc.backends.base import (
+    BackendError,
+    FloatArray,
+    PatternCachedBackend,
+    QPSolution,
+    SolveStatus,
+    StackedRows,
+)
+
+_STATUS = {
+    "Solved": SolveStatus.SOLVED,
+    "AlmostSolved": SolveStatus.SOLVED_INACCURATE,
+    "PrimalInfeasible": SolveStatus.PRIMAL_INFEASIBLE,
+    "AlmostPrimalInfeasible": SolveStatus.PRIMAL_INFEASIBLE,
+    "DualInfeasible": SolveStatus.DUAL_INFEASIBLE,
+    "AlmostDualInfeasible": SolveStatus.DUAL_INFEASIBLE,
+    "MaxIterations": SolveStatus.MAX_ITERATIONS,
+    "MaxTime": SolveStatus.TIME_LIMIT,
+    "NumericalError": SolveStatus.NUMERICAL_ERROR,
+    "InsufficientProgress": SolveStatus.NUMERICAL_ERROR,
+}
+
+
+@dataclass
+class _Instance:
+    """A Clarabel solver set up for one row pattern."""
+
+    rows: StackedRows
+    solver: clarabel.DefaultSolver
+
+
+class ClarabelBackend(PatternCachedBackend[_Instance]):
+    """Clarabel (``clarabel.DefaultSolver``) with one instance per row-type pattern.
+
+    Parameters
+    ----------
+    max_patterns : int
+        Most set-up instances kept (least recently used evicted).
+    **settings
+        ``clarabel.DefaultSettings`` attributes, e.g. ``tol_gap_abs``,
+        ``tol_gap_rel``, ``tol_feas``, ``max_iter``, ``time_limit`` (s);
+        ``verbose`` defaults to False. ``presolve_enable=True`` is refused
+        (it disables data updates).
+    """
+
+    name = "clarabel"
+    form = "sparse"
+
+    def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
+        if settings.get("presolve_enable"):
+            raise BackendError("clarabel: presolve_enable=True disables data updates; leave it off")
+        super().__init__(max_patterns, **{"verbose": False, **settings})
+
+    def _prepare(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
+        self._clarabel_settings = clarabel.DefaultSettings()
+        for key, value in {**self.settings, "presolve_enable": False}.items():
+            if not hasattr(self._clarabel_settings, key):
+                raise BackendError(f"clarabel: unknown setting '{key}'")
+            setattr(self._clarabel_settings, key, value)
+        self._P_triu = sp.triu(P, format="csc")
+        self._A = A
+
+    def _build(
+        self, pattern: NDArray[np.int8], q: FloatArray, l: FloatArray, u: FloatArray
+    ) -> _Instance:
+        rows = StackedRows(self._A, pattern)
+        n_ineq = rows.matrix.shape[0] - rows.n_eq
+        cones = [clarabel.ZeroConeT(rows.n_eq)] if rows.n_eq else []
+        cones += [clarabel.NonnegativeConeT(n_ineq)] if n_ineq else []
+        solver = clarabel.DefaultSolver(
+            self._P_triu, q, rows.matrix, rows.fill(l, u), cones, self._clarabel_settings
+        )
+        self.setup_calls += 1
+        return _Instance(rows, solver)
+
+    def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        entry.solver.update(q=q, b=entry.rows.fill(l, u))
+
+    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+        """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
+        self._require_setup()
+        instance = self._current
+        solution = instance.solver.solve()
+        raw = str(solution.status)
+        return self._result(
+            _STATUS.get(raw, SolveStatus.SOLVER_ERROR),
+            np.array(solution.x),
+            instance.rows.multipliers(np.array(solution.z)),
+            int(solution.iterations),
+            float(solution.solve_time),
+            raw_status=raw,
+        )

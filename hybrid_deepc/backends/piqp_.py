@@ -1,0 +1,141 @@
+"""PIQP backend: proximal interior point, sparse interface, one instance per free/equality pattern.
+
+PIQP solves ``min 1/2 x'Px + c'x`` s.t. ``A x = b``, ``h_l <= G x <= h_u``
+with infinite entries of ``h_l``/``h_u`` allowed. Equality rows go to ``A``,
+every other non-free row to ``G`` with its own bounds, so switching a row
+between lower-, upper- and two-sided is a native vector update. Free rows are
+left out of ``G``: PIQP zeroes the ``G`` rows whose two bounds are infinite
+(and warns on every update), after which that row can no longer be switched
+back on. Setup: once per distinct pattern of free and equality rows (a
+:class:`~hybrid_deepc.backends.base.PatternCachedBackend`); within a pattern
+``update(c=, b=, h_l=, h_u=)`` only. (Equalities as ``h_l == h_u`` in ``G``
+also converge, but PIQP's documented place for them is ``A``.)
+
+Warm start: none (interior point); ``x0``/``y0`` are ignored.
+
+Statuses: PIQP certifies primal and dual infeasibility.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import piqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from hybrid_deepc.backends.base import (
+    BackendError,
+    FloatArray,
+    PatternCachedBackend,
+    QPSolution,
+    RowType,
+    SolveStatus,
+)
+
+_STATUS = {
+    piqp.Status.PIQP_SOLVED: SolveStatus.SOLVED,
+    piqp.Status.PIQP_PRIMAL_INFEASIBLE: SolveStatus.PRIMAL_INFEASIBLE,
+    piqp.Status.PIQP_DUAL_INFEASIBLE: SolveStatus.DUAL_INFEASIBLE,
+    piqp.Status.PIQP_MAX_ITER_REACHED: SolveStatus.MAX_ITERATIONS,
+    piqp.Status.PIQP_NUMERICS: SolveStatus.NUMERICAL_ERROR,
+}
+
+
+@dataclass
+class _Instance:
+    """A PIQP solver set up for one pattern, with its row indices and bound buffers."""
+
+    eq: NDArray[np.intp]
+    ineq: NDArray[np.intp]
+    solver: piqp.SparseSolver
+    b: FloatArray = field(init=False)
+    h_l: FloatArray = field(init=False)
+    h_u: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.b = np.empty(self.eq.size)
+        self.h_l = np.empty(self.ineq.size)
+        self.h_u = np.empty(self.ineq.size)
+
+    def fill(self, l: FloatArray, u: FloatArray) -> dict[str, FloatArray]:
+        """Bounds of this pattern as keyword arguments of ``setup``/``update``."""
+        vectors = {}
+        if self.eq.size:
+            vectors["b"] = np.take(l, self.eq, out=self.b)
+        if self.ineq.size:
+            vectors["h_l"] = np.take(l, self.ineq, out=self.h_l)
+            vectors["h_u"] = np.take(u, self.ineq, out=self.h_u)
+        return vectors
+
+
+class PiqpBackend(PatternCachedBackend[_Instance]):
+    """PIQP (``piqp.SparseSolver``) with one instance per free/equality row pattern.
+
+    Parameters
+    ----------
+    max_patterns : int
+        Most set-up instances kept (least recently used evicted).
+    **settings
+        ``piqp.Settings`` attributes, e.g. ``eps_abs``, ``eps_rel``,
+        ``max_iter``, ``verbose``; ``compute_timings`` defaults to True (it
+        provides ``solver_time``).
+    """
+
+    name = "piqp"
+    form = "sparse"
+    merge_inequalities = True
+
+    def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
+        super().__init__(max_patterns, **{"compute_timings": True, **settings})
+
+    def _prepare(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
+        probe = piqp.SparseSolver()
+        for key in self.settings:
+            if not hasattr(probe.settings, key):
+                raise BackendError(f"piqp: unknown setting '{key}'")
+        self._P_triu = sp.triu(P, format="csc")
+        self._A_rows = A.tocsr()
+
+    def _build(
+        self, pattern: NDArray[np.int8], q: FloatArray, l: FloatArray, u: FloatArray
+    ) -> _Instance:
+        solver = piqp.SparseSolver()
+        for key, value in self.settings.items():
+            setattr(solver.settings, key, value)
+        instance = _Instance(
+            np.flatnonzero(pattern == RowType.EQUAL),
+            np.flatnonzero(pattern == RowType.RANGE),
+            solver,
+        )
+        matrices = {}
+        if instance.eq.size:
+            matrices["A"] = self._A_rows[instance.eq].tocsc()
+        if instance.ineq.size:
+            matrices["G"] = self._A_rows[instance.ineq].tocsc()
+        solver.setup(self._P_triu, q, **matrices, **instance.fill(l, u))
+        self.setup_calls += 1
+        return instance
+
+    def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        entry.solver.update(c=q, **entry.fill(l, u))
+
+    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+        """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
+        self._require_setup()
+        instance = self._current
+        status = instance.solver.solve()
+        result = instance.solver.result
+        y = np.zeros(self.m)
+        y[instance.eq] = result.y
+        y[instance.ineq] = result.z_u - result.z_l
+        return self._result(
+            _STATUS.get(status, SolveStatus.SOLVER_ERROR),
+            np.array(result.x),
+            y,
+            int(result.info.iter),
+            float(result.info.solve_time),
+            raw_status=status.name,
+        )
