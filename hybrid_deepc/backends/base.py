@@ -349,7 +349,7 @@ class QPBackend(ABC):
     """
 
     name: str = ""
-    form: ClassVar[Literal["sparse", "dense"]] = "sparse"
+    form: Literal["sparse", "dense"] = "sparse"
 
     def __init__(self, **settings: Any) -> None:
         self.settings = dict(settings)

@@ -1,0 +1,174 @@
+"""DAQP backend: dual active-set solver on dense matrices, native updates.
+
+DAQP solves ``min 1/2 x'Hx + f'x`` s.t. ``blower <= [x_s; A x] <= bupper``
+where the first ``ms`` constraints are *simple bounds* on the first ``ms``
+variables. Rows of ``A`` with a single nonzero ``a`` in column ``j`` become
+simple bounds on ``x_j`` (bounds divided by ``a``, swapped when ``a < 0``; one
+row per variable, the variables permuted so that bounded ones come first); the
+other rows are general constraints. Equality rows (``l == u``) carry DAQP's
+equality sense flag (5 = active and immutable); free rows have infinite bounds,
+which DAQP ignores.
+
+Setup: once per :meth:`DaqpBackend.setup` (``daqp.Model``: Cholesky of ``H``);
+``setup_calls`` stays 1. Updates pass ``f``, ``bupper``, ``blower``; when the
+row-type pattern changes they also pass the sense flags, which resets the
+working set to the equality rows. DAQP's kept working set is wrong once row
+types change (seen: NaN or non-optimal points reported optimal), so a pattern
+change costs the warm start, not a setup.
+
+Warm start: from the previous working set within a pattern; ``solve(y0=...)``
+activates the rows whose multiplier in ``y0`` is nonzero (on the side its sign
+says, when that bound is finite). ``x0`` is ignored (``daqp.Model`` takes a
+primal start only at setup).
+
+Statuses: DAQP certifies primal infeasibility and reports unboundedness;
+``H`` must be positive definite unless ``eps_prox`` regularisation is on (the
+default ``eps_prox < 0`` switches it on automatically for singular ``H``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import daqp
+import numpy as np
+import scipy.sparse as sp
+
+from hybrid_deepc.backends.base import (
+    BackendError,
+    FloatArray,
+    QPBackend,
+    QPSolution,
+    RowType,
+    SolveStatus,
+    row_types,
+)
+
+_STATUS = {
+    1: SolveStatus.SOLVED,
+    2: SolveStatus.SOLVED,  # optimal with soft constraints (none are posed here)
+    -1: SolveStatus.PRIMAL_INFEASIBLE,
+    -2: SolveStatus.NUMERICAL_ERROR,  # cycling
+    -3: SolveStatus.DUAL_INFEASIBLE,  # unbounded
+    -4: SolveStatus.MAX_ITERATIONS,
+    -5: SolveStatus.NUMERICAL_ERROR,  # non-convex (H not positive definite)
+    -6: SolveStatus.SOLVER_ERROR,  # overdetermined initial working set
+    -7: SolveStatus.TIME_LIMIT,
+}
+_ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+
+
+class DaqpBackend(QPBackend):
+    """DAQP (``daqp.Model``) on the dense problem, unit rows as simple bounds.
+
+    Parameters
+    ----------
+    **settings
+        ``daqp.Model.settings`` keys, e.g. ``primal_tol``, ``dual_tol``,
+        ``iter_limit``, ``eps_prox``, ``time_limit`` (s).
+    """
+
+    name = "daqp"
+    form = "dense"
+
+    def __init__(self, **settings: Any) -> None:
+        super().__init__(**settings)
+        self._model: daqp.Model | None = None
+
+    def _setup(
+        self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
+    ) -> None:
+        A_dense = A.toarray()
+        n, m = self.n, self.m
+        unit_rows = np.flatnonzero(np.count_nonzero(A_dense, axis=1) == 1)
+        unit_vars = np.argmax(A_dense[unit_rows] != 0, axis=1)
+        bound_vars, first = np.unique(unit_vars, return_index=True)
+        bound_rows = unit_rows[first]
+        coefficient = A_dense[bound_rows, bound_vars]
+        general = np.setdiff1d(np.arange(m), bound_rows)
+        self._perm = np.concatenate((bound_vars, np.setdiff1d(np.arange(n), bound_vars)))
+        # DAQP constraint k is row order[k] of A, scaled by scale[k].
+        self._order = np.concatenate((bound_rows, general))
+        self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
+        flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
+        self._upper_source = np.where(flip, self._order, self._order + m)
+        self._lower_source = np.where(flip, self._order + m, self._order)
+        self._f = np.empty(n)
+        self._bu = np.empty(m)
+        self._bl = np.empty(m)
+        self._bounds = np.empty(2 * m)
+        self._fill(q, l, u)
+        self._types = row_types(self._bl, self._bu)
+        model = daqp.Model()
+        unknown = set(self.settings) - set(model.settings)
+        if unknown:
+            raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
+        model.settings = self.settings
+        H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
+        flag, _ = model.setup(
+            H,
+            self._f,
+            np.ascontiguousarray(A_dense[general][:, self._perm]),
+            self._bu,
+            self._bl,
+            self._sense(),
+        )
+        if flag < 0:
+            raise BackendError(f"daqp: setup failed with exit flag {flag}")
+        self._model = model
+        self._update_flag = 0
+        self.setup_calls += 1
+
+    def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
+        np.take(q, self._perm, out=self._f)
+        m = self.m
+        self._bounds[:m] = l
+        self._bounds[m:] = u
+        np.take(self._bounds, self._upper_source, out=self._bu)
+        np.take(self._bounds, self._lower_source, out=self._bl)
+        self._bu *= self._scale
+        self._bl *= self._scale
+
+    def _sense(self, y: FloatArray | None = None) -> np.ndarray:
+        """Sense flags: equalities, plus the rows a multiplier guess ``y`` activates."""
+        sense = np.where(self._types == RowType.EQUAL, _EQUALITY, 0).astype(np.intc)
+        if y is not None:
+            lam = y[self._order] / self._scale
+            upper = (lam > 0) & (self._bu < np.inf) & (sense == 0)
+            lower = (lam < 0) & (self._bl > -np.inf) & (sense == 0)
+            sense[upper] = _ACTIVE
+            sense[lower] = _ACTIVE | _LOWER
+        return sense
+
+    def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        self._fill(q, l, u)
+        types = row_types(self._bl, self._bu)
+        if np.array_equal(types, self._types):
+            self._update_flag = self._model.update(f=self._f, bupper=self._bu, blower=self._bl)
+        else:
+            self._types = types
+            self._update_flag = self._model.update(
+                f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense()
+            )
+
+    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+        """Solve from the kept working set, or from the rows ``y0`` activates (``x0`` ignored)."""
+        self._require_setup()
+        if y0 is not None:
+            self._update_flag = self._model.update(sense=self._sense(np.asarray(y0, dtype=float)))
+        if self._update_flag < 0:
+            return QPSolution.failed(SolveStatus.SOLVER_ERROR, update_flag=self._update_flag)
+        x_daqp, _, flag, info = self._model.solve()
+        x = np.empty(self.n)
+        x[self._perm] = x_daqp
+        y = np.empty(self.m)
+        y[self._order] = info["lam"] * self._scale
+        return self._result(
+            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+            x,
+            y,
+            int(info["iterations"]),
+            float(info["solve_time"]),
+            raw_status=int(flag),
+        )
