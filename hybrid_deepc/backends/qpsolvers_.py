@@ -13,6 +13,12 @@ Statuses: qpsolvers only says whether a solution was found. ``found`` maps to
 ``SOLVED``; anything else (infeasible, unbounded, iteration limit, error) to
 ``SOLVER_ERROR``: this backend cannot certify infeasibility. Solver warnings
 are collected in ``info["warnings"]`` instead of being emitted.
+
+Caveats: with every row free, qpsolvers' wrappers of Clarabel and SCS do not
+call the solver but LSQR, and call the problem unbounded when the residual
+exceeds an absolute 1e-8 (seen on well-posed problems with ``|x| ~ 30``).
+HiGHS regularises QPs by default (``qp_regularization_value=1e-7``, errors
+around 1e-6); pass ``qp_regularization_value=0.0`` for accurate solutions.
 """
 
 from __future__ import annotations
