@@ -4,6 +4,7 @@ Layers (data flows down): ``data`` -> ``predictors`` -> ``model`` -> ``compile``
 -> ``backends`` -> ``control``; ``plants`` adapt simulators and hardware.
 """
 
+from hybrid_deepc.control import MPCSolution, MPCSolver
 from hybrid_deepc.data import (
     ExcitationReport,
     Trajectory,
@@ -17,6 +18,7 @@ from hybrid_deepc.errors import (
     NotPersistentlyExcitingError,
     PredictorError,
 )
+from hybrid_deepc.model import HybridMPC, ModelError
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor
 
 __version__ = "0.1.0"
@@ -26,7 +28,11 @@ __all__ = [
     "DataTransitionMatrix",
     "ExcitationReport",
     "HybridDeepcError",
+    "HybridMPC",
     "LeastSquaresPredictor",
+    "MPCSolution",
+    "MPCSolver",
+    "ModelError",
     "NotPersistentlyExcitingError",
     "PredictorError",
     "Trajectory",

@@ -21,8 +21,8 @@ class RandomHybrid:
     """A random two-mode MPC with a data-augmented block and its parameter values.
 
     Dynamics ``x+ = A x + B u + E y``; mode "free": ``y = 0``; mode "coupled":
-    ``y = w`` and ``x[0] <= x_cap``; ``w`` comes from a data transition matrix
-    driven by ``(x[0], u[0])`` over the horizon.
+    ``y = w`` and ``u[0] >= -u_floor`` (always feasible inside the input box);
+    ``w`` comes from a data transition matrix driven by ``(x[0], u[0])``.
     """
 
     horizon: int
@@ -30,7 +30,7 @@ class RandomHybrid:
     B: np.ndarray
     E: np.ndarray
     u_max: np.ndarray
-    x_cap: float
+    u_floor: float
     Q: np.ndarray
     R: np.ndarray
     predictor: DataTransitionMatrix
@@ -59,7 +59,7 @@ class RandomHybrid:
             B=B,
             E=E,
             u_max=rng.uniform(0.3, 2.0, nu),
-            x_cap=float(rng.uniform(0.2, 1.5)),
+            u_floor=float(rng.uniform(0.0, 0.3)),
             Q=np.diag(rng.uniform(0.5, 5.0, nx)),
             R=np.diag(rng.uniform(0.1, 1.0, nu)),
             predictor=predictor,
@@ -80,7 +80,7 @@ class RandomHybrid:
         mpc.constrain(x[:1] == x0, name="initial")
         mpc.constrain(y == 0, when="free", name="free_force")
         mpc.constrain(y == w, when="coupled", name="coupled_force")
-        mpc.constrain(x[1:, 0] <= self.x_cap, when="coupled", start=0, name="cap")
+        mpc.constrain(u[:, 0] >= -self.u_floor, when="coupled", name="floor")
         mpc.data_dynamics("w", self.predictor, inputs=[x[:-1, 0], u[:, 0]], output=w)
         mpc.minimize(x - x_ref, self.Q, name="tracking")
         mpc.minimize(u, self.R, name="effort")
@@ -109,7 +109,7 @@ class RandomHybrid:
             if schedule[k] == "free":
                 constraints.append(Y[k] == 0)
             else:
-                constraints += [Y[k] == W[k], X[k + 1, 0] <= self.x_cap]
+                constraints += [Y[k] == W[k], U[k, 0] >= -self.u_floor]
         cost = sum(cp.quad_form(X[k] - self.values["x_ref"][k], self.Q) for k in range(N + 1))
         cost += sum(cp.quad_form(U[k], self.R) for k in range(N))
         problem = cp.Problem(cp.Minimize(cost), constraints)

@@ -26,6 +26,16 @@ from hybrid_deepc.model.problem import HybridMPC
 
 IntArray = NDArray[np.int64]
 
+#: Parameter maps with at most this many entries are also kept as dense arrays
+#: for the per-step products (a dense matrix-vector product of this size is
+#: faster than scipy's sparse one, whose call overhead dominates small problems).
+DENSE_MAP_MAX_ENTRIES = 250_000
+
+
+def _evaluation_copy(matrix: sp.csr_matrix) -> sp.csr_matrix | FloatArray:
+    rows, columns = matrix.shape
+    return matrix.toarray() if rows * columns <= DENSE_MAP_MAX_ENTRIES else matrix
+
 
 class ParameterError(HybridDeepcError, ValueError):
     """A parameter value is missing, has the wrong shape or is not finite."""
@@ -92,6 +102,12 @@ class CompiledQP:
     variable_kinds: dict[str, str]
     modes: tuple[str, ...]
     horizon: int
+
+    def __post_init__(self) -> None:
+        self._q_map = _evaluation_copy(self.Q_theta)
+        self._l_map = _evaluation_copy(self.L_theta)
+        self._u_map = _evaluation_copy(self.U_theta)
+        self._cost_map = _evaluation_copy(self.cost_R_theta)
 
     @property
     def n(self) -> int:
@@ -162,17 +178,22 @@ class CompiledQP:
         self, theta: FloatArray, codes: IntArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``q``, ``l``, ``u`` for the parameter vector ``theta`` and the schedule ``codes``."""
-        q = self.q0 + self.Q_theta @ theta
-        l = self.l0 + self.L_theta @ theta
-        u = self.u0 + self.U_theta @ theta
+        q = self.q0 + self._q_map @ theta
+        l = self.l0 + self._l_map @ theta
+        u = self.u0 + self._u_map @ theta
         inactive = self.conditional_rows[~self.active_conditional(codes)]
         l[inactive] = -np.inf
         u[inactive] = np.inf
         return q, l, u
 
+    def objective(self, x: FloatArray, theta: FloatArray) -> float:
+        """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector."""
+        q = self.q0 + self._q_map @ theta
+        return 0.5 * float(x @ (self.P @ x)) + float(q @ x) + self.objective_constant(theta)
+
     def objective_constant(self, theta: FloatArray) -> float:
         """The part of the cost that does not depend on ``x``."""
-        v = self.cost_R_theta @ theta + self.cost_r0
+        v = self._cost_map @ theta + self.cost_r0
         return float(v @ (self.cost_W @ v))
 
     def pack_parameters(

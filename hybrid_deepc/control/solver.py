@@ -1,0 +1,267 @@
+"""Solve a compiled hybrid MPC with any backend: parameters in, named signals out.
+
+>>> solver = MPCSolver(mpc.compile(), "osqp", eps_abs=1e-6)
+>>> solver.set(z0=[1.2, 0.0], z_ref=reference)
+>>> solution = solver.solve(schedule=["flight"] * 5 + ["ground"] * 15)
+>>> solution.status, solution["u"]          # SolveStatus, array (horizon, 1)
+
+Two forms:
+
+* ``"sparse"``: the compiled sparse QP; the backend is set up once and every
+  solve only updates ``q``, ``l``, ``u`` (warm-started), whatever the schedule.
+* ``"condensed"``: equalities eliminated per schedule
+  (:mod:`hybrid_deepc.compile.condensed`); one cached condensation and one set-up
+  backend per distinct schedule, vectors updated in between. The fast path for
+  dense active-set solvers (DAQP).
+
+``form="auto"`` takes the backend's preferred form (dense backends: condensed).
+A solve never raises for a failed or infeasible QP: the solution's ``status``
+says so and it carries no values.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import OrderedDict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hybrid_deepc.backends import QPBackend, QPSolution, SolveStatus, make_backend
+from hybrid_deepc.compile.condensed import CondensedQP, condense
+from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError
+from hybrid_deepc.model.expressions import FloatArray
+
+Form = Literal["auto", "sparse", "condensed"]
+
+#: Tolerance (relative to the bound scale) for the post-solve checks of the
+#: eliminated equalities and fixed rows in the condensed form.
+CONDENSED_CHECK_TOL = 1e-6
+
+
+@dataclass
+class MPCSolution:
+    """Result of :meth:`MPCSolver.solve`.
+
+    Attributes
+    ----------
+    status : SolveStatus
+    x : numpy.ndarray or None
+        Full decision vector; ``None`` unless ``found``.
+    iterations : int
+    solver_time : float
+        Solver's own reported time (s).
+    total_time : float
+        Wall time of the whole solve call (s): parameter update, vectors,
+        backend update and solve, unpacking.
+    schedule : numpy.ndarray of int
+        The encoded mode schedule.
+    raw : QPSolution
+        The backend's result.
+    """
+
+    status: SolveStatus
+    x: FloatArray | None
+    iterations: int
+    solver_time: float
+    total_time: float
+    schedule: IntArray
+    raw: QPSolution
+    _compiled: CompiledQP = field(repr=False)
+    _theta: FloatArray = field(repr=False)
+
+    @cached_property
+    def objective(self) -> float:
+        """Full cost including the parameter-only constant (NaN if not found).
+
+        Computed on first access, outside the timed solve.
+        """
+        if self.x is None:
+            return float("nan")
+        return self._compiled.objective(self.x, self._theta)
+
+    @property
+    def found(self) -> bool:
+        """True when the QP was solved."""
+        return self.status.found and self.x is not None
+
+    def __getitem__(self, name: str) -> FloatArray:
+        """Values of signal ``name``, shape ``(steps, dim)``."""
+        if self.x is None:
+            raise KeyError(f"no values: the solve ended with status '{self.status}'")
+        block = self._compiled.variables.get(name)
+        if block is None:
+            raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
+        return self.x[block.indices].reshape(block.shape)
+
+    def values(self) -> dict[str, FloatArray]:
+        """All signals by name, each ``(steps, dim)``."""
+        if self.x is None:
+            return {}
+        return self._compiled.unpack(self.x)
+
+
+class MPCSolver:
+    """A compiled problem bound to one solver backend.
+
+    Parameters
+    ----------
+    compiled : CompiledQP
+        From :meth:`HybridMPC.compile`.
+    solver : str or QPBackend
+        Backend name (see :func:`hybrid_deepc.backends.available_backends`) or instance.
+    form : {"auto", "sparse", "condensed"}
+    max_cached_schedules : int
+        Condensed form: how many schedules keep their condensation and backend.
+    **settings
+        Passed to the backend (solver settings, names as the solver spells them).
+    """
+
+    def __init__(
+        self,
+        compiled: CompiledQP,
+        solver: str | QPBackend = "osqp",
+        form: Form = "auto",
+        max_cached_schedules: int = 128,
+        **settings: Any,
+    ) -> None:
+        self.compiled = compiled
+        self._solver_name = solver if isinstance(solver, str) else solver.name
+        self._settings = settings
+        prototype = solver if isinstance(solver, QPBackend) else make_backend(solver, **settings)
+        if form == "auto":
+            form = "condensed" if prototype.form == "dense" else "sparse"
+        if form not in ("sparse", "condensed"):
+            raise ValueError(f"form must be 'auto', 'sparse' or 'condensed', got {form!r}")
+        self.form: Literal["sparse", "condensed"] = form
+        self._prototype: QPBackend | None = prototype
+        self._sparse_backend: QPBackend | None = None
+        self._cache: OrderedDict[bytes, tuple[CondensedQP, QPBackend]] = OrderedDict()
+        self._max_cached = max_cached_schedules
+        self.theta = np.zeros(compiled.n_theta)
+        self._is_set = dict.fromkeys(compiled.parameters, False)
+        self.solves = 0
+
+    @property
+    def solver_name(self) -> str:
+        """Name of the backend."""
+        return self._solver_name
+
+    @property
+    def setup_calls(self) -> int:
+        """Total number of backend setups so far (all cached schedules together)."""
+        backends = [self._sparse_backend] + [backend for _, backend in self._cache.values()]
+        return sum(backend.setup_calls for backend in backends if backend is not None)
+
+    def _new_backend(self) -> QPBackend:
+        if self._prototype is not None:
+            backend, self._prototype = self._prototype, None
+            return backend
+        if not isinstance(self._solver_name, str):
+            raise ValueError("a backend instance serves one schedule only; pass a solver name")
+        return make_backend(self._solver_name, **self._settings)
+
+    # -- parameters --------------------------------------------------------------------
+
+    def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
+        """Set parameter values by name (``solver.set(z0=..., ref=...)`` or a mapping).
+
+        Raises
+        ------
+        ParameterError
+            On an unknown name, a wrong shape or NaN/inf (the value is not stored).
+        """
+        items = dict(values or {}) | kwargs
+        self.compiled.pack_parameters(items, self.theta)
+        for name in items:
+            self._is_set[name] = True
+
+    def _require_parameters(self) -> None:
+        missing = [name for name, done in self._is_set.items() if not done]
+        if missing:
+            raise ParameterError(f"parameters never set: {missing}")
+
+    # -- solving -----------------------------------------------------------------------
+
+    def solve(
+        self,
+        schedule: Sequence[str] | Sequence[int] | str | IntArray | None = None,
+        parameters: Mapping[str, ArrayLike] | None = None,
+    ) -> MPCSolution:
+        """Solve for the current parameters under a mode schedule.
+
+        Parameters
+        ----------
+        schedule : sequence of mode names or indices, one per step, or one name
+            ``None`` means the first declared mode at every step.
+        parameters : mapping, optional
+            Parameter values to set first (see :meth:`set`).
+        """
+        start = time.perf_counter()
+        if parameters:
+            self.set(parameters)
+        self._require_parameters()
+        codes = self.compiled.encode_schedule(schedule)
+        if self.form == "sparse":
+            raw, x = self._solve_sparse(codes)
+        else:
+            raw, x = self._solve_condensed(codes)
+        self.solves += 1
+        return MPCSolution(
+            status=raw.status if x is not None else _failed_status(raw),
+            x=x,
+            iterations=raw.iterations,
+            solver_time=raw.solver_time,
+            total_time=time.perf_counter() - start,
+            schedule=codes,
+            raw=raw,
+            _compiled=self.compiled,
+            _theta=self.theta.copy(),
+        )
+
+    def _solve_sparse(self, codes: IntArray) -> tuple[QPSolution, FloatArray | None]:
+        q, l, u = self.compiled.vectors(self.theta, codes)
+        if self._sparse_backend is None:
+            self._sparse_backend = self._new_backend()
+            self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+        else:
+            self._sparse_backend.update(q, l, u)
+        raw = self._sparse_backend.solve()
+        return raw, raw.x if raw.status.found else None
+
+    def _solve_condensed(self, codes: IntArray) -> tuple[QPSolution, FloatArray | None]:
+        key = codes.tobytes()
+        entry = self._cache.get(key)
+        condensed = entry[0] if entry else condense(self.compiled, codes)
+        f, lo, hi = condensed.vectors(self.theta)
+        if entry is None:
+            backend = self._new_backend()
+            backend.setup(condensed.H, f, condensed.G, lo, hi)
+            self._cache[key] = (condensed, backend)
+            if len(self._cache) > self._max_cached:
+                self._cache.popitem(last=False)
+        else:
+            backend = entry[1]
+            backend.update(f, lo, hi)
+            self._cache.move_to_end(key)
+        raw = backend.solve()
+        if not raw.status.found:
+            return raw, None
+        x = condensed.expand(raw.x, self.theta)
+        if not condensed.satisfies_checked_rows(x, self.theta, CONDENSED_CHECK_TOL):
+            raw = QPSolution.failed(
+                SolveStatus.PRIMAL_INFEASIBLE,
+                raw.iterations,
+                raw.solver_time,
+                reason="a row the condensed QP cannot enforce is violated",
+            )
+            return raw, None
+        return raw, x
+
+
+def _failed_status(raw: QPSolution) -> SolveStatus:
+    return raw.status if not raw.status.found else SolveStatus.SOLVER_ERROR

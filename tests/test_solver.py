@@ -1,0 +1,136 @@
+"""Compiled hybrid MPCs solved through every backend, sparse and condensed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybrid_deepc import MPCSolver
+from hybrid_deepc.backends import SolveStatus
+from hybrid_deepc.compile import ParameterError
+from hybrid_deepc.model import HybridMPC
+from problems.compliant.landing import build_landing_mpc
+from tests.hybrid_problems import RandomHybrid
+from tests.test_backends import TIGHT
+
+SOLVERS = [
+    ("osqp", "sparse"),
+    ("osqp", "condensed"),
+    ("clarabel", "sparse"),
+    ("piqp", "sparse"),
+    ("daqp", "condensed"),
+    ("cvxpy", "sparse"),
+    ("qpsolvers:piqp", "sparse"),
+]
+SETTINGS = TIGHT | {"qpsolvers:piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10}}
+schedules = st.lists(st.sampled_from(["free", "coupled"]), min_size=6, max_size=6)
+
+
+@pytest.mark.parametrize(("solver", "form"), SOLVERS)
+@settings(max_examples=12)
+@given(seed=st.integers(0, 2**31), schedule=schedules)
+def test_every_backend_matches_the_direct_cvxpy_model(
+    solver: str, form: str, seed: int, schedule: list[str]
+) -> None:
+    case = RandomHybrid.draw(seed)
+    mpc_solver = MPCSolver(case.declare().compile(), solver, form=form, **SETTINGS[solver])
+    mpc_solver.set(case.values)
+    solution = mpc_solver.solve(schedule=schedule)
+    reference_objective, reference_u = case.reference(schedule)
+    assert solution.status == SolveStatus.SOLVED
+    assert solution.objective == pytest.approx(reference_objective, rel=1e-5, abs=1e-6)
+    np.testing.assert_allclose(solution["u"], reference_u, rtol=1e-5, atol=1e-5)
+    assert solution["u"].shape == (case.horizon, 2)
+    assert solution.total_time >= solution.solver_time or np.isnan(solution.solver_time)
+
+
+@pytest.mark.parametrize(
+    ("solver", "expected_setups"),
+    [("osqp", 1), ("piqp", 7), ("clarabel", 7)],  # OSQP natively; the others once per row pattern
+)
+def test_switching_schedules_does_not_set_the_solver_up_again(
+    solver: str, expected_setups: int
+) -> None:
+    case = RandomHybrid.draw(11)
+    mpc_solver = MPCSolver(case.declare().compile(), solver, **SETTINGS[solver])
+    mpc_solver.set(case.values)
+    switches = [0, 3, 6, 1, 5, 2, 4]  # 7 distinct schedules, then revisited
+    for switch in switches + switches[::-1]:
+        schedule = ["free"] * switch + ["coupled"] * (case.horizon - switch)
+        solution = mpc_solver.solve(schedule=schedule)
+        assert solution.found
+        objective, _ = case.reference(schedule)
+        assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
+    assert mpc_solver.setup_calls == expected_setups
+
+
+def test_condensed_form_sets_up_once_per_distinct_schedule() -> None:
+    case = RandomHybrid.draw(12)
+    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    assert mpc_solver.form == "condensed"
+    mpc_solver.set(case.values)
+    for switch in [0, 3, 6, 3, 0, 6, 3]:
+        mpc_solver.solve(schedule=["free"] * switch + ["coupled"] * (case.horizon - switch))
+    assert mpc_solver.setup_calls == 3
+
+
+def test_warm_start_reduces_osqp_iterations_on_a_shifted_reference() -> None:
+    compiled = build_landing_mpc(20, 10).compile()
+
+    def iterations(warm: bool) -> int:
+        solver = MPCSolver(compiled, "osqp", warm_starting=warm, eps_abs=1e-6, eps_rel=1e-6)
+        solver.set({"surface.u_ini": np.zeros((10, 1)), "surface.y_ini": np.zeros((10, 1))})
+        total = 0
+        for k in range(40):
+            solver.set(x0=[0.05, -0.5], z_ref=np.full(21, -0.01 + 1e-4 * k))
+            solution = solver.solve(schedule=["air"] * 5 + ["contact"] * 15)
+            assert solution.found
+            total += solution.iterations if k else 0
+        return total
+
+    assert iterations(warm=True) < 0.7 * iterations(warm=False)
+
+
+def _infeasible_problem() -> HybridMPC:
+    mpc = HybridMPC(horizon=4, modes=("a", "b"))
+    x = mpc.state("x")
+    u = mpc.input("u", lb=-1.0, ub=1.0)
+    mpc.constrain(x[1:] == x[:-1] + u)
+    mpc.constrain(x[:1] == 0.0 * u[:1] + mpc.parameter("x0"))
+    mpc.constrain(x[-1:] >= 10.0, name="unreachable")
+    mpc.minimize(u)
+    return mpc
+
+
+@pytest.mark.parametrize(("solver", "form"), SOLVERS)
+def test_infeasible_problem_reports_infeasible(solver: str, form: str) -> None:
+    mpc_solver = MPCSolver(_infeasible_problem().compile(), solver, form=form)
+    solution = mpc_solver.solve(parameters={"x0": 0.0})
+    assert not solution.found
+    assert solution.x is None
+    assert np.isnan(solution.objective)
+    if not solver.startswith("qpsolvers"):  # qpsolvers only reports "no solution"
+        assert solution.status == SolveStatus.PRIMAL_INFEASIBLE
+    with pytest.raises(KeyError, match="no values"):
+        solution["u"]
+
+
+def test_parameter_never_set_raises_at_solve() -> None:
+    case = RandomHybrid.draw(13)
+    mpc_solver = MPCSolver(case.declare().compile(), "osqp")
+    values = dict(case.values)
+    values.pop("w.y_ini")
+    mpc_solver.set(values)
+    with pytest.raises(ParameterError, match=r"parameters never set: \['w.y_ini'\]"):
+        mpc_solver.solve(schedule="free")
+    with pytest.raises(ParameterError, match="'x0' has a non-finite value"):
+        mpc_solver.set(x0=[np.nan, 0.0])
+
+
+def test_landing_example_runs_and_lands(capsys: pytest.CaptureFixture[str]) -> None:
+    import runpy
+
+    runpy.run_module("problems.compliant.landing", run_name="__main__")
+    assert capsys.readouterr().out.startswith("solved")
