@@ -18,7 +18,7 @@ from hybrid_deepc.errors import (
     NotPersistentlyExcitingError,
     PredictorError,
 )
-from hybrid_deepc.model import HybridMPC, ModelError
+from hybrid_deepc.model import HybridMPC, ModelError, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor
 
 __version__ = "0.1.0"
@@ -39,5 +39,6 @@ __all__ = [
     "__version__",
     "hankel",
     "hankel_mosaic",
+    "hstack",
     "persistency_of_excitation",
 ]

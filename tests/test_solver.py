@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -129,8 +132,9 @@ def test_parameter_never_set_raises_at_solve() -> None:
         mpc_solver.set(x0=[np.nan, 0.0])
 
 
-def test_landing_example_runs_and_lands(capsys: pytest.CaptureFixture[str]) -> None:
-    import runpy
-
-    runpy.run_module("problems.compliant.landing", run_name="__main__")
-    assert capsys.readouterr().out.startswith("solved")
+def test_landing_example_runs() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "problems.compliant.landing"], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("solved")

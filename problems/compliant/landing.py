@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from hybrid_deepc import DataTransitionMatrix, HybridMPC, MPCSolver
+from hybrid_deepc import DataTransitionMatrix, HybridMPC, MPCSolver, hstack
 from problems.compliant.surface import StandardLinearSolid
 
 
@@ -18,8 +18,7 @@ def build_landing_mpc(
     x0, z_ref = mpc.parameter("x0", dim=2), mpc.parameter("z_ref", steps=N + 1)
     mpc.constrain(z[1:] == z[:-1] + dt * v[:-1])
     mpc.constrain(v[1:] == v[:-1] + dt * ((u + F) / mass - 9.81))
-    mpc.constrain(z[:1] == x0[:, 0])
-    mpc.constrain(v[:1] == x0[:, 1])
+    mpc.constrain(hstack([z[:1], v[:1]]) == x0)
     mpc.constrain(F == 0, when="air")
     mpc.constrain(d == 0, when="air")
     mpc.constrain(F == Fs, when="contact")
