@@ -1,0 +1,287 @@
+"""Data collection: PogoX hopping under the PD height controller (thesis section 3.5).
+
+``hybrid-deepc pogox collect`` runs the PD height controller through the
+hand-crafted apex-height schedule (levels 1.0 to 1.6 m by default) on a
+terrain and records every control period (200 Hz) into a dataset folder,
+cycle by cycle. The run is a pure function of its configuration and seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import platform
+import sys
+import time
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_deepc import __version__
+from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.mujoco import MeasurementNoise
+from problems.pogox.dataset import FIELDS, DatasetWriter, PogoXDataset
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.pd import ControlOutput, PDGains, PDHeightController, height_schedule
+from problems.pogox.terrains import (
+    Terrain,
+    add_terrain_arguments,
+    terrain_from_args,
+    terrain_parameters,
+)
+
+
+@dataclass(frozen=True)
+class CollectionConfig:
+    """What to collect.
+
+    Attributes
+    ----------
+    cycles : int
+        Number of hop cycles (apex to apex).
+    heights : tuple of float
+        Lowest and highest desired-height level (m).
+    height_step : float
+        Spacing of the levels (m).
+    jitter : float
+        Half width of the uniform per-cycle jitter of the apex target (m).
+    seed : int
+        Seed of the jitter and the measurement noise.
+    noise : MeasurementNoise
+        Measurement noise (off by default, as for the reference dataset).
+    max_cycle_time : float
+        A cycle that has not reached its apex after this long (s) aborts the run.
+    """
+
+    cycles: int = 50
+    heights: tuple[float, float] = (1.0, 1.6)
+    height_step: float = 0.1
+    jitter: float = 0.02
+    seed: int = 0
+    noise: MeasurementNoise = field(default_factory=MeasurementNoise)
+    max_cycle_time: float = 5.0
+
+
+def _record(
+    meas: Measurement,
+    truth: GroundTruth,
+    out: ControlOutput,
+    cycle: int,
+    level: float,
+    target: float,
+) -> tuple[float, ...]:
+    """One row of :data:`~problems.pogox.dataset.FIELDS`, in order."""
+    return (
+        meas.time,
+        cycle,
+        level,
+        target,
+        int(out.phase),
+        out.thrust,
+        out.z_ref,
+        out.zdot_ref,
+        truth.z,
+        truth.zdot,
+        truth.leg_force,
+        truth.contact_force,
+        truth.terrain_deflection,
+        int(meas.contact),
+        meas.z,
+        meas.zdot,
+        meas.accel_z,
+        meas.leg_compression,
+    )
+
+
+def collection_meta(
+    terrain: Terrain,
+    config: CollectionConfig,
+    robot: RobotParams,
+    sim: SimulationParams,
+    gains: PDGains,
+) -> dict[str, Any]:
+    """JSON-ready description of a collection run (parameters and versions)."""
+    return {
+        "terrain": terrain_parameters(terrain),
+        "dt": sim.dt,
+        "z_nominal": robot.z_nominal,
+        "collection": dataclasses.asdict(config),
+        "robot": dataclasses.asdict(robot),
+        "simulation": dataclasses.asdict(sim),
+        "controller": dataclasses.asdict(gains),
+        "versions": {
+            "hybrid_deepc": __version__,
+            "mujoco": mujoco.__version__,
+            "numpy": np.__version__,
+            "python": platform.python_version(),
+        },
+    }
+
+
+def collect(
+    terrain: Terrain,
+    config: CollectionConfig | None = None,
+    out: str | Path | None = None,
+    robot: RobotParams | None = None,
+    sim: SimulationParams | None = None,
+    gains: PDGains | None = None,
+    progress: bool = True,
+) -> PogoXDataset:
+    """Hop through the height schedule and record every control period.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    config : CollectionConfig, optional
+    out : str or pathlib.Path, optional
+        Dataset folder; each finished cycle is written at once (see
+        :class:`~problems.pogox.dataset.DatasetWriter`). Without it the data
+        stays in memory.
+    robot, sim, gains : optional
+        Robot, simulation and controller parameters (defaults if omitted).
+    progress : bool
+        Show a progress bar over the cycles.
+
+    Returns
+    -------
+    PogoXDataset
+
+    Raises
+    ------
+    PogoXError
+        On a bad schedule, or when a cycle does not reach its apex in time.
+    SimulationDiverged
+        If the simulation becomes unstable.
+    """
+    config = config or CollectionConfig()
+    robot, sim, gains = robot or RobotParams(), sim or SimulationParams(), gains or PDGains()
+    rng = np.random.default_rng(config.seed)
+    levels, targets = height_schedule(
+        config.cycles, *config.heights, config.height_step, config.jitter, rng
+    )
+    meta = collection_meta(terrain, config, robot, sim, gains)
+    writer = DatasetWriter(out, meta) if out is not None else None
+    controller = PDHeightController(
+        gains, robot.mass, sim.gravity, (robot.thrust_min, robot.thrust_max(sim.gravity))
+    )
+    parts: list[dict[str, np.ndarray]] = []
+    summaries: list[dict[str, Any]] = []
+    max_steps = round(config.max_cycle_time / sim.dt)
+    bar = tqdm(
+        total=config.cycles, desc=f"pogox {terrain.name}", unit="cycle", disable=not progress
+    )
+    with make_plant(robot, terrain, sim, config.noise) as plant, writer or nullcontext(), bar:
+        meas = plant.reset(z0=float(targets[0]), seed=int(rng.integers(2**63)))
+        controller.reset(meas, float(targets[0]))
+        output = controller.update(meas)
+        for cycle in range(config.cycles):
+            rows = []
+            while True:
+                rows.append(
+                    _record(
+                        meas, plant.ground_truth(), output, cycle, levels[cycle], targets[cycle]
+                    )
+                )
+                if len(rows) > max_steps:
+                    raise PogoXError(
+                        f"cycle {cycle} (target {targets[cycle]:.3f} m) did not reach its apex "
+                        f"within {config.max_cycle_time} s"
+                    )
+                plant.step(output.thrust)
+                meas = plant.observe()
+                output = controller.update(meas)
+                if output.apex:
+                    break
+            table = dict(zip(FIELDS, np.array(rows).T, strict=True))
+            summary = {
+                "cycle": cycle,
+                "level": float(levels[cycle]),
+                "target": float(targets[cycle]),
+                "apex": plant.ground_truth().z,
+                "samples": len(rows),
+            }
+            if cycle + 1 < config.cycles:
+                controller.set_target(float(targets[cycle + 1]))
+            parts.append(table)
+            summaries.append(summary)
+            if writer is not None:
+                writer.append(table, summary)
+            bar.update()
+            bar.set_postfix(apex=f"{summary['apex']:.3f}", target=f"{summary['target']:.3f}")
+    if writer is not None:
+        return writer.dataset()
+    samples = {name: np.concatenate([part[name] for part in parts]) for name in FIELDS}
+    meta |= {"fields": FIELDS, "cycles": summaries, "cycles_completed": len(parts)}
+    return PogoXDataset(samples, meta | {"complete": True})
+
+
+def parse_heights(text: str) -> tuple[float, float]:
+    """Parse ``LOW:HIGH`` (or a single height) in metres."""
+    low, _, high = text.partition(":")
+    try:
+        values = (float(low), float(high or low))
+    except ValueError as error:
+        raise PogoXError(f"--heights expects LOW:HIGH in metres, got {text!r}") from error
+    return values
+
+
+def default_folder(terrain: str) -> Path:
+    """Default dataset folder of a terrain: ``runs/pogox/<terrain>``."""
+    return Path("runs") / "pogox" / terrain
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc pogox collect``."""
+    terrain = terrain_from_args(args)
+    config = CollectionConfig(
+        cycles=args.cycles,
+        heights=parse_heights(args.heights),
+        height_step=args.height_step,
+        jitter=args.jitter,
+        seed=args.seed,
+        noise=MeasurementNoise(args.noise_position, args.noise_velocity, args.noise_acceleration),
+    )
+    out = Path(args.out) if args.out else default_folder(terrain.name)
+    start = time.perf_counter()
+    try:
+        dataset = collect(terrain, config, out, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished cycles are kept in {out}", file=sys.stderr)
+        return 130
+    elapsed = time.perf_counter() - start
+    cycles = dataset.meta["cycles"]
+    errors = np.array([c["apex"] - c["target"] for c in cycles])
+    print(
+        f"{len(cycles)} cycles, {len(dataset)} samples at {1 / dataset.dt:.0f} Hz on "
+        f"'{terrain.name}' in {elapsed:.1f} s; apex error mean {errors.mean():+.3f} m, "
+        f"max |error| {np.abs(errors).max():.3f} m"
+    )
+    print(f"dataset: {out}/ (samples.npz, samples.csv, meta.json)")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pogox collect`` subcommand."""
+    parser = subparsers.add_parser(
+        "collect", help="hop PogoX under the PD height controller and record a dataset"
+    )
+    add_terrain_arguments(parser)
+    parser.add_argument("--cycles", type=int, default=50, help="hop cycles (apex to apex)")
+    parser.add_argument("--heights", default="1.0:1.6", help="desired-height levels LOW:HIGH (m)")
+    parser.add_argument("--height-step", type=float, default=0.1, help="level spacing (m)")
+    parser.add_argument("--jitter", type=float, default=0.02, help="per-cycle target jitter (m)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of jitter and noise")
+    parser.add_argument("--noise-position", type=float, default=0.0, help="z noise std (m)")
+    parser.add_argument("--noise-velocity", type=float, default=0.0, help="zdot noise std (m/s)")
+    parser.add_argument(
+        "--noise-acceleration", type=float, default=0.0, help="accelerometer noise std (m/s^2)"
+    )
+    parser.add_argument("--out", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(handler=run)

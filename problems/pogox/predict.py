@@ -1,0 +1,334 @@
+"""Prediction check of the data-augmented interaction dynamics (thesis Figure 3.3).
+
+The data transition matrix is fitted on the cycles with desired-height levels
+1.0 to 1.5 m and rolled along the held-out 1.6 m cycles: at every test step
+with a full ``t_ini`` history it predicts the next ``horizon`` forces from the
+measured history and the true future inputs. The static spring-damper model
+(least squares on the same training data) predicts the same samples. Both
+are scored by the NRMSE over the predicted samples that are in contact:
+RMSE divided by the range of the actual force in contact.
+
+Regularisation: only ``rho = lambda_g / lambda_y`` matters. The default
+``lambda_g = 1``, ``lambda_y = 1e4`` (``rho = 1e-4``) trusts the measured
+force history (noiseless simulation data) while keeping ``Z Z' + rho E``
+well conditioned for the Cholesky solve; see the README for the scan.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_deepc.data import Trajectory
+from hybrid_deepc.errors import DataError
+from hybrid_deepc.predictors import DataTransitionMatrix, LinearPredictor
+from problems.pogox.collect import collect, default_folder, parse_heights
+from problems.pogox.dataset import PogoXDataset, load_dataset
+from problems.pogox.interaction import (
+    cycles_at_levels,
+    interaction_signals,
+    interaction_trajectories,
+)
+from problems.pogox.params import PogoXError
+from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.terrains import DEFAULT_TERRAIN, add_terrain_arguments, terrain_from_args
+
+DEFAULT_LAMBDA_G = 1.0
+DEFAULT_LAMBDA_Y = 1e4
+
+
+@dataclass(frozen=True)
+class RollingForecast:
+    """Every ``horizon``-step forecast along a trajectory.
+
+    Attributes
+    ----------
+    starts : numpy.ndarray, shape (W,)
+        Index of the first predicted sample of each window.
+    predicted : numpy.ndarray, shape (W, horizon)
+        Data-transition-matrix forecasts of ``F`` (N).
+    spring_damper : numpy.ndarray, shape (W, horizon)
+        Spring-damper forces from the true future inputs (N).
+    actual : numpy.ndarray, shape (W, horizon)
+        True ``F`` (N).
+    contact : numpy.ndarray of bool, shape (W, horizon)
+        Whether each predicted sample is in contact.
+    """
+
+    starts: np.ndarray
+    predicted: np.ndarray
+    spring_damper: np.ndarray
+    actual: np.ndarray
+    contact: np.ndarray
+
+
+def rolling_forecast(
+    predictor: LinearPredictor,
+    model: SpringDamperModel,
+    trajectory: Trajectory,
+    contact: np.ndarray,
+) -> RollingForecast:
+    """Roll a single-output predictor along a trajectory, one window per step.
+
+    Parameters
+    ----------
+    predictor : LinearPredictor
+        Fitted with ``m = 2`` inputs and ``p = 1`` output.
+    model : SpringDamperModel
+    trajectory : Trajectory
+        Test data, at least ``t_ini + horizon`` long.
+    contact : numpy.ndarray of bool, shape (T,)
+        Contact flag of each sample.
+
+    Returns
+    -------
+    RollingForecast
+    """
+    layout = predictor.layout
+    if len(trajectory) < layout.depth:
+        raise DataError(
+            f"test trajectory has {len(trajectory)} samples, fewer than t_ini + horizon = "
+            f"{layout.depth}"
+        )
+    columns = layout.data_columns(trajectory.u, trajectory.y)
+    regressors = columns[:, : layout.n_regressor]
+    u_future = regressors[:, layout.n_history :].reshape(-1, layout.horizon, layout.m)
+    windows = np.lib.stride_tricks.sliding_window_view(np.asarray(contact, bool), layout.depth)
+    return RollingForecast(
+        starts=np.arange(columns.shape[0]) + layout.t_ini,
+        predicted=regressors @ predictor.G.T,
+        spring_damper=model.force(u_future),
+        actual=columns[:, layout.n_regressor :],
+        contact=windows[:, layout.t_ini :],
+    )
+
+
+def nrmse(predicted: np.ndarray, actual: np.ndarray, mask: np.ndarray, span: float) -> float:
+    """RMSE over the masked entries divided by ``span`` (the range of the actual force)."""
+    if not mask.any() or span <= 0:
+        raise DataError("NRMSE needs at least one contact sample with a nonzero force range")
+    return float(np.sqrt(np.mean((predicted[mask] - actual[mask]) ** 2)) / span)
+
+
+@dataclass(frozen=True)
+class PredictionReport:
+    """Result of :func:`prediction_check` (JSON fields of ``pogox predict --json``)."""
+
+    terrain: str
+    t_ini: int
+    horizon: int
+    dac_nrmse: float
+    spring_damper_nrmse: float
+    samples_train: int
+    samples_test: int
+
+
+@dataclass(frozen=True)
+class PredictionResult:
+    """Everything :func:`prediction_check` computed.
+
+    Attributes
+    ----------
+    report : PredictionReport
+    forecast : RollingForecast
+        Along the test data.
+    model : SpringDamperModel
+        The fitted spring-damper model.
+    predictor : DataTransitionMatrix
+        The fitted data transition matrix.
+    test : Trajectory
+        Contact-gated test data, ``u`` (T, 2), ``y`` (T, 1).
+    """
+
+    report: PredictionReport
+    forecast: RollingForecast
+    model: SpringDamperModel
+    predictor: DataTransitionMatrix
+    test: Trajectory
+
+
+def prediction_check(
+    dataset: PogoXDataset,
+    t_ini: int = 30,
+    horizon: int = 10,
+    train_levels: tuple[float, float] = (1.0, 1.5),
+    test_levels: tuple[float, float] = (1.6, 1.6),
+    lambda_g: float = DEFAULT_LAMBDA_G,
+    lambda_y: float = DEFAULT_LAMBDA_Y,
+) -> PredictionResult:
+    """Fit on the training levels, roll along the test levels, score both models.
+
+    Parameters
+    ----------
+    dataset : PogoXDataset
+    t_ini, horizon : int
+        History length and horizon (samples).
+    train_levels, test_levels : tuple of float
+        Inclusive ranges of desired-height levels (m) of the training and test cycles.
+    lambda_g, lambda_y : float
+        Regularisation weights of the data transition matrix.
+
+    Returns
+    -------
+    PredictionResult
+
+    Raises
+    ------
+    PogoXError
+        If the training or test selection is empty, overlaps, or the test
+        cycles are not contiguous.
+    NotPersistentlyExcitingError
+        If the training inputs are not rich enough for ``t_ini + horizon``.
+    """
+    train_cycles = cycles_at_levels(dataset, *train_levels)
+    test_cycles = cycles_at_levels(dataset, *test_levels)
+    if not train_cycles or not test_cycles:
+        raise PogoXError(
+            f"dataset has {len(train_cycles)} training cycles at {train_levels} m and "
+            f"{len(test_cycles)} test cycles at {test_levels} m; both must be non-empty"
+        )
+    if train_cycles & test_cycles:
+        raise PogoXError(f"training and test levels overlap: {train_levels} and {test_levels}")
+    train = interaction_trajectories(dataset, train_cycles)
+    test_segment, *others = dataset.segments(test_cycles)
+    if others:
+        raise PogoXError("the test cycles must be contiguous in time")
+    u, y = interaction_signals(test_segment, dataset.z_nominal)
+    test = Trajectory(u, y, dataset.dt)
+    contact = test_segment["contact"].astype(bool)
+    predictor = DataTransitionMatrix.fit(
+        train, t_ini, horizon, lambda_g=lambda_g, lambda_y=lambda_y
+    )
+    model = SpringDamperModel.fit(train)
+    forecast = rolling_forecast(predictor, model, test, contact)
+    span = float(np.ptp(y[contact, 0]))
+    report = PredictionReport(
+        terrain=dataset.terrain,
+        t_ini=t_ini,
+        horizon=horizon,
+        dac_nrmse=nrmse(forecast.predicted, forecast.actual, forecast.contact, span),
+        spring_damper_nrmse=nrmse(forecast.spring_damper, forecast.actual, forecast.contact, span),
+        samples_train=sum(len(t) for t in train),
+        samples_test=len(test),
+    )
+    return PredictionResult(report, forecast, model, predictor, test)
+
+
+def plot_forecast(path: Path, result: PredictionResult) -> None:
+    """Save predicted against actual force along the test data (PNG).
+
+    Top: the whole test data with every ``horizon``-th forecast. Bottom: the
+    first stance with every forecast that starts in it.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    report, forecast, test = result.report, result.forecast, result.test
+    horizon = report.horizon
+    time = np.arange(len(test)) * test.dt
+    force = test.y[:, 0]
+    spring = result.model.force(test.u)
+    contact = np.flatnonzero(test.u[:, 1] != 0)
+    gaps = np.flatnonzero(np.diff(contact) > 1)
+    first_stance = slice(contact[0] - 5, (contact[gaps[0]] if gaps.size else contact[-1]) + 5)
+    figure, axes = plt.subplots(2, 1, figsize=(10, 7))
+    for axis, window, every in ((axes[0], slice(None), horizon), (axes[1], first_stance, 1)):
+        span = np.arange(len(test))[window]
+        axis.plot(time[span], force[span], color="tab:blue", lw=1.8, label="actual F")
+        axis.plot(time[span], spring[span], "--", color="tab:green", lw=1, label="spring-damper")
+        starts = forecast.starts
+        shown = np.flatnonzero((starts >= span[0]) & (starts + horizon <= span[-1] + 1))[::every]
+        for count, w in enumerate(shown):
+            label = "data-augmented (DTM) forecasts" if count == 0 else None
+            steps = starts[w] + np.arange(horizon)
+            axis.plot(time[steps], forecast.predicted[w], color="tab:red", lw=0.8, label=label)
+        axis.set_ylabel("F (N)")
+        axis.legend(loc="upper right", fontsize=8)
+    axes[0].set_title(
+        f"{report.terrain}: {horizon}-step forecasts (t_ini {report.t_ini}) on held-out data; "
+        f"NRMSE DTM {report.dac_nrmse:.3f}, spring-damper {report.spring_damper_nrmse:.3f}"
+    )
+    axes[1].set_title("first stance of the test data, every forecast")
+    axes[1].set_xlabel("time in the test data (s)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc pogox predict``."""
+    terrain_name = args.terrain or DEFAULT_TERRAIN
+    folder = Path(args.data) if args.data else default_folder(terrain_name)
+    if args.data is None and not (folder / "samples.npz").is_file():
+        print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
+        args.terrain = terrain_name
+        collect(terrain_from_args(args), out=folder, progress=not args.json)
+    dataset = load_dataset(folder)
+    if args.terrain is not None and args.terrain != dataset.terrain:
+        raise PogoXError(
+            f"--terrain {args.terrain} does not match the dataset in {folder} "
+            f"(collected on '{dataset.terrain}')"
+        )
+    result = prediction_check(
+        dataset,
+        t_ini=args.t_ini,
+        horizon=args.horizon,
+        train_levels=parse_heights(args.train),
+        test_levels=parse_heights(args.test),
+        lambda_g=args.lambda_g,
+        lambda_y=args.lambda_y,
+    )
+    report = result.report
+    out = Path(args.out) if args.out else Path("runs") / "pogox-predict" / report.terrain
+    out.mkdir(parents=True, exist_ok=True)
+    plot = out / "force_prediction.png"
+    plot_forecast(plot, result)
+    details = asdict(report) | {
+        "dataset": str(folder),
+        "lambda_g": args.lambda_g,
+        "lambda_y": args.lambda_y,
+        "spring_damper": asdict(result.model),
+        "fit_method": result.predictor.method,
+    }
+    (out / "summary.json").write_text(json.dumps(details, indent=2))
+    print(
+        f"{report.terrain}: NRMSE over contact samples, t_ini {report.t_ini}, horizon "
+        f"{report.horizon}: data-augmented (DTM) {report.dac_nrmse:.4f}, spring-damper "
+        f"{report.spring_damper_nrmse:.4f} (k = {result.model.stiffness:.1f} N/m, "
+        f"c = {result.model.damping:.2f} N s/m); {report.samples_train} training and "
+        f"{report.samples_test} test samples"
+    )
+    print(f"plot: {plot}  summary: {out / 'summary.json'}")
+    if args.json:
+        print(json.dumps(asdict(report)))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pogox predict`` subcommand."""
+    parser = subparsers.add_parser(
+        "predict",
+        help="fit the data transition matrix and the spring-damper model, compare forecasts",
+    )
+    add_terrain_arguments(parser, default=None)
+    parser.add_argument(
+        "--data", help="dataset folder (default runs/pogox/<terrain>, collected if missing)"
+    )
+    parser.add_argument("--t-ini", type=int, default=30, help="history length (samples)")
+    parser.add_argument("--horizon", type=int, default=10, help="prediction horizon (samples)")
+    parser.add_argument("--train", default="1.0:1.5", help="training levels LOW:HIGH (m)")
+    parser.add_argument("--test", default="1.6", help="test levels LOW:HIGH or one level (m)")
+    parser.add_argument("--lambda-g", type=float, default=DEFAULT_LAMBDA_G, help="weight of |g|^2")
+    parser.add_argument(
+        "--lambda-y", type=float, default=DEFAULT_LAMBDA_Y, help="weight of the y_ini slack"
+    )
+    parser.add_argument("--out", help="output folder (default runs/pogox-predict/<terrain>)")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
+    parser.set_defaults(handler=run)
