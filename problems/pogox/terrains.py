@@ -159,7 +159,7 @@ class FlexTerrain:
     """
 
     name: ClassVar[str] = "flex"
-    young: float = 2e4
+    young: float = 2e3
     poisson: float = 0.3
     rayleigh_damping: float = 0.002
     mass: float = 1.0

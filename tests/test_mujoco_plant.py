@@ -1,0 +1,139 @@
+"""The generic MuJoCo adapter against hand-derived cases (a mass on a spring)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_deepc.plants import Plant, PlantError, SimulationDiverged
+from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoBindings, MujocoPlant
+
+MASS, STIFFNESS, GRAVITY = 2.0, 500.0, 9.81
+REST_HEIGHT = 1.0  # body height at qpos = 0, where the spring is relaxed
+
+
+def spring_xml(stiffness: float = STIFFNESS, timestep: float = 0.0005) -> str:
+    """A body of mass MASS on a vertical slide joint with a spring to its rest height."""
+    return f"""
+<mujoco>
+  <option timestep="{timestep}" integrator="Euler" gravity="0 0 {-GRAVITY}"/>
+  <worldbody>
+    <body name="mass" pos="0 0 {REST_HEIGHT}">
+      <joint name="z" type="slide" axis="0 0 1" stiffness="{stiffness}"/>
+      <inertial pos="0 0 0" mass="{MASS}" diaginertia="0.1 0.1 0.1"/>
+      <site name="imu"/>
+    </body>
+  </worldbody>
+  <actuator><motor name="push" joint="z"/></actuator>
+  <sensor><accelerometer name="acc" site="imu"/></sensor>
+</mujoco>"""
+
+
+BINDINGS = MujocoBindings(body="mass", body_joint="z", thrust_actuator="push", accelerometer="acc")
+EQUILIBRIUM = REST_HEIGHT - MASS * GRAVITY / STIFFNESS
+OMEGA = np.sqrt(STIFFNESS / MASS)
+
+
+def simulate(plant: MujocoPlant, steps: int, u: float = 0.0) -> np.ndarray:
+    """Times and true heights after each of ``steps`` control periods, shape (steps, 2)."""
+    rows = []
+    for _ in range(steps):
+        plant.step(u)
+        truth = plant.ground_truth()
+        rows.append((truth.time, truth.z))
+    return np.array(rows)
+
+
+def upward_crossings(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Linearly interpolated times where ``x`` crosses zero upwards."""
+    k = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
+    return t[k] - x[k] * (t[k + 1] - t[k]) / (x[k + 1] - x[k])
+
+
+def test_mass_on_spring_period_and_amplitude() -> None:
+    amplitude = 0.05
+    with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant:
+        assert isinstance(plant, Plant)
+        assert plant.substeps == 10
+        first = plant.reset(z0=EQUILIBRIUM + amplitude)
+        assert first.z == pytest.approx(EQUILIBRIUM + amplitude, abs=1e-12)
+        # at the top of the swing the specific force is g - omega^2 A (hand-derived)
+        assert first.accel_z == pytest.approx(GRAVITY - OMEGA**2 * amplitude, rel=1e-6)
+        log = simulate(plant, 1000)
+    t, x = log[:, 0], log[:, 1] - EQUILIBRIUM
+    period = np.diff(upward_crossings(t, x)).mean()
+    assert period == pytest.approx(2 * np.pi / OMEGA, rel=2e-3)
+    last_period = t > t[-1] - period
+    assert np.abs(x[last_period]).max() == pytest.approx(amplitude, rel=1e-2)
+
+
+def test_constant_thrust_shifts_the_equilibrium() -> None:
+    thrust = 10.0
+    with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant:
+        plant.reset(z0=EQUILIBRIUM)
+        x = simulate(plant, 400, u=thrust)[:, 1] - EQUILIBRIUM
+    # released at the old equilibrium, it swings between 0 and 2 u / k about u / k
+    assert x.max() == pytest.approx(2 * thrust / STIFFNESS, rel=1e-2)
+    assert x.min() == pytest.approx(0.0, abs=1e-4)
+
+
+def test_measurement_noise_is_seeded_and_has_the_given_spread() -> None:
+    noise = MeasurementNoise(position=0.01, velocity=0.0, acceleration=0.5)
+
+    def run(seed: int) -> np.ndarray:
+        with MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise) as plant:
+            plant.reset(z0=EQUILIBRIUM, seed=seed)
+            rows = []
+            for _ in range(2000):
+                plant.step(0.0)
+                m, truth = plant.observe(), plant.ground_truth()
+                rows.append((m.z - truth.z, m.zdot - truth.zdot, m.accel_z - GRAVITY))
+            return np.array(rows)
+
+    errors = run(seed=3)
+    np.testing.assert_array_equal(errors, run(seed=3))
+    assert not np.array_equal(errors, run(seed=4))
+    assert errors[:, 0].std() == pytest.approx(0.01, rel=0.1)
+    assert np.all(errors[:, 1] == 0.0)
+    assert errors[:, 2].std() == pytest.approx(0.5, rel=0.1)
+
+
+def test_unstable_simulation_raises_instead_of_returning_garbage(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the cwd
+    # omega * timestep = 2.2e2 >> 2: the explicit spring update explodes
+    plant = MujocoPlant(spring_xml(stiffness=1e9, timestep=0.01), BINDINGS, dt=0.01)
+    plant.reset(z0=EQUILIBRIUM + 0.01)
+    with pytest.raises(SimulationDiverged, match="diverged at t = "):
+        for _ in range(100):
+            plant.step(0.0)
+    with pytest.raises(PlantError, match="call reset"):
+        plant.step(0.0)
+    assert np.isfinite(plant.reset(z0=EQUILIBRIUM).z)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_command_is_rejected(bad: float) -> None:
+    with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant, pytest.raises(PlantError):
+        plant.step(bad)
+
+
+def test_configuration_errors_name_the_problem() -> None:
+    with pytest.raises(PlantError, match="not an integer multiple"):
+        MujocoPlant(spring_xml(), BINDINGS, dt=0.0052)
+    missing = MujocoBindings(body="mass", body_joint="z", thrust_actuator="x", accelerometer="acc")
+    with pytest.raises(PlantError, match="thrust actuator 'x'"):
+        MujocoPlant(spring_xml(), missing, dt=0.005)
+    with pytest.raises(PlantError, match="does not compile"):
+        MujocoPlant("<mujoco><worldbody><body/></mujoco>", BINDINGS, dt=0.005)
+
+
+def test_closed_plant_refuses_to_step() -> None:
+    with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant:
+        plant.step(0.0)
+    plant.close()
+    with pytest.raises(PlantError, match="closed"):
+        plant.step(0.0)

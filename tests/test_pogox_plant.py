@@ -1,0 +1,93 @@
+"""PogoX model: force sign conventions and static balances derived by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.terrains import MattressTerrain, make_terrain
+
+ROBOT, SIM = RobotParams(), SimulationParams()
+WEIGHT = ROBOT.mass * SIM.gravity
+BODY_WEIGHT = ROBOT.body_mass * SIM.gravity
+
+
+def standing_average(terrain: str, settle: int = 1000, periods: int = 4) -> dict[str, float]:
+    """Mean readings over whole periods of the residual leg bounce, robot standing, no thrust.
+
+    The robot starts with its foot on the undeformed terrain and the leg uncompressed.
+    """
+    period = round(2 * np.pi * np.sqrt(ROBOT.body_mass / ROBOT.leg_stiffness) / SIM.dt)
+    rows = []
+    with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
+        plant.reset(z0=ROBOT.z_nominal)
+        for step in range(settle + periods * period):
+            plant.step(0.0)
+            measured, truth = plant.observe(), plant.ground_truth()
+            if step >= settle:
+                assert measured.contact
+                rows.append(
+                    (
+                        truth.contact_force,
+                        truth.leg_force,
+                        measured.leg_compression,
+                        measured.accel_z,
+                        truth.terrain_deflection,
+                    )
+                )
+    keys = ("contact_force", "leg_force", "leg_compression", "accel_z", "terrain_deflection")
+    return dict(zip(keys, np.mean(rows, axis=0), strict=True))
+
+
+def test_standing_on_rigid_ground() -> None:
+    # static equilibrium: the leg carries the body, the ground carries body and foot
+    squat = BODY_WEIGHT / ROBOT.leg_stiffness
+    mean = standing_average("rigid")
+    assert mean["contact_force"] == pytest.approx(WEIGHT, rel=5e-3)
+    assert mean["leg_force"] == pytest.approx(BODY_WEIGHT, rel=5e-3)
+    assert mean["leg_compression"] == pytest.approx(squat, rel=5e-3)
+    assert mean["accel_z"] == pytest.approx(SIM.gravity, rel=5e-3)
+    assert mean["terrain_deflection"] == 0.0
+
+
+def test_mattress_carries_the_weight_on_its_parallel_spring_only() -> None:
+    # once the Maxwell branch has relaxed, the standard linear solid is the spring k1 alone
+    sink = WEIGHT / MattressTerrain().stiffness
+    mean = standing_average("mattress")
+    assert mean["terrain_deflection"] == pytest.approx(sink, rel=5e-3)
+    assert mean["contact_force"] == pytest.approx(WEIGHT, rel=5e-3)
+
+
+@pytest.mark.parametrize("terrain", ["rigid", "mattress", "flex"])
+def test_leg_force_obeys_newton_on_the_body_during_a_hop(terrain: str) -> None:
+    # body: m_b (zddot + g) = thrust + F, and the accelerometer reads zddot + g
+    thrust = 3.0
+    with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
+        plant.reset(z0=0.8)
+        contact, leg, accel, foot = [], [], [], []
+        for _ in range(100):
+            plant.step(thrust)
+            measured, truth = plant.observe(), plant.ground_truth()
+            contact.append(measured.contact)
+            leg.append(truth.leg_force)
+            accel.append(measured.accel_z)
+            foot.append(truth.contact_force)
+    leg, accel, foot = np.array(leg), np.array(accel), np.array(foot)
+    np.testing.assert_allclose(leg, ROBOT.body_mass * accel - thrust, atol=1e-6)
+    in_contact = np.array(contact)
+    assert in_contact.any() and not in_contact.all()
+    assert leg[in_contact].max() > 2 * WEIGHT  # the landing pushes the body up
+    assert np.all(foot >= 0) and np.all(foot[~in_contact] == 0.0)
+
+
+def test_terrain_parameters_are_configurable_and_checked() -> None:
+    assert make_terrain("mattress", {"stiffness": "900"}).stiffness == 900.0
+    assert make_terrain("flex", {"cells": "2"}).cells == 2
+    with pytest.raises(PogoXError, match="no parameter 'stifness'"):
+        make_terrain("mattress", {"stifness": "900"})
+    with pytest.raises(PogoXError, match="unknown terrain"):
+        make_terrain("trampoline")
+    with pytest.raises(PogoXError, match="not a valid float"):
+        make_terrain("mattress", {"stiffness": "soft"})

@@ -1,0 +1,93 @@
+"""The prediction check: spring-damper baseline and the data transition matrix on PogoX data."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_deepc.cli import main
+from hybrid_deepc.data import Trajectory
+from hybrid_deepc.errors import DataError
+from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox.collect import CollectionConfig, collect
+from problems.pogox.predict import nrmse, prediction_check, rolling_forecast
+from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.terrains import make_terrain
+
+REPORT_KEYS = {
+    "terrain",
+    "t_ini",
+    "horizon",
+    "dac_nrmse",
+    "spring_damper_nrmse",
+    "samples_train",
+    "samples_test",
+}
+
+
+def test_spring_damper_fit_recovers_a_static_law() -> None:
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(300, 2))
+    u[::3] = 0.0  # flight rows
+    y = -(700.0 * u[:, 0] + 9.0 * u[:, 1])
+    model = SpringDamperModel.fit([Trajectory(u, y)])
+    assert model.stiffness == pytest.approx(700.0) and model.damping == pytest.approx(9.0)
+    np.testing.assert_allclose(model.force(u), y, atol=1e-9)
+    with pytest.raises(DataError, match="contact samples"):
+        SpringDamperModel.fit([Trajectory(np.zeros((10, 2)), np.zeros(10))])
+
+
+def test_rolling_forecast_windows_line_up_with_the_data() -> None:
+    # a linear system the predictor represents exactly: y(k) = -300 u0(k) - 2 u1(k-1)
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(400, 2))
+    y = -300 * u[:, 0] - 2 * np.r_[0.0, u[:-1, 1]]
+    data = Trajectory(u, y)
+    predictor = DataTransitionMatrix.fit(data, 4, 3, lambda_g=1.0, lambda_y=1e6)
+    forecast = rolling_forecast(predictor, SpringDamperModel(300.0, 0.0), data, np.ones(400, bool))
+    assert forecast.starts[0] == 4 and forecast.predicted.shape == (400 - 7 + 1, 3)
+    np.testing.assert_array_equal(forecast.actual[:, 0], y[4 : 4 + forecast.starts.size])
+    np.testing.assert_allclose(forecast.predicted, forecast.actual, atol=1e-6)
+    assert nrmse(forecast.predicted, forecast.actual, forecast.contact, np.ptp(y)) < 1e-8
+
+
+def test_predict_command_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = tmp_path / "data"
+    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False)
+    capsys.readouterr()
+    status = main(["pogox", "predict", "--data", str(data), "--out", str(tmp_path), "--json"])
+    assert status == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(report) == REPORT_KEYS
+    assert report["terrain"] == "mattress"
+    assert (report["t_ini"], report["horizon"]) == (30, 10)
+    assert report["dac_nrmse"] < 0.15
+    assert report["dac_nrmse"] <= 0.5 * report["spring_damper_nrmse"]
+    assert report["samples_train"] > 5 * report["samples_test"] > 0
+    assert (tmp_path / "force_prediction.png").stat().st_size > 10_000
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["spring_damper"]["stiffness"] > 0
+
+
+def test_predict_refuses_a_dataset_of_another_terrain(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    collect(make_terrain("rigid"), CollectionConfig(cycles=7), out=tmp_path, progress=False)
+    status = main(["pogox", "predict", "--terrain", "flex", "--data", str(tmp_path)])
+    assert status == 2
+    assert "collected on 'rigid'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("terrain", ["mattress", "flex"])
+def test_full_collection_meets_the_prediction_goal(terrain: str) -> None:
+    dataset = collect(make_terrain(terrain), CollectionConfig(), progress=False)
+    assert dataset.meta["cycles_completed"] == 50
+    apex_errors = [c["apex"] - c["target"] for c in dataset.meta["cycles"]]
+    assert np.abs(apex_errors).max() < 0.02
+    report = prediction_check(dataset).report
+    assert report.dac_nrmse < 0.15
+    assert report.dac_nrmse <= 0.5 * report.spring_damper_nrmse
