@@ -13,8 +13,8 @@ Samples are at the control period ``dt``; sample ``k`` holds the state at
 ``time[k]`` and the thrust held over ``[time[k], time[k] + dt)``. A cycle runs
 from one detected apex to the next. :class:`DatasetWriter` persists every
 finished cycle at once (``samples.npz`` and ``meta.json`` are replaced
-atomically, the CSV is appended and flushed), so an interrupted collection
-keeps all the cycles it finished.
+atomically, the CSV is appended), so an interrupted collection keeps all the
+cycles it finished. Loading reads ``samples.npz``.
 """
 
 from __future__ import annotations
@@ -166,8 +166,6 @@ def append_csv(path: Path, samples: dict[str, np.ndarray]) -> None:
     formats = ["%d" if name in INTEGER_FIELDS else "%.17g" for name in FIELDS]
     with path.open("a") as handle:
         np.savetxt(handle, np.column_stack(list(table.values())), fmt=formats, delimiter=",")
-        handle.flush()
-        os.fsync(handle.fileno())
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
@@ -190,8 +188,6 @@ def _replace_atomically(path: Path, write: Any) -> None:
     temporary = path.with_name(path.name + ".tmp")
     with temporary.open("wb") as handle:
         write(handle)
-        handle.flush()
-        os.fsync(handle.fileno())
     os.replace(temporary, path)
 
 

@@ -28,7 +28,7 @@ from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.predictors import DataTransitionMatrix, LinearPredictor
 from problems.pogox.collect import collect, default_folder, parse_heights
-from problems.pogox.dataset import PogoXDataset, load_dataset
+from problems.pogox.dataset import NPZ_NAME, PogoXDataset, load_dataset
 from problems.pogox.interaction import (
     cycles_at_levels,
     interaction_signals,
@@ -143,6 +143,8 @@ class PredictionResult:
         The fitted data transition matrix.
     test : Trajectory
         Contact-gated test data, ``u`` (T, 2), ``y`` (T, 1).
+    contact : numpy.ndarray of bool, shape (T,)
+        Contact flag of the test samples.
     """
 
     report: PredictionReport
@@ -150,6 +152,7 @@ class PredictionResult:
     model: SpringDamperModel
     predictor: DataTransitionMatrix
     test: Trajectory
+    contact: np.ndarray
 
 
 def prediction_check(
@@ -216,7 +219,7 @@ def prediction_check(
         samples_train=sum(len(t) for t in train),
         samples_test=len(test),
     )
-    return PredictionResult(report, forecast, model, predictor, test)
+    return PredictionResult(report, forecast, model, predictor, test, contact)
 
 
 def plot_forecast(path: Path, result: PredictionResult) -> None:
@@ -235,7 +238,7 @@ def plot_forecast(path: Path, result: PredictionResult) -> None:
     time = np.arange(len(test)) * test.dt
     force = test.y[:, 0]
     spring = result.model.force(test.u)
-    contact = np.flatnonzero(test.u[:, 1] != 0)
+    contact = np.flatnonzero(result.contact)
     gaps = np.flatnonzero(np.diff(contact) > 1)
     first_stance = slice(contact[0] - 5, (contact[gaps[0]] if gaps.size else contact[-1]) + 5)
     figure, axes = plt.subplots(2, 1, figsize=(10, 7))
@@ -264,11 +267,9 @@ def plot_forecast(path: Path, result: PredictionResult) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``hybrid-deepc pogox predict``."""
-    terrain_name = args.terrain or DEFAULT_TERRAIN
-    folder = Path(args.data) if args.data else default_folder(terrain_name)
-    if args.data is None and not (folder / "samples.npz").is_file():
+    folder = Path(args.data) if args.data else default_folder(args.terrain or DEFAULT_TERRAIN)
+    if args.data is None and not (folder / NPZ_NAME).is_file():
         print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
-        args.terrain = terrain_name
         collect(terrain_from_args(args), out=folder, progress=not args.json)
     dataset = load_dataset(folder)
     if args.terrain is not None and args.terrain != dataset.terrain:
@@ -319,7 +320,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_terrain_arguments(parser, default=None)
     parser.add_argument(
-        "--data", help="dataset folder (default runs/pogox/<terrain>, collected if missing)"
+        "--data",
+        help="dataset folder (default runs/pogox/<terrain>, collected with the default settings "
+        "and --terrain-param if missing)",
     )
     parser.add_argument("--t-ini", type=int, default=30, help="history length (samples)")
     parser.add_argument("--horizon", type=int, default=10, help="prediction horizon (samples)")

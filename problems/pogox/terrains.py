@@ -255,11 +255,11 @@ def add_terrain_arguments(
 
 
 def terrain_from_args(args: argparse.Namespace) -> Terrain:
-    """The terrain selected by :func:`add_terrain_arguments` options."""
+    """The terrain selected by :func:`add_terrain_arguments` options (default if none named)."""
     overrides = {}
     for item in args.terrain_param:
         key, sep, value = item.partition("=")
         if not sep:
             raise PogoXError(f"--terrain-param expects KEY=VALUE, got {item!r}")
         overrides[key.strip()] = value.strip()
-    return make_terrain(args.terrain, overrides)
+    return make_terrain(args.terrain or DEFAULT_TERRAIN, overrides)
