@@ -37,12 +37,12 @@ OMEGA = np.sqrt(STIFFNESS / MASS)
 
 
 def simulate(plant: MujocoPlant, steps: int, u: float = 0.0) -> np.ndarray:
-    """Times and true heights after each of ``steps`` control periods, shape (steps, 2)."""
+    """Times, true heights and velocities after each of ``steps`` periods, shape (steps, 3)."""
     rows = []
     for _ in range(steps):
         plant.step(u)
         truth = plant.ground_truth()
-        rows.append((truth.time, truth.z))
+        rows.append((truth.time, truth.z, truth.zdot))
     return np.array(rows)
 
 
@@ -62,11 +62,14 @@ def test_mass_on_spring_period_and_amplitude() -> None:
         # at the top of the swing the specific force is g - omega^2 A (hand-derived)
         assert first.accel_z == pytest.approx(GRAVITY - OMEGA**2 * amplitude, rel=1e-6)
         log = simulate(plant, 1000)
-    t, x = log[:, 0], log[:, 1] - EQUILIBRIUM
+    t, x, v = log[:, 0], log[:, 1] - EQUILIBRIUM, log[:, 2]
     period = np.diff(upward_crossings(t, x)).mean()
     assert period == pytest.approx(2 * np.pi / OMEGA, rel=2e-3)
     last_period = t > t[-1] - period
     assert np.abs(x[last_period]).max() == pytest.approx(amplitude, rel=1e-2)
+    np.testing.assert_allclose(
+        v, -amplitude * OMEGA * np.sin(OMEGA * t), atol=0.02 * amplitude * OMEGA
+    )
 
 
 def test_constant_thrust_shifts_the_equilibrium() -> None:
