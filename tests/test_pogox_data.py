@@ -153,3 +153,9 @@ def test_collect_command_reports_bad_input_in_one_line(
 def test_load_dataset_explains_a_missing_dataset(tmp_path: Path) -> None:
     with pytest.raises(PogoXError, match="no PogoX dataset"):
         load_dataset(tmp_path)
+
+
+def test_pogox_command_group_lists_its_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["pogox"]) == 0
+    out = capsys.readouterr().out
+    assert "collect" in out and "predict" in out

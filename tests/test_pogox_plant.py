@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
+import scipy.linalg
 
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
@@ -58,6 +60,37 @@ def test_mattress_carries_the_weight_on_its_parallel_spring_only() -> None:
     mean = standing_average("mattress")
     assert mean["terrain_deflection"] == pytest.approx(sink, rel=5e-3)
     assert mean["contact_force"] == pytest.approx(WEIGHT, rel=5e-3)
+
+
+@pytest.mark.parametrize("node_follows", [False, True])
+def test_mattress_plate_obeys_the_standard_linear_solid(node_follows: bool) -> None:
+    # plate released 1 cm down, robot hovering clear of it. With s the plate position and
+    # f the Maxwell force on it: m s'' = -k1 s - c1 s' - f,  f' = k2 s' - f k2 / c2.
+    # The same (s, s') with a different Maxwell state f(0) (the hidden memory) moves differently.
+    t = MattressTerrain()
+    drop = 0.01
+    f0 = 0.0 if node_follows else -t.maxwell_stiffness * drop
+    a = np.array(
+        [
+            [0.0, 1.0, 0.0],
+            [-t.stiffness / t.surface_mass, -t.damping / t.surface_mass, -1 / t.surface_mass],
+            [0.0, t.maxwell_stiffness, -t.maxwell_stiffness / t.maxwell_damping],
+        ]
+    )
+    with make_plant(ROBOT, t, SIM) as plant:
+        plant.reset(z0=2.0)
+        qpos = plant.data.qpos
+        qpos[plant.model.joint("mattress_z").qposadr[0]] = -drop
+        if node_follows:
+            qpos[plant.model.joint("mattress_maxwell").qposadr[0]] = -drop
+        mujoco.mj_forward(plant.model, plant.data)
+        times, plate = [], []
+        for _ in range(60):
+            plant.step(WEIGHT)  # hover
+            times.append(plant.time)
+            plate.append(-plant.ground_truth().terrain_deflection)
+    expected = [(scipy.linalg.expm(a * time) @ [-drop, 0.0, f0])[0] for time in times]
+    np.testing.assert_allclose(plate, expected, atol=0.03 * drop)
 
 
 @pytest.mark.parametrize("terrain", ["rigid", "mattress", "flex"])
