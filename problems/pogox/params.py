@@ -86,8 +86,10 @@ class SimulationParams:
         MuJoCo time step (s); divides ``dt``. 0.5 ms keeps the stiffest
         element of every terrain well resolved with the semi-implicit
         ``Euler`` integrator (joint damping implicit, springs explicit):
-        the fastest modes (Maxwell node of the mattress, about 1.1e3 rad/s;
-        flex nodes) satisfy ``omega * timestep < 1``.
+        the stiffest spring-mass pair, the mattress's Maxwell spring on its
+        node (``sqrt(k2 / node_mass)`` = 1.2e3 rad/s), has
+        ``omega * timestep = 0.6 < 2``; the flex slab was checked stable for
+        Young's moduli up to 2e4 Pa and drops from 2.5 m.
     gravity : float
         Gravitational acceleration (m/s^2).
     integrator : str

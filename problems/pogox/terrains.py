@@ -136,7 +136,11 @@ class FlexTerrain:
     nodes of a quadratic interpolation (``dof="quadratic"``, ``2 cells + 1``
     nodes along each horizontal axis, 3 through the thickness); the bottom
     nodes are pinned to the world. Collisions use the finer vertex grid
-    ``vertices`` x ``vertices`` x 3.
+    ``vertices`` x ``vertices`` x 3. Under its own weight the default slab
+    sags by about 1 mm, which is left in (the nominal ground is the
+    undeformed top). Flex elasticity needs the ``Euler`` (explicit) or
+    ``discrete`` integrator; the parameters are tuned on MuJoCo 4.0, whose
+    elastic constants differ from 3.x (see its changelog).
 
     Attributes
     ----------
