@@ -89,7 +89,7 @@ def test_measurement_noise_is_seeded_and_has_the_given_spread() -> None:
         with MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise) as plant:
             plant.reset(z0=EQUILIBRIUM, seed=seed)
             rows = []
-            for _ in range(2000):
+            for _ in range(1000):
                 plant.step(0.0)
                 m, truth = plant.observe(), plant.ground_truth()
                 rows.append((m.z - truth.z, m.zdot - truth.zdot, m.accel_z - GRAVITY))

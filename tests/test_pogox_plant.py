@@ -84,12 +84,15 @@ def test_mattress_plate_obeys_the_standard_linear_solid(node_follows: bool) -> N
         if node_follows:
             qpos[plant.model.joint("mattress_maxwell").qposadr[0]] = -drop
         mujoco.mj_forward(plant.model, plant.data)
-        times, plate = [], []
+        plate = []
         for _ in range(60):
             plant.step(WEIGHT)  # hover
-            times.append(plant.time)
             plate.append(-plant.ground_truth().terrain_deflection)
-    expected = [(scipy.linalg.expm(a * time) @ [-drop, 0.0, f0])[0] for time in times]
+    transition = scipy.linalg.expm(a * SIM.dt)
+    state, expected = np.array([-drop, 0.0, f0]), []
+    for _ in plate:
+        state = transition @ state
+        expected.append(state[0])
     np.testing.assert_allclose(plate, expected, atol=0.03 * drop)
 
 
