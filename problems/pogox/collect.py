@@ -214,8 +214,6 @@ def collect(
                 writer.append(table, summary)
             bar.update()
             bar.set_postfix(apex=f"{summary['apex']:.3f}", target=f"{summary['target']:.3f}")
-    if writer is not None:
-        return writer.dataset()
     samples = {name: np.concatenate([part[name] for part in parts]) for name in FIELDS}
     meta |= {"fields": FIELDS, "cycles": summaries, "cycles_completed": len(parts)}
     return PogoXDataset(samples, meta | {"complete": True})

@@ -255,10 +255,6 @@ class DatasetWriter:
             for name in FIELDS
         }
 
-    def dataset(self) -> PogoXDataset:
-        """The data written so far as a :class:`PogoXDataset`."""
-        return PogoXDataset(self.samples(), dict(self.meta))
-
     def __enter__(self) -> Self:
         return self
 
