@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox import collect, predict
+from problems.pogox import collect, predict, run
 
 SUBCOMMANDS = (
     collect.register,
     predict.register,
+    run.register_run,
+    run.register_compare,
 )
 
 

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from hybrid_deepc import __version__
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
-from problems.pogox.dataset import FIELDS, DatasetWriter, PogoXDataset
+from problems.pogox.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.pd import ControlOutput, PDGains, PDHeightController, height_schedule
@@ -232,6 +232,28 @@ def parse_heights(text: str) -> tuple[float, float]:
 def default_folder(terrain: str) -> Path:
     """Default dataset folder of a terrain: ``runs/pogox/<terrain>``."""
     return Path("runs") / "pogox" / terrain
+
+
+def ensure_dataset(
+    terrain: Terrain, folder: Path | None = None, progress: bool = True
+) -> PogoXDataset:
+    """The dataset in ``folder`` (default :func:`default_folder`), collected first if missing.
+
+    Raises
+    ------
+    PogoXError
+        If the folder holds a dataset of another terrain.
+    """
+    folder = default_folder(terrain.name) if folder is None else folder
+    if not (folder / NPZ_NAME).is_file():
+        print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
+        collect(terrain, out=folder, progress=progress)
+    dataset = load_dataset(folder)
+    if dataset.terrain != terrain.name:
+        raise PogoXError(
+            f"the dataset in {folder} was collected on '{dataset.terrain}', not '{terrain.name}'"
+        )
+    return dataset
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,281 @@
+"""Closed-loop runs of PogoX controllers on a plant, with a log written as the run goes.
+
+Every controller tracks the same periodic hop plan through the same
+:class:`~problems.pogox.schedule.HopClock` (event-synchronised plan time), so
+their tracking errors are measured against the same reference:
+
+* ``height_rmse_m``, ``velocity_rmse_mps``: RMS of ``z - z_ref`` and
+  ``zdot - zdot_ref`` over every step of the run;
+* ``apex_error_m``: mean absolute difference between each measured apex
+  (highest point between a liftoff and the next touchdown) and the plan's apex;
+* ``touchdown_timing_error_s``: mean absolute difference between the plan time
+  at which each touchdown happened and the plan's touchdown time;
+* ``fallbacks``: controller steps that used the documented fallback;
+* ``solve_ms``: controller step time (p50, p95, max) in milliseconds.
+
+A run stops early as ``fell`` when the robot stops hopping: no touchdown for
+three plan periods, or the body below the foot radius.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_deepc.plants.base import GroundTruth, Measurement
+from problems.pogox.dapc import ControlStep, EstimatedState, HopReference
+from problems.pogox.params import RobotParams
+from problems.pogox.pd import PDHeightController
+from problems.pogox.schedule import HopClock
+
+LOG_FIELDS = (
+    "time",
+    "cycle_time",
+    "z",
+    "zdot",
+    "z_ref",
+    "zdot_ref",
+    "thrust",
+    "contact",
+    "force_true",
+    "force_estimate",
+    "sequence",
+    "status",
+    "fallback",
+    "step_ms",
+)
+
+
+class Controller(Protocol):
+    """What the closed loop needs from a controller."""
+
+    name: str
+    fallbacks: int
+
+    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
+        """Thrust for the current state at the clock's plan time."""
+        ...
+
+
+class StateEstimator(Protocol):
+    """Turns measurements (and the applied thrust) into the controller's state."""
+
+    name: str
+
+    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
+        """Estimate after ``thrust`` (N) was applied and ``measurement`` arrived."""
+        ...
+
+
+class SimulatedPlant(Protocol):
+    """A plant with ground truth (the MuJoCo adapter)."""
+
+    dt: float
+
+    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement: ...
+
+    def step(self, u: float) -> None: ...
+
+    def observe(self) -> Measurement: ...
+
+    def ground_truth(self) -> GroundTruth: ...
+
+
+@dataclass
+class PDTracker:
+    """The data-collection PD height controller aiming at the plan's apex.
+
+    It follows its own event-based arcs (thesis 2.4.2) towards the plan apex;
+    its tracking error is measured against the plan like every controller's.
+    """
+
+    controller: PDHeightController
+    reference: HopReference
+    name: str = "pd"
+    fallbacks: int = 0
+    _started: bool = False
+
+    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
+        """PD thrust from the estimated state; the reference reported is the plan's."""
+        measurement = Measurement(state.time, state.z, state.zdot, state.contact, 0.0, 0.0)
+        if not self._started:
+            self.controller.reset(measurement, plan_apex(self.reference))
+            self._started = True
+        start = time.perf_counter()
+        output = self.controller.update(measurement)
+        elapsed = time.perf_counter() - start
+        z_ref, zdot_ref = self.reference.state_at(np.array([clock.time]))
+        return ControlStep(
+            output.thrust, float(z_ref[0]), float(zdot_ref[0]), None, "n/a", False, elapsed
+        )
+
+
+@dataclass
+class RunResult:
+    """Metrics and where the log went."""
+
+    controller: str
+    metrics: dict[str, object]
+    log_path: Path
+    samples: dict[str, np.ndarray] = field(repr=False)
+
+
+def plan_apex(reference: HopReference) -> float:
+    """The plan's apex height (m): its height at cycle time 0."""
+    z, _ = reference.state_at(np.array([0.0]))
+    return float(z[0])
+
+
+def run_closed_loop(
+    controller: Controller,
+    plant: SimulatedPlant,
+    estimator: StateEstimator,
+    reference: HopReference,
+    robot: RobotParams,
+    cycles: int,
+    log_path: Path,
+    progress: bool = True,
+) -> RunResult:
+    """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring."""
+    dt = plant.dt
+    clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
+    apex = plan_apex(reference)
+    measurement = plant.reset(z0=apex)
+    clock.reset(0.0, measurement.contact)
+    state = estimator.update(None, measurement)
+    steps = round(cycles * reference.period / dt)
+    rows: list[tuple] = []
+    apexes, touchdown_errors = [], []
+    highest, since_touchdown, fell = -np.inf, 0, False
+    wall_start = time.perf_counter()
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with log_path.open("w", newline="", buffering=1) as handle:
+        writer = csv.writer(handle)
+        writer.writerow(LOG_FIELDS)
+        bar = tqdm(
+            total=steps,
+            desc=f"{controller.name} closed loop",
+            unit="step",
+            disable=not progress,
+            mininterval=0.5,
+        )
+        for _ in range(steps):
+            out = controller.step(state, clock)
+            truth = plant.ground_truth()
+            row = (
+                measurement.time,
+                clock.time,
+                truth.z,
+                truth.zdot,
+                out.z_ref,
+                out.zdot_ref,
+                out.thrust,
+                int(measurement.contact),
+                truth.leg_force,
+                state.force,
+                out.sequence.value if out.sequence else "",
+                out.status,
+                int(out.fallback),
+                out.solve_time * 1e3,
+            )
+            writer.writerow(row)
+            rows.append(row)
+            plant.step(out.thrust)
+            measurement = plant.observe()
+            state = estimator.update(out.thrust, measurement)
+            cycle_time_before = clock.time + dt
+            event = clock.advance(measurement.contact)
+            highest = max(highest, measurement.z)
+            since_touchdown += 1
+            if event == "touchdown":
+                touchdown_errors.append(abs(cycle_time_before - reference.touchdown_time))
+                if clock.touchdowns > 1:
+                    apexes.append(highest)
+                since_touchdown = 0
+            if event == "liftoff":
+                highest = -np.inf
+            bar.update()
+            if bar.n % 100 == 0:
+                elapsed = time.perf_counter() - wall_start
+                bar.set_postfix(rtf=f"{measurement.time / max(elapsed, 1e-9):.2f}", refresh=False)
+            if since_touchdown * dt > 3 * reference.period or measurement.z < robot.foot_radius:
+                fell = True
+                break
+        bar.close()
+    wall = time.perf_counter() - wall_start
+    samples = {name: np.array([row[i] for row in rows]) for i, name in enumerate(LOG_FIELDS)}
+    step_ms = samples["step_ms"].astype(float)
+    metrics = {
+        "controller": controller.name,
+        "cycles": cycles,
+        "height_rmse_m": float(np.sqrt(np.mean((samples["z"] - samples["z_ref"]) ** 2))),
+        "velocity_rmse_mps": float(np.sqrt(np.mean((samples["zdot"] - samples["zdot_ref"]) ** 2))),
+        "apex_error_m": float(np.mean(np.abs(np.array(apexes) - apex))) if apexes else float("nan"),
+        "touchdown_timing_error_s": (
+            float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")
+        ),
+        "fallbacks": int(controller.fallbacks),
+        "solve_ms": {
+            "p50": float(np.median(step_ms)),
+            "p95": float(np.percentile(step_ms, 95)),
+            "max": float(np.max(step_ms)),
+        },
+        "touchdowns": clock.touchdowns,
+        "fell": fell,
+        "real_time_factor": float(samples["time"][-1] / wall) if wall > 0 else float("nan"),
+    }
+    return RunResult(controller.name, metrics, log_path, samples)
+
+
+def plot_tracking(results: list[RunResult], reference: HopReference, path: Path) -> None:
+    """Height, velocity and contact sequence against the reference (thesis Figure 3.4)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    first = results[0].samples
+    time_s = first["time"].astype(float)
+    axes[0].plot(time_s, first["z_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
+    axes[1].plot(time_s, first["zdot_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
+    planned = (first["cycle_time"].astype(float) >= reference.touchdown_time) & (
+        first["cycle_time"].astype(float) < reference.liftoff_time
+    )
+    axes[3].fill_between(
+        time_s, 0, planned.astype(float), step="post", color="0.85", label="planned ground phase"
+    )
+    for offset, result in enumerate(results):
+        s = result.samples
+        t = s["time"].astype(float)
+        axes[0].plot(t, s["z"].astype(float), lw=1, label=result.controller)
+        axes[1].plot(t, s["zdot"].astype(float), lw=1, label=result.controller)
+        axes[2].plot(
+            t,
+            1e3 * (s["z"].astype(float) - s["z_ref"].astype(float)),
+            lw=1,
+            label=result.controller,
+        )
+        axes[3].step(
+            t,
+            s["contact"].astype(float) * (1 - 0.1 * offset),
+            where="post",
+            lw=1,
+            label=f"{result.controller} contact",
+        )
+    axes[0].set_ylabel("height z (m)")
+    axes[1].set_ylabel("velocity (m/s)")
+    axes[2].set_ylabel("height error (mm)")
+    axes[3].set_ylabel("contact")
+    axes[3].set_xlabel("time (s)")
+    for axis in axes:
+        axis.legend(loc="upper right", fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)

@@ -1,0 +1,321 @@
+"""DAPC: the data-augmented hybrid MPC of PogoX (thesis 3.4), and its spring-damper twin.
+
+The problem, over a horizon of ``N`` steps of the control period ``dt``::
+
+    min  sum_k ||(z_k, zdot_k) - x_ref_k||^2_Q + sum_k ||u_k||^2_R
+    s.t. z_{k+1} = z_k + dt zdot_k,  zdot_{k+1} = zdot_k + dt ((u_k + F_k) / m - g)
+         (z_0, zdot_0) = measured state,  u_min <= u_k <= u_max
+         flight:  F_k = -(m_foot / m_total) u_k,   zg_k = 0,   zdotg_k = 0
+         ground:  F_k = Fg_k, zg_k = z_k - z_nom,   zdotg_k = zdot_k
+         Fg = ground model (zg, zdotg)
+
+with ``m`` the body mass and ``F`` the vertical force of the leg on the body.
+In flight the leg carries the foot, so ``F`` is the foot's inertial load: the
+flight dynamics are the thesis's ``m_total z'' = u - m_total g`` written on the
+body (the predictor's flight output stays zero, as in the data).
+The ground model is either the data transition matrix
+(``Fg = G_future [zg; zdotg] + G_ini history``, the data-augmented dynamics of
+thesis 3.1; DAPC) or the static spring-damper ``Fg = -k zg - c zdotg`` fitted on
+the same data (``sd-mpc``, the conventional baseline). Everything else is
+identical. The four contact-sequence types are mode schedules of one compiled
+QP (:mod:`problems.pogox.schedule`).
+
+History windows: a ground-start schedule uses the last ``t_ini`` samples of the
+estimated ``(z - z_nom, zdot, F)``, gated to zero where the robot was in flight
+(as in the training data); a flight-start schedule uses zero history.
+
+Fallback: when a solve fails, the controller applies the previous successful
+plan shifted by the steps since it was computed; when that plan is used up
+(more than ``N - 1`` consecutive failures), the hover thrust ``m g`` clipped to
+the bounds. Every fallback step is counted.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from hybrid_deepc.control import MPCSolver
+from hybrid_deepc.model import Affine, HybridMPC, hstack
+from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.schedule import MODES, HopClock, SequenceType, sequence_type
+from problems.pogox.spring_damper import SpringDamperModel
+
+
+@dataclass(frozen=True)
+class DapcConfig:
+    """Weights, horizon and solver of the hybrid MPC (thesis defaults).
+
+    Attributes
+    ----------
+    horizon : int
+        Prediction horizon ``N`` (steps).
+    t_ini : int
+        History length of the data transition matrix (steps).
+    Q : tuple of float
+        Weights of the height (1/m^2) and velocity (s^2/m^2) errors.
+    R : float
+        Weight of the thrust (1/N^2).
+    solver : str
+        Backend name (``hybrid_deepc.backends.available_backends()``).
+    solver_settings : dict
+        Passed to the backend.
+    """
+
+    horizon: int = 20
+    t_ini: int = 30
+    Q: tuple[float, float] = (5e6, 5e5)
+    R: float = 5e1
+    solver: str = "osqp"
+    solver_settings: dict[str, Any] = field(default_factory=dict)
+
+
+class HopReference(Protocol):
+    """A periodic hop plan, times in seconds from the apex."""
+
+    @property
+    def period(self) -> float: ...
+
+    @property
+    def touchdown_time(self) -> float: ...
+
+    @property
+    def liftoff_time(self) -> float: ...
+
+    def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height (m) and velocity (m/s) at cycle times ``times`` (s), linearly interpolated."""
+        ...
+
+
+class GroundModel(Protocol):
+    """How the ground force ``Fg`` of the MPC depends on ``(zg, zdotg)``."""
+
+    name: str
+    uses_history: bool
+
+    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
+        """Add the ground-force constraints to the problem."""
+        ...
+
+
+@dataclass(frozen=True)
+class DataAugmentedGround:
+    """``Fg = G_future [zg; zdotg] + G_ini history``; history parameters ``ground.u_ini/y_ini``."""
+
+    predictor: DataTransitionMatrix
+    name: str = "dapc"
+    uses_history: bool = True
+
+    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
+        """Tie ``Fg`` to the predictor (always-active equality)."""
+        mpc.data_dynamics("ground", self.predictor, inputs=[zg, zdotg], output=Fg)
+
+
+@dataclass(frozen=True)
+class StaticGround:
+    """``Fg = -k zg - c zdotg``: the static spring-damper model."""
+
+    model: SpringDamperModel
+    name: str = "sd-mpc"
+    uses_history: bool = False
+
+    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
+        """The spring-damper force as an always-active equality."""
+        k, c = self.model.stiffness, self.model.damping
+        mpc.constrain(Fg == -k * zg - c * zdotg, name="spring_damper")
+
+
+def build_hybrid_mpc(
+    robot: RobotParams, sim: SimulationParams, ground: GroundModel, config: DapcConfig
+) -> HybridMPC:
+    """Declare the hybrid MPC of the module docstring."""
+    N, dt, g = config.horizon, sim.dt, sim.gravity
+    mpc = HybridMPC(horizon=N, modes=MODES, dt=dt)
+    z, zdot = mpc.state("z"), mpc.state("zdot")
+    u = mpc.input("u", lb=robot.thrust_min, ub=robot.thrust_max(g))
+    F, zg, zdotg, Fg = (mpc.auxiliary(name) for name in ("F", "zg", "zdotg", "Fg"))
+    x0 = mpc.parameter("x0", dim=2)
+    x_ref = mpc.parameter("x_ref", dim=2, steps=N + 1)
+    mpc.constrain(z[1:] == z[:-1] + dt * zdot[:-1], name="kinematics")
+    mpc.constrain(zdot[1:] == zdot[:-1] + dt * ((u + F) / robot.body_mass - g), name="dynamics")
+    mpc.constrain(hstack([z[:1], zdot[:1]]) == x0, name="initial_state")
+    foot_load = robot.foot_mass / robot.mass
+    mpc.constrain(F == -foot_load * u, when="flight", name="flight_F")
+    mpc.constrain(zg == 0, when="flight", name="flight_zg")
+    mpc.constrain(zdotg == 0, when="flight", name="flight_zdotg")
+    mpc.constrain(F == Fg, when="ground", name="ground_F")
+    mpc.constrain(zg == z[:-1] - robot.z_nominal, when="ground", name="ground_zg")
+    mpc.constrain(zdotg == zdot[:-1], when="ground", name="ground_zdotg")
+    ground.declare(mpc, zg, zdotg, Fg)
+    mpc.minimize(hstack([z, zdot]) - x_ref, np.diag(config.Q), name="tracking")
+    mpc.minimize(u, config.R, name="effort")
+    return mpc
+
+
+@dataclass(frozen=True)
+class EstimatedState:
+    """The controller's view of the robot at one step.
+
+    Attributes
+    ----------
+    time : float
+        Time of the underlying measurement (s).
+    z, zdot : float
+        Height (m) and vertical velocity (m/s).
+    force : float
+        Leg force on the body (N), for the history window.
+    contact : bool
+        Measured foot contact.
+    """
+
+    time: float
+    z: float
+    zdot: float
+    force: float
+    contact: bool
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """One controller step.
+
+    Attributes
+    ----------
+    thrust : float
+        Applied thrust (N).
+    z_ref, zdot_ref : float
+        Reference at the current step (m, m/s).
+    sequence : SequenceType or None
+        Contact-sequence type of the horizon (None for controllers without one).
+    status : str
+        Solver status (``"solved"``, a failure status, or ``"n/a"``).
+    fallback : bool
+        True when the thrust came from the documented fallback.
+    solve_time : float
+        Wall time of the QP step (s): parameter update, solve, unpacking.
+    """
+
+    thrust: float
+    z_ref: float
+    zdot_ref: float
+    sequence: SequenceType | None
+    status: str
+    fallback: bool
+    solve_time: float
+
+
+class HybridMPCController:
+    """Receding-horizon hybrid MPC (DAPC or sd-mpc, by the ground model).
+
+    Parameters
+    ----------
+    robot, sim : RobotParams, SimulationParams
+    reference : HopReference
+        The plan to track.
+    ground : GroundModel
+    config : DapcConfig
+    """
+
+    def __init__(
+        self,
+        robot: RobotParams,
+        sim: SimulationParams,
+        reference: HopReference,
+        ground: GroundModel,
+        config: DapcConfig,
+    ) -> None:
+        self.robot, self.sim, self.reference, self.ground, self.config = (
+            robot,
+            sim,
+            reference,
+            ground,
+            config,
+        )
+        self.name = ground.name
+        predictor = getattr(ground, "predictor", None)
+        if predictor is not None and (predictor.t_ini, predictor.horizon) != (
+            config.t_ini,
+            config.horizon,
+        ):
+            raise PogoXError(
+                f"predictor has t_ini={predictor.t_ini}, horizon={predictor.horizon}; the MPC "
+                f"needs t_ini={config.t_ini}, horizon={config.horizon}"
+            )
+        self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
+        self.solver = MPCSolver(self.compiled, config.solver, **config.solver_settings)
+        self.fallbacks = 0
+        self.failures: dict[str, int] = {}
+        N, t_ini = config.horizon, config.t_ini
+        self._zero_u_ini = np.zeros((t_ini, 2))
+        self._zero_y_ini = np.zeros((t_ini, 1))
+        self._history: deque[tuple[float, float, float]] = deque(
+            [(0.0, 0.0, 0.0)] * t_ini, maxlen=t_ini
+        )
+        self._plan = np.zeros(N)
+        self._plan_age = N  # no usable plan yet
+        self._hover = float(
+            np.clip(robot.body_mass * sim.gravity, robot.thrust_min, robot.thrust_max(sim.gravity))
+        )
+
+    def _history_windows(self) -> tuple[np.ndarray, np.ndarray]:
+        window = np.array(self._history)
+        return window[:, :2], window[:, 2:]
+
+    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
+        """Compute the thrust for the current state; ``clock`` gives the plan time and schedule."""
+        N = self.config.horizon
+        codes = clock.schedule(N)
+        z_ref, zdot_ref = self.reference.state_at(clock.horizon_times(N))
+        values = {"x0": [state.z, state.zdot], "x_ref": np.column_stack([z_ref, zdot_ref])}
+        if self.ground.uses_history:
+            if codes[0] == 1:
+                values["ground.u_ini"], values["ground.y_ini"] = self._history_windows()
+            else:
+                values["ground.u_ini"], values["ground.y_ini"] = (
+                    self._zero_u_ini,
+                    self._zero_y_ini,
+                )
+        self.solver.set(values)
+        solution = self.solver.solve(schedule=codes)
+        fallback = not solution.found
+        if fallback:
+            self.fallbacks += 1
+            self.failures[str(solution.status)] = self.failures.get(str(solution.status), 0) + 1
+            self._plan_age += 1
+            thrust = self._plan[self._plan_age] if self._plan_age < N else self._hover
+        else:
+            self._plan = solution["u"][:, 0].copy()
+            self._plan_age = 0
+            thrust = float(self._plan[0])
+        gate = 1.0 if state.contact else 0.0
+        self._history.append(
+            (gate * (state.z - self.robot.z_nominal), gate * state.zdot, gate * state.force)
+        )
+        return ControlStep(
+            thrust=float(thrust),
+            z_ref=float(z_ref[0]),
+            zdot_ref=float(zdot_ref[0]),
+            sequence=sequence_type(codes),
+            status=str(solution.status),
+            fallback=fallback,
+            solve_time=solution.total_time,
+        )
+
+
+def ground_model(
+    name: str, predictor: DataTransitionMatrix | None, static: SpringDamperModel | None
+) -> GroundModel:
+    """The ground model of controller ``name`` (``"dapc"`` or ``"sd-mpc"``)."""
+    if name == "dapc":
+        if predictor is None:
+            raise PogoXError("DAPC needs a fitted data transition matrix")
+        return DataAugmentedGround(predictor)
+    if name == "sd-mpc":
+        if static is None:
+            raise PogoXError("sd-mpc needs a fitted spring-damper model")
+        return StaticGround(static)
+    raise PogoXError(f"unknown hybrid MPC controller '{name}'; choose 'dapc' or 'sd-mpc'")

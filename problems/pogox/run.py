@@ -1,0 +1,240 @@
+"""``hybrid-deepc pogox run`` and ``pogox compare``: PogoX closed loops in MuJoCo.
+
+Pipeline: the dataset (collected if missing) -> the data transition matrix
+and the spring-damper model fitted on the same data -> the DAMP hop plan
+(planned if missing) -> the controller(s) tracking the plan on the plant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox.closed_loop import PDTracker, RunResult, plot_tracking, run_closed_loop
+from problems.pogox.collect import ensure_dataset
+from problems.pogox.dapc import DapcConfig, HopReference, HybridMPCController, ground_model
+from problems.pogox.dataset import PogoXDataset
+from problems.pogox.estimators import OracleEstimator
+from problems.pogox.interaction import interaction_trajectories
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.pd import PDGains, PDHeightController
+from problems.pogox.plan_reference import obtain_reference
+from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.terrains import add_terrain_arguments, terrain_from_args
+
+CONTROLLERS = ("dapc", "sd-mpc", "pd")
+
+
+def diverse_cycles(dataset: PogoXDataset, samples: int) -> set[int]:
+    """Cycles taken round-robin over the height levels until they hold ``samples`` samples."""
+    by_level: dict[float, list[int]] = {}
+    for cycle, level in sorted(dataset.cycle_levels.items()):
+        by_level.setdefault(level, []).append(cycle)
+    counts = np.bincount(dataset.samples["cycle"].astype(int))
+    chosen: set[int] = set()
+    total = 0
+    queues = [list(cycles) for _, cycles in sorted(by_level.items())]
+    while total < samples and any(queues):
+        for queue in queues:
+            if queue and total < samples:
+                cycle = queue.pop(0)
+                chosen.add(cycle)
+                total += int(counts[cycle])
+    return chosen
+
+
+@dataclass(frozen=True)
+class FittedModels:
+    """The ground models every controller uses, fitted on the same data."""
+
+    predictor: DataTransitionMatrix
+    spring_damper: SpringDamperModel
+    samples: int
+
+
+def fit_models(
+    dataset: PogoXDataset, config: DapcConfig, samples: int, lambda_g: float, lambda_y: float
+) -> FittedModels:
+    """Fit the data transition matrix and the spring-damper model on ``samples`` samples."""
+    trajectories = interaction_trajectories(dataset, diverse_cycles(dataset, samples))
+    predictor = DataTransitionMatrix.fit(
+        trajectories, config.t_ini, config.horizon, lambda_g=lambda_g, lambda_y=lambda_y
+    )
+    used = sum(len(trajectory) for trajectory in trajectories)
+    return FittedModels(predictor, SpringDamperModel.fit(trajectories), used)
+
+
+def make_controller(
+    name: str,
+    robot: RobotParams,
+    sim: SimulationParams,
+    reference: HopReference,
+    models: FittedModels,
+    config: DapcConfig,
+) -> HybridMPCController | PDTracker:
+    """The controller ``name`` (one of :data:`CONTROLLERS`) for the given plan."""
+    if name == "pd":
+        pd = PDHeightController(
+            PDGains(), robot.mass, sim.gravity, (robot.thrust_min, robot.thrust_max(sim.gravity))
+        )
+        return PDTracker(pd, reference)
+    ground = ground_model(name, models.predictor, models.spring_damper)
+    return HybridMPCController(robot, sim, reference, ground, config)
+
+
+def run_one(
+    name: str,
+    args: argparse.Namespace,
+    reference: HopReference,
+    models: FittedModels,
+    out: Path,
+) -> RunResult:
+    """One closed loop of controller ``name`` as configured by the command-line ``args``."""
+    robot, sim = RobotParams(), SimulationParams()
+    config = DapcConfig(
+        horizon=args.horizon, t_ini=args.t_ini, solver=args.solver, solver_settings={}
+    )
+    controller = make_controller(name, robot, sim, reference, models, config)
+    true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
+    plant = make_plant(true_robot, terrain_from_args(args), sim)
+    with plant:
+        result = run_closed_loop(
+            controller,
+            plant,
+            OracleEstimator(plant),
+            reference,
+            robot,
+            args.cycles,
+            out / f"{name}_log.csv",
+            progress=not args.json,
+        )
+    result.metrics |= {
+        "terrain": args.terrain,
+        "solver": args.solver if name != "pd" else "n/a",
+        "mass_error": args.mass_error,
+    }
+    return result
+
+
+def _prepare(args: argparse.Namespace) -> tuple[HopReference, FittedModels, Path]:
+    terrain = terrain_from_args(args)
+    dataset = ensure_dataset(terrain, progress=not args.json)
+    config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
+    models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
+    reference = obtain_reference(terrain, dataset, progress=not args.json)
+    out = Path(args.out) if args.out else Path("runs") / "pogox-run" / terrain.name
+    out.mkdir(parents=True, exist_ok=True)
+    return reference, models, out
+
+
+JSON_KEYS = (
+    "controller",
+    "terrain",
+    "solver",
+    "cycles",
+    "height_rmse_m",
+    "velocity_rmse_mps",
+    "apex_error_m",
+    "touchdown_timing_error_s",
+    "fallbacks",
+    "solve_ms",
+)
+
+
+def summary(result: RunResult) -> dict[str, object]:
+    """The issue's JSON object for one run (plus ``fell`` and ``mass_error``)."""
+    metrics = result.metrics
+    return {key: metrics[key] for key in JSON_KEYS} | {
+        "fell": metrics["fell"],
+        "mass_error": metrics["mass_error"],
+    }
+
+
+def table(results: list[RunResult]) -> str:
+    """Markdown table of the metrics."""
+    lines = [
+        "| controller | height RMSE (mm) | velocity RMSE (m/s) | apex error (mm) "
+        "| touchdown timing (ms) | fallbacks | step p50 / p95 / max (ms) | fell |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for result in results:
+        m = result.metrics
+        solve = m["solve_ms"]
+        lines.append(
+            f"| {m['controller']} | {1e3 * m['height_rmse_m']:.2f} | {m['velocity_rmse_mps']:.3f} "
+            f"| {1e3 * m['apex_error_m']:.1f} | {1e3 * m['touchdown_timing_error_s']:.1f} "
+            f"| {m['fallbacks']} | {solve['p50']:.2f} / {solve['p95']:.2f} / {solve['max']:.2f} "
+            f"| {m['fell']} |"
+        )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``pogox run``."""
+    reference, models, out = _prepare(args)
+    result = run_one(args.controller, args, reference, models, out)
+    plot_tracking([result], reference, out / f"{args.controller}_tracking.png")
+    if args.json:
+        print(json.dumps(summary(result)))
+    else:
+        print(table([result]))
+        print(f"log: {result.log_path}  plot: {out / f'{args.controller}_tracking.png'}")
+    return 0
+
+
+def compare(args: argparse.Namespace) -> int:
+    """Handler of ``pogox compare``: every controller on the same terrain and plan."""
+    reference, models, out = _prepare(args)
+    results = [run_one(name, args, reference, models, out) for name in CONTROLLERS]
+    plot_tracking(results, reference, out / "compare_tracking.png")
+    objects = [summary(result) for result in results]
+    (out / "summary.json").write_text(json.dumps(objects, indent=2))
+    if args.json:
+        print(json.dumps(objects))
+    else:
+        print(table(results))
+        print(f"plot: {out / 'compare_tracking.png'}  summary: {out / 'summary.json'}")
+    return 0
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    add_terrain_arguments(parser)
+    parser.add_argument("--solver", default="osqp", help="QP backend of the MPC controllers")
+    parser.add_argument("--cycles", type=int, default=10, help="plan periods to run")
+    parser.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps)")
+    parser.add_argument("--t-ini", type=int, default=30, help="predictor history (steps)")
+    parser.add_argument(
+        "--samples", type=int, default=1000, help="data samples for the ground models"
+    )
+    parser.add_argument("--lambda-g", type=float, default=1.0, help="DTM lambda_g")
+    parser.add_argument("--lambda-y", type=float, default=1e4, help="DTM lambda_y")
+    parser.add_argument(
+        "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
+    )
+    parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def register_run(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pogox run``."""
+    parser = subparsers.add_parser("run", help="closed loop of one controller in MuJoCo")
+    parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
+    _add_common(parser)
+    parser.set_defaults(handler=run)
+
+
+def register_compare(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pogox compare``."""
+    parser = subparsers.add_parser("compare", help="DAPC, sd-mpc and PD on the same plan")
+    _add_common(parser)
+    parser.set_defaults(handler=compare)
+
+
+__all__ = ["CONTROLLERS", "PogoXError", "compare", "fit_models", "make_controller", "run"]
