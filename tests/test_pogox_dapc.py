@@ -1,0 +1,162 @@
+"""DAPC and its baselines: contact schedules, reference, fallback, short closed loops."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from problems.pogox.closed_loop import run_closed_loop
+from problems.pogox.collect import CollectionConfig, collect
+from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
+from problems.pogox.dataset import PogoXDataset
+from problems.pogox.estimators import OracleEstimator
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.plan_reference import SampledHop, recorded_hop
+from problems.pogox.run import fit_models, make_controller
+from problems.pogox.schedule import HopClock, SequenceType, contact_schedule, sequence_type
+from problems.pogox.terrains import make_terrain
+
+ROBOT, SIM = RobotParams(), SimulationParams()
+
+
+@pytest.fixture(scope="module")
+def dataset() -> PogoXDataset:
+    return collect(make_terrain("mattress"), CollectionConfig(cycles=14), progress=False)
+
+
+@pytest.fixture(scope="module")
+def reference(dataset: PogoXDataset) -> SampledHop:
+    return recorded_hop(dataset, 1.3)
+
+
+def test_schedules_cover_the_four_contact_sequence_types() -> None:
+    cases = {
+        (True, 25): (SequenceType.GROUND, [1] * 20),
+        (True, 5): (SequenceType.GROUND_TO_FLIGHT, [1] * 5 + [0] * 15),
+        (False, 40): (SequenceType.FLIGHT, [0] * 20),
+        (False, 7): (SequenceType.FLIGHT_TO_GROUND, [0] * 7 + [1] * 13),
+        (True, -3): (SequenceType.GROUND_TO_FLIGHT, [1] + [0] * 19),  # overdue liftoff
+    }
+    for (contact, steps), (kind, expected) in cases.items():
+        codes = contact_schedule(contact, steps, 20)
+        assert codes.tolist() == expected
+        assert sequence_type(codes) is kind
+
+
+def test_hop_clock_resynchronises_at_contact_events() -> None:
+    clock = HopClock(period=1.0, touchdown_time=0.4, liftoff_time=0.55, dt=0.01)
+    clock.reset(0.0, in_contact=False)
+    for _ in range(30):
+        assert clock.advance(False) is None
+    assert clock.time == pytest.approx(0.30)
+    assert clock.steps_to_event() == 10
+    assert clock.schedule(20).tolist() == [0] * 10 + [1] * 10
+    assert clock.advance(True) == "touchdown"  # early touchdown: plan time jumps to 0.4
+    assert clock.time == pytest.approx(0.4)
+    assert clock.steps_to_event() == 15
+    for _ in range(20):
+        clock.advance(True)  # contact lasts past the planned liftoff
+    assert clock.steps_to_event() == 0
+    assert clock.schedule(20).tolist() == [1] + [0] * 19
+    assert clock.advance(False) == "liftoff"
+    assert clock.time == pytest.approx(0.55)
+    assert (clock.touchdowns, clock.liftoffs) == (1, 1)
+    with pytest.raises(PogoXError, match="touchdown < liftoff < period"):
+        HopClock(period=1.0, touchdown_time=0.6, liftoff_time=0.5, dt=0.01)
+
+
+def test_reference_interpolates_linearly_and_periodically() -> None:
+    t = np.array([0.0, 0.1, 0.2, 0.3])
+    hop = SampledHop(
+        t, np.array([1.0, 0.8, 0.6, 0.9]), np.array([0.0, -1.0, 1.0, 2.0]), 0.4, 0.15, 0.25, "test"
+    )
+    z, zdot = hop.state_at(np.array([0.05, 0.2, 0.35, 0.45, -0.05]))
+    np.testing.assert_allclose(z, [0.9, 0.6, 0.95, 0.9, 0.95])
+    np.testing.assert_allclose(zdot, [-0.5, 1.0, 1.0, -0.5, 1.0])
+    with pytest.raises(PogoXError, match="increasing times"):
+        SampledHop(t[::-1], t, t, 0.4, 0.15, 0.25, "bad")
+
+
+def test_recorded_hop_is_an_apex_to_apex_cycle(reference: SampledHop) -> None:
+    assert reference.apex == pytest.approx(1.3, abs=0.05)
+    z_end, _ = reference.state_at(np.array([reference.period - 1e-9]))
+    assert z_end[0] == pytest.approx(reference.apex, abs=0.02)
+    touchdown_z, _ = reference.state_at(np.array([reference.touchdown_time]))
+    assert touchdown_z[0] == pytest.approx(ROBOT.z_nominal, abs=0.03)
+
+
+def test_failed_solves_apply_the_shifted_plan_then_hover(
+    dataset: PogoXDataset, reference: SampledHop
+) -> None:
+    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+    ground = ground_model("dapc", models.predictor, models.spring_damper)
+    controller = HybridMPCController(ROBOT, SIM, reference, ground, DapcConfig())
+    clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, SIM.dt)
+    clock.reset(0.0, False)
+    state = EstimatedState(0.0, reference.apex, 0.0, 0.0, False)
+    good = controller.step(state, clock)
+    assert not good.fallback and good.status == "solved"
+    plan = controller._plan.copy()
+    broken = HybridMPCController(
+        ROBOT, SIM, reference, ground, DapcConfig(solver_settings={"max_iter": 1})
+    )
+    broken._plan, broken._plan_age = plan, 0
+    thrusts = [broken.step(state, clock) for _ in range(25)]
+    assert all(step.fallback for step in thrusts)
+    assert broken.fallbacks == 25
+    assert [step.thrust for step in thrusts[:19]] == pytest.approx(plan[1:20].tolist())
+    hover = ROBOT.body_mass * SIM.gravity
+    assert all(step.thrust == pytest.approx(hover) for step in thrusts[19:])
+    assert set(broken.failures) == {"max_iterations"}
+
+
+@pytest.mark.parametrize("name", ["dapc", "sd-mpc", "pd"])
+def test_short_closed_loop_keeps_hopping(
+    name: str, dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
+) -> None:
+    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+    controller = make_controller(name, ROBOT, SIM, reference, models, DapcConfig())
+    with make_plant(ROBOT, make_terrain("mattress"), SIM) as plant:
+        result = run_closed_loop(
+            controller,
+            plant,
+            OracleEstimator(plant),
+            reference,
+            ROBOT,
+            3,
+            tmp_path / "log.csv",
+            progress=False,
+        )
+    metrics = result.metrics
+    assert not metrics["fell"]
+    assert metrics["touchdowns"] >= 3
+    assert metrics["fallbacks"] == 0
+    assert metrics["height_rmse_m"] < 0.02
+    assert metrics["apex_error_m"] < 0.02
+    logged = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True, dtype=None)
+    assert logged.size == result.samples["time"].size
+
+
+def test_dapc_tracks_better_than_sd_mpc(
+    dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
+) -> None:
+    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+    rmse = {}
+    for name in ("dapc", "sd-mpc"):
+        controller = make_controller(name, ROBOT, SIM, reference, models, DapcConfig())
+        with make_plant(ROBOT, make_terrain("mattress"), SIM) as plant:
+            result = run_closed_loop(
+                controller,
+                plant,
+                OracleEstimator(plant),
+                reference,
+                ROBOT,
+                3,
+                tmp_path / f"{name}.csv",
+                progress=False,
+            )
+        rmse[name] = result.metrics["height_rmse_m"]
+    assert rmse["dapc"] < rmse["sd-mpc"]
