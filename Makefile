@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/hybrid-deepc lti-demo --out runs/latest
+	$(BIN)/hybrid-deepc pogox compare --terrain mattress --out runs/latest
 
 test: $(STAMP)
 	$(BIN)/ruff check .
