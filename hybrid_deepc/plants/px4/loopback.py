@@ -137,6 +137,8 @@ class LoopbackStats:
         SET_ATTITUDE_TARGET messages received and addressed to it.
     last_setpoint_at : float or None
         Monotonic time (s) of the newest one.
+    max_setpoint_gap_s : float
+        Longest time between two consecutive setpoints so far (s).
     commands : int
         COMMAND_LONG messages answered.
     published : int
@@ -147,6 +149,7 @@ class LoopbackStats:
 
     setpoints: int
     last_setpoint_at: float | None
+    max_setpoint_gap_s: float
     commands: int
     published: int
     physics_steps: int
@@ -181,6 +184,7 @@ class LoopbackAutopilot:
         self._next_publish: dict[int, float] = {}
         self._stream_since: float | None = None
         self._last_setpoint: float | None = None
+        self._max_gap = 0.0
         self._setpoints = self._commands = self._published = 0
         self._physics_steps = self._skipped = 0
 
@@ -216,6 +220,7 @@ class LoopbackAutopilot:
         return LoopbackStats(
             self._setpoints,
             self._last_setpoint,
+            self._max_gap,
             self._commands,
             self._published,
             self._physics_steps,
@@ -335,9 +340,11 @@ class LoopbackAutopilot:
 
     def _on_setpoint(self, message: Any, now: float) -> None:
         self._setpoints += 1
-        gap = 1.0 / self.config.offboard_min_rate_hz
-        if self._last_setpoint is None or now - self._last_setpoint > gap:
+        gap = math.inf if self._last_setpoint is None else now - self._last_setpoint
+        if gap > 1.0 / self.config.offboard_min_rate_hz:
             self._stream_since = now
+        if math.isfinite(gap):
+            self._max_gap = max(self._max_gap, gap)
         self._last_setpoint = now
         if not message.type_mask & mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
             thrust = message.thrust

@@ -55,10 +55,9 @@ class ThrustModel:
         if ratio <= 0.0:
             return 0.0
         f = self.quadratic_factor
-        if f == 0.0:
-            return ratio
         linear = 1.0 - f
-        return (math.sqrt(linear * linear + 4.0 * f * ratio) - linear) / (2.0 * f)
+        # root of f n^2 + (1 - f) n - ratio = 0, in the form without cancellation for small f
+        return 2.0 * ratio / (linear + math.sqrt(linear * linear + 4.0 * f * ratio))
 
 
 @dataclass(frozen=True)
