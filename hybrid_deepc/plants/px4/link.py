@@ -10,7 +10,9 @@ a subset of every other dialect). Constants and message classes come from
 A pymavlink connection is not thread-safe (the UDP server mode, for one, edits
 its client list while receiving and iterates it while sending), so
 :class:`MavlinkLink` holds one lock around every send and every receive; both
-are non-blocking, the lock is held for microseconds.
+are non-blocking, the lock is held for microseconds. Received bytes go to a
+parser of its own (pymavlink's ``recv_msg`` returns one message per datagram
+read and lets a fake frame header swallow the datagrams after it).
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ import logging
 import os
 import select
 import threading
-from collections.abc import Iterator
 
 from hybrid_deepc.plants.px4.errors import Px4Error
 
@@ -36,6 +37,9 @@ logger = logging.getLogger(__name__)
 
 #: Messages read per :meth:`MavlinkLink.receive` at most, so a flood cannot hold the lock.
 MAX_MESSAGES_PER_RECEIVE = 256
+
+#: Bytes asked for per read on stream links (UDP reads one whole datagram).
+READ_SIZE = 4096
 
 #: Baud rate of ``serial:DEVICE`` without one (PX4's USB and TELEM2 companion default).
 DEFAULT_SERIAL_BAUD = 921600
@@ -62,6 +66,12 @@ def parse_connection(connection: str) -> tuple[str, int]:
             "tcp:HOST:PORT or serial:DEVICE[:BAUD]"
         )
     return connection, 115200
+
+
+def _new_parser() -> mavlink2.MAVLink:
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
 
 
 class MavlinkLink:
@@ -95,6 +105,8 @@ class MavlinkLink:
             self._conn.close()
             raise Px4Error(f"connection {connection!r} did not get the MAVLink 2 common dialect")
         self.connection = connection
+        self._parser = _new_parser()
+        self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self._lock = threading.Lock()
         self._closed = False
 
@@ -120,7 +132,9 @@ class MavlinkLink:
         """Wait up to ``timeout`` (s) for data, then return every message parsed so far.
 
         Garbage comes back as ``BAD_DATA`` messages and unknown ids as
-        ``UNKNOWN_<id>`` messages; nothing raises for bad input.
+        ``UNKNOWN_<id>`` messages; nothing raises for bad input. On UDP every
+        datagram is parsed on its own: a truncated or fake frame at the end of
+        one datagram is dropped instead of swallowing the next datagrams.
         """
         if self._closed:
             return []
@@ -128,15 +142,16 @@ class MavlinkLink:
             select.select([self._conn.fd], [], [], timeout)
         except (OSError, ValueError):  # closed under us
             return []
+        messages: list[mavlink2.MAVLink_message] = []
         with self._lock:
-            return [] if self._closed else list(self._drain())
-
-    def _drain(self) -> Iterator[mavlink2.MAVLink_message]:
-        for _ in range(MAX_MESSAGES_PER_RECEIVE):
-            message = self._conn.recv_msg()
-            if message is None:
-                return
-            yield message
+            while not self._closed and len(messages) < MAX_MESSAGES_PER_RECEIVE:
+                data = self._conn.recv(READ_SIZE)
+                if not data:
+                    break
+                messages += self._parser.parse_buffer(data) or []
+                if self._datagrams and self._parser.buf_len():
+                    self._parser = _new_parser()
+        return messages
 
     def close(self) -> None:
         """Close the connection; idempotent."""
