@@ -15,16 +15,18 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from hybrid_deepc.plants import LinkLost, Measurement
+from hybrid_deepc.plants import LinkLost, Measurement, Plant, PlantError
 from hybrid_deepc.plants.point_mass import VerticalPointMass
 from hybrid_deepc.plants.px4 import (
     CommandRejected,
     LoopbackAutopilot,
     LoopbackConfig,
     MainMode,
+    MessageTimeout,
     Px4Config,
     Px4Plant,
     ThrustModel,
+    loopback_plant,
 )
 from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import AUTO_LAND, OFFBOARD
@@ -104,7 +106,39 @@ def test_handshake_arms_and_enters_offboard(autopilot: Factory) -> None:
         assert stats.heartbeats_sent >= 1 and stats.setpoints_sent > 0
         assert stats.receive.bad_data == stats.receive.foreign == 0
         assert pilot.stats.published > 0  # telemetry flows only once requested
+        assert isinstance(px4, Plant)
+
+
+def wait_for(condition: Callable[[], bool], timeout: float = 1.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return condition()
+
+
+def test_thrust_is_normalised_clamped_and_arrives_over_mavlink(autopilot: Factory) -> None:
+    pilot = autopilot(**QUICK_STREAM_RULE)
+    config = adapter_config(f"udpout:127.0.0.1:{pilot.port}", **QUICK_PRESTREAM)
+    with Px4Plant(config) as px4:
+        px4.reset()
+        for thrust_n, normalised in [(MASS * GRAVITY, 0.4), (1e3, 1.0), (-1.0, 0.0)]:
+            px4.step(thrust_n)
+            assert px4.thrust_setpoint == pytest.approx(normalised)
+            assert wait_for(lambda n=normalised: pilot.thrust_setpoint == pytest.approx(n))
+        assert px4.stats.thrust_clamped == 2
+        with pytest.raises(PlantError, match="not finite"):
+            px4.step(float("nan"))
+        assert pilot.thrust_setpoint == 0.0
     assert pilot.mode == AUTO_LAND  # on_exit="land"
+
+
+def test_missing_autopilot_times_out_naming_the_heartbeat() -> None:
+    config = adapter_config(f"udpout:127.0.0.1:{free_udp_port()}", connect_timeout_s=0.3)
+    started = time.monotonic()
+    with pytest.raises(MessageTimeout, match="PX4 HEARTBEAT") as timeout:
+        Px4Plant(config).reset()
+    assert timeout.value.message == "PX4 HEARTBEAT"
+    assert time.monotonic() - started < 2.0
 
 
 def test_offboard_is_refused_without_a_prior_stream(autopilot: Factory) -> None:
@@ -150,10 +184,11 @@ def test_link_loss_is_detected_within_the_threshold_and_stops_the_stream(
         pilot.set_transmitting(True)  # the link returns: close() gets its ACK
 
 
-def test_pd_height_controller_reaches_and_holds_height_over_mavlink(autopilot: Factory) -> None:
-    pilot = autopilot(**QUICK_STREAM_RULE)
-    config = adapter_config(f"udpout:127.0.0.1:{pilot.port}", **QUICK_PRESTREAM)
-    with Px4Plant(config) as px4:
+def test_pd_height_controller_reaches_and_holds_height_over_mavlink() -> None:
+    core = VerticalPointMass(MASS, dt=0.005, gravity=GRAVITY)
+    loopback = LoopbackConfig(thrust_model=THRUST, **QUICK_STREAM_RULE)
+    config = adapter_config("set by loopback_plant", **QUICK_PRESTREAM)
+    with loopback_plant(core, loopback, config) as (px4, pilot):
         px4.reset()
         log = fly(px4, 2.5)
         stalled_from = pilot.stats.max_setpoint_gap_s

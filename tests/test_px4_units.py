@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -30,6 +31,8 @@ from hybrid_deepc.plants.px4.frames import (
     rotate,
 )
 from hybrid_deepc.plants.px4.link import mavlink2, parse_connection
+from hybrid_deepc.plants.px4.monitor import LinkMonitor
+from hybrid_deepc.plants.px4.streamer import SetpointStreamer
 from hybrid_deepc.plants.px4.telemetry import measurement, usable
 
 angles = st.floats(-3.0, 3.0)
@@ -261,3 +264,49 @@ def test_point_mass_flies_exactly_and_lands_on_the_ground() -> None:
     assert body.observe().z > 0.0 and not body.observe().contact
     with pytest.raises(PlantError, match="not finite"):
         body.step(math.inf)
+
+
+# -------------------------------------------------------------- streamer
+
+
+class FakeLink:
+    """Stands in for MavlinkLink: encodes with a real MAVLink object, records what is sent."""
+
+    def __init__(self) -> None:
+        self.mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=191)
+        self.sent: list[str] = []
+
+    def send(self, message) -> None:
+        self.sent.append(message.get_type())
+
+
+def stream(send_on_update: bool, monitor: LinkMonitor | None = None) -> FakeLink:
+    """Update the setpoint every 2 ms for 0.2 s against a 25 Hz stream."""
+    link = FakeLink()
+    streamer = SetpointStreamer(link, monitor or LinkMonitor({}), 25.0, send_on_update)
+    streamer.start()
+    streamer.enable()
+    try:
+        for k in range(100):
+            streamer.set_setpoint((1.0, 0.0, 0.0, 0.0), k / 100)
+            time.sleep(0.002)
+    finally:
+        streamer.stop()
+    return link
+
+
+def test_streamer_sends_updates_at_once_or_at_the_stream_rate() -> None:
+    prompt, paced = stream(send_on_update=True), stream(send_on_update=False)
+    assert prompt.sent[0] == paced.sent[0] == "HEARTBEAT"
+    assert prompt.sent.count("HEARTBEAT") == paced.sent.count("HEARTBEAT") == 1
+    assert paced.sent.count("SET_ATTITUDE_TARGET") <= 0.25 * 25 + 2
+    assert prompt.sent.count("SET_ATTITUDE_TARGET") > 2 * paced.sent.count("SET_ATTITUDE_TARGET")
+
+
+def test_streamer_stops_setpoints_once_the_link_is_lost() -> None:
+    monitor = LinkMonitor({"HEARTBEAT": 1.5})
+    monitor.mark("HEARTBEAT", time.monotonic() - 2.0)
+    monitor.activate()
+    link = stream(send_on_update=True, monitor=monitor)
+    assert link.sent == ["HEARTBEAT"]
+    assert monitor.lost is not None and "HEARTBEAT" in monitor.lost

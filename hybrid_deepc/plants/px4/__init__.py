@@ -10,7 +10,12 @@ and :mod:`.streamer` (the two link threads), :mod:`.telemetry` (messages ->
 """
 
 from hybrid_deepc.plants.px4.errors import CommandRejected, MessageTimeout, Px4Error
-from hybrid_deepc.plants.px4.loopback import LoopbackAutopilot, LoopbackConfig, LoopbackStats
+from hybrid_deepc.plants.px4.loopback import (
+    LoopbackAutopilot,
+    LoopbackConfig,
+    LoopbackStats,
+    loopback_plant,
+)
 from hybrid_deepc.plants.px4.modes import AutoSubMode, MainMode, Px4Mode
 from hybrid_deepc.plants.px4.plant import Px4Config, Px4Plant, Px4Stats
 from hybrid_deepc.plants.px4.receiver import ReceiveCounts
@@ -34,5 +39,6 @@ __all__ = [
     "ReceiveCounts",
     "ThrustLimits",
     "ThrustModel",
+    "loopback_plant",
     "thrust_command",
 ]

@@ -37,7 +37,9 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from types import TracebackType
 from typing import Any, Protocol, Self
 
@@ -51,6 +53,7 @@ from hybrid_deepc.plants.px4.frames import (
 )
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
 from hybrid_deepc.plants.px4.modes import AUTO_LAND, AUTO_LOITER, OFFBOARD, MainMode, Px4Mode
+from hybrid_deepc.plants.px4.plant import Px4Config, Px4Plant
 from hybrid_deepc.plants.px4.thrust import ThrustModel
 
 logger = logging.getLogger(__name__)
@@ -199,6 +202,11 @@ class LoopbackAutopilot:
     def armed(self) -> bool:
         """Whether it is armed."""
         return self._armed
+
+    @property
+    def thrust_setpoint(self) -> float:
+        """The newest normalised thrust received, in [0, 1]."""
+        return self._thrust
 
     @property
     def port(self) -> int:
@@ -476,3 +484,22 @@ class LoopbackAutopilot:
             mavlink2.MAV_SENSOR_ROTATION_PITCH_270,
             0,
         )
+
+
+@contextmanager
+def loopback_plant(
+    core: PhysicsCore, loopback: LoopbackConfig, adapter: Px4Config
+) -> Iterator[tuple[Px4Plant, LoopbackAutopilot]]:
+    """A :class:`Px4Plant` connected to a :class:`LoopbackAutopilot` flying ``core``.
+
+    The autopilot listens on ``loopback.connection`` (a ``udpin:`` address;
+    port 0 picks a free one) and the adapter's connection is replaced by
+    ``udpout:`` to it. Both are closed on exit, the adapter first.
+    """
+    if not loopback.connection.startswith("udpin:"):
+        raise PlantError(f"loopback_plant needs a udpin: loopback, got {loopback.connection!r}")
+    with LoopbackAutopilot(core, loopback) as pilot:
+        host = loopback.connection.split(":")[1]
+        config = replace(adapter, connection=f"udpout:{host}:{pilot.port}")
+        with Px4Plant(config) as plant:
+            yield plant, pilot

@@ -58,7 +58,3 @@ class LinkMonitor:
                         )
                 return self._lost
         return None
-
-    def age(self, message: str, now: float) -> float:
-        """Age (s) of the newest ``message`` at ``now``; inf if it never arrived."""
-        return now - self._last_seen.get(message, -float("inf"))
