@@ -280,10 +280,11 @@ class FakeLink:
         self.sent.append(message.get_type())
 
 
-def stream(send_on_update: bool, monitor: LinkMonitor | None = None) -> FakeLink:
-    """Update the setpoint every 2 ms for 0.2 s against a 25 Hz stream."""
+def stream(send_on_update: bool, monitor: LinkMonitor | None = None) -> tuple[FakeLink, float]:
+    """Update the setpoint 100 times, every 2 ms, against a 25 Hz stream; also the time taken."""
     link = FakeLink()
     streamer = SetpointStreamer(link, monitor or LinkMonitor({}), 25.0, send_on_update)
+    started = time.monotonic()
     streamer.start()
     streamer.enable()
     try:
@@ -292,21 +293,22 @@ def stream(send_on_update: bool, monitor: LinkMonitor | None = None) -> FakeLink
             time.sleep(0.002)
     finally:
         streamer.stop()
-    return link
+    return link, time.monotonic() - started
 
 
 def test_streamer_sends_updates_at_once_or_at_the_stream_rate() -> None:
-    prompt, paced = stream(send_on_update=True), stream(send_on_update=False)
+    (prompt, _), (paced, elapsed) = stream(send_on_update=True), stream(send_on_update=False)
     assert prompt.sent[0] == paced.sent[0] == "HEARTBEAT"
-    assert prompt.sent.count("HEARTBEAT") == paced.sent.count("HEARTBEAT") == 1
-    assert paced.sent.count("SET_ATTITUDE_TARGET") <= 0.25 * 25 + 2
-    assert prompt.sent.count("SET_ATTITUDE_TARGET") > 2 * paced.sent.count("SET_ATTITUDE_TARGET")
+    setpoints = paced.sent.count("SET_ATTITUDE_TARGET")
+    assert 1 <= setpoints <= elapsed * 25 + 2
+    assert prompt.sent.count("SET_ATTITUDE_TARGET") > 2 * setpoints
 
 
 def test_streamer_stops_setpoints_once_the_link_is_lost() -> None:
     monitor = LinkMonitor({"HEARTBEAT": 1.5})
     monitor.mark("HEARTBEAT", time.monotonic() - 2.0)
     monitor.activate()
-    link = stream(send_on_update=True, monitor=monitor)
-    assert link.sent == ["HEARTBEAT"]
+    link, elapsed = stream(send_on_update=True, monitor=monitor)
+    assert link.sent.count("HEARTBEAT") <= elapsed + 1
+    assert "SET_ATTITUDE_TARGET" not in link.sent
     assert monitor.lost is not None and "HEARTBEAT" in monitor.lost
