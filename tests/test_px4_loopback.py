@@ -61,6 +61,7 @@ def autopilot() -> Iterator[Factory]:
     yield start
     for pilot in started:
         pilot.stop()
+    assert all(pilot.error is None for pilot in started)
 
 
 def adapter_config(connection: str, **overrides: object) -> Px4Config:

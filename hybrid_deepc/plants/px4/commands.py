@@ -59,7 +59,7 @@ class CommandClient:
             self._acks[ack.command] = ack
             self._ready.notify_all()
 
-    def run(self, command: int, *params: float, timeout: float | None = None) -> None:
+    def run(self, command: int, *params: float) -> None:
         """Send ``command`` with up to seven ``params`` and wait until it is accepted.
 
         ``MAV_RESULT_IN_PROGRESS`` extends the wait by one more timeout.
@@ -72,7 +72,6 @@ class CommandClient:
             No COMMAND_ACK after all attempts.
         """
         name = command_name(command)
-        per_attempt = self._timeout if timeout is None else timeout
         padded = [float(p) for p in params] + [0.0] * (7 - len(params))
         system, component = self._target
         for confirmation in range(self._retries + 1):
@@ -83,7 +82,7 @@ class CommandClient:
                     system, component, command, confirmation, *padded
                 )
             )
-            ack = self._wait(command, per_attempt)
+            ack = self._wait(command, self._timeout)
             if ack is None:
                 logger.debug("%s: no COMMAND_ACK (attempt %d)", name, confirmation + 1)
                 continue
@@ -93,7 +92,7 @@ class CommandClient:
             raise CommandRejected(name, ack.result, result_name(ack.result))
         raise MessageTimeout(
             f"COMMAND_ACK for {name}",
-            per_attempt * (self._retries + 1),
+            self._timeout * (self._retries + 1),
             f"{self._retries + 1} attempts",
         )
 

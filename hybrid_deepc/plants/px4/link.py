@@ -104,7 +104,6 @@ class MavlinkLink:
         if not isinstance(self._conn.mav, mavlink2.MAVLink):
             self._conn.close()
             raise Px4Error(f"connection {connection!r} did not get the MAVLink 2 common dialect")
-        self.connection = connection
         self._parser = _new_parser()
         self._datagrams = isinstance(self._conn, mavutil.mavudp)
         self._lock = threading.Lock()

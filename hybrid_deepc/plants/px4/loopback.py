@@ -495,6 +495,11 @@ def loopback_plant(
     The autopilot listens on ``loopback.connection`` (a ``udpin:`` address;
     port 0 picks a free one) and the adapter's connection is replaced by
     ``udpout:`` to it. Both are closed on exit, the adapter first.
+
+    Raises
+    ------
+    PlantError
+        On a normal exit, if the autopilot thread failed (e.g. the core diverged).
     """
     if not loopback.connection.startswith("udpin:"):
         raise PlantError(f"loopback_plant needs a udpin: loopback, got {loopback.connection!r}")
@@ -503,3 +508,5 @@ def loopback_plant(
         config = replace(adapter, connection=f"udpout:{host}:{pilot.port}")
         with Px4Plant(config) as plant:
             yield plant, pilot
+    if pilot.error is not None:
+        raise PlantError(f"loopback autopilot failed: {pilot.error!r}") from pilot.error

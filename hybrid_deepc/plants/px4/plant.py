@@ -240,11 +240,6 @@ class Px4Plant:
         return self._receiver is not None and self._receiver.armed
 
     @property
-    def local_port(self) -> int | None:
-        """Local port of the connection (after :meth:`open`)."""
-        return None if self._link is None else self._link.local_port
-
-    @property
     def thrust_setpoint(self) -> float:
         """The normalised thrust being streamed."""
         return 0.0 if self._streamer is None else self._streamer.setpoint[1]
