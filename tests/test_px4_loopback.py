@@ -1,8 +1,9 @@
 """The PX4 adapter against the loopback autopilot: real MAVLink 2 over UDP on 127.0.0.1.
 
 The physics core is :class:`VerticalPointMass` (1 kg on the z axis over a rigid
-ground), not PogoX. Every test binds free loopback ports, bounds every wait
-and joins every thread it started (checked after each test).
+ground), except in the last test, which flies the PogoX MuJoCo plant. Every
+test binds free loopback ports, bounds every wait and joins every thread it
+started (checked after each test).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 
+import numpy as np
 import pytest
 
 from hybrid_deepc.plants import LinkLost, Measurement, Plant, PlantError
@@ -30,6 +32,9 @@ from hybrid_deepc.plants.px4 import (
 )
 from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import AUTO_LAND, OFFBOARD
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import RobotParams, SimulationParams
+from problems.pogox.terrains import RigidTerrain
 
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
@@ -66,13 +71,14 @@ def autopilot() -> Iterator[Factory]:
 
 def adapter_config(connection: str, **overrides: object) -> Px4Config:
     settings: dict[str, object] = {
+        "thrust_model": THRUST,
         "dt": 0.01,
         "connect_timeout_s": 3.0,
         "command_timeout_s": 0.3,
         "command_retries": 2,
     }
     settings.update(overrides)
-    return Px4Config(thrust_model=THRUST, connection=connection, **settings)
+    return Px4Config(connection=connection, **settings)
 
 
 def free_udp_port() -> int:
@@ -261,3 +267,39 @@ def test_garbage_flood_is_ignored_and_counted(autopilot: Factory) -> None:
     assert all(-0.01 < m.z < 1.5 for m in log)  # the spoofed z = 100 m never got in
     assert abs(log[-1].z - 1.0) < 0.05
     assert pilot.armed or pilot.mode == AUTO_LAND
+
+
+def test_pogox_mujoco_plant_as_physics_core_tracks_like_the_direct_run() -> None:
+    """The PogoX MuJoCo plant (rigid ground) under the same PD take-off and hover,
+    once stepped directly and once through the loopback autopilot over MAVLink."""
+    robot, sim = RobotParams(), SimulationParams()
+    thrust = ThrustModel(robot.thrust_max(sim.gravity))
+    steps, standing = 400, 0.5  # 2 s of control; z0 = leg length: standing on the foot
+
+    def hover(m: Measurement) -> float:
+        return robot.mass * (sim.gravity + 16.0 * (1.0 - m.z) - 8.0 * m.zdot)
+
+    direct = make_plant(robot, RigidTerrain(), sim)
+    m = direct.reset(z0=standing)
+    for _ in range(200):  # settle on the leg, as during the loopback handshake
+        direct.step(0.0)
+    m, direct_z = direct.observe(), []
+    for _ in range(steps):
+        direct.step(min(max(hover(m), 0.0), thrust.max_thrust_n))
+        m = direct.observe()
+        direct_z.append(m.z)
+
+    loopback = LoopbackConfig(thrust_model=thrust, initial_height_m=standing, **QUICK_STREAM_RULE)
+    config = adapter_config("", thrust_model=thrust, dt=sim.dt, **QUICK_PRESTREAM)
+    with loopback_plant(make_plant(robot, RigidTerrain(), sim), loopback, config) as (px4, _):
+        m, loop_z = px4.reset(), []
+        for _ in range(steps):
+            px4.step(hover(m))
+            m = px4.observe()
+            loop_z.append(m.z)
+
+    direct_z, loop_z = np.asarray(direct_z), np.asarray(loop_z)
+    assert np.all(np.abs(direct_z[-100:] - 1.0) < 0.03)
+    assert np.all(np.abs(loop_z[-100:] - 1.0) < 0.03)
+    assert np.sqrt(np.mean((loop_z - direct_z) ** 2)) < 0.03
+    assert np.max(np.abs(loop_z - direct_z)) < 0.08
