@@ -270,9 +270,10 @@ class Px4Plant:
         Raises
         ------
         Px4Error
-            The connection cannot be opened, or only a non-PX4 autopilot answers.
+            The connection cannot be opened.
         MessageTimeout
-            No PX4 HEARTBEAT, or not every telemetry message, within ``connect_timeout_s``.
+            No PX4 HEARTBEAT (the message names any non-PX4 autopilot that
+            answered), or not every telemetry message, within ``connect_timeout_s``.
         CommandRejected
             PX4 refused a MAV_CMD_SET_MESSAGE_INTERVAL.
         """
