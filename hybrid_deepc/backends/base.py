@@ -21,8 +21,11 @@ allowed, wrong shapes) raises :class:`BackendError` before reaching the solver.
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
 from typing import Any, ClassVar, Generic, Literal, TypeVar
@@ -140,7 +143,8 @@ def check_vectors(
 
     The common case costs two reductions (``q @ q`` is finite, ``min(u - l) >= 0``
     which is NaN or negative on any bad bound); the exact checks and the error
-    message only run when one of them fails.
+    message only run when one of them fails. (A row with ``l = u = +inf`` or
+    ``-inf`` makes numpy warn about ``inf - inf`` before the error is raised.)
 
     Raises
     ------
@@ -183,6 +187,20 @@ def _check_vectors_exactly(q: FloatArray, l: FloatArray, u: FloatArray, n: int, 
     if bad.size:
         row = int(bad[0])
         raise BackendError(f"lower bound above upper bound at row {row}: {l[row]} > {u[row]}")
+
+
+@contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """Record the warnings raised inside the block instead of emitting them.
+
+    Yields the list that receives their messages when the block ends (for
+    ``info["warnings"]``: a control loop should not print every step).
+    """
+    messages: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield messages
+    messages.extend(str(warning.message) for warning in caught)
 
 
 class RowType(IntEnum):

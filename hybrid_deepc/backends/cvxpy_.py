@@ -17,7 +17,8 @@ variable's value before solving; ``y0`` is ignored.
 
 Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
 variants) are certificates of the underlying solver; ``user_limit`` maps to
-``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``.
+``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
+warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from hybrid_deepc.backends.base import (
     QPSolution,
     SolveStatus,
     StackedRows,
+    collected_warnings,
 )
 
 _STATUS = {
@@ -142,17 +144,22 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         instance = self._current
         if x0 is not None:
             instance.x.value = np.asarray(x0, dtype=float)
-        try:
-            instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)
-        except cp.SolverError as error:
-            return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
+        with collected_warnings() as messages:
+            try:
+                instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)
+            except cp.SolverError as error:
+                return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
         stats = instance.problem.solver_stats
         iterations = -1 if stats.num_iters is None else int(stats.num_iters)
         solver_time = float("nan") if stats.solve_time is None else float(stats.solve_time)
         status = _STATUS.get(instance.problem.status, SolveStatus.SOLVER_ERROR)
         if not status.found:
             return QPSolution.failed(
-                status, iterations, solver_time, raw_status=instance.problem.status
+                status,
+                iterations,
+                solver_time,
+                raw_status=instance.problem.status,
+                warnings=messages,
             )
         duals = [constraint.dual_value for constraint in instance.constraints]
         y = (
@@ -167,4 +174,5 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
             iterations,
             solver_time,
             raw_status=instance.problem.status,
+            warnings=messages,
         )

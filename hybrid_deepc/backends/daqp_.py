@@ -21,6 +21,11 @@ activates the rows whose multiplier in ``y0`` is nonzero (on the side its sign
 says, when that bound is finite). ``x0`` is ignored (``daqp.Model`` takes a
 primal start only at setup).
 
+Equality reduction is forced on (``eq_reduction=1``; DAQP's automatic choice
+applies it to cold starts only): on the DAPC-size benchmark it cuts the solve
+from about 3 ms to about 0.02 ms with a fixed schedule (0.2 ms when the
+schedule shifts every step), with the same answers.
+
 Statuses: DAQP certifies primal infeasibility and reports unboundedness;
 ``H`` must be positive definite unless ``eps_prox`` regularisation is on (the
 default ``eps_prox < 0`` switches it on automatically for singular ``H``).
@@ -65,14 +70,15 @@ class DaqpBackend(QPBackend):
     ----------
     **settings
         ``daqp.Model.settings`` keys, e.g. ``primal_tol``, ``dual_tol``,
-        ``iter_limit``, ``eps_prox``, ``time_limit`` (s).
+        ``iter_limit``, ``eps_prox``, ``time_limit`` (s); ``eq_reduction``
+        defaults to 1 (forced on).
     """
 
     name = "daqp"
     form = "dense"
 
     def __init__(self, **settings: Any) -> None:
-        super().__init__(**settings)
+        super().__init__(**{"eq_reduction": 1, **settings})
         self._model: daqp.Model | None = None
 
     def _setup(

@@ -45,6 +45,12 @@ _STATUS = {
 class OsqpBackend(QPBackend):
     """OSQP through its Python interface (``osqp.OSQP``).
 
+    The per-step calls go to the extension object behind ``osqp.OSQP``
+    (``update_data_vec``, ``warm_start``, ``solve``, ``info``, ``solution``):
+    the wrapper's ``update`` and ``solve`` add tens of microseconds of Python
+    per step (constant lookups, derivative caches, namespace copies). Bounds
+    are clipped to ``±OSQP_INFTY`` as the wrapper does.
+
     Parameters
     ----------
     **settings
@@ -57,37 +63,40 @@ class OsqpBackend(QPBackend):
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**{"verbose": False, **settings})
-        self._solver: osqp.OSQP | None = None
+        self._solver = None  # the extension's OSQPSolver, set by setup
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
     ) -> None:
-        solver = osqp.OSQP()
+        interface = osqp.OSQP()
         try:
-            solver.setup(sp.triu(P, format="csc"), q, A, l, u, **self.settings)
+            interface.setup(sp.triu(P, format="csc"), q, A, l, u, **self.settings)
         except (ValueError, osqp.OSQPException) as error:
             raise BackendError(f"OSQP rejected the problem or settings: {error!r}") from error
-        self._solver = solver
+        self._infinity = interface.constant("OSQP_INFTY")
+        self._l = np.empty(self.m)
+        self._u = np.empty(self.m)
+        self._solver = interface._solver
         self.setup_calls += 1
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
-        self._solver.update(q=q, l=l, u=u)
+        np.maximum(l, -self._infinity, out=self._l)
+        np.minimum(u, self._infinity, out=self._u)
+        self._solver.update_data_vec(q=q, l=self._l, u=self._u)
 
     def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
         """Solve, warm-started from ``x0``/``y0`` when given, else from the last solution."""
         self._require_setup()
         if x0 is not None or y0 is not None:
             self._solver.warm_start(x=x0, y=y0)
-        result = self._solver.solve(raise_error=False)
-        info = result.info
-        status = _STATUS.get(info.status_val, SolveStatus.SOLVER_ERROR)
+        self._solver.solve()
+        info = self._solver.info
+        solution = self._solver.solution  # each access of .x / .y returns a new array
         return self._result(
-            status,
-            np.array(result.x),
-            np.array(result.y),
-            int(info.iter),
-            float(info.solve_time + info.polish_time),
+            _STATUS.get(info.status_val, SolveStatus.SOLVER_ERROR),
+            solution.x,
+            solution.y,
+            info.iter,
+            info.solve_time + info.polish_time,
             raw_status=info.status,
-            primal_residual=float(info.prim_res),
-            dual_residual=float(info.dual_res),
         )

@@ -23,7 +23,6 @@ around 1e-6); pass ``qp_regularization_value=0.0`` for accurate solutions.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +38,7 @@ from hybrid_deepc.backends.base import (
     QPSolution,
     SolveStatus,
     StackedRows,
+    collected_warnings,
 )
 
 
@@ -113,15 +113,13 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
             rhs[:n_eq] if entry.equality is not None else None,
         )
         self.setup_calls += 1
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with collected_warnings() as messages:
             try:
                 solution = qpsolvers.solve_problem(
                     problem, self.solver, initvals=x0, **self.settings
                 )
             except (qpsolvers.QPError, ValueError) as error:
                 return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
-        messages = [str(warning.message) for warning in caught]
         solver_time = float("nan") if solution.solve_time is None else solution.solve_time
         if not solution.found:
             return QPSolution.failed(
