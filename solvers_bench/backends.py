@@ -4,18 +4,22 @@
 builds a sparse QP shaped like the DAPC of DESIGN.md (horizon 20, states
 ``z``, ``zdot``, thrust, contact force, the predictor's output and future
 inputs: 142 variables, 202 rows, of which 122 equalities in use including a
-dense 20x40 predictor block and 20 thrust boxes, 60 mode-conditional rows
-switched off), then solves it 500 times in sequence with slowly changing
-``q`` (reference), ``l``/``u`` (measured state, predictor history). With
-``--schedule hopping`` (default: both) the contact schedule, ground 12 steps
-and flight 28, shifts by one step per solve, so the row-type pattern changes
-at every step and cycles through 40 patterns; with ``fixed`` it stays put.
+dense 20x40 predictor block, 20 thrust boxes, and 60 mode-conditional rows
+switched off; contact stiffness 200 N/m by default), then solves it 500 times
+in sequence with slowly changing ``q`` (reference) and ``l``/``u`` (measured
+state, predictor history). With the ``hopping`` schedule the contact
+schedule (ground 12 steps, flight 28) shifts by one step per solve, so the
+row-type pattern changes at nearly every step, cycling through 32 distinct
+patterns; with ``fixed`` it stays put. Both run by default.
 
 Per backend and schedule it reports the median and 95th percentile of the
 wall time of ``update`` + ``solve`` and of the solver's own reported time,
-the number of solver setups, failed solves, and the largest error of ``x``
-relative to a tight-tolerance Clarabel solution. Every backend runs with its
-solver's default tolerances. Prints a markdown table, saves JSON and a plot.
+the median of their difference (Python, copies and the solver's own update
+work), the number of solver setups, failed solves, and the largest error of ``x``
+(relative to the largest entry of the reference) and of the thrust (N)
+against a tight-tolerance Clarabel solution of each step. Every backend runs with
+its solver's default tolerances unless ``--settings`` says otherwise. Prints a
+markdown table, saves JSON and a plot.
 """
 
 from __future__ import annotations
@@ -105,8 +109,18 @@ class DapcLikeQP:
         return q, l, u
 
 
-def dapc_like_qp(seed: int = 0) -> DapcLikeQP:
-    """The benchmark QP: dynamics, dense predictor block, mode-conditional rows, thrust box."""
+def dapc_like_qp(seed: int = 0, stiffness: float = 200.0) -> DapcLikeQP:
+    """The benchmark QP: dynamics, dense predictor block, mode-conditional rows, thrust box.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of the predictor's dense perturbation and history gain.
+    stiffness : float
+        Contact stiffness (N/m) in the predictor's future block; damping is
+        1/100 of it (N s/m). At 2000 N/m the QP is ill-conditioned enough that
+        OSQP and HiGHS at default settings fail on a part of the steps.
+    """
     rng = np.random.default_rng(seed)
     L, N = Layout(), HORIZON
     k = np.arange(N)
@@ -123,7 +137,7 @@ def dapc_like_qp(seed: int = 0) -> DapcLikeQP:
         rows += [(r, L.zdot + step + 1, 1.0), (r, L.zdot + step, -1.0)]
         rows += [(r, L.thrust + step, -DT / MASS), (r, L.force + step, -DT / MASS)]
     base = 2 + 2 * N
-    stiffness, damping = 2000.0, 20.0  # N/m, N s/m: a soft mattress
+    damping = stiffness / 100.0
     G_future = np.hstack(
         [
             -stiffness * (np.eye(N) + 0.05 * rng.standard_normal((N, N))),
@@ -160,10 +174,14 @@ def dapc_like_qp(seed: int = 0) -> DapcLikeQP:
 
 
 def run_backend(
-    name: str, qp: DapcLikeQP, steps: list[tuple[np.ndarray, ...]], x_ref: np.ndarray
-) -> dict[str, float | int | str]:
+    name: str,
+    settings: dict[str, object],
+    qp: DapcLikeQP,
+    steps: list[tuple[np.ndarray, ...]],
+    x_ref: np.ndarray,
+) -> dict[str, object]:
     """Set up on the first step, then time ``update`` + ``solve`` over the others."""
-    backend = make_backend(name)
+    backend = make_backend(name, **settings)
     q, l, u = steps[0]
     start = time.perf_counter()
     backend.setup(qp.P, q, qp.A, l, u)
@@ -180,13 +198,14 @@ def run_backend(
     wall = time_calls(step, len(steps) - 1, warmup=0)
     solver = np.array([solution.solver_time for solution in solutions])
     found = [index for index, solution in enumerate(solutions) if solution.status.found]
-    errors = [
-        np.abs(solutions[index].x - x_ref[index + 1]).max() / np.abs(x_ref[index + 1]).max()
-        for index in found
-    ]
+    # Errors of the found solutions against the reference of the same step, NaN if none.
+    error = np.full((1, Layout().n), np.nan)
+    if found:
+        error = np.abs(np.array([solutions[index].x for index in found]) - x_ref[1:][found])
     wall_summary, solver_summary = TimingSummary.of(wall), TimingSummary.of(solver)
     return {
         "backend": backend.name,
+        "settings": settings,
         "setup_calls": backend.setup_calls,
         "first_setup_ms": setup_time * 1e3,
         "failures": len(solutions) - len(found),
@@ -195,15 +214,22 @@ def run_backend(
         "solver_p50_ms": solver_summary.p50 * 1e3,
         "solver_p95_ms": solver_summary.p95 * 1e3,
         "overhead_p50_ms": float(np.median(wall - solver)) * 1e3,
-        "max_rel_error_x": float(max(errors, default=float("nan"))),
+        "max_rel_error_x": float(error.max() / np.abs(x_ref).max()),
+        "max_thrust_error_N": float(error[:, Layout().thrust : Layout().force].max()),
     }
 
 
 def benchmark(
-    backends: Sequence[str], schedules: Sequence[str], n_steps: int, seed: int = 0
-) -> list[dict[str, float | int | str]]:
-    """Rows of results, one per (schedule, backend)."""
-    qp = dapc_like_qp(seed)
+    backends: Sequence[str],
+    schedules: Sequence[str],
+    n_steps: int,
+    stiffness: float = 200.0,
+    settings: dict[str, dict[str, object]] | None = None,
+    seed: int = 0,
+) -> list[dict[str, object]]:
+    """Rows of results, one per (schedule, backend); ``settings`` maps names to solver settings."""
+    settings = settings or {}
+    qp = dapc_like_qp(seed, stiffness)
     results = []
     for schedule in schedules:
         steps = [qp.vectors(step, schedule) for step in range(n_steps + 1)]
@@ -215,31 +241,36 @@ def benchmark(
             reference.update(q, l, u)
             x_ref.append(reference.solve().x)
         for name in tqdm(backends, desc=f"backends ({schedule} schedule)", unit="backend"):
-            results.append({"schedule": schedule, **run_backend(name, qp, steps, np.array(x_ref))})
+            row = run_backend(name, settings.get(name, {}), qp, steps, np.array(x_ref))
+            results.append({"schedule": schedule, **row})
     return results
 
 
-def report(rows: list[dict[str, float | int | str]], n_steps: int) -> str:
+def report(rows: list[dict[str, object]], n_steps: int, stiffness: float) -> str:
     """Markdown table of the results."""
     lines = [
         f"{n_steps} sequential solves, DAPC-size QP ({Layout().n} variables, "
-        f"{dapc_like_qp().A.shape[0]} rows), default solver tolerances; times in ms",
+        f"{dapc_like_qp().A.shape[0]} rows, contact stiffness {stiffness:g} N/m), "
+        "default solver tolerances; times in ms",
         "",
-        "| schedule | backend | setups | failed | update+solve p50 | p95 | solver p50 | p95 "
-        "| overhead p50 | max rel. error x |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| schedule | backend | settings | setups | failed | update+solve p50 | p95 "
+        "| solver p50 | p95 | outside solver p50 | max rel. error x | max thrust error (N) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
+        settings = ", ".join(f"{key}={value}" for key, value in row["settings"].items())
         lines.append(
-            f"| {row['schedule']} | {row['backend']} | {row['setup_calls']} | {row['failures']} "
+            f"| {row['schedule']} | {row['backend']} | {settings or 'default'} "
+            f"| {row['setup_calls']} | {row['failures']} "
             f"| {row['wall_p50_ms']:.3f} | {row['wall_p95_ms']:.3f} "
             f"| {row['solver_p50_ms']:.3f} | {row['solver_p95_ms']:.3f} "
-            f"| {row['overhead_p50_ms']:.3f} | {row['max_rel_error_x']:.1e} |"
+            f"| {row['overhead_p50_ms']:.3f} | {row['max_rel_error_x']:.1e} "
+            f"| {row['max_thrust_error_N']:.1e} |"
         )
     return "\n".join(lines)
 
 
-def plot(rows: list[dict[str, float | int | str]], path: Path) -> None:
+def plot(rows: list[dict[str, object]], path: Path) -> None:
     """Bars of the median update+solve time per backend (p95 as whiskers), one panel a schedule."""
     import matplotlib
 
@@ -269,10 +300,12 @@ def plot(rows: list[dict[str, float | int | str]], path: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmark, print the table, save JSON and the plot."""
-    rows = benchmark(args.backends, args.schedule, args.steps)
+    rows = benchmark(
+        args.backends, args.schedule, args.steps, args.stiffness, json.loads(args.settings)
+    )
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    print(report(rows, args.steps))
+    print(report(rows, args.steps, args.stiffness))
     plot(rows, out / "backends.png")
     (out / "backends.json").write_text(json.dumps(rows, indent=2))
     print(f"plot: {out / 'backends.png'}  json: {out / 'backends.json'}")
@@ -286,6 +319,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--schedule", nargs="+", choices=["hopping", "fixed"], default=["fixed", "hopping"]
     )
     parser.add_argument("--steps", type=int, default=500, help="sequential solves timed")
+    parser.add_argument(
+        "--stiffness", type=float, default=200.0, help="contact stiffness of the predictor (N/m)"
+    )
+    parser.add_argument(
+        "--settings",
+        default="{}",
+        help='solver settings per backend as JSON, e.g. \'{"osqp": {"eps_abs": 1e-5}}\'',
+    )
     parser.add_argument("--out", default="runs/bench", help="output folder")
     parser.set_defaults(handler=run)
 

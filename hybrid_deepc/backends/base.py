@@ -226,11 +226,17 @@ def row_types(
         Report every inequality row (lower, upper or range) as ``RANGE``, for
         solvers that take two-sided inequalities with infinite sides natively.
     """
+    # In-place bit operations on the comparisons' own buffers (bool is one byte).
     if merge_inequalities:
-        types = ((l > -np.inf) | (u < np.inf)).view(np.int8) * np.int8(RowType.RANGE)
+        bounded = np.greater(l, -np.inf)
+        bounded |= np.less(u, np.inf)
+        types = bounded.view(np.int8)
+        types *= np.int8(RowType.RANGE)
     else:
-        types = (l > -np.inf).view(np.int8) + np.int8(2) * (u < np.inf).view(np.int8)
-    types[l == u] = RowType.EQUAL
+        types = np.less(u, np.inf).view(np.int8)
+        types <<= 1  # UPPER = 2
+        types |= np.greater(l, -np.inf).view(np.int8)  # LOWER = 1, RANGE = 3
+    np.copyto(types, np.int8(RowType.EQUAL), where=l == u)
     return types
 
 

@@ -97,12 +97,19 @@ class DaqpBackend(QPBackend):
         self._order = np.concatenate((bound_rows, general))
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
-        self._upper_source = np.where(flip, self._order, self._order + m)
-        self._lower_source = np.where(flip, self._order + m, self._order)
+        # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
+        self._source = np.concatenate(
+            (
+                np.where(flip, self._order, self._order + m),
+                np.where(flip, self._order + m, self._order),
+            )
+        )
+        self._scale2 = np.concatenate((self._scale, self._scale))
         self._f = np.empty(n)
-        self._bu = np.empty(m)
-        self._bl = np.empty(m)
+        self._lu = np.empty(2 * m)
         self._bounds = np.empty(2 * m)
+        self._bu = self._bounds[:m]
+        self._bl = self._bounds[m:]
         self._fill(q, l, u)
         self._types = row_types(self._bl, self._bu)
         model = daqp.Model()
@@ -128,13 +135,10 @@ class DaqpBackend(QPBackend):
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
         np.take(q, self._perm, out=self._f)
-        m = self.m
-        self._bounds[:m] = l
-        self._bounds[m:] = u
-        np.take(self._bounds, self._upper_source, out=self._bu)
-        np.take(self._bounds, self._lower_source, out=self._bl)
-        self._bu *= self._scale
-        self._bl *= self._scale
+        self._lu[: self.m] = l
+        self._lu[self.m :] = u
+        np.take(self._lu, self._source, out=self._bounds)
+        self._bounds *= self._scale2
 
     def _sense(self, y: FloatArray | None = None) -> np.ndarray:
         """Sense flags: equalities, plus the rows a multiplier guess ``y`` activates."""
