@@ -407,3 +407,14 @@ def test_benchmark_problem_and_script(tmp_path) -> None:
     assert main(["--backends", "osqp", "daqp", "--steps", "5", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "backends.png").stat().st_size > 0
     assert (tmp_path / "backends.json").stat().st_size > 0
+
+
+@pytest.mark.parametrize("name", ["osqp", "daqp", "cvxpy", "highs"])
+def test_bad_warm_starts_raise(name: str) -> None:
+    qp = random_qp(4, 5, seed=6)
+    backend, solution = solved_by(name, qp)
+    with pytest.raises(BackendError, match="warm start 'x0'"):
+        backend.solve(x0=np.full(4, np.nan))
+    with pytest.raises(BackendError, match="warm start 'y0'"):
+        backend.solve(y0=np.zeros(3))
+    assert backend.solve(x0=solution.x, y0=solution.y).status is SolveStatus.SOLVED

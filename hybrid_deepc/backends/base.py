@@ -203,6 +203,26 @@ def collected_warnings() -> Iterator[list[str]]:
     messages.extend(str(warning.message) for warning in caught)
 
 
+def check_warm_start(
+    x0: FloatArray | None, y0: FloatArray | None, n: int, m: int
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """Validate optional warm-start vectors (finite, shapes (n,) and (m,)).
+
+    Raises
+    ------
+    BackendError
+        Naming ``x0`` or ``y0``.
+    """
+    checked = []
+    for name, vector, size in (("x0", x0, n), ("y0", y0, m)):
+        if vector is not None:
+            vector = np.asarray(vector, dtype=float)
+            if vector.shape != (size,) or not np.isfinite(vector).all():
+                raise BackendError(f"warm start '{name}' must be finite and shaped ({size},)")
+        checked.append(vector)
+    return checked[0], checked[1]
+
+
 class RowType(IntEnum):
     """Type of one row of ``l <= A x <= u``, read off its bounds."""
 
@@ -351,7 +371,8 @@ class QPBackend(ABC):
 
     :meth:`setup` and :meth:`update` validate their input here (shapes, NaN/inf,
     ``l <= u``; matrices only at setup) and hand it to the solver-specific
-    ``_setup`` / ``_update``; :meth:`solve` is solver-specific.
+    ``_setup`` / ``_update``; :meth:`solve` checks the warm starts and calls
+    ``_solve``.
 
     Parameters
     ----------
@@ -415,9 +436,10 @@ class QPBackend(ABC):
         A = check_matrix("A", A, (np.shape(A)[0], n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
         self.n, self.m = n, A.shape[0]
-        self.P = P
+        self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self._setup(P, self._q, A, l, u)
+        self.P = P
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Replace the vectors ``q``, ``l``, ``u`` (same sizes as at setup).
@@ -444,8 +466,29 @@ class QPBackend(ABC):
         """Solver-specific update on validated vectors (``q`` is the backend's own copy)."""
 
     @abstractmethod
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
+        """Solver-specific solve; warm starts already validated."""
+
     def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
-        """Solve; ``x0``/``y0`` are warm starts for backends that use them."""
+        """Solve the current problem; never raises on a failed or infeasible solve.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray, shape (n,), optional
+            Primal warm start, for backends that use it.
+        y0 : numpy.ndarray, shape (m,), optional
+            Row multipliers (OSQP convention), for backends that use them.
+
+        Raises
+        ------
+        BackendError
+            Before setup, or on a non-finite or wrongly shaped warm start.
+        """
+        if self.P is None:
+            raise BackendError(f"backend '{self.name}': call setup() before solve()")
+        if x0 is not None or y0 is not None:
+            x0, y0 = check_warm_start(x0, y0, self.n, self.m)
+        return self._solve(x0, y0)
 
     def _result(
         self,
@@ -469,11 +512,6 @@ class QPBackend(ABC):
         objective = float(0.5 * x @ (self.P @ x) + self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, dict(info))
 
-    def _require_setup(self) -> None:
-        """Raise if :meth:`solve` is called before :meth:`setup`."""
-        if self.P is None:
-            raise BackendError(f"backend '{self.name}': call setup() before solve()")
-
 
 class PatternCachedBackend(QPBackend, Generic[Entry]):
     """A backend whose solver structure depends on the row types: one instance per pattern.
@@ -482,7 +520,7 @@ class PatternCachedBackend(QPBackend, Generic[Entry]):
     in a :class:`PatternCache` and either refreshes that instance's vectors
     (``_refresh``) or builds a new one (``_build``, which counts its setups).
     Subclasses implement ``_prepare`` (keep what every pattern needs from
-    ``P``, ``A``), ``_build``, ``_refresh`` and :meth:`solve` on ``_current``.
+    ``P``, ``A``), ``_build``, ``_refresh`` and ``_solve`` on ``_current``.
 
     Parameters
     ----------

@@ -15,10 +15,18 @@ Warm start: none (interior point); ``x0``/``y0`` are ignored.
 Statuses: Clarabel certifies primal and dual infeasibility; its
 ``Almost*`` infeasibility verdicts are reported as the plain ones (the raw
 status is in ``info["raw_status"]``).
+
+Timing: Clarabel's own ``solve_time`` of an updated solver also counts earlier
+work of that instance (its setup at least; oxfordcontrol/Clarabel.rs#233, seen
+here as a constant 0.3-4 ms above the wall time of ``solve()``), so
+``solver_time`` is the wall time of ``DefaultSolver.solve()`` and the reported
+value is kept in ``info["reported_solve_time"]``. The same issue makes
+``time_limit`` count that earlier work.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,17 +113,19 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         entry.solver.update(q=q, b=entry.rows.fill(l, u))
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
-        self._require_setup()
         instance = self._current
+        start = time.perf_counter()
         solution = instance.solver.solve()
+        elapsed = time.perf_counter() - start
         raw = str(solution.status)
         return self._result(
             _STATUS.get(raw, SolveStatus.SOLVER_ERROR),
             np.array(solution.x),
             instance.rows.multipliers(np.array(solution.z)),
             int(solution.iterations),
-            float(solution.solve_time),
+            elapsed,
             raw_status=raw,
+            reported_solve_time=float(solution.solve_time),
         )

@@ -138,12 +138,11 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         for parameter, block in entry.rhs:
             parameter.value = rhs[block]
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's problem (``x0`` sets the variable's value)."""
-        self._require_setup()
         instance = self._current
         if x0 is not None:
-            instance.x.value = np.asarray(x0, dtype=float)
+            instance.x.value = x0
         with collected_warnings() as messages:
             try:
                 instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)

@@ -162,11 +162,10 @@ class DaqpBackend(QPBackend):
                 f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense()
             )
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from the kept working set, or from the rows ``y0`` activates (``x0`` ignored)."""
-        self._require_setup()
         if y0 is not None:
-            self._update_flag = self._model.update(sense=self._sense(np.asarray(y0, dtype=float)))
+            self._update_flag = self._model.update(sense=self._sense(y0))
         if self._update_flag < 0:
             return QPSolution.failed(SolveStatus.SOLVER_ERROR, update_flag=self._update_flag)
         x_daqp, _, flag, info = self._model.solve()

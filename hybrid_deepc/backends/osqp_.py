@@ -84,9 +84,8 @@ class OsqpBackend(QPBackend):
         np.minimum(u, self._infinity, out=self._u)
         self._solver.update_data_vec(q=q, l=self._l, u=self._u)
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve, warm-started from ``x0``/``y0`` when given, else from the last solution."""
-        self._require_setup()
         if x0 is not None or y0 is not None:
             self._solver.warm_start(x=x0, y=y0)
         self._solver.solve()

@@ -122,9 +122,8 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         entry.solver.update(c=q, **entry.fill(l, u))
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
-        self._require_setup()
         instance = self._current
         status = instance.solver.solve()
         result = instance.solver.result

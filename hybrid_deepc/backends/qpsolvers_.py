@@ -98,9 +98,8 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
     def _refresh(self, entry: _Pattern, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         entry.rows.fill(l, u)
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from scratch (``x0`` passed as ``initvals``, ``y0`` ignored)."""
-        self._require_setup()
         entry = self._current
         rhs = entry.rows.rhs
         n_eq = entry.rows.n_eq
