@@ -43,7 +43,8 @@ HORIZON = 20
 DT = 0.005  # s, 200 Hz
 MASS = 1.0  # kg
 GRAVITY = 9.81  # m/s^2
-Z_NOMINAL = 0.3  # m, body height at touch-down
+Z_NOMINAL = 0.45  # m, body height at touch-down
+Z_REFERENCE = 0.4  # m, mean reference height (below Z_NOMINAL: the contact pushes up)
 Q_Z, Q_ZDOT, R_THRUST = 5e6, 5e5, 5e1  # thesis weights
 REGULARISATION = 1e-3  # on force and predictor variables
 THRUST_MAX = 20.0  # N
@@ -82,7 +83,7 @@ class DapcLikeQP:
         layout = Layout()
         t = step * DT
         times = t + DT * np.arange(HORIZON + 1)
-        z_ref = Z_NOMINAL + 0.1 + 0.05 * np.sin(2.0 * times)
+        z_ref = Z_REFERENCE + 0.05 * np.sin(2.0 * times)
         zdot_ref = 0.1 * np.cos(2.0 * times)
         q = np.zeros(layout.n)
         q[layout.z + 1 : layout.zdot] = -Q_Z * z_ref[1:]
@@ -92,7 +93,7 @@ class DapcLikeQP:
         u = np.full(m, np.inf)
         fixed = np.r_[0, 1, 2 + np.arange(2 * HORIZON)]  # initial state, dynamics
         rhs = np.zeros(fixed.size)
-        rhs[0] = Z_NOMINAL + 0.1 + 0.04 * np.sin(2.0 * t)  # measured z (m)
+        rhs[0] = Z_REFERENCE + 0.04 * np.sin(2.0 * t)  # measured z (m)
         rhs[1] = 0.08 * np.cos(2.0 * t)  # measured zdot (m/s)
         rhs[2 + HORIZON :] = -DT * GRAVITY
         l[fixed] = u[fixed] = rhs
