@@ -293,8 +293,8 @@ def plot(rows: list[dict[str, object]], path: Path) -> None:
         axis.set_xticks(positions, names, rotation=30, ha="right")
         axis.set_ylabel("time per step (ms), whisker: p95")
         axis.set_title(f"{schedule} schedule")
-        axis.legend()
-    figure.tight_layout()
+    figure.legend(*axes[0][0].get_legend_handles_labels(), loc="lower center", ncol=2)
+    figure.tight_layout(rect=(0, 0.08, 1, 1))
     figure.savefig(path, dpi=120)
     plt.close(figure)
 
