@@ -318,6 +318,15 @@ class StackedRows:
         """
         return self._to_rows @ z
 
+    def block_multipliers(self, duals: list[FloatArray | None]) -> FloatArray | None:
+        """Row multipliers from those of the non-empty blocks (equalities, then inequalities).
+
+        ``None`` when the solver gave no multipliers for one of the blocks.
+        """
+        if any(dual is None for dual in duals):
+            return None
+        return self.multipliers(np.concatenate([np.zeros(0), *duals]))
+
 
 Entry = TypeVar("Entry")
 

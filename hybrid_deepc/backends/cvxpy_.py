@@ -160,16 +160,10 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
                 raw_status=instance.problem.status,
                 warnings=messages,
             )
-        duals = [constraint.dual_value for constraint in instance.constraints]
-        y = (
-            None
-            if any(dual is None for dual in duals)
-            else instance.rows.multipliers(np.concatenate([np.zeros(0), *duals]))
-        )
         return self._result(
             status,
             np.array(instance.x.value),
-            y,
+            instance.rows.block_multipliers([con.dual_value for con in instance.constraints]),
             iterations,
             solver_time,
             raw_status=instance.problem.status,

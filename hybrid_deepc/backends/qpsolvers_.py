@@ -6,6 +6,9 @@ rows are regrouped once per row-type pattern
 :meth:`QpsolversBackend.solve` is a full ``qpsolvers.solve_problem`` call:
 the solver is set up from scratch each time, so ``setup_calls`` counts solves.
 
+Timing: ``solver_time`` is qpsolvers' ``solve_time``, the wall time of the
+solver call including the solver's own setup; ``iterations`` is -1.
+
 Warm start: ``x0`` is passed as ``initvals`` (what a solver does with it is up
 to the solver and qpsolvers); ``y0`` is ignored.
 
@@ -124,15 +127,12 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
             return QPSolution.failed(
                 SolveStatus.SOLVER_ERROR, solver_time=solver_time, warnings=messages
             )
-        duals = [
-            dual
-            for dual, matrix in ((solution.y, entry.equality), (solution.z, entry.inequality))
-            if matrix is not None
-        ]
-        y = (
-            None
-            if any(dual is None for dual in duals)
-            else entry.rows.multipliers(np.concatenate([np.zeros(0), *duals]))
+        y = entry.rows.block_multipliers(
+            [
+                dual
+                for dual, matrix in ((solution.y, entry.equality), (solution.z, entry.inequality))
+                if matrix is not None
+            ]
         )
         return self._result(
             SolveStatus.SOLVED, np.array(solution.x), y, -1, solver_time, warnings=messages
