@@ -21,8 +21,11 @@ allowed, wrong shapes) raises :class:`BackendError` before reaching the solver.
 
 from __future__ import annotations
 
+import warnings
 from abc import ABC, abstractmethod
 from collections import OrderedDict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
 from typing import Any, ClassVar, Generic, Literal, TypeVar
@@ -140,7 +143,8 @@ def check_vectors(
 
     The common case costs two reductions (``q @ q`` is finite, ``min(u - l) >= 0``
     which is NaN or negative on any bad bound); the exact checks and the error
-    message only run when one of them fails.
+    message only run when one of them fails. (A row with ``l = u = +inf`` or
+    ``-inf`` makes numpy warn about ``inf - inf`` before the error is raised.)
 
     Raises
     ------
@@ -185,6 +189,40 @@ def _check_vectors_exactly(q: FloatArray, l: FloatArray, u: FloatArray, n: int, 
         raise BackendError(f"lower bound above upper bound at row {row}: {l[row]} > {u[row]}")
 
 
+@contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """Record the warnings raised inside the block instead of emitting them.
+
+    Yields the list that receives their messages when the block ends (for
+    ``info["warnings"]``: a control loop should not print every step).
+    """
+    messages: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield messages
+    messages.extend(str(warning.message) for warning in caught)
+
+
+def check_warm_start(
+    x0: FloatArray | None, y0: FloatArray | None, n: int, m: int
+) -> tuple[FloatArray | None, FloatArray | None]:
+    """Validate optional warm-start vectors (finite, shapes (n,) and (m,)).
+
+    Raises
+    ------
+    BackendError
+        Naming ``x0`` or ``y0``.
+    """
+    checked = []
+    for name, vector, size in (("x0", x0, n), ("y0", y0, m)):
+        if vector is not None:
+            vector = np.asarray(vector, dtype=float)
+            if vector.shape != (size,) or not np.isfinite(vector).all():
+                raise BackendError(f"warm start '{name}' must be finite and shaped ({size},)")
+        checked.append(vector)
+    return checked[0], checked[1]
+
+
 class RowType(IntEnum):
     """Type of one row of ``l <= A x <= u``, read off its bounds."""
 
@@ -208,11 +246,17 @@ def row_types(
         Report every inequality row (lower, upper or range) as ``RANGE``, for
         solvers that take two-sided inequalities with infinite sides natively.
     """
+    # In-place bit operations on the comparisons' own buffers (bool is one byte).
     if merge_inequalities:
-        types = ((l > -np.inf) | (u < np.inf)).view(np.int8) * np.int8(RowType.RANGE)
+        bounded = np.greater(l, -np.inf)
+        bounded |= np.less(u, np.inf)
+        types = bounded.view(np.int8)
+        types *= np.int8(RowType.RANGE)
     else:
-        types = (l > -np.inf).view(np.int8) + np.int8(2) * (u < np.inf).view(np.int8)
-    types[l == u] = RowType.EQUAL
+        types = np.less(u, np.inf).view(np.int8)
+        types <<= 1  # UPPER = 2
+        types |= np.greater(l, -np.inf).view(np.int8)  # LOWER = 1, RANGE = 3
+    np.copyto(types, np.int8(RowType.EQUAL), where=l == u)
     return types
 
 
@@ -274,6 +318,15 @@ class StackedRows:
         """
         return self._to_rows @ z
 
+    def block_multipliers(self, duals: list[FloatArray | None]) -> FloatArray | None:
+        """Row multipliers from those of the non-empty blocks (equalities, then inequalities).
+
+        ``None`` when the solver gave no multipliers for one of the blocks.
+        """
+        if any(dual is None for dual in duals):
+            return None
+        return self.multipliers(np.concatenate([np.zeros(0), *duals]))
+
 
 Entry = TypeVar("Entry")
 
@@ -327,7 +380,8 @@ class QPBackend(ABC):
 
     :meth:`setup` and :meth:`update` validate their input here (shapes, NaN/inf,
     ``l <= u``; matrices only at setup) and hand it to the solver-specific
-    ``_setup`` / ``_update``; :meth:`solve` is solver-specific.
+    ``_setup`` / ``_update``; :meth:`solve` checks the warm starts and calls
+    ``_solve``.
 
     Parameters
     ----------
@@ -391,9 +445,10 @@ class QPBackend(ABC):
         A = check_matrix("A", A, (np.shape(A)[0], n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
         self.n, self.m = n, A.shape[0]
-        self.P = P
+        self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self._setup(P, self._q, A, l, u)
+        self.P = P
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Replace the vectors ``q``, ``l``, ``u`` (same sizes as at setup).
@@ -420,8 +475,29 @@ class QPBackend(ABC):
         """Solver-specific update on validated vectors (``q`` is the backend's own copy)."""
 
     @abstractmethod
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
+        """Solver-specific solve; warm starts already validated."""
+
     def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
-        """Solve; ``x0``/``y0`` are warm starts for backends that use them."""
+        """Solve the current problem; never raises on a failed or infeasible solve.
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray, shape (n,), optional
+            Primal warm start, for backends that use it.
+        y0 : numpy.ndarray, shape (m,), optional
+            Row multipliers (OSQP convention), for backends that use them.
+
+        Raises
+        ------
+        BackendError
+            Before setup, or on a non-finite or wrongly shaped warm start.
+        """
+        if self.P is None:
+            raise BackendError(f"backend '{self.name}': call setup() before solve()")
+        if x0 is not None or y0 is not None:
+            x0, y0 = check_warm_start(x0, y0, self.n, self.m)
+        return self._solve(x0, y0)
 
     def _result(
         self,
@@ -445,11 +521,6 @@ class QPBackend(ABC):
         objective = float(0.5 * x @ (self.P @ x) + self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, dict(info))
 
-    def _require_setup(self) -> None:
-        """Raise if :meth:`solve` is called before :meth:`setup`."""
-        if self.P is None:
-            raise BackendError(f"backend '{self.name}': call setup() before solve()")
-
 
 class PatternCachedBackend(QPBackend, Generic[Entry]):
     """A backend whose solver structure depends on the row types: one instance per pattern.
@@ -458,7 +529,7 @@ class PatternCachedBackend(QPBackend, Generic[Entry]):
     in a :class:`PatternCache` and either refreshes that instance's vectors
     (``_refresh``) or builds a new one (``_build``, which counts its setups).
     Subclasses implement ``_prepare`` (keep what every pattern needs from
-    ``P``, ``A``), ``_build``, ``_refresh`` and :meth:`solve` on ``_current``.
+    ``P``, ``A``), ``_build``, ``_refresh`` and ``_solve`` on ``_current``.
 
     Parameters
     ----------

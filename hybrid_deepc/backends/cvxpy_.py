@@ -17,7 +17,8 @@ variable's value before solving; ``y0`` is ignored.
 
 Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
 variants) are certificates of the underlying solver; ``user_limit`` maps to
-``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``.
+``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
+warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from hybrid_deepc.backends.base import (
     QPSolution,
     SolveStatus,
     StackedRows,
+    collected_warnings,
 )
 
 _STATUS = {
@@ -136,35 +138,34 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         for parameter, block in entry.rhs:
             parameter.value = rhs[block]
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's problem (``x0`` sets the variable's value)."""
-        self._require_setup()
         instance = self._current
         if x0 is not None:
-            instance.x.value = np.asarray(x0, dtype=float)
-        try:
-            instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)
-        except cp.SolverError as error:
-            return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
+            instance.x.value = x0
+        with collected_warnings() as messages:
+            try:
+                instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)
+            except cp.SolverError as error:
+                return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
         stats = instance.problem.solver_stats
         iterations = -1 if stats.num_iters is None else int(stats.num_iters)
         solver_time = float("nan") if stats.solve_time is None else float(stats.solve_time)
         status = _STATUS.get(instance.problem.status, SolveStatus.SOLVER_ERROR)
         if not status.found:
             return QPSolution.failed(
-                status, iterations, solver_time, raw_status=instance.problem.status
+                status,
+                iterations,
+                solver_time,
+                raw_status=instance.problem.status,
+                warnings=messages,
             )
-        duals = [constraint.dual_value for constraint in instance.constraints]
-        y = (
-            None
-            if any(dual is None for dual in duals)
-            else instance.rows.multipliers(np.concatenate([np.zeros(0), *duals]))
-        )
         return self._result(
             status,
             np.array(instance.x.value),
-            y,
+            instance.rows.block_multipliers([con.dual_value for con in instance.constraints]),
             iterations,
             solver_time,
             raw_status=instance.problem.status,
+            warnings=messages,
         )

@@ -21,6 +21,13 @@ activates the rows whose multiplier in ``y0`` is nonzero (on the side its sign
 says, when that bound is finite). ``x0`` is ignored (``daqp.Model`` takes a
 primal start only at setup).
 
+Equality reduction is forced on (``eq_reduction=1``; DAQP's automatic choice
+applies it to cold starts only): on the DAPC-size benchmark
+(``solvers_bench.backends``, 200 steps) it cuts update + solve from 6.8 to
+0.12 ms with a fixed schedule and from 12.6 to 1.0 ms when the schedule shifts
+every step, with the same answers. Of that 1.0 ms, about 0.8 ms is DAQP's own
+``update`` with new sense flags (outside its reported ``solve_time``).
+
 Statuses: DAQP certifies primal infeasibility and reports unboundedness;
 ``H`` must be positive definite unless ``eps_prox`` regularisation is on (the
 default ``eps_prox < 0`` switches it on automatically for singular ``H``).
@@ -65,14 +72,15 @@ class DaqpBackend(QPBackend):
     ----------
     **settings
         ``daqp.Model.settings`` keys, e.g. ``primal_tol``, ``dual_tol``,
-        ``iter_limit``, ``eps_prox``, ``time_limit`` (s).
+        ``iter_limit``, ``eps_prox``, ``time_limit`` (s); ``eq_reduction``
+        defaults to 1 (forced on).
     """
 
     name = "daqp"
     form = "dense"
 
     def __init__(self, **settings: Any) -> None:
-        super().__init__(**settings)
+        super().__init__(**{"eq_reduction": 1, **settings})
         self._model: daqp.Model | None = None
 
     def _setup(
@@ -91,12 +99,19 @@ class DaqpBackend(QPBackend):
         self._order = np.concatenate((bound_rows, general))
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
-        self._upper_source = np.where(flip, self._order, self._order + m)
-        self._lower_source = np.where(flip, self._order + m, self._order)
+        # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
+        self._source = np.concatenate(
+            (
+                np.where(flip, self._order, self._order + m),
+                np.where(flip, self._order + m, self._order),
+            )
+        )
+        self._scale2 = np.concatenate((self._scale, self._scale))
         self._f = np.empty(n)
-        self._bu = np.empty(m)
-        self._bl = np.empty(m)
+        self._lu = np.empty(2 * m)
         self._bounds = np.empty(2 * m)
+        self._bu = self._bounds[:m]
+        self._bl = self._bounds[m:]
         self._fill(q, l, u)
         self._types = row_types(self._bl, self._bu)
         model = daqp.Model()
@@ -122,13 +137,10 @@ class DaqpBackend(QPBackend):
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
         np.take(q, self._perm, out=self._f)
-        m = self.m
-        self._bounds[:m] = l
-        self._bounds[m:] = u
-        np.take(self._bounds, self._upper_source, out=self._bu)
-        np.take(self._bounds, self._lower_source, out=self._bl)
-        self._bu *= self._scale
-        self._bl *= self._scale
+        self._lu[: self.m] = l
+        self._lu[self.m :] = u
+        np.take(self._lu, self._source, out=self._bounds)
+        self._bounds *= self._scale2
 
     def _sense(self, y: FloatArray | None = None) -> np.ndarray:
         """Sense flags: equalities, plus the rows a multiplier guess ``y`` activates."""
@@ -152,11 +164,10 @@ class DaqpBackend(QPBackend):
                 f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense()
             )
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from the kept working set, or from the rows ``y0`` activates (``x0`` ignored)."""
-        self._require_setup()
         if y0 is not None:
-            self._update_flag = self._model.update(sense=self._sense(np.asarray(y0, dtype=float)))
+            self._update_flag = self._model.update(sense=self._sense(y0))
         if self._update_flag < 0:
             return QPSolution.failed(SolveStatus.SOLVER_ERROR, update_flag=self._update_flag)
         x_daqp, _, flag, info = self._model.solve()

@@ -6,6 +6,9 @@ rows are regrouped once per row-type pattern
 :meth:`QpsolversBackend.solve` is a full ``qpsolvers.solve_problem`` call:
 the solver is set up from scratch each time, so ``setup_calls`` counts solves.
 
+Timing: ``solver_time`` is qpsolvers' ``solve_time``, the wall time of the
+solver call including the solver's own setup; ``iterations`` is -1.
+
 Warm start: ``x0`` is passed as ``initvals`` (what a solver does with it is up
 to the solver and qpsolvers); ``y0`` is ignored.
 
@@ -23,7 +26,6 @@ around 1e-6); pass ``qp_regularization_value=0.0`` for accurate solutions.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +41,7 @@ from hybrid_deepc.backends.base import (
     QPSolution,
     SolveStatus,
     StackedRows,
+    collected_warnings,
 )
 
 
@@ -98,9 +101,8 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
     def _refresh(self, entry: _Pattern, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         entry.rows.fill(l, u)
 
-    def solve(self, x0: FloatArray | None = None, y0: FloatArray | None = None) -> QPSolution:
+    def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from scratch (``x0`` passed as ``initvals``, ``y0`` ignored)."""
-        self._require_setup()
         entry = self._current
         rhs = entry.rows.rhs
         n_eq = entry.rows.n_eq
@@ -113,29 +115,24 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
             rhs[:n_eq] if entry.equality is not None else None,
         )
         self.setup_calls += 1
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with collected_warnings() as messages:
             try:
                 solution = qpsolvers.solve_problem(
                     problem, self.solver, initvals=x0, **self.settings
                 )
             except (qpsolvers.QPError, ValueError) as error:
                 return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
-        messages = [str(warning.message) for warning in caught]
         solver_time = float("nan") if solution.solve_time is None else solution.solve_time
         if not solution.found:
             return QPSolution.failed(
                 SolveStatus.SOLVER_ERROR, solver_time=solver_time, warnings=messages
             )
-        duals = [
-            dual
-            for dual, matrix in ((solution.y, entry.equality), (solution.z, entry.inequality))
-            if matrix is not None
-        ]
-        y = (
-            None
-            if any(dual is None for dual in duals)
-            else entry.rows.multipliers(np.concatenate([np.zeros(0), *duals]))
+        y = entry.rows.block_multipliers(
+            [
+                dual
+                for dual, matrix in ((solution.y, entry.equality), (solution.z, entry.inequality))
+                if matrix is not None
+            ]
         )
         return self._result(
             SolveStatus.SOLVED, np.array(solution.x), y, -1, solver_time, warnings=messages
