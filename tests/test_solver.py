@@ -138,3 +138,17 @@ def test_landing_example_runs() -> None:
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("solved")
+
+
+def test_prepare_does_the_setup_work_before_the_loop() -> None:
+    case = RandomHybrid.draw(14)
+    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    schedules = [["free"] * k + ["coupled"] * (case.horizon - k) for k in range(case.horizon + 1)]
+    mpc_solver.prepare(schedules)
+    assert mpc_solver.setup_calls == case.horizon + 1
+    mpc_solver.set(case.values)
+    for schedule in schedules:
+        solution = mpc_solver.solve(schedule=schedule)
+        objective, _ = case.reference(schedule)
+        assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
+    assert mpc_solver.setup_calls == case.horizon + 1

@@ -187,6 +187,29 @@ class MPCSolver:
 
     # -- solving -----------------------------------------------------------------------
 
+    def prepare(self, schedules: Sequence[Sequence[str] | Sequence[int] | IntArray]) -> None:
+        """Do the one-time work for these schedules now instead of at their first solve.
+
+        Sparse form: sets the backend up (once). Condensed form: condenses and
+        sets up one backend per schedule (with the current parameter values),
+        so that a real-time loop never pays for a first-seen schedule.
+        """
+        for schedule in schedules:
+            codes = self.compiled.encode_schedule(schedule)
+            if self.form == "sparse":
+                if self._sparse_backend is None:
+                    self._sparse_backend = self._new_backend()
+                    q, l, u = self.compiled.vectors(self.theta, codes)
+                    self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+                continue
+            key = codes.tobytes()
+            if key not in self._cache:
+                condensed = condense(self.compiled, codes)
+                f, lo, hi = condensed.vectors(self.theta)
+                backend = self._new_backend()
+                backend.setup(condensed.H, f, condensed.G, lo, hi)
+                self._store(key, condensed, backend)
+
     def solve(
         self,
         schedule: Sequence[str] | Sequence[int] | str | IntArray | None = None,
@@ -241,9 +264,7 @@ class MPCSolver:
         if entry is None:
             backend = self._new_backend()
             backend.setup(condensed.H, f, condensed.G, lo, hi)
-            self._cache[key] = (condensed, backend)
-            if len(self._cache) > self._max_cached:
-                self._cache.popitem(last=False)
+            self._store(key, condensed, backend)
         else:
             backend = entry[1]
             backend.update(f, lo, hi)
@@ -261,6 +282,11 @@ class MPCSolver:
             )
             return raw, None
         return raw, x
+
+    def _store(self, key: bytes, condensed: CondensedQP, backend: QPBackend) -> None:
+        self._cache[key] = (condensed, backend)
+        if len(self._cache) > self._max_cached:
+            self._cache.popitem(last=False)
 
 
 def _failed_status(raw: QPSolution) -> SolveStatus:

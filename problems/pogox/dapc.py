@@ -42,7 +42,13 @@ from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.model import Affine, HybridMPC, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.schedule import MODES, HopClock, SequenceType, sequence_type
+from problems.pogox.schedule import (
+    MODES,
+    HopClock,
+    SequenceType,
+    contact_schedule,
+    sequence_type,
+)
 from problems.pogox.spring_damper import SpringDamperModel
 
 
@@ -61,7 +67,10 @@ class DapcConfig:
     R : float
         Weight of the thrust (1/N^2).
     solver : str
-        Backend name (``hybrid_deepc.backends.available_backends()``).
+        Backend name (``hybrid_deepc.backends.available_backends()``). The
+        default, DAQP on the condensed QP, is exact (active set) and the
+        fastest here; OSQP needs tight tolerances (e.g. ``eps_abs=1e-6``) to
+        plan thrusts accurately on this problem.
     solver_settings : dict
         Passed to the backend.
     """
@@ -70,7 +79,7 @@ class DapcConfig:
     t_ini: int = 30
     Q: tuple[float, float] = (5e6, 5e5)
     R: float = 5e1
-    solver: str = "osqp"
+    solver: str = "daqp"
     solver_settings: dict[str, Any] = field(default_factory=dict)
 
 
@@ -247,6 +256,13 @@ class HybridMPCController:
             )
         self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
         self.solver = MPCSolver(self.compiled, config.solver, **config.solver_settings)
+        self.solver.prepare(
+            [
+                contact_schedule(contact, switch, config.horizon)
+                for contact in (False, True)
+                for switch in range(1, config.horizon + 1)
+            ]
+        )
         self.fallbacks = 0
         self.failures: dict[str, int] = {}
         N, t_ini = config.horizon, config.t_ini

@@ -99,7 +99,10 @@ def run_one(
     """One closed loop of controller ``name`` as configured by the command-line ``args``."""
     robot, sim = RobotParams(), SimulationParams()
     config = DapcConfig(
-        horizon=args.horizon, t_ini=args.t_ini, solver=args.solver, solver_settings={}
+        horizon=args.horizon,
+        t_ini=args.t_ini,
+        solver=args.solver,
+        solver_settings=parse_settings(args.solver_setting),
     )
     controller = make_controller(name, robot, sim, reference, models, config)
     true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
@@ -121,6 +124,20 @@ def run_one(
         "mass_error": args.mass_error,
     }
     return result
+
+
+def parse_settings(items: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` solver settings; values parsed as JSON when possible (numbers, booleans)."""
+    settings: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise PogoXError(f"--solver-setting expects KEY=VALUE, got {item!r}")
+        try:
+            settings[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            settings[key.strip()] = value.strip()
+    return settings
 
 
 def _prepare(args: argparse.Namespace) -> tuple[HopReference, FittedModels, Path]:
@@ -206,7 +223,14 @@ def compare(args: argparse.Namespace) -> int:
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
     add_terrain_arguments(parser)
-    parser.add_argument("--solver", default="osqp", help="QP backend of the MPC controllers")
+    parser.add_argument("--solver", default="daqp", help="QP backend of the MPC controllers")
+    parser.add_argument(
+        "--solver-setting",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="backend setting, repeatable (e.g. eps_abs=1e-6 for osqp)",
+    )
     parser.add_argument("--cycles", type=int, default=10, help="plan periods to run")
     parser.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps)")
     parser.add_argument("--t-ini", type=int, default=30, help="predictor history (steps)")
