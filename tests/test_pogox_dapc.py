@@ -101,7 +101,11 @@ def test_failed_solves_apply_the_shifted_plan_then_hover(
     assert not good.fallback and good.status == "solved"
     plan = controller._plan.copy()
     broken = HybridMPCController(
-        ROBOT, SIM, reference, ground, DapcConfig(solver="osqp", solver_settings={"max_iter": 1})
+        ROBOT,
+        SIM,
+        reference,
+        ground,
+        DapcConfig(solver="osqp", solver_settings={"max_iter": 1, "warm_starting": False}),
     )
     broken._plan, broken._plan_age = plan, 0
     thrusts = [broken.step(state, clock) for _ in range(25)]
