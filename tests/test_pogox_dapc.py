@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from hybrid_deepc.cli import main
 from problems.pogox.closed_loop import run_closed_loop
 from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
@@ -15,7 +17,7 @@ from problems.pogox.estimators import OracleEstimator
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.plan_reference import SampledHop, recorded_hop
-from problems.pogox.run import fit_models, make_controller
+from problems.pogox.run import diverse_cycles, fit_models, make_controller, parse_settings
 from problems.pogox.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.terrains import make_terrain
 
@@ -164,3 +166,61 @@ def test_dapc_tracks_better_than_sd_mpc(
             )
         rmse[name] = result.metrics["height_rmse_m"]
     assert rmse["dapc"] < rmse["sd-mpc"]
+
+
+def test_diverse_cycles_spread_over_the_levels(dataset: PogoXDataset) -> None:
+    chosen = diverse_cycles(dataset, 1000)
+    levels = {dataset.cycle_levels[c] for c in chosen}
+    assert len(levels) == min(len(chosen), len(set(dataset.cycle_levels.values())))
+    counts = np.bincount(dataset.samples["cycle"].astype(int))
+    assert sum(counts[c] for c in chosen) >= 1000
+
+
+def test_solver_settings_parse_numbers_and_words() -> None:
+    assert parse_settings(["eps_abs=1e-6", "polishing=true", "linsys=qdldl"]) == {
+        "eps_abs": 1e-6,
+        "polishing": True,
+        "linsys": "qdldl",
+    }
+    with pytest.raises(PogoXError, match="KEY=VALUE"):
+        parse_settings(["eps_abs"])
+
+
+def test_run_command_prints_the_issue_json(
+    dataset: PogoXDataset, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "data"
+    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False)
+    status = main(
+        [
+            "pogox",
+            "run",
+            "--controller",
+            "sd-mpc",
+            "--cycles",
+            "2",
+            "--json",
+            "--data",
+            str(data),
+            "--out",
+            str(tmp_path / "out"),
+        ]
+    )
+    assert status == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert set(report) >= {
+        "controller",
+        "terrain",
+        "solver",
+        "cycles",
+        "height_rmse_m",
+        "velocity_rmse_mps",
+        "apex_error_m",
+        "touchdown_timing_error_s",
+        "fallbacks",
+        "solve_ms",
+    }
+    assert report["controller"] == "sd-mpc" and report["fallbacks"] == 0
+    assert set(report["solve_ms"]) == {"p50", "p95", "max"}
+    assert (tmp_path / "out" / "sd-mpc_log.csv").is_file()
+    assert (tmp_path / "out" / "sd-mpc_tracking.png").stat().st_size > 0

@@ -142,7 +142,8 @@ def parse_settings(items: list[str]) -> dict[str, object]:
 
 def _prepare(args: argparse.Namespace) -> tuple[HopReference, FittedModels, Path]:
     terrain = terrain_from_args(args)
-    dataset = ensure_dataset(terrain, progress=not args.json)
+    folder = Path(args.data) if args.data else None
+    dataset = ensure_dataset(terrain, folder, progress=not args.json)
     config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
     models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
     reference = obtain_reference(terrain, dataset, progress=not args.json)
@@ -242,6 +243,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
     )
+    parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
