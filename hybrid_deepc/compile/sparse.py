@@ -104,10 +104,14 @@ class CompiledQP:
     horizon: int
 
     def __post_init__(self) -> None:
+        # one stacked map for q, l, u: a single product per step
+        self._vector_map = _evaluation_copy(
+            sp.csr_matrix(sp.vstack([self.Q_theta, self.L_theta, self.U_theta]))
+        )
+        self._vector_offset = np.concatenate([self.q0, self.l0, self.u0])
         self._q_map = _evaluation_copy(self.Q_theta)
-        self._l_map = _evaluation_copy(self.L_theta)
-        self._u_map = _evaluation_copy(self.U_theta)
         self._cost_map = _evaluation_copy(self.cost_R_theta)
+        self._conditional_index = np.arange(self.conditional_rows.size)
 
     @property
     def n(self) -> int:
@@ -168,9 +172,7 @@ class CompiledQP:
 
     def active_conditional(self, codes: IntArray) -> NDArray[np.bool_]:
         """Which conditional rows are active under the encoded schedule ``codes``."""
-        return self.conditional_allowed[
-            np.arange(self.conditional_rows.size), codes[self.conditional_steps]
-        ]
+        return self.conditional_allowed[self._conditional_index, codes[self.conditional_steps]]
 
     # -- vectors -----------------------------------------------------------------------
 
@@ -178,9 +180,9 @@ class CompiledQP:
         self, theta: FloatArray, codes: IntArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``q``, ``l``, ``u`` for the parameter vector ``theta`` and the schedule ``codes``."""
-        q = self.q0 + self._q_map @ theta
-        l = self.l0 + self._l_map @ theta
-        u = self.u0 + self._u_map @ theta
+        stacked = self._vector_offset + self._vector_map @ theta
+        n, m = self.n, self.m
+        q, l, u = stacked[:n], stacked[n : n + m], stacked[n + m :]
         inactive = self.conditional_rows[~self.active_conditional(codes)]
         l[inactive] = -np.inf
         u[inactive] = np.inf
