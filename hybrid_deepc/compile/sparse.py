@@ -183,6 +183,7 @@ class CompiledQP:
         stacked = self._vector_offset + self._vector_map @ theta
         n, m = self.n, self.m
         q, l, u = stacked[:n], stacked[n : n + m], stacked[n + m :]
+        np.copyto(u, l, where=self.equality)  # bitwise l == u whatever the rounding of the product
         inactive = self.conditional_rows[~self.active_conditional(codes)]
         l[inactive] = -np.inf
         u[inactive] = np.inf
