@@ -4,8 +4,8 @@
 PogoX DAPC size (horizon 20, t_ini 30, signals z, v, u, F, d, Fs), replays a
 sequence of parameter updates and mode schedules covering the four contact
 sequence types (air, air to contact, contact, contact to air), and reports per
-backend the median and p95 of the step time (parameter update + vectors +
-solve + unpacking, ``MPCSolution.total_time``) next to the solver's own reported
+backend the median and p95 of the step time (``set`` of the parameters +
+``solve``: vectors, backend update and solve, unpacking) next to the solver's own reported
 time, with their ratio. Results are printed as a markdown table and saved as
 JSON and a PNG plot.
 """
@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -57,11 +58,14 @@ def run_backend(name: str, steps: int, warmup: int, seed: int) -> dict[str, floa
     solver = MPCSolver(compiled, name)
     totals, solver_times, solved = [], [], 0
     sequence = parameter_sequence(steps + warmup, seed)
+    schedules = [compiled.encode_schedule(schedule_at(k)) for k in range(len(sequence))]
     for k, values in enumerate(sequence):
+        start = time.perf_counter()
         solver.set(values)
-        solution = solver.solve(schedule=compiled.encode_schedule(schedule_at(k)))
+        solution = solver.solve(schedule=schedules[k])
+        step = time.perf_counter() - start
         if k >= warmup:
-            totals.append(solution.total_time)
+            totals.append(step)
             solver_times.append(solution.solver_time)
             solved += solution.found
     total, own = np.array(totals) * 1e6, np.array(solver_times) * 1e6
