@@ -130,6 +130,7 @@ def bayesian_search(
     initial: int = 4,
     seed: int = 0,
     progress: bool = True,
+    label: str = "",
 ) -> SearchResult:
     """Minimise ``cost(N2)`` over the integers ``low..high`` with Bayesian optimisation.
 
@@ -150,6 +151,8 @@ def bayesian_search(
         Seed of the library's random state.
     progress : bool
         Show a progress bar over the evaluations.
+    label : str
+        Shown in the progress bar.
 
     Returns
     -------
@@ -172,7 +175,8 @@ def bayesian_search(
     design = np.unique(np.round(np.linspace(low, high, initial)).astype(int))
     evaluations: list[Evaluation] = []
     start = time.perf_counter()
-    with tqdm(total=budget, desc="BO over N2", unit="NLP", disable=not progress) as bar:
+    description = f"BO over N2 {label}".rstrip()
+    with tqdm(total=budget, desc=description, unit="NLP", disable=not progress) as bar:
         while len(evaluations) < budget:
             done = {e.n2 for e in evaluations}
             if len(evaluations) < design.size:
@@ -202,13 +206,14 @@ def _best_unevaluated(optimizer: BayesianOptimization, low: int, high: int, done
 
 
 def exhaustive_search(
-    cost: Callable[[int], float], low: int, high: int, progress: bool = True
+    cost: Callable[[int], float], low: int, high: int, progress: bool = True, label: str = ""
 ) -> SearchResult:
     """Evaluate ``cost(N2)`` for every ``N2`` in ``low..high`` (the reference for the BO)."""
     check_n2_range(low, high)
     evaluations = []
     start = time.perf_counter()
-    for n2 in tqdm(range(low, high + 1), desc="all N2", unit="NLP", disable=not progress):
+    description = f"every N2 {label}".rstrip()
+    for n2 in tqdm(range(low, high + 1), desc=description, unit="NLP", disable=not progress):
         tic = time.perf_counter()
         value = float(cost(n2))
         evaluations.append(Evaluation(n2, value, time.perf_counter() - tic))

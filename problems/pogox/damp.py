@@ -140,7 +140,8 @@ def check_apex(apex: float, settings: HopSettings) -> None:
     Raises
     ------
     PlanError
-        If the apex is not finite or not above the touchdown height ``L_max``.
+        If the apex is not finite or not above the touchdown height
+        ``L_max``, or ``thrust_min`` carries the weight (no descent).
     """
     if not np.isfinite(apex):
         raise PlanError(f"apex must be a finite height in metres, got {apex}")
@@ -150,6 +151,44 @@ def check_apex(apex: float, settings: HopSettings) -> None:
             f"apex {apex} m is not above the touchdown height L_max = {touchdown} m: "
             "there is no descent to plan"
         )
+    weight = settings.flight_mass * settings.gravity
+    if settings.thrust_bounds[0] >= weight:
+        raise PlanError(
+            f"thrust_min = {settings.thrust_bounds[0]:.3g} N carries the weight {weight:.3g} N: "
+            "the robot cannot fall to the ground"
+        )
+
+
+def period_floor(apex: float, settings: HopSettings, n2: int) -> tuple[float, float]:
+    """A lower bound on the period of any hop, and on each of its flight phases (s).
+
+    With the thrust at least ``thrust_min`` the body accelerates downwards
+    at most at ``a = g - thrust_min / M``, so the fall from the apex to
+    touchdown and the rise back (which must end at rest) take at least
+    ``t_f = sqrt(2 (apex - L_max) / a)`` each; the ground phase takes
+    ``N2 dt2``.
+
+    Returns
+    -------
+    period, flight : float
+        ``2 t_f + N2 dt2`` and ``t_f`` (s).
+    """
+    acceleration = settings.gravity - settings.thrust_bounds[0] / settings.flight_mass
+    flight = float(np.sqrt(2 * (apex - settings.robot.z_nominal) / acceleration))
+    return 2 * flight + n2 * settings.dt_ground, flight
+
+
+def period_floor_message(apex: float, settings: HopSettings, n2: int, t_max: float) -> str | None:
+    """Why no hop with ``N2 >= n2`` fits in ``t_max`` (s), or None if the floor is below it."""
+    floor, flight = period_floor(apex, settings, n2)
+    if floor <= t_max:
+        return None
+    return (
+        f"apex {apex} m needs a period of at least {floor:.3f} s, more than T_max = {t_max} s: "
+        f"with thrust at least thrust_min = {settings.thrust_bounds[0]:.3g} N the fall from the "
+        f"apex to touchdown and the rise back take at least {flight:.3f} s each, and {n2} ground "
+        f"samples {n2 * settings.dt_ground:.3f} s; lower the apex or raise T_max"
+    )
 
 
 class HopNLP:
@@ -282,16 +321,21 @@ class HopNLP:
         Raises
         ------
         PlanError
-            If the apex is not above ``L_max``.
+            If the apex is not above ``L_max`` (:func:`check_apex`).
         PlanInfeasible
-            If IPOPT does not converge to a solution (status in the message).
+            If the period floor (:func:`period_floor`) exceeds ``T_max`` or
+            IPOPT does not converge to a solution (status in the message).
         """
         s = self.settings
         check_apex(apex, s)
+        t_max = s.period_bounds[1] if period_max is None else period_max
+        too_long = period_floor_message(apex, s, self.n2, t_max)
+        if too_long is not None:
+            raise PlanInfeasible(too_long, self.n2, "period_floor_above_T_max")
         apex_p, u_max_p, t_max_p = self._params
         self._opti.set_value(apex_p, apex)
         self._opti.set_value(u_max_p, s.thrust_bounds[1] if thrust_max is None else thrust_max)
-        self._opti.set_value(t_max_p, s.period_bounds[1] if period_max is None else period_max)
+        self._opti.set_value(t_max_p, t_max)
         self._initial_guess(apex)
         start = time.perf_counter()
         try:
@@ -345,6 +389,108 @@ class HopNLP:
                 "step_bounds": list(s.step_bounds),
             },
         )
+
+
+class HopPlanner:
+    """``J(N2)`` of one ground model at one apex: NLPs built and solved on demand, cached.
+
+    Parameters
+    ----------
+    ground : GroundModel
+    settings : HopSettings
+    apex : float
+        Apex height (m).
+
+    Raises
+    ------
+    PlanError
+        If the apex is invalid (:func:`check_apex`).
+    """
+
+    #: Factor on the weight standing in for "no upper thrust bound" when diagnosing.
+    UNBOUNDED_THRUST = 1e3
+    #: Stand-in for "no upper period bound" when diagnosing (s).
+    UNBOUNDED_PERIOD = 1e3
+
+    def __init__(self, ground: GroundModel, settings: HopSettings, apex: float) -> None:
+        check_apex(apex, settings)
+        self.ground = ground
+        self.settings = settings
+        self.apex = float(apex)
+        self._results: dict[int, HopPlan | PlanInfeasible] = {}
+
+    def plan(self, n2: int) -> HopPlan:
+        """The optimal hop for ``n2`` ground samples (solved once).
+
+        Raises
+        ------
+        PlanInfeasible
+            If there is none.
+        """
+        if n2 not in self._results:
+            try:
+                self._results[n2] = HopNLP(n2, self.ground, self.settings).solve(self.apex)
+            except PlanInfeasible as error:
+                self._results[n2] = error
+        result = self._results[n2]
+        if isinstance(result, PlanInfeasible):
+            raise result
+        return result
+
+    def cost(self, n2: int) -> float:
+        """``J(N2)`` (N^2), ``inf`` when infeasible."""
+        try:
+            return self.plan(n2).cost
+        except PlanInfeasible:
+            return float("inf")
+
+    def cost_bound(self, n2: int) -> float:
+        """``(N1 + N2 + N3 + 1) thrust_max^2``, a cost no plan exceeds (N^2)."""
+        s = self.settings
+        return (s.n_descent + n2 + s.n_ascent + 1) * s.thrust_bounds[1] ** 2
+
+    def diagnose(self, n2: int) -> str:
+        """Why there is no hop at ``n2``: which bound, when lifted, lets a hop exist."""
+        s = self.settings
+        t_max = s.period_bounds[1]
+        floor = period_floor_message(self.apex, s, n2, t_max)
+        if floor is not None:
+            return floor
+        nlp = HopNLP(n2, self.ground, s)
+        relaxations = {
+            "thrust": {"thrust_max": self.UNBOUNDED_THRUST * s.flight_mass * s.gravity},
+            "period": {"period_max": self.UNBOUNDED_PERIOD},
+        }
+        found: dict[str, HopPlan] = {}
+        for name, bounds in relaxations.items():
+            try:
+                found[name] = nlp.solve(self.apex, **bounds)
+            except PlanInfeasible:
+                continue
+        thrust_max = s.thrust_bounds[1]
+        where = f"(N2 = {n2}, {self.ground.name} ground)"
+        if "thrust" in found:
+            peak = float(found["thrust"].u.max())
+            return (
+                f"apex {self.apex} m needs more thrust than thrust_max = {thrust_max:.3g} N: "
+                f"a hop within T_max = {t_max} s exists only with a peak thrust of {peak:.3g} N "
+                f"{where}; lower the apex or raise the thrust bound"
+            )
+        if "period" in found:
+            period = found["period"].period
+            return (
+                f"apex {self.apex} m needs a longer period than T_max = {t_max} s: with thrust at "
+                f"most thrust_max = {thrust_max:.3g} N a hop exists with a period of "
+                f"{period:.3f} s {where}; lower the apex or raise T_max"
+            )
+        try:
+            self.plan(n2)
+        except PlanInfeasible as error:
+            return (
+                f"no hop with apex {self.apex} m {where}, not even with the thrust or the "
+                f"period bound lifted: IPOPT status {error.status}"
+            )
+        return f"a hop with apex {self.apex} m exists {where}"
 
 
 @dataclass(frozen=True)
@@ -404,10 +550,13 @@ def plan_residuals(plan: HopPlan, force_matrix: np.ndarray) -> PlanResiduals:
 
 __all__ = [
     "HopNLP",
+    "HopPlanner",
     "HopSettings",
     "PlanError",
     "PlanInfeasible",
     "PlanResiduals",
     "check_apex",
+    "period_floor",
+    "period_floor_message",
     "plan_residuals",
 ]
