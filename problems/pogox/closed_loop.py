@@ -29,10 +29,10 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
-from problems.pogox.dapc import ControlStep, EstimatedState, HopReference
+from problems.pogox.dapc import ControlStep, EstimatedState, TrackedHop
 from problems.pogox.params import RobotParams
 from problems.pogox.pd import PDHeightController
-from problems.pogox.schedule import HopClock
+from problems.pogox.schedule import HopClock, event_lag
 
 LOG_FIELDS = (
     "time",
@@ -96,7 +96,7 @@ class PDTracker:
     """
 
     controller: PDHeightController
-    reference: HopReference
+    reference: TrackedHop
     name: str = "pd"
     fallbacks: int = 0
     _started: bool = False
@@ -126,7 +126,7 @@ class RunResult:
     samples: dict[str, np.ndarray] = field(repr=False)
 
 
-def plan_apex(reference: HopReference) -> float:
+def plan_apex(reference: TrackedHop) -> float:
     """The plan's apex height (m): its height at cycle time 0."""
     z, _ = reference.state_at(np.array([0.0]))
     return float(z[0])
@@ -136,7 +136,7 @@ def run_closed_loop(
     controller: Controller,
     plant: SimulatedPlant,
     estimator: StateEstimator,
-    reference: HopReference,
+    reference: TrackedHop,
     robot: RobotParams,
     cycles: int,
     log_path: Path,
@@ -146,6 +146,10 @@ def run_closed_loop(
     dt = plant.dt
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
+    event_heights, _ = reference.state_at(
+        np.array([reference.touchdown_time, reference.liftoff_time])
+    )
+    touchdown_height, liftoff_height = (float(h) for h in event_heights)
     measurement = plant.reset(z0=apex)
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
@@ -189,8 +193,10 @@ def run_closed_loop(
             plant.step(out.thrust)
             measurement = plant.observe()
             state = estimator.update(out.thrust, measurement)
-            cycle_time_before = clock.time + dt
-            event = clock.advance(measurement.contact)
+            height = touchdown_height if measurement.contact else liftoff_height
+            lag = event_lag(height, measurement.z, measurement.zdot, dt)
+            cycle_time_before = clock.time + dt - lag
+            event = clock.advance(measurement.contact, lag)
             highest = max(highest, measurement.z)
             since_touchdown += 1
             if event == "touchdown":
@@ -233,7 +239,7 @@ def run_closed_loop(
     return RunResult(controller.name, metrics, log_path, samples)
 
 
-def plot_tracking(results: list[RunResult], reference: HopReference, path: Path) -> None:
+def plot_tracking(results: list[RunResult], reference: TrackedHop, path: Path) -> None:
     """Height, velocity and contact sequence against the reference (thesis Figure 3.4)."""
     import matplotlib
 

@@ -3,13 +3,17 @@
 The problem, over a horizon of ``N`` steps of the control period ``dt``::
 
     min  sum_k ||(z_k, zdot_k) - x_ref_k||^2_Q + sum_k ||u_k||^2_R
-    s.t. z_{k+1} = z_k + dt zdot_k,  zdot_{k+1} = zdot_k + dt ((u_k + F_k) / m - g)
+    s.t. z_{k+1} = z_k + dt zdot_k + dt^2/2 a_k,  zdot_{k+1} = zdot_k + dt a_k,
+         a_k = (u_k + F_k) / m - g
          (z_0, zdot_0) = measured state,  u_min <= u_k <= u_max
          flight:  F_k = -(m_foot / m_total) u_k,   zg_k = 0,   zdotg_k = 0
          ground:  F_k = Fg_k, zg_k = z_k - z_nom,   zdotg_k = zdot_k
          Fg = ground model (zg, zdotg)
 
 with ``m`` the body mass and ``F`` the vertical force of the leg on the body.
+The discretisation is exact for an acceleration held over each step (the
+thesis uses forward Euler, whose O(dt) position error biases the tracking of a
+fast hop by millimetres at 200 Hz).
 In flight the leg carries the foot, so ``F`` is the foot's inertial load: the
 flight dynamics are the thesis's ``m_total z'' = u - m_total g`` written on the
 body (the predictor's flight output stays zero, as in the data).
@@ -83,7 +87,7 @@ class DapcConfig:
     solver_settings: dict[str, Any] = field(default_factory=dict)
 
 
-class HopReference(Protocol):
+class TrackedHop(Protocol):
     """A periodic hop plan, times in seconds from the apex."""
 
     @property
@@ -149,8 +153,9 @@ def build_hybrid_mpc(
     F, zg, zdotg, Fg = (mpc.auxiliary(name) for name in ("F", "zg", "zdotg", "Fg"))
     x0 = mpc.parameter("x0", dim=2)
     x_ref = mpc.parameter("x_ref", dim=2, steps=N + 1)
-    mpc.constrain(z[1:] == z[:-1] + dt * zdot[:-1], name="kinematics")
-    mpc.constrain(zdot[1:] == zdot[:-1] + dt * ((u + F) / robot.body_mass - g), name="dynamics")
+    acceleration = (u + F) / robot.body_mass - g
+    mpc.constrain(z[1:] == z[:-1] + dt * zdot[:-1] + 0.5 * dt**2 * acceleration, name="kinematics")
+    mpc.constrain(zdot[1:] == zdot[:-1] + dt * acceleration, name="dynamics")
     mpc.constrain(hstack([z[:1], zdot[:1]]) == x0, name="initial_state")
     foot_load = robot.foot_mass / robot.mass
     mpc.constrain(F == -foot_load * u, when="flight", name="flight_F")
@@ -223,7 +228,7 @@ class HybridMPCController:
     Parameters
     ----------
     robot, sim : RobotParams, SimulationParams
-    reference : HopReference
+    reference : TrackedHop
         The plan to track.
     ground : GroundModel
     config : DapcConfig
@@ -233,7 +238,7 @@ class HybridMPCController:
         self,
         robot: RobotParams,
         sim: SimulationParams,
-        reference: HopReference,
+        reference: TrackedHop,
         ground: GroundModel,
         config: DapcConfig,
     ) -> None:

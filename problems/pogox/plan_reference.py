@@ -5,7 +5,8 @@ touchdown, liftoff, back to the apex at ``t = period``) and interpolates it
 linearly by the time within the cycle, as the thesis's DAPC does with the
 logged DAMP plan. Two sources:
 
-* the DAMP plan (thesis 3.2), the reference of the issue;
+* the DAMP plan (thesis 3.2), the default (:class:`PlannedHop`, interpolated
+  by the plan's own rule: linear velocity, its integral for the height);
 * a *recorded* hop: one cycle of the PD-collected dataset whose target apex is
   closest to the requested one (physically consistent with the terrain by
   construction; useful to test controllers without running an optimisation).
@@ -14,11 +15,14 @@ logged DAMP plan. Two sources:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from problems.pogox.dataset import PogoXDataset
+from problems.pogox.hop_plan import HopPlan, load_plan
 from problems.pogox.params import PogoXError
+from problems.pogox.plan import SearchOptions, plan_hops, write_outputs
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,59 @@ def recorded_hop(dataset: PogoXDataset, apex: float) -> SampledHop:
     )
 
 
-def obtain_reference(terrain: object, dataset: PogoXDataset, progress: bool = True) -> SampledHop:
-    """The reference hop for a closed loop (temporary: the recorded hop at 1.3 m)."""
-    return recorded_hop(dataset, 1.3)
+@dataclass(frozen=True)
+class PlannedHop:
+    """A DAMP :class:`~problems.pogox.hop_plan.HopPlan` as a reference to track."""
+
+    plan: HopPlan
+    source: str = "DAMP plan"
+
+    @property
+    def period(self) -> float:
+        """Plan period (s)."""
+        return self.plan.period
+
+    @property
+    def touchdown_time(self) -> float:
+        """Cycle time of touchdown (s)."""
+        return self.plan.touchdown_time
+
+    @property
+    def liftoff_time(self) -> float:
+        """Cycle time of liftoff (s)."""
+        return self.plan.liftoff_time
+
+    def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height (m) and velocity (m/s) at cycle times ``times`` (s)."""
+        reference = self.plan.reference_at(times)
+        return np.asarray(reference.z, dtype=float), np.asarray(reference.zdot, dtype=float)
+
+
+def default_plan_folder(terrain: str) -> Path:
+    """Where ``pogox plan`` writes its plan by default: ``runs/pogox-plan/<terrain>``."""
+    return Path("runs") / "pogox-plan" / terrain
+
+
+def damp_reference(
+    dataset: PogoXDataset,
+    dataset_folder: Path,
+    apex: float,
+    plan_folder: Path | None = None,
+    progress: bool = True,
+) -> PlannedHop:
+    """The DAMP plan for ``apex`` (m) made from this dataset, planned first if not cached.
+
+    A plan in ``plan_folder`` (default :func:`default_plan_folder`) is reused
+    when it was made for the same apex from the same dataset folder; otherwise
+    ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
+    """
+    folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
+    try:
+        plan = load_plan(folder)
+        if abs(plan.apex - apex) < 1e-9 and plan.info.get("dataset") == str(dataset_folder):
+            return PlannedHop(plan, f"DAMP plan ({folder})")
+    except PogoXError:
+        pass
+    result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
+    write_outputs(result, folder, dataset_folder)
+    return PlannedHop(load_plan(folder), f"DAMP plan ({folder}, planned now)")

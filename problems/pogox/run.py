@@ -17,15 +17,15 @@ import numpy as np
 
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.closed_loop import PDTracker, RunResult, plot_tracking, run_closed_loop
-from problems.pogox.collect import ensure_dataset
-from problems.pogox.dapc import DapcConfig, HopReference, HybridMPCController, ground_model
+from problems.pogox.collect import default_folder, ensure_dataset
+from problems.pogox.dapc import DapcConfig, HybridMPCController, TrackedHop, ground_model
 from problems.pogox.dataset import PogoXDataset
 from problems.pogox.estimators import OracleEstimator
 from problems.pogox.interaction import interaction_trajectories
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.pd import PDGains, PDHeightController
-from problems.pogox.plan_reference import obtain_reference
+from problems.pogox.plan_reference import damp_reference, recorded_hop
 from problems.pogox.spring_damper import SpringDamperModel
 from problems.pogox.terrains import add_terrain_arguments, terrain_from_args
 
@@ -75,7 +75,7 @@ def make_controller(
     name: str,
     robot: RobotParams,
     sim: SimulationParams,
-    reference: HopReference,
+    reference: TrackedHop,
     models: FittedModels,
     config: DapcConfig,
 ) -> HybridMPCController | PDTracker:
@@ -92,7 +92,7 @@ def make_controller(
 def run_one(
     name: str,
     args: argparse.Namespace,
-    reference: HopReference,
+    reference: TrackedHop,
     models: FittedModels,
     out: Path,
 ) -> RunResult:
@@ -140,13 +140,17 @@ def parse_settings(items: list[str]) -> dict[str, object]:
     return settings
 
 
-def _prepare(args: argparse.Namespace) -> tuple[HopReference, FittedModels, Path]:
+def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
     terrain = terrain_from_args(args)
-    folder = Path(args.data) if args.data else None
+    folder = Path(args.data) if args.data else default_folder(terrain.name)
     dataset = ensure_dataset(terrain, folder, progress=not args.json)
     config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
     models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
-    reference = obtain_reference(terrain, dataset, progress=not args.json)
+    if args.reference == "damp":
+        plan_folder = Path(args.plan) if args.plan else None
+        reference = damp_reference(dataset, folder, args.apex, plan_folder, not args.json)
+    else:
+        reference = recorded_hop(dataset, args.apex)
     out = Path(args.out) if args.out else Path("runs") / "pogox-run" / terrain.name
     out.mkdir(parents=True, exist_ok=True)
     return reference, models, out
@@ -244,6 +248,14 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
         "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
     )
     parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument(
+        "--reference",
+        choices=("damp", "recorded"),
+        default="damp",
+        help="hop to track: the DAMP plan (planned if not cached) or a recorded PD hop",
+    )
+    parser.add_argument("--apex", type=float, default=1.3, help="apex height of the hop (m)")
+    parser.add_argument("--plan", help="DAMP plan folder (default runs/pogox-plan/<terrain>)")
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 

@@ -66,6 +66,19 @@ def contact_schedule(in_contact: bool, steps_to_event: int, horizon: int) -> np.
     return codes
 
 
+def event_lag(event_height: float, z: float, zdot: float, dt: float) -> float:
+    """Time (s) since the body passed the plan's height at a contact event, in ``[0, dt]``.
+
+    The contact switch is sampled every ``dt``, so an event is seen up to one
+    period late; the body's height past the plan's touchdown (or liftoff)
+    height, divided by its velocity, estimates by how much. The clock then
+    resumes the plan from the plan time that matches where the body is.
+    """
+    if abs(zdot) < 1e-3:
+        return 0.0
+    return float(np.clip((z - event_height) / zdot, 0.0, dt))
+
+
 @dataclass
 class HopClock:
     """Time within the hop cycle, re-synchronised at contact events.
@@ -102,8 +115,17 @@ class HopClock:
         self.time = float(cycle_time) % self.period
         self.in_contact = bool(in_contact)
 
-    def advance(self, in_contact: bool) -> str | None:
+    def advance(self, in_contact: bool, lag: float = 0.0) -> str | None:
         """Move one control period on and process the measured contact.
+
+        Parameters
+        ----------
+        in_contact : bool
+            Measured contact at the new step.
+        lag : float
+            When this step detects an event, how long ago (s, in ``[0, dt]``)
+            it happened: the contact switch is sampled, so an event is seen up
+            to one period late (see :func:`event_lag`).
 
         Returns
         -------
@@ -111,11 +133,12 @@ class HopClock:
             ``"touchdown"`` or ``"liftoff"`` when an event was detected at this step.
         """
         event = None
+        lag = float(np.clip(lag, 0.0, self.dt))
         if in_contact and not self.in_contact:
-            self.time, event = self.touchdown_time, "touchdown"
+            self.time, event = self.touchdown_time + lag, "touchdown"
             self.touchdowns += 1
         elif not in_contact and self.in_contact:
-            self.time, event = self.liftoff_time, "liftoff"
+            self.time, event = self.liftoff_time + lag, "liftoff"
             self.liftoffs += 1
         else:
             self.time = (self.time + self.dt) % self.period
