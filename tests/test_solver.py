@@ -96,6 +96,25 @@ def test_warm_start_reduces_osqp_iterations_on_a_shifted_reference() -> None:
     assert iterations(warm=True) < 0.7 * iterations(warm=False)
 
 
+@pytest.mark.parametrize(("solver", "form"), [("osqp", "sparse"), ("daqp", "condensed")])
+def test_cold_solves_start_from_zero_and_give_the_same_answer(solver: str, form: str) -> None:
+    compiled = build_landing_mpc(20, 10).compile()
+    mpc_solver = MPCSolver(compiled, solver, form=form, **SETTINGS[solver])
+    mpc_solver.set({"surface.u_ini": np.zeros((10, 1)), "surface.y_ini": np.zeros((10, 1))})
+    schedule = ["air"] * 5 + ["contact"] * 15
+    counts = {True: [], False: []}
+    for k in range(6):
+        mpc_solver.set(x0=[0.05, -0.5], z_ref=np.full(21, -0.01 + 1e-4 * k))
+        warm = mpc_solver.solve(schedule=schedule)
+        cold = mpc_solver.solve(schedule=schedule, warm_start=False)
+        assert warm.found and cold.found
+        assert cold.objective == pytest.approx(warm.objective, rel=1e-6)
+        counts[True].append(warm.iterations)
+        counts[False].append(cold.iterations)
+    # warm solves start from the previous step's solution, cold ones from zero
+    assert sum(counts[False][1:]) > sum(counts[True][1:])
+
+
 def _infeasible_problem() -> HybridMPC:
     mpc = HybridMPC(horizon=4, modes=("a", "b"))
     x = mpc.state("x")

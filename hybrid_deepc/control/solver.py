@@ -191,6 +191,7 @@ class MPCSolver:
         self,
         schedule: Sequence[str] | Sequence[int] | str | IntArray | None = None,
         parameters: Mapping[str, ArrayLike] | None = None,
+        warm_start: bool = True,
     ) -> MPCSolution:
         """Solve for the current parameters under a mode schedule.
 
@@ -200,6 +201,10 @@ class MPCSolver:
             ``None`` means the first declared mode at every step.
         parameters : mapping, optional
             Parameter values to set first (see :meth:`set`).
+        warm_start : bool
+            Start from the backend's previous solution or working set (its
+            default). ``False`` starts from zero primal and dual values: a cold
+            start for OSQP and DAQP (interior-point backends always start cold).
         """
         start = time.perf_counter()
         if parameters:
@@ -207,9 +212,9 @@ class MPCSolver:
         self._require_parameters()
         codes = self.compiled.encode_schedule(schedule)
         if self.form == "sparse":
-            raw, x = self._solve_sparse(codes)
+            raw, x = self._solve_sparse(codes, warm_start)
         else:
-            raw, x = self._solve_condensed(codes)
+            raw, x = self._solve_condensed(codes, warm_start)
         self.solves += 1
         return MPCSolution(
             status=raw.status if x is not None else _failed_status(raw),
@@ -223,17 +228,21 @@ class MPCSolver:
             _theta=self.theta.copy(),
         )
 
-    def _solve_sparse(self, codes: IntArray) -> tuple[QPSolution, FloatArray | None]:
+    def _solve_sparse(
+        self, codes: IntArray, warm_start: bool
+    ) -> tuple[QPSolution, FloatArray | None]:
         q, l, u = self.compiled.vectors(self.theta, codes)
         if self._sparse_backend is None:
             self._sparse_backend = self._new_backend()
             self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
         else:
             self._sparse_backend.update(q, l, u)
-        raw = self._sparse_backend.solve()
+        raw = _solve(self._sparse_backend, warm_start)
         return raw, raw.x if raw.status.found else None
 
-    def _solve_condensed(self, codes: IntArray) -> tuple[QPSolution, FloatArray | None]:
+    def _solve_condensed(
+        self, codes: IntArray, warm_start: bool
+    ) -> tuple[QPSolution, FloatArray | None]:
         key = codes.tobytes()
         entry = self._cache.get(key)
         condensed = entry[0] if entry else condense(self.compiled, codes)
@@ -248,7 +257,7 @@ class MPCSolver:
             backend = entry[1]
             backend.update(f, lo, hi)
             self._cache.move_to_end(key)
-        raw = backend.solve()
+        raw = _solve(backend, warm_start)
         if not raw.status.found:
             return raw, None
         x = condensed.expand(raw.x, self.theta)
@@ -261,6 +270,13 @@ class MPCSolver:
             )
             return raw, None
         return raw, x
+
+
+def _solve(backend: QPBackend, warm_start: bool) -> QPSolution:
+    """The backend's solve, warm-started as it does by default or from zeros."""
+    if warm_start:
+        return backend.solve()
+    return backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
 
 
 def _failed_status(raw: QPSolution) -> SolveStatus:

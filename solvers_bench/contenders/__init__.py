@@ -1,0 +1,88 @@
+"""Every contender of the benchmark by name, with the settings it runs with.
+
+Names: ``hd:<backend>/<form>`` are hybrid_deepc's compiled QP on a backend in
+the sparse or condensed form; ``cvxpy:<SOLVER>`` and ``casadi:<plugin>`` the
+same problem written with parameters in CVXPY or CasADi ``Opti``;
+``rebuild:<tool>:<solver>`` a fresh CVXPY or CasADi problem every step. A
+``:default`` suffix means the solver's default tolerances.
+
+Settings (chosen to reach the accuracy goal, objective error below 1e-4):
+OSQP everywhere (hybrid_deepc, CVXPY, CasADi) runs with :data:`OSQP_ACCURATE`
+(``eps = 1e-8``, polishing; the tighter infeasibility tolerances stop false
+"primal infeasible" verdicts seen through CVXPY at the default 1e-4);
+Clarabel, PIQP and DAQP keep their defaults (already about 1e-8). The
+``:default`` variants show what OSQP's default ``eps = 1e-3`` gives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from solvers_bench.contenders.compiled import CompiledContender
+from solvers_bench.contenders.modelled import ModelledContender
+from solvers_bench.runner import Contender
+
+OSQP_ACCURATE: dict[str, Any] = {
+    "eps_abs": 1e-8,
+    "eps_rel": 1e-8,
+    "eps_prim_inf": 1e-10,
+    "eps_dual_inf": 1e-10,
+    "polishing": True,
+    "max_iter": 20000,
+}
+OSQP_DEFAULT: dict[str, Any] = {}
+#: Timed steps of the rebuild-every-step contenders (each step builds a problem).
+REBUILD_STEPS = 200
+
+ACCURATE = {"osqp": OSQP_ACCURATE, "clarabel": {}, "piqp": {}, "daqp": {}}
+
+
+def _compiled(backend: str, form: str, settings: dict[str, Any]) -> Callable[[], Contender]:
+    suffix = ":default" if settings is OSQP_DEFAULT else ""
+    return lambda: CompiledContender(f"hd:{backend}/{form}{suffix}", backend, form, settings)
+
+
+def _modelled(
+    tool: str, solver: str, settings: dict[str, Any], rebuild: bool = False
+) -> Callable[[], Contender]:
+    suffix = ":default" if settings is OSQP_DEFAULT else ""
+    name = f"{'rebuild:' if rebuild else ''}{tool}:{solver}{suffix}"
+    steps = REBUILD_STEPS if rebuild else None
+    return lambda: ModelledContender(name, tool, solver, settings, rebuild, steps)
+
+
+CONTENDERS: dict[str, Callable[[], Contender]] = {
+    **{
+        f"hd:{backend}/{form}": _compiled(backend, form, settings)
+        for backend, settings in ACCURATE.items()
+        for form in ("sparse", "condensed")
+    },
+    "hd:osqp/sparse:default": _compiled("osqp", "sparse", OSQP_DEFAULT),
+    "hd:osqp/condensed:default": _compiled("osqp", "condensed", OSQP_DEFAULT),
+    "cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}),
+    "cvxpy:OSQP": _modelled("cvxpy", "OSQP", OSQP_ACCURATE),
+    "casadi:osqp": _modelled("casadi", "osqp", OSQP_ACCURATE),
+    "casadi:osqp:default": _modelled("casadi", "osqp", OSQP_DEFAULT),
+    "rebuild:cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}, rebuild=True),
+    "rebuild:casadi:osqp": _modelled("casadi", "osqp", OSQP_ACCURATE, rebuild=True),
+}
+
+#: The hybrid_deepc contenders (every backend in both forms, plus OSQP's defaults).
+HYBRID = [name for name in CONTENDERS if name.startswith("hd:")]
+#: The usual ways of writing the problem.
+USUAL = [name for name in CONTENDERS if not name.startswith("hd:")]
+
+
+def make_contender(name: str) -> Contender:
+    """A new contender by name.
+
+    Raises
+    ------
+    KeyError
+        For an unknown name (the message lists the known ones).
+    """
+    factory = CONTENDERS.get(name)
+    if factory is None:
+        raise KeyError(f"unknown contender '{name}'; known: {', '.join(CONTENDERS)}")
+    return factory()
