@@ -10,12 +10,18 @@ flags alone:
   ``s_p = max(1, ||Ax||_inf, ||finite bounds||_inf)``;
 * dual residual: multipliers are *recovered* from ``x`` for every contender
   alike (solvers report duals in their own layouts, or not at all): the rows
-  active at ``x`` (equalities, and inequalities within ``tier.primal * s_p``
-  of a bound) get the least-squares multipliers of ``Px + q + A_S' y_S = 0``;
-  ``r_d`` is the infinity norm of that residual plus any multiplier of the
-  wrong sign, relative to ``s_d = max(1, ||Px||_inf, ||q||_inf, ||A_S' y_S||_inf)``.
-  It is the smallest dual residual any multiplier vector of that active set
-  could give.
+  near-active at ``x`` (equalities, and inequalities within
+  :data:`NEAR_ACTIVE` ``* s_p`` of a bound) get the least-squares multipliers
+  of ``Px + q + A_S' y_S = 0``; ``r_d`` is the infinity norm of that residual
+  or the largest multiplier of the wrong sign, relative to
+  ``s_d = max(1, ||Px||_inf, ||q||_inf, ||A_S' y_S||_inf)``;
+* duality gap of that dual point: ``sum_i |y_i| |a_i x - b_i|`` over the
+  near-active inequality rows (zero for a point exactly on its bounds),
+  relative to ``max(1, |x'Px|, |q'x|)``.
+
+The recovered multipliers give the smallest dual residual any multipliers of
+that active set could; the gap catches a row counted active that the point
+does not touch.
 
 The default :class:`Tier` is qpbenchmark's *mid accuracy* (1e-6) made
 relative, as OSQP's stopping test is: the PogoX costs reach 1e7 (weights
@@ -36,6 +42,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import scipy.linalg
 
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.data import FloatArray
@@ -43,6 +50,8 @@ from hybrid_deepc.data import FloatArray
 if TYPE_CHECKING:
     from solvers_bench.runner import Step
 
+#: Inequality rows this close to a bound (relative to ``s_p``) may carry a multiplier.
+NEAR_ACTIVE = 1e-4
 #: Shift of the shifted geometric mean of step times (s).
 SHIFT_S = 1e-5
 #: Time charged to a failed step in the shifted geometric mean (s): one
@@ -57,41 +66,53 @@ class Tier:
     name: str = "mid accuracy, relative"
     primal: float = 1e-6
     dual: float = 1e-6
+    gap: float = 1e-6
 
 
-def residuals(
-    compiled: CompiledQP, step: Step, x: FloatArray, tier: Tier
-) -> tuple[float, float, float]:
-    """Relative primal and dual residuals of ``x`` at ``step``, and its full objective."""
-    theta = compiled.pack_parameters(step.values)
-    q, l, u = compiled.vectors(theta, step.codes)
-    Ax = compiled.A @ x
-    finite_l, finite_u = np.isfinite(l), np.isfinite(u)
-    bounds = np.concatenate([np.abs(l[finite_l]), np.abs(u[finite_u]), [1.0]])
-    scale_p = max(float(np.abs(Ax).max(initial=0.0)), float(bounds.max()))
-    violation = np.maximum(np.where(finite_l, l - Ax, 0.0), np.where(finite_u, Ax - u, 0.0))
-    primal = float(violation.max(initial=0.0)) / scale_p
-    near = tier.primal * scale_p
-    equal = finite_l & finite_u & (l == u)
-    at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
-    at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
-    active = np.flatnonzero(equal | at_upper | at_lower)
-    gradient = compiled.P @ x + q
-    dual_scale = max(1.0, float(np.abs(compiled.P @ x).max()), float(np.abs(q).max()))
-    if active.size:
-        A_active = compiled.A[active].toarray().T
-        y, *_ = np.linalg.lstsq(A_active, -gradient, rcond=None)
-        pull = A_active @ y
-        wrong_sign = np.concatenate(
-            [np.minimum(y[at_upper[active]], 0.0), np.maximum(y[at_lower[active]], 0.0)]
-        )
-        residual = max(
-            float(np.abs(gradient + pull).max()), float(np.abs(wrong_sign).max(initial=0.0))
-        )
-        dual_scale = max(dual_scale, float(np.abs(pull).max()))
-    else:
+class Scorer:
+    """Residuals and objectives of decision vectors on one compiled QP (dense copies kept)."""
+
+    def __init__(self, compiled: CompiledQP, tier: Tier) -> None:
+        self.compiled, self.tier = compiled, tier
+        self.A = compiled.A.toarray()
+        self.P = compiled.P.toarray()
+
+    def residuals(self, step: Step, x: FloatArray) -> tuple[float, float, float, float]:
+        """Relative primal and dual residuals and gap of ``x`` at ``step``, and its objective."""
+        compiled, A = self.compiled, self.A
+        theta = compiled.pack_parameters(step.values)
+        q, l, u = compiled.vectors(theta, step.codes)
+        Ax = A @ x
+        finite_l, finite_u = np.isfinite(l), np.isfinite(u)
+        bounds = np.concatenate([np.abs(l[finite_l]), np.abs(u[finite_u]), [1.0]])
+        scale_p = max(float(np.abs(Ax).max(initial=0.0)), float(bounds.max()))
+        violation = np.maximum(np.where(finite_l, l - Ax, 0.0), np.where(finite_u, Ax - u, 0.0))
+        primal = float(violation.max(initial=0.0)) / scale_p
+        near = NEAR_ACTIVE * scale_p
+        equal = finite_l & finite_u & (l == u)
+        at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
+        at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
+        active = np.flatnonzero(equal | at_upper | at_lower)
+        Px = self.P @ x
+        gradient = Px + q
+        dual_scale = max(1.0, float(np.abs(Px).max()), float(np.abs(q).max()))
         residual = float(np.abs(gradient).max())
-    return primal, residual / dual_scale, compiled.objective(x, theta)
+        gap = 0.0
+        if active.size:
+            A_active = A[active].T
+            y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[0]
+            pull = A_active @ y
+            wrong_sign = np.concatenate(
+                [np.minimum(y[at_upper[active]], 0.0), np.maximum(y[at_lower[active]], 0.0)]
+            )
+            residual = max(
+                float(np.abs(gradient + pull).max()), float(np.abs(wrong_sign).max(initial=0.0))
+            )
+            dual_scale = max(dual_scale, float(np.abs(pull).max()))
+            slack = np.where(at_upper, Ax - u, np.where(at_lower, Ax - l, 0.0))[active]
+            gap = float(np.abs(y * slack).sum())
+        gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
+        return primal, residual / dual_scale, gap / gap_scale, compiled.objective(x, theta)
 
 
 def score_steps(
@@ -106,16 +127,18 @@ def score_steps(
     A step without a returned vector fails; its residuals and objective error
     are left out of the maxima (they are counted in ``success_rate``).
     """
-    primal, dual, error, success = [], [], [], []
+    scorer = Scorer(compiled, tier)
+    primal, dual, gaps, error, success = [], [], [], [], []
     for step, x, f_ref in zip(steps, vectors, reference_objectives, strict=True):
         if x is None:
             success.append(False)
             continue
-        r_p, r_d, f = residuals(compiled, step, x, tier)
+        r_p, r_d, gap, f = scorer.residuals(step, x)
         primal.append(r_p)
         dual.append(r_d)
+        gaps.append(gap)
         error.append(abs(f - f_ref) / max(abs(f_ref), 1.0))
-        success.append(r_p <= tier.primal and r_d <= tier.dual)
+        success.append(r_p <= tier.primal and r_d <= tier.dual and gap <= tier.gap)
 
     def worst(values: list[float]) -> float:
         return float(np.max(values)) if values else float("nan")
@@ -125,6 +148,7 @@ def score_steps(
         "success_rate": float(np.mean(success)) if success else 0.0,
         "primal_residual": worst(primal),
         "dual_residual": worst(dual),
+        "duality_gap": worst(gaps),
         "objective_rel_error": worst(error),
         "objective_rel_error_p50": float(np.median(error)) if error else float("nan"),
     }

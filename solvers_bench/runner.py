@@ -139,9 +139,8 @@ class Contender(ABC):
 
 @dataclass
 class Reference:
-    """High-accuracy solutions of every step: decision vectors and their objectives."""
+    """High-accuracy objectives of every step, and how well the two formulations agree."""
 
-    x: list[FloatArray | None]
     objective: FloatArray
     formulation_gap: float
 

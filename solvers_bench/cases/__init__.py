@@ -1,0 +1,104 @@
+"""The benchmark cases by name, each a builder of :class:`~solvers_bench.runner.Case` objects.
+
+``--quick`` shortens every case (one recorded hop for the DAPC cases, fewer
+horizons and data lengths, fewer contenders, no rebuild-every-step
+contenders) while keeping at least 200 timed steps per figure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from solvers_bench.cases.dapc import dapc_case, record
+from solvers_bench.cases.lti import data_case, deepc_case
+from solvers_bench.cases.mhe import mhe_case
+from solvers_bench.contenders import HYBRID, USUAL
+from solvers_bench.runner import Case
+
+
+@dataclass(frozen=True)
+class Options:
+    """What every case builder needs.
+
+    Attributes
+    ----------
+    quick : bool
+    out : pathlib.Path
+        Output folder (closed-loop logs of the recordings go there).
+    seed : int
+    """
+
+    quick: bool
+    out: Path
+    seed: int = 0
+
+
+FAST = ["hd:daqp/condensed", "hd:osqp/condensed", "hd:piqp/sparse", "hd:osqp/sparse"]
+ACCURATE_USUAL = ["cvxpy:CLARABEL", "cvxpy:OSQP", "casadi:osqp"]
+
+
+def _cycles(options: Options) -> int:
+    return 1 if options.quick else 3
+
+
+def dapc(options: Options) -> list[Case]:
+    """The DAPC sequential case: every contender (quick: the fast ones and three usual ways)."""
+    contenders = (
+        [*FAST, "cvxpy:CLARABEL", "casadi:osqp", "casadi:osqp:default"]
+        if options.quick
+        else [*HYBRID, *USUAL]
+    )
+    return [dapc_case("dapc", record(20, _cycles(options), options.out), contenders)]
+
+
+def dapc_cold(options: Options) -> list[Case]:
+    """The DAPC steps solved cold in shuffled order."""
+    contenders = FAST if options.quick else [*HYBRID, *ACCURATE_USUAL]
+    recording = record(20, _cycles(options), options.out)
+    return [dapc_case("dapc-cold", recording, contenders, cold=True)]
+
+
+def horizon(options: Options) -> list[Case]:
+    """The DAPC at horizons 10, 20, 40, 80 (quick: 10, 20)."""
+    horizons = (10, 20) if options.quick else (10, 20, 40, 80)
+    contenders = FAST[:3] if options.quick else [*FAST, "casadi:osqp"]
+    return [
+        dapc_case(
+            f"dapc-horizon-{N}",
+            record(N, _cycles(options), options.out),
+            contenders,
+            group="horizon",
+        )
+        for N in horizons
+    ]
+
+
+def data(options: Options) -> list[Case]:
+    """Data lengths 1k, 10k, 100k (quick: 1k, 10k) of the four-tank DTM tracking MPC."""
+    sizes = (1000, 10000) if options.quick else (1000, 10000, 100000)
+    return [data_case(size, FAST[:3], 200, options.seed) for size in sizes]
+
+
+def deepc(options: Options) -> list[Case]:
+    """Classic DeePC on the four-tank system."""
+    if options.quick:
+        return [deepc_case(["hd:daqp/condensed", "hd:osqp/condensed"], 150, 200, options.seed)]
+    return [deepc_case([*HYBRID, *ACCURATE_USUAL], 400, 400, options.seed)]
+
+
+def mhe(options: Options) -> list[Case]:
+    """The PogoX MHE."""
+    contenders = FAST if options.quick else [*HYBRID, *ACCURATE_USUAL]
+    return [mhe_case(contenders, _cycles(options), options.out, options.seed)]
+
+
+CASES: dict[str, Callable[[Options], list[Case]]] = {
+    "dapc": dapc,
+    "dapc-cold": dapc_cold,
+    "horizon": horizon,
+    "data": data,
+    "deepc": deepc,
+    "mhe": mhe,
+}

@@ -1,0 +1,60 @@
+"""Record the parameter updates a controller makes, to replay them on every contender."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hybrid_deepc.control import MPCSolution, MPCSolver
+from solvers_bench.runner import Step
+
+
+class RecordingSolver:
+    """Stands in for an :class:`~hybrid_deepc.control.MPCSolver` and records every solve.
+
+    Each :meth:`solve` appends a :class:`~solvers_bench.runner.Step` with copies
+    of all parameter values set so far and the encoded schedule, then
+    delegates; everything else is the wrapped solver's.
+
+    Parameters
+    ----------
+    solver : MPCSolver
+    """
+
+    def __init__(self, solver: MPCSolver) -> None:
+        self._solver = solver
+        self._values: dict[str, np.ndarray] = {}
+        self.steps: list[Step] = []
+
+    def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
+        """Record and forward the values."""
+        items = dict(values or {}) | kwargs
+        self._solver.set(items)
+        self._values.update({name: np.array(value, dtype=float) for name, value in items.items()})
+
+    def solve(
+        self,
+        schedule: Sequence[str] | Sequence[int] | str | np.ndarray | None = None,
+        parameters: Mapping[str, ArrayLike] | None = None,
+        warm_start: bool = True,
+    ) -> MPCSolution:
+        """Record the step, then solve it."""
+        if parameters:
+            self.set(parameters)
+        codes = self._solver.compiled.encode_schedule(schedule).copy()
+        self.steps.append(Step(dict(self._values), codes))
+        return self._solver.solve(schedule=codes, warm_start=warm_start)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._solver, name)
+
+
+def warmup_length(steps: Sequence[Step]) -> int:
+    """Steps until every distinct schedule of the sequence has been seen once."""
+    first: dict[bytes, int] = {}
+    for index, step in enumerate(steps):
+        first.setdefault(step.codes.tobytes(), index)
+    return max(first.values()) + 1

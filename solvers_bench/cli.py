@@ -1,0 +1,99 @@
+"""``hybrid-deepc bench`` (and ``python -m solvers_bench``): every case, every contender.
+
+Cases (``--case``, all by default): ``dapc`` (the PogoX DAPC over a recorded
+closed loop, sequential and warm-started), ``dapc-cold`` (the same steps,
+cold), ``horizon`` (horizons 10-80), ``data`` (data lengths 1k-100k),
+``deepc`` (classic DeePC on the four-tank system) and ``mhe`` (the PogoX
+MHE); see :mod:`solvers_bench.cases`. Prints a markdown table per case and
+the goals, and writes ``bench.md``, ``bench.json`` and ``bench.png`` to
+``--out``. ``--json`` prints the JSON entries instead of the tables.
+
+BLAS runs on one thread during the run (the contenders' dense products are
+small; extra threads only contend for a shared machine's cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
+
+from solvers_bench.cases import CASES, Options
+from solvers_bench.contenders import make_contender
+from solvers_bench.metrics import Tier
+from solvers_bench.reference import high_accuracy_reference
+from solvers_bench.report import write_outputs
+from solvers_bench.runner import run_case
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the cases, run every contender, report."""
+    import json
+    import os
+
+    start = time.perf_counter()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    options = Options(quick=args.quick, out=out, seed=args.seed)
+    tier = Tier()
+    names = args.case or list(CASES)
+    cases, rows = [], []
+    with threadpool_limits(limits=1, user_api="blas"):
+        for name in tqdm(names, desc="bench", unit="case", disable=args.json):
+            for case in CASES[name](options):
+                contenders = [make_contender(contender) for contender in case.contenders]
+                rows += run_case(
+                    case, contenders, high_accuracy_reference, tier, args.seed, not args.json
+                )
+                cases.append(case)
+    elapsed = time.perf_counter() - start
+    header = (
+        f"# solvers_bench{' (--quick)' if args.quick else ''}\n\n"
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}; load average at the end "
+        f"{', '.join(f'{value:.1f}' for value in os.getloadavg())}; {elapsed:.0f} s. "
+        f"Success: solved and residuals under the '{tier.name}' tier "
+        f"(primal {tier.primal:g}, dual {tier.dual:g}, gap {tier.gap:g}); objective error against "
+        "CVXPY + Clarabel at 1e-10 on the independent formulation."
+    )
+    entries, text = write_outputs(out, cases, rows, header)
+    if args.json:
+        print(json.dumps(entries))
+    else:
+        print(text)
+        print(f"\nreport: {out / 'bench.md'}  json: {out / 'bench.json'}  plot: {out / 'bench.png'}")
+    return 0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of the benchmark."""
+    parser.add_argument("--quick", action="store_true", help="short run (< 60 s), CI smoke test")
+    parser.add_argument(
+        "--case", action="append", choices=list(CASES), help="case to run (repeat; default all)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the JSON entries")
+    parser.add_argument("--out", default="runs/bench", help="output folder")
+    parser.add_argument("--seed", type=int, default=0, help="seed of noise and shuffling")
+    parser.set_defaults(handler=run)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``bench`` subcommand."""
+    add_arguments(subparsers.add_parser("bench", help="benchmark compiled QPs against the usual ways"))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m solvers_bench``."""
+    parser = argparse.ArgumentParser(prog="python -m solvers_bench", description=__doc__)
+    add_arguments(parser)
+    return parser.parse_args(argv).handler(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

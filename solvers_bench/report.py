@@ -1,0 +1,279 @@
+"""Summaries, the markdown report, the JSON entries and the plot of a benchmark run.
+
+JSON: one entry per case and contender with the issue's keys ``case``,
+``contender``, ``p50_us``, ``p95_us``, ``max_us``, ``solver_us``,
+``success_rate``, ``objective_rel_error`` (the largest over the steps), plus
+``family``, ``settings``, ``steps``, ``shgm_us`` (shifted geometric mean,
+:func:`solvers_bench.metrics.shifted_geometric_mean`), ``iterations``
+(median), ``overhead_us`` (median of step time minus the solver's own time),
+``overhead_ratio`` (that over the median solver time), ``ratio_to_fastest``
+(p50 over the lowest p50 among the case's contenders with success rate 1,
+or among all when none has), residuals, ``setup_ms`` and the case's
+``scale`` (horizon or data length).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solvers_bench.metrics import shifted_geometric_mean
+from solvers_bench.runner import Case
+
+#: Goals of the issue on the DAPC sequential case.
+SPEEDUP_GOAL = 30.0
+OBJECTIVE_GOAL = 1e-4
+OVERHEAD_GOAL = 0.30
+
+
+def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dict[str, Any]]:
+    """JSON entries of result rows (see the module docstring)."""
+    scale = {case.name: case.scale for case in cases}
+    entries = []
+    for row in rows:
+        wall, solver = row["wall_s"], row["solver_s"]
+        reported = np.isfinite(solver)
+        solver_us = float(np.median(solver[reported])) * 1e6 if reported.any() else math.nan
+        overhead_us = (
+            float(np.median((wall - solver)[reported])) * 1e6 if reported.any() else math.nan
+        )
+        entries.append(
+            {
+                "case": row["case"],
+                "contender": row["contender"],
+                "p50_us": float(np.median(wall)) * 1e6,
+                "p95_us": float(np.percentile(wall, 95)) * 1e6,
+                "max_us": float(np.max(wall)) * 1e6,
+                "solver_us": solver_us,
+                "success_rate": row["success_rate"],
+                "objective_rel_error": row["objective_rel_error"],
+                "objective_rel_error_p50": row["objective_rel_error_p50"],
+                "primal_residual": row["primal_residual"],
+                "dual_residual": row["dual_residual"],
+                "duality_gap": row["duality_gap"],
+                "shgm_us": shifted_geometric_mean(wall, row["success"]) * 1e6,
+                "iterations": row["iterations"],
+                "overhead_us": overhead_us,
+                "overhead_ratio": overhead_us / solver_us if solver_us > 0 else math.nan,
+                "claimed_rate": row["claimed_rate"],
+                "steps": row["steps"],
+                "setup_ms": row["setup_ms"],
+                "family": row["family"],
+                "settings": row["settings"],
+                "scale": scale.get(row["case"]),
+            }
+        )
+    for case in cases:
+        members = [entry for entry in entries if entry["case"] == case.name]
+        good = [entry["p50_us"] for entry in members if entry["success_rate"] == 1.0]
+        fastest = min(good or [entry["p50_us"] for entry in members], default=math.nan)
+        for entry in members:
+            entry["ratio_to_fastest"] = entry["p50_us"] / fastest
+    return entries
+
+
+def _number(value: float, digits: int = 0) -> str:
+    return "n/a" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _error(value: float) -> str:
+    return "n/a" if not math.isfinite(value) else f"{value:.1e}"
+
+
+def case_table(case: Case, entries: Sequence[dict[str, Any]]) -> str:
+    """Markdown table of one case."""
+    facts = ", ".join(f"{key} {value}" for key, value in case.extra.items())
+    lines = [
+        f"### {case.name}",
+        "",
+        case.description,
+        "",
+        f"({facts})",
+        "",
+        "| contender | p50 (us) | p95 (us) | max (us) | shgm (us) | solver p50 (us) "
+        "| overhead | iters | success | objective error (max) | p50 / fastest | steps |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for entry in sorted(entries, key=lambda entry: entry["p50_us"]):
+        ratio = entry["overhead_ratio"]
+        lines.append(
+            f"| {entry['contender']} | {_number(entry['p50_us'])} | {_number(entry['p95_us'])} "
+            f"| {_number(entry['max_us'])} | {_number(entry['shgm_us'])} "
+            f"| {_number(entry['solver_us'], 1)} "
+            f"| {'n/a' if not math.isfinite(ratio) else f'{100 * ratio:.0f}%'} "
+            f"| {_number(entry['iterations'])} | {entry['success_rate']:.3f} "
+            f"| {_error(entry['objective_rel_error'])} | {entry['ratio_to_fastest']:.1f} "
+            f"| {entry['steps']} |"
+        )
+    return "\n".join(lines)
+
+
+def scaling_table(group: str, entries: Sequence[dict[str, Any]], cases: Sequence[Case]) -> str:
+    """Markdown table of a scaling group: per-step p50 (us) per contender and scale."""
+    members = [case for case in cases if case.group == group]
+    scales = sorted({case.scale for case in members})
+    names = list(dict.fromkeys(e["contender"] for e in entries if e["case"] in {c.name for c in members}))
+    header = " | ".join(f"{scale:g}" for scale in scales)
+    lines = [
+        f"### {group} scaling: per-step p50 (us)",
+        "",
+        f"| contender | {header} | growth last / first (scale ratio {scales[-1] / scales[0]:g}) |",
+        "|---" * (len(scales) + 2) + "|",
+    ]
+    for name in names:
+        by_scale = {
+            e["scale"]: e["p50_us"]
+            for e in entries
+            if e["contender"] == name and e["case"] in {c.name for c in members}
+        }
+        values = [by_scale.get(scale, math.nan) for scale in scales]
+        growth = values[-1] / values[0]
+        cells = " | ".join(_number(value) for value in values)
+        lines.append(f"| {name} | {cells} | {_number(growth, 1)} |")
+    extra = [case for case in members if case.extra.get("fit_s") is not None]
+    if extra:
+        fits = " | ".join(_number(case.extra["fit_s"] * 1e3, 1) for case in extra)
+        lines.append(f"| DataTransitionMatrix.fit (ms) | {fits} | "
+                     f"{_number(extra[-1].extra['fit_s'] / extra[0].extra['fit_s'], 1)} |")
+    return "\n".join(lines)
+
+
+def goals(entries: Sequence[dict[str, Any]]) -> list[str]:
+    """The issue's goals on the ``dapc`` case and the horizon scaling, checked."""
+    dapc = [entry for entry in entries if entry["case"] == "dapc"]
+    if not dapc:
+        return []
+    accurate = [
+        e
+        for e in dapc
+        if e["family"] == "hybrid_deepc"
+        and e["success_rate"] == 1.0
+        and e["objective_rel_error"] < OBJECTIVE_GOAL
+    ]
+    if not accurate:
+        return ["- no hybrid_deepc contender reached success 1.0 and objective error < 1e-4"]
+    best = min(accurate, key=lambda e: e["p50_us"])
+    lines = [
+        f"- best hybrid_deepc contender: {best['contender']}, p50 {best['p50_us']:.0f} us, "
+        f"success {best['success_rate']:.3f}, objective error {best['objective_rel_error']:.1e}"
+    ]
+    for prefix, label in (("cvxpy:", "CVXPY"), ("casadi:", "CasADi + OSQP")):
+        rivals = [e for e in dapc if e["contender"].startswith(prefix)]
+        for rival in sorted(rivals, key=lambda e: e["p50_us"]):
+            ratio = rival["p50_us"] / best["p50_us"]
+            verdict = "met" if ratio >= SPEEDUP_GOAL else "NOT met"
+            lines.append(
+                f"- vs {label} ({rival['contender']}, success {rival['success_rate']:.3f}): "
+                f"{ratio:.0f}x lower p50 (goal {SPEEDUP_GOAL:.0f}x: {verdict})"
+            )
+    for entry in sorted(
+        (e for e in dapc if e["family"] == "hybrid_deepc"), key=lambda e: e["p50_us"]
+    ):
+        ratio = entry["overhead_ratio"]
+        verdict = "met" if ratio <= OVERHEAD_GOAL else "NOT met"
+        lines.append(
+            f"- framework overhead of {entry['contender']}: {entry['overhead_us']:.0f} us over "
+            f"{entry['solver_us']:.1f} us solver time = {100 * ratio:.0f}% (goal 30%: {verdict})"
+        )
+    horizon = [e for e in entries if e["case"].startswith("dapc-horizon-")]
+    for name in dict.fromkeys(e["contender"] for e in horizon):
+        points = sorted((e["scale"], e["p50_us"]) for e in horizon if e["contender"] == name)
+        if len(points) >= 2:
+            (n0, t0), (n1, t1) = points[0], points[-1]
+            slope = math.log(t1 / t0) / math.log(n1 / n0)
+            verdict = "met" if slope <= 1.0 else "NOT met"
+            lines.append(
+                f"- horizon {n0:g} -> {n1:g}, {name}: p50 x{t1 / t0:.1f} for x{n1 / n0:g} "
+                f"(log-log slope {slope:.2f}; no worse than linear: {verdict})"
+            )
+    return lines
+
+
+def markdown(cases: Sequence[Case], entries: Sequence[dict[str, Any]], header: str) -> str:
+    """The whole report: goals, one table per case, scaling tables."""
+    parts = [header, "", "## Goals (PogoX DAPC sequential case)", "", *goals(entries), ""]
+    groups = list(dict.fromkeys(case.group for case in cases if case.group))
+    for group in groups:
+        parts += [scaling_table(group, entries, cases), ""]
+    for case in cases:
+        parts += [case_table(case, [e for e in entries if e["case"] == case.name]), ""]
+    return "\n".join(parts)
+
+
+def plot(cases: Sequence[Case], rows: Sequence[dict[str, Any]], path: Path) -> None:
+    """Latency distributions per contender (one panel per case) and the scaling curves."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    single = [case for case in cases if not case.group]
+    groups = list(dict.fromkeys(case.group for case in cases if case.group))
+    panels = len(single) + len(groups)
+    columns = min(panels, 2)
+    lines = math.ceil(panels / columns)
+    figure, axes = plt.subplots(lines, columns, figsize=(7 * columns, 4.5 * lines), squeeze=False)
+    flat = list(axes.ravel())
+    for axis, case in zip(flat, single, strict=False):
+        members = sorted(
+            (row for row in rows if row["case"] == case.name),
+            key=lambda row: float(np.median(row["wall_s"])),
+        )
+        axis.boxplot(
+            [row["wall_s"] * 1e6 for row in members],
+            whis=(5, 95),
+            showfliers=True,
+            flierprops={"markersize": 2},
+        )
+        axis.set_xticks(
+            range(1, len(members) + 1), [row["contender"] for row in members], rotation=35,
+            ha="right", fontsize=7,
+        )
+        axis.set_yscale("log")
+        axis.set_ylabel("step time (us), whiskers p5-p95")
+        axis.set_title(case.name)
+    for axis, group in zip(flat[len(single) :], groups, strict=False):
+        members = [case for case in cases if case.group == group]
+        names = {case.name: case.scale for case in members}
+        contenders = dict.fromkeys(row["contender"] for row in rows if row["case"] in names)
+        for name in contenders:
+            points = sorted(
+                (names[row["case"]], float(np.median(row["wall_s"])) * 1e6)
+                for row in rows
+                if row["contender"] == name and row["case"] in names
+            )
+            axis.loglog(*zip(*points, strict=True), "o-", label=name)
+        scales = np.array(sorted(names.values()))
+        axis.set_xlabel(group)
+        axis.set_ylabel("per-step p50 (us)")
+        axis.set_title(f"{group} scaling")
+        fits = [case.extra["fit_s"] for case in members if "fit_s" in case.extra]
+        if fits:
+            twin = axis.twinx()
+            twin.loglog(scales, fits, "k--", label="fit time (s)")
+            twin.set_ylabel("DataTransitionMatrix.fit (s)")
+            twin.legend(loc="lower right", fontsize=7)
+        axis.legend(fontsize=7)
+    for axis in flat[panels:]:
+        axis.set_visible(False)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def write_outputs(
+    out: Path, cases: Sequence[Case], rows: Sequence[dict[str, Any]], header: str
+) -> tuple[list[dict[str, Any]], str]:
+    """Save ``bench.json``, ``bench.md`` and ``bench.png`` in ``out``; the entries and text."""
+    entries = summarise(rows, cases)
+    text = markdown(cases, entries, header)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.json").write_text(json.dumps(entries, indent=2))
+    (out / "bench.md").write_text(text + "\n")
+    plot(cases, rows, out / "bench.png")
+    return entries, text
