@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
-	$(BIN)/python -m solvers_bench.predictors
+	$(BIN)/hybrid-deepc bench --out runs/bench
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .ruff_cache .hypothesis

@@ -67,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(entries))
     else:
         print(text)
-        print(f"\nreport: {out / 'bench.md'}  json: {out / 'bench.json'}  plot: {out / 'bench.png'}")
+        print(
+            f"\nreport: {out / 'bench.md'}  json: {out / 'bench.json'}  plot: {out / 'bench.png'}"
+        )
     return 0
 
 
@@ -85,7 +87,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
-    add_arguments(subparsers.add_parser("bench", help="benchmark compiled QPs against the usual ways"))
+    add_arguments(
+        subparsers.add_parser("bench", help="benchmark compiled QPs against the usual ways")
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -100,7 +100,9 @@ class Scorer:
         gap = 0.0
         if active.size:
             A_active = A[active].T
-            y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[0]
+            y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[
+                0
+            ]
             pull = A_active @ y
             wrong_sign = np.concatenate(
                 [np.minimum(y[at_upper[active]], 0.0), np.maximum(y[at_lower[active]], 0.0)]

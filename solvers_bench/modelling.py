@@ -15,7 +15,6 @@ contenders built on it check the compiled QP as much as they compete with it.
 
 from __future__ import annotations
 
-import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -184,9 +183,7 @@ class CvxpyModeller(Modeller):
             return ModelSolution(False, {}, float("nan"), -1, float("nan"))
         stats = self.problem.solver_stats
         solved = self.problem.status == cp.OPTIMAL
-        values = (
-            {name: np.asarray(v.value) for name, v in self.variables.items()} if solved else {}
-        )
+        values = {name: np.asarray(v.value) for name, v in self.variables.items()} if solved else {}
         return ModelSolution(
             solved,
             values,
@@ -266,10 +263,12 @@ class CasadiModeller(Modeller):
             if solved
             else {}
         )
+        # Opti fills t_wall_solver and iter_count only for nlpsol plugins: 0 and -1 here.
+        solver_time = float(stats.get("t_wall_solver", 0.0)) or float("nan")
         return ModelSolution(
             solved,
             values,
-            float(stats.get("t_wall_solver", float("nan"))),
+            solver_time,
             int(stats.get("iter_count", -1)),
             float(solution.value(self.opti.f)) if solved else float("nan"),
         )
@@ -277,12 +276,3 @@ class CasadiModeller(Modeller):
 
 #: A problem writer: declares a case's problem on a modeller.
 Writer = Callable[[Modeller], None]
-
-
-def timed_build(factory: Callable[[], Modeller], writer: Writer) -> tuple[Modeller, float]:
-    """A modeller with the problem written and built, and the build's wall time (s)."""
-    start = time.perf_counter()
-    modeller = factory()
-    writer(modeller)
-    modeller.finish()
-    return modeller, time.perf_counter() - start

@@ -117,7 +117,9 @@ def scaling_table(group: str, entries: Sequence[dict[str, Any]], cases: Sequence
     """Markdown table of a scaling group: per-step p50 (us) per contender and scale."""
     members = [case for case in cases if case.group == group]
     scales = sorted({case.scale for case in members})
-    names = list(dict.fromkeys(e["contender"] for e in entries if e["case"] in {c.name for c in members}))
+    names = list(
+        dict.fromkeys(e["contender"] for e in entries if e["case"] in {c.name for c in members})
+    )
     header = " | ".join(f"{scale:g}" for scale in scales)
     lines = [
         f"### {group} scaling: per-step p50 (us)",
@@ -138,8 +140,10 @@ def scaling_table(group: str, entries: Sequence[dict[str, Any]], cases: Sequence
     extra = [case for case in members if case.extra.get("fit_s") is not None]
     if extra:
         fits = " | ".join(_number(case.extra["fit_s"] * 1e3, 1) for case in extra)
-        lines.append(f"| DataTransitionMatrix.fit (ms) | {fits} | "
-                     f"{_number(extra[-1].extra['fit_s'] / extra[0].extra['fit_s'], 1)} |")
+        lines.append(
+            f"| DataTransitionMatrix.fit (ms) | {fits} | "
+            f"{_number(extra[-1].extra['fit_s'] / extra[0].extra['fit_s'], 1)} |"
+        )
     return "\n".join(lines)
 
 
@@ -231,8 +235,11 @@ def plot(cases: Sequence[Case], rows: Sequence[dict[str, Any]], path: Path) -> N
             flierprops={"markersize": 2},
         )
         axis.set_xticks(
-            range(1, len(members) + 1), [row["contender"] for row in members], rotation=35,
-            ha="right", fontsize=7,
+            range(1, len(members) + 1),
+            [row["contender"] for row in members],
+            rotation=35,
+            ha="right",
+            fontsize=7,
         )
         axis.set_yscale("log")
         axis.set_ylabel("step time (us), whiskers p5-p95")

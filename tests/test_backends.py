@@ -395,20 +395,6 @@ def test_dense_input_is_converted() -> None:
         assert_matches(backend, qp, backend.solve(), expected)
 
 
-def test_benchmark_problem_and_script(tmp_path) -> None:
-    from solvers_bench.backends import dapc_like_qp, main
-
-    qp = dapc_like_qp()
-    q, l, u = qp.vectors(0, "hopping")
-    types = row_types(l, u)
-    assert qp.A.shape == (202, 142) and q.shape == (142,)
-    assert (types == 4).sum() == 122 and (types == 0).sum() == 60 and (types == 3).sum() == 20
-    assert np.count_nonzero(qp.A[qp.rows_predictor].toarray()) == 20 * 41  # dense 20x40 + F_g
-    assert main(["--backends", "osqp", "daqp", "--steps", "5", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "backends.png").stat().st_size > 0
-    assert (tmp_path / "backends.json").stat().st_size > 0
-
-
 @pytest.mark.parametrize("name", ["osqp", "daqp", "cvxpy", "highs"])
 def test_bad_warm_starts_raise(name: str) -> None:
     qp = random_qp(4, 5, seed=6)

@@ -23,7 +23,7 @@ primal start only at setup).
 
 Equality reduction is forced on (``eq_reduction=1``; DAQP's automatic choice
 applies it to cold starts only): on the DAPC-size benchmark
-(``solvers_bench.backends``, 200 steps) it cuts update + solve from 6.8 to
+(the former synthetic ``solvers_bench.backends`` QP, 200 steps) it cuts update + solve from 6.8 to
 0.12 ms with a fixed schedule and from 12.6 to 1.0 ms when the schedule shifts
 every step, with the same answers. Of that 1.0 ms, about 0.8 ms is DAQP's own
 ``update`` with new sense flags (outside its reported ``solve_time``).

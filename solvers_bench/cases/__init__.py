@@ -85,7 +85,8 @@ def deepc(options: Options) -> list[Case]:
     """Classic DeePC on the four-tank system."""
     if options.quick:
         return [deepc_case(["hd:daqp/condensed", "hd:osqp/condensed"], 150, 200, options.seed)]
-    return [deepc_case([*HYBRID, *ACCURATE_USUAL], 400, 400, options.seed)]
+    contenders = [*HYBRID, "cvxpy:CLARABEL", "casadi:osqp"]  # CVXPY + OSQP: seconds per step
+    return [deepc_case(contenders, 400, 300, options.seed)]
 
 
 def mhe(options: Options) -> list[Case]:

@@ -141,9 +141,7 @@ def dapc_parameters(step: Step) -> dict[str, FloatArray]:
         "x0": values["x0"].ravel(),
         "z_ref": values["x_ref"][:, 0],
         "zdot_ref": values["x_ref"][:, 1],
-        "history": np.concatenate(
-            [values["ground.u_ini"].ravel(), values["ground.y_ini"].ravel()]
-        ),
+        "history": np.concatenate([values["ground.u_ini"].ravel(), values["ground.y_ini"].ravel()]),
         "flight": (codes == FLIGHT).astype(float),
         "ground": (codes == GROUND).astype(float),
     }

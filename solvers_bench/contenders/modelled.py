@@ -61,7 +61,8 @@ class ModelledContender(Contender):
     def _modeller(self, values: dict[str, FloatArray] | None, warm: bool) -> Modeller:
         if self.tool == "cvxpy":
             return CvxpyModeller(self.solver, {"warm_start": warm, **self.settings}, values)
-        options = {self.solver: self.settings, "warm_start_primal": warm, "warm_start_dual": warm}
+        plugin = {"verbose": False, **self.settings} if self.solver == "osqp" else self.settings
+        options = {self.solver: plugin, "warm_start_primal": warm, "warm_start_dual": warm}
         return CasadiModeller(self.solver, options, values)
 
     def _build(self, values: dict[str, FloatArray] | None) -> Modeller:
@@ -84,9 +85,7 @@ class ModelledContender(Contender):
             model = self.model
             model.set(parameters)
         solution = model.solve()
-        return Outcome(
-            solution.solved, solution.values, solution.solver_time, solution.iterations
-        )
+        return Outcome(solution.solved, solution.values, solution.solver_time, solution.iterations)
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
         """The variables laid out as the compiled QP's ``x`` (same signal names)."""
