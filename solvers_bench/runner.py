@@ -115,8 +115,9 @@ class Contender(ABC):
     settings : dict
         Solver settings, reported with the results.
     max_steps : int or None
-        At most this many timed steps (evenly spread over the sequence) for
-        contenders too slow to replay all of them.
+        At most this many timed steps for contenders too slow to replay all of
+        them: the first ones of a sequential case (the warm start stays
+        sequential), evenly spread over a cold one.
     """
 
     name: str = ""
@@ -145,10 +146,12 @@ class Reference:
     formulation_gap: float
 
 
-def timed_steps(indices: Sequence[int], count: int | None) -> list[int]:
-    """At most ``count`` of ``indices``, evenly spread (all of them when ``count`` is None)."""
+def timed_steps(indices: Sequence[int], count: int | None, spread: bool) -> list[int]:
+    """At most ``count`` of ``indices`` (all when None): the first ones, or evenly spread."""
     if count is None or count >= len(indices):
         return list(indices)
+    if not spread:
+        return list(indices[:count])
     picks = np.unique(np.linspace(0, len(indices) - 1, count).round().astype(int))
     return [indices[i] for i in picks]
 
@@ -160,7 +163,7 @@ def run_contender(
     order = list(range(len(case.steps)))
     if case.cold:
         order = list(np.random.default_rng(seed).permutation(order))
-    order = timed_steps(order, contender.max_steps)
+    order = timed_steps(order, contender.max_steps, spread=case.cold)
     start = time.perf_counter()
     contender.prepare(case)
     setup_s = time.perf_counter() - start

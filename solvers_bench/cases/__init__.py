@@ -45,17 +45,13 @@ def _cycles(options: Options) -> int:
 
 def dapc(options: Options) -> list[Case]:
     """The DAPC sequential case: every contender (quick: the fast ones and three usual ways)."""
-    contenders = (
-        [*FAST, "cvxpy:CLARABEL", "casadi:osqp", "casadi:osqp:default"]
-        if options.quick
-        else [*HYBRID, *USUAL]
-    )
+    contenders = [*FAST, "cvxpy:CLARABEL", "casadi:osqp"] if options.quick else [*HYBRID, *USUAL]
     return [dapc_case("dapc", record(20, _cycles(options), options.out), contenders)]
 
 
 def dapc_cold(options: Options) -> list[Case]:
     """The DAPC steps solved cold in shuffled order."""
-    contenders = FAST if options.quick else [*HYBRID, *ACCURATE_USUAL]
+    contenders = FAST[:2] if options.quick else [*HYBRID, *ACCURATE_USUAL]
     recording = record(20, _cycles(options), options.out)
     return [dapc_case("dapc-cold", recording, contenders, cold=True)]
 
@@ -63,7 +59,7 @@ def dapc_cold(options: Options) -> list[Case]:
 def horizon(options: Options) -> list[Case]:
     """The DAPC at horizons 10, 20, 40, 80 (quick: 10, 20)."""
     horizons = (10, 20) if options.quick else (10, 20, 40, 80)
-    contenders = FAST[:3] if options.quick else [*FAST, "casadi:osqp"]
+    contenders = FAST[:2] if options.quick else [*FAST, "casadi:osqp"]
     return [
         dapc_case(
             f"dapc-horizon-{N}",
@@ -78,7 +74,8 @@ def horizon(options: Options) -> list[Case]:
 def data(options: Options) -> list[Case]:
     """Data lengths 1k, 10k, 100k (quick: 1k, 10k) of the four-tank DTM tracking MPC."""
     sizes = (1000, 10000) if options.quick else (1000, 10000, 100000)
-    return [data_case(size, FAST[:3], 200, options.seed) for size in sizes]
+    contenders = FAST[:2] if options.quick else FAST[:3]
+    return [data_case(size, contenders, 200, options.seed) for size in sizes]
 
 
 def deepc(options: Options) -> list[Case]:
@@ -91,7 +88,9 @@ def deepc(options: Options) -> list[Case]:
 
 def mhe(options: Options) -> list[Case]:
     """The PogoX MHE."""
-    contenders = FAST if options.quick else [*HYBRID, *ACCURATE_USUAL]
+    contenders = (
+        ["hd:daqp/condensed", "hd:piqp/sparse"] if options.quick else [*HYBRID, *ACCURATE_USUAL]
+    )
     return [mhe_case(contenders, _cycles(options), options.out, options.seed)]
 
 

@@ -32,8 +32,9 @@ OSQP_ACCURATE: dict[str, Any] = {
     "max_iter": 20000,
 }
 OSQP_DEFAULT: dict[str, Any] = {}
-#: Timed steps of the rebuild-every-step contenders (each step builds a problem).
-REBUILD_STEPS = 200
+#: Timed steps of the contenders that take tens of milliseconds or more per step:
+#: rebuilding every step, and CVXPY + OSQP (about 10^4 ADMM iterations at eps 1e-8).
+SLOW_STEPS = 250
 
 ACCURATE = {"osqp": OSQP_ACCURATE, "clarabel": {}, "piqp": {}, "daqp": {}}
 
@@ -44,11 +45,11 @@ def _compiled(backend: str, form: str, settings: dict[str, Any]) -> Callable[[],
 
 
 def _modelled(
-    tool: str, solver: str, settings: dict[str, Any], rebuild: bool = False
+    tool: str, solver: str, settings: dict[str, Any], rebuild: bool = False, slow: bool = False
 ) -> Callable[[], Contender]:
     suffix = ":default" if settings is OSQP_DEFAULT else ""
     name = f"{'rebuild:' if rebuild else ''}{tool}:{solver}{suffix}"
-    steps = REBUILD_STEPS if rebuild else None
+    steps = SLOW_STEPS if rebuild or slow else None
     return lambda: ModelledContender(name, tool, solver, settings, rebuild, steps)
 
 
@@ -61,7 +62,7 @@ CONTENDERS: dict[str, Callable[[], Contender]] = {
     "hd:osqp/sparse:default": _compiled("osqp", "sparse", OSQP_DEFAULT),
     "hd:osqp/condensed:default": _compiled("osqp", "condensed", OSQP_DEFAULT),
     "cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}),
-    "cvxpy:OSQP": _modelled("cvxpy", "OSQP", OSQP_ACCURATE),
+    "cvxpy:OSQP": _modelled("cvxpy", "OSQP", OSQP_ACCURATE, slow=True),
     "casadi:osqp": _modelled("casadi", "osqp", OSQP_ACCURATE),
     "casadi:osqp:default": _modelled("casadi", "osqp", OSQP_DEFAULT),
     "rebuild:cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}, rebuild=True),

@@ -1,0 +1,119 @@
+"""The benchmark: its quick run's outputs, its scoring, and its independent formulations.
+
+Times are never asserted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_deepc.control import MPCSolver
+from hybrid_deepc.data import Trajectory
+from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox.dapc import DapcConfig, DataAugmentedGround, build_hybrid_mpc
+from problems.pogox.params import RobotParams, SimulationParams
+from solvers_bench.cases.dapc import dapc_parameters, dapc_writer
+from solvers_bench.cases.recording import RecordingSolver, warmup_length
+from solvers_bench.metrics import Scorer, Tier, shifted_geometric_mean
+from solvers_bench.modelling import CasadiModeller, CvxpyModeller
+from solvers_bench.reference import CLARABEL_TIGHT
+
+KEYS = {
+    "case": str,
+    "contender": str,
+    "p50_us": float,
+    "p95_us": float,
+    "max_us": float,
+    "solver_us": float,
+    "success_rate": float,
+    "objective_rel_error": float,
+}
+
+
+def test_quick_run_writes_the_json_table_and_plot(tmp_path: Path, capsys) -> None:
+    from hybrid_deepc.cli import main
+
+    assert main(["bench", "--quick", "--case", "data", "--json", "--out", str(tmp_path)]) == 0
+    printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert printed == saved
+    assert {entry["case"] for entry in saved} == {"data-1000", "data-10000"}
+    for entry in saved:
+        for key, kind in KEYS.items():
+            assert isinstance(entry[key], kind), key
+        assert entry["p50_us"] <= entry["p95_us"] <= entry["max_us"]
+        assert 0.0 <= entry["success_rate"] <= 1.0
+        assert math.isfinite(entry["objective_rel_error"])
+        assert entry["steps"] >= 200
+    table = (tmp_path / "bench.md").read_text()
+    assert "### data scaling" in table and "DataTransitionMatrix.fit" in table
+    assert (tmp_path / "bench.png").stat().st_size > 0
+
+
+@pytest.fixture(scope="module")
+def dapc_problem() -> tuple[object, DataTransitionMatrix, DapcConfig]:
+    """The DAPC compiled with a predictor fitted on random PogoX-shaped data."""
+    rng = np.random.default_rng(3)
+    data = Trajectory(rng.standard_normal((400, 2)) * 0.02, rng.standard_normal((400, 1)))
+    predictor = DataTransitionMatrix.fit(data, 30, 20, lambda_g=1.0, lambda_y=1e4)
+    config = DapcConfig()
+    mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), DataAugmentedGround(predictor), config)
+    return mpc.compile(), predictor, config
+
+
+def _step(compiled: object, codes: list[int]) -> object:
+    recorder = RecordingSolver(MPCSolver(compiled, "clarabel", **CLARABEL_TIGHT))
+    t = np.linspace(0.0, 0.1, 21)
+    recorder.set(
+        x0=[0.47, -0.8],
+        x_ref=np.column_stack([0.47 - 0.8 * t, np.full(21, -0.8)]),
+    )
+    recorder.set({"ground.u_ini": np.full((30, 2), 0.01), "ground.y_ini": np.full((30, 1), 2.0)})
+    solution = recorder.solve(schedule=np.array(codes))
+    assert solution.found
+    return recorder.steps[-1], solution
+
+
+@pytest.mark.parametrize("tool", ["cvxpy", "casadi"])
+def test_usual_way_dapc_is_the_compiled_problem(dapc_problem, tool: str) -> None:
+    compiled, predictor, config = dapc_problem
+    step, solution = _step(compiled, [0] * 6 + [1] * 14)
+    modeller = (
+        CvxpyModeller("CLARABEL", CLARABEL_TIGHT)
+        if tool == "cvxpy"
+        else CasadiModeller("osqp", {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "verbose": False}})
+    )
+    dapc_writer(predictor, config)(modeller)
+    modeller.finish()
+    modeller.set(dapc_parameters(step))
+    answer = modeller.solve()
+    assert answer.solved
+    assert answer.objective == pytest.approx(solution.objective, rel=1e-6)
+    np.testing.assert_allclose(answer.values["u"], solution["u"][:, 0], atol=1e-4)
+
+
+def test_scoring_accepts_the_optimum_and_rejects_a_perturbed_point(dapc_problem) -> None:
+    compiled, _, _ = dapc_problem
+    step, solution = _step(compiled, [1] * 4 + [0] * 16)
+    scorer = Scorer(compiled, Tier())
+    primal, dual, gap, objective = scorer.residuals(step, solution.x)
+    assert primal < 1e-9 and dual < 1e-6 and gap < 1e-6
+    assert objective == pytest.approx(solution.objective)
+    moved = solution.x.copy()
+    moved[compiled.variables["u"].indices] += 0.01
+    primal, dual, _, worse = scorer.residuals(step, moved)
+    assert primal > 1e-6 and worse > objective
+
+
+def test_warmup_covers_every_schedule_and_shgm_charges_failures(dapc_problem) -> None:
+    compiled, _, _ = dapc_problem
+    steps = [_step(compiled, codes)[0] for codes in ([0] * 20, [1] * 20, [0] * 20, [1] * 20)]
+    assert warmup_length(steps) == 2
+    times = np.full(4, 1e-4)
+    assert shifted_geometric_mean(times, np.ones(4, bool)) == pytest.approx(1e-4)
+    assert shifted_geometric_mean(times, np.array([True, True, True, False])) > 1e-4
