@@ -82,17 +82,32 @@ class Modeller(ABC):
     @abstractmethod
     def _variable(self, size: int) -> Any: ...
 
-    @abstractmethod
     def equal(self, expr: Any) -> None:
-        """Add ``expr == 0``."""
+        """Add ``expr == 0`` (nothing for ``None``, a gate with every row off)."""
+        if expr is not None:
+            self._equal(expr)
+
+    def gate(self, switch: Any, expr: Any) -> Any:
+        """``switch * expr`` elementwise, ``switch`` a 0/1 parameter vector.
+
+        In a one-step build the switch is known: only the rows it turns on are
+        written (``None`` when there are none), as a script that builds its
+        problem for the current schedule does.
+        """
+        if isinstance(switch, np.ndarray):
+            rows = np.flatnonzero(switch).tolist()
+            return expr[rows] if rows else None
+        return self._gate(switch, expr)
+
+    @abstractmethod
+    def _equal(self, expr: Any) -> None: ...
 
     @abstractmethod
     def box(self, expr: Any, lower: float | FloatArray, upper: float | FloatArray) -> None:
         """Add ``lower <= expr <= upper``."""
 
     @abstractmethod
-    def gate(self, switch: Any, expr: Any) -> Any:
-        """Elementwise ``switch * expr`` (``switch`` a 0/1 parameter vector)."""
+    def _gate(self, switch: Any, expr: Any) -> Any: ...
 
     @abstractmethod
     def squares(self, expr: Any, weights: float | FloatArray) -> None:
@@ -146,16 +161,15 @@ class CvxpyModeller(Modeller):
     def _variable(self, size: int) -> Any:
         return self._cp.Variable(size)
 
-    def equal(self, expr: Any) -> None:
-        """Add ``expr == 0``."""
+    def _equal(self, expr: Any) -> None:
         self._constraints.append(expr == 0)
 
     def box(self, expr: Any, lower: float | FloatArray, upper: float | FloatArray) -> None:
         """Add ``lower <= expr <= upper``."""
         self._constraints += [expr >= lower, expr <= upper]
 
-    def gate(self, switch: Any, expr: Any) -> Any:
-        """``cp.multiply(switch, expr)`` (DPP: a parameter times an affine expression)."""
+    def _gate(self, switch: Any, expr: Any) -> Any:
+        # DPP: a parameter times an affine expression
         return self._cp.multiply(switch, expr)
 
     def squares(self, expr: Any, weights: float | FloatArray) -> None:
@@ -227,16 +241,14 @@ class CasadiModeller(Modeller):
     def _variable(self, size: int) -> Any:
         return self.opti.variable(size)
 
-    def equal(self, expr: Any) -> None:
-        """``opti.subject_to(expr == 0)``."""
+    def _equal(self, expr: Any) -> None:
         self.opti.subject_to(expr == 0)
 
     def box(self, expr: Any, lower: float | FloatArray, upper: float | FloatArray) -> None:
         """``opti.subject_to(opti.bounded(lower, expr, upper))``."""
         self.opti.subject_to(self.opti.bounded(lower, expr, upper))
 
-    def gate(self, switch: Any, expr: Any) -> Any:
-        """Elementwise ``switch * expr``."""
+    def _gate(self, switch: Any, expr: Any) -> Any:
         return switch * expr
 
     def squares(self, expr: Any, weights: float | FloatArray) -> None:

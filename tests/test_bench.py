@@ -62,7 +62,8 @@ def dapc_problem() -> tuple[object, DataTransitionMatrix, DapcConfig]:
     data = Trajectory(rng.standard_normal((400, 2)) * 0.02, rng.standard_normal((400, 1)))
     predictor = DataTransitionMatrix.fit(data, 30, 20, lambda_g=1.0, lambda_y=1e4)
     config = DapcConfig()
-    mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), DataAugmentedGround(predictor), config)
+    ground = DataAugmentedGround(predictor)
+    mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), ground, config)
     return mpc.compile(), predictor, config
 
 
