@@ -6,7 +6,8 @@ reference hop of :func:`problems.pogox.plan_reference.obtain_reference` on the
 MuJoCo mattress with the oracle estimator for a few hops; the controller's
 solver is wrapped by :class:`~solvers_bench.cases.recording.RecordingSolver`,
 so every step's ``x0``, ``x_ref``, history windows and encoded contact
-schedule are kept. The recording must cover the four contact-sequence types.
+schedule are kept. The recording of the ``dapc`` cases must cover the four
+contact-sequence types.
 
 Cases:
 
@@ -147,11 +148,15 @@ def dapc_parameters(step: Step) -> dict[str, FloatArray]:
     }
 
 
-def sequence_counts(steps: list[Step]) -> dict[str, int]:
-    """Steps per contact-sequence type; raises when one of the four is missing."""
+def sequence_counts(steps: list[Step], require_all: bool) -> dict[str, int]:
+    """Steps per contact-sequence type; raises when one of the four is missing and required.
+
+    Horizons longer than the ground phase (40 and 80 steps of 5 ms against a
+    stance of about 0.1 s) never see a horizon entirely on the ground.
+    """
     counts = Counter(sequence_type(step.codes).value for step in steps)
     missing = [kind.value for kind in SequenceType if kind.value not in counts]
-    if missing:
+    if missing and require_all:
         raise RuntimeError(f"the recorded DAPC sequence lacks the sequence types {missing}")
     return dict(counts)
 
@@ -184,7 +189,7 @@ def dapc_case(
         group=group,
         scale=float(N),
         extra={
-            "sequence_types": sequence_counts(steps),
+            "sequence_types": sequence_counts(steps, require_all=not group),
             "schedules": len({step.codes.tobytes() for step in steps}),
             "variables": recording.compiled.n,
             "rows": recording.compiled.m,
