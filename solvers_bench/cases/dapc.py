@@ -2,12 +2,12 @@
 
 Recording: the DAPC (thesis weights, ``t_ini = 30``, predictor fitted on 1000
 samples of the mattress dataset, collected first if missing) tracks the
-reference hop of :func:`problems.pogox.plan_reference.obtain_reference` on the
-MuJoCo mattress with the oracle estimator for a few hops; the controller's
-solver is wrapped by :class:`~solvers_bench.cases.recording.RecordingSolver`,
-so every step's ``x0``, ``x_ref``, history windows and encoded contact
-schedule are kept. The recording of the ``dapc`` cases must cover the four
-contact-sequence types.
+recorded PD hop at 1.3 m (:func:`problems.pogox.plan_reference.recorded_hop`,
+no trajectory optimisation at benchmark time) on the MuJoCo mattress with the
+oracle estimator for a few hops; the controller's solver is wrapped by
+:class:`~solvers_bench.cases.recording.RecordingSolver`, so every step's
+``x0``, ``x_ref``, history windows and encoded contact schedule are kept. The
+recording of the ``dapc`` cases must cover the four contact-sequence types.
 
 Cases:
 
@@ -43,7 +43,7 @@ from problems.pogox.dapc import DapcConfig
 from problems.pogox.estimators import OracleEstimator
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import RobotParams, SimulationParams
-from problems.pogox.plan_reference import obtain_reference
+from problems.pogox.plan_reference import recorded_hop
 from problems.pogox.run import fit_models, make_controller
 from problems.pogox.schedule import FLIGHT, GROUND, SequenceType, sequence_type
 from problems.pogox.terrains import make_terrain
@@ -77,7 +77,7 @@ def record(horizon: int, cycles: int, out: Path) -> Recording:
     dataset = ensure_dataset(terrain, progress=False)
     config = DapcConfig(horizon=horizon, solver=RECORDING_SOLVER)
     models = fit_models(dataset, config, SAMPLES, LAMBDA_G, LAMBDA_Y)
-    reference = obtain_reference(terrain, dataset, progress=False)
+    reference = recorded_hop(dataset, 1.3)
     controller = make_controller("dapc", robot, sim, reference, models, config)
     recorder = RecordingSolver(controller.solver)
     controller.solver = recorder
@@ -116,7 +116,14 @@ def dapc_writer(predictor: DataTransitionMatrix, config: DapcConfig) -> Writer:
         z_ref, zdot_ref = m.parameter("z_ref", N + 1), m.parameter("zdot_ref", N + 1)
         history = m.parameter("history", predictor.G_ini.shape[1])
         flight, ground = m.parameter("flight", N), m.parameter("ground", N)
-        m.equal(z[1:] - z[:-1] - dt * zdot[:-1])
+        # exact for an acceleration held over each step, as problems.pogox.dapc writes it
+        m.equal(
+            z[1:]
+            - z[:-1]
+            - dt * zdot[:-1]
+            - (dt**2 / (2 * robot.body_mass)) * (u + F)
+            + (dt**2 / 2) * g
+        )
         m.equal(zdot[1:] - zdot[:-1] - (dt / robot.body_mass) * (u + F) + dt * g)
         m.equal(z[0] - x0[0])
         m.equal(zdot[0] - x0[1])
