@@ -180,6 +180,28 @@ class MPCSolver:
         for name in items:
             self._is_set[name] = True
 
+    def parameter_view(self, name: str) -> FloatArray:
+        """Writable view, shape ``(steps, dim)``, of parameter ``name`` in the parameter vector.
+
+        Writing into the view sets the parameter for the next solve without the
+        checks of :meth:`set` (shape, finiteness): the fast path for loops that
+        validate their data once, such as an estimator's sliding window. The
+        caller must keep the values finite. The view stays valid for the life
+        of the solver.
+
+        Raises
+        ------
+        ParameterError
+            On an unknown name.
+        """
+        block = self.compiled.parameters.get(name)
+        if block is None:
+            raise ParameterError(
+                f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
+            )
+        self._is_set[name] = True
+        return self.theta[block.indices].reshape(block.shape)
+
     def _require_parameters(self) -> None:
         missing = [name for name, done in self._is_set.items() if not done]
         if missing:

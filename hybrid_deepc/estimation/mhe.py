@@ -15,7 +15,20 @@ solves the QP::
 and reports ``x_T``. It is one compiled QP: the measurements, inputs and the
 arrival mean are parameters, and a missing or NaN measurement channel switches
 its residual row off through the mode schedule (one mode per subset of measured
-channels), so the solver is never set up again.
+channels), so the QP's matrices never change. (OSQP only updates its bounds;
+backends that cache one set-up per row pattern or schedule, such as PIQP,
+Clarabel or DAQP's condensed form, set up once per new pattern of missing data
+in the window.)
+
+Scaling: the QP is written in whitened noise variables, ``w_j = L_Q wh_j`` with
+``Q = L_Q L_Q'`` and ``v_j = R^(1/2) vh_j``, and in states scaled by their
+stationary standard deviations, ``x_j = S xh_j`` with ``S = diag(Pinf)^(1/2)``.
+The dynamics and measurement rows are then in units of their noise standard
+deviations, the Hessian is the identity except for the arrival block (the
+inverse correlation matrix of ``Pinf``), and a solver's absolute tolerances
+mean the same for every channel (in physical units a 1e-3 tolerance on a 1 mm
+sensor is a whole standard deviation). The problem and its solution are the
+same as above; the signal ``x`` of the compiled QP is the scaled ``xh``.
 
 Arrival cost: its mean ``xbar`` follows a Kalman filter that runs ``M - 1``
 steps behind the window (prediction of the window's first state from all older
@@ -27,19 +40,26 @@ lagging filter uses only the channels that were measured; the QP weight stays
 ``Pinf`` (an approximation after missing data).
 
 Until ``M`` measurements have arrived the estimator returns the Kalman filter's
-filtered estimate (``EstimateResult.source == "kalman"``).
+filtered estimate (``EstimateResult.source == "kalman"``). When a solve fails,
+the documented fallback is the same filtered estimate from the lagging filter
+through the window (``source == "kalman"``, ``status`` the failure).
+
+Hot path: one update writes the newest measurement and input into
+preallocated window arrays that are views of the solver's parameter vector
+(:meth:`MPCSolver.parameter_view`), encodes the new window row's mode with a
+bit-mask lookup, runs one Kalman step of the arrival filter (numpy only) and
+solves; the only per-step input check is the finiteness of the measurement.
 """
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 from itertools import combinations
 from typing import Any, Literal
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.backends import SolveStatus
 from hybrid_deepc.control.solver import MPCSolver
@@ -140,6 +160,13 @@ class MovingHorizonEstimator:
         State bounds (``-inf``/``inf`` for none), e.g. a non-negative force.
     solver : str
         Backend name; ``**settings`` pass through to it.
+
+    Attributes
+    ----------
+    P_inf : numpy.ndarray, shape (n, n)
+        Stationary predicted covariance, the arrival weight's inverse.
+    skipped_measurements : int
+        Missing or NaN measurement channels since construction or :meth:`reset`.
     """
 
     def __init__(
@@ -165,20 +192,47 @@ class MovingHorizonEstimator:
         if not np.allclose(self.R, np.diag(np.diag(self.R))):
             raise DataError("measurement covariance R must be diagonal")
         self.P_inf = scipy.linalg.solve_discrete_are(model.A.T, model.H.T, self.Q, self.R)
-        self._x_pred = self._vector("x0", x0, n)
-        self._P_pred = self.P_inf.copy() if P0 is None else self._covariance("P0", P0, n)
-        self._inputs: deque[FloatArray] = deque(maxlen=window - 1)
-        self._measurements: deque[FloatArray] = deque(maxlen=window)
-        self.skipped_measurements = 0
-        self._masks = [
+        masks = [
             tuple(i in subset for i in range(p))
             for size in range(p + 1)
             for subset in combinations(range(p), size)
         ]
-        self._codes = {mask: index for index, mask in enumerate(self._masks)}
-        mpc = self._declare(lower, upper)
-        self._solver = MPCSolver(mpc.compile(), solver, **settings)
-        self._solver.set(x_bar=self._x_pred)
+        # mode index of each measured-channel bit mask (bit i set: channel i measured)
+        self._mode_of_bits = np.zeros(2**p, dtype=np.int64)
+        for index, mask in enumerate(masks):
+            self._mode_of_bits[sum(1 << i for i, flag in enumerate(mask) if flag)] = index
+        self._bit_weights = 1 << np.arange(p)
+        self._scale = np.sqrt(np.diag(self.P_inf))
+        self._variances = np.diag(self.R).copy()
+        self._solver = MPCSolver(self._declare(masks, lower, upper).compile(), solver, **settings)
+        self.solver_name = self._solver.solver_name
+        # the window lives in the solver's parameter vector; rows fill up, then slide
+        self._y = self._solver.parameter_view("y")
+        self._u = self._solver.parameter_view("u")
+        self._x_bar = self._solver.parameter_view("x_bar")[0]
+        self._measured = np.zeros((window, p), dtype=bool)
+        self._schedule = np.zeros(window, dtype=np.int64)
+        self._x_index = self._solver.compiled.variables["x"].indices
+        self.reset(x0, P0)
+
+    def reset(self, x0: ArrayLike, P0: ArrayLike | None = None) -> None:
+        """Start over from the prior ``N(x0, P0)``, keeping the compiled QP and its solver.
+
+        The window empties (the next ``window - 1`` updates are Kalman
+        warm-up steps again) and ``skipped_measurements`` restarts at 0.
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n,)
+            Prior mean of the next measurement's state.
+        P0 : array_like, shape (n, n), optional
+            Prior covariance; the stationary ``Pinf`` if omitted.
+        """
+        n = self.model.n
+        self._x_pred = self._vector("x0", x0, n)
+        self._P_pred = self.P_inf.copy() if P0 is None else self._covariance("P0", P0, n)
+        self._count = 0
+        self.skipped_measurements = 0
 
     @staticmethod
     def _covariance(name: str, value: ArrayLike, size: int) -> FloatArray:
@@ -196,39 +250,66 @@ class MovingHorizonEstimator:
             raise DataError(f"'{name}' must be finite and shaped ({size},), got {np.shape(value)}")
         return array
 
-    def _declare(self, lower: ArrayLike | None, upper: ArrayLike | None) -> HybridMPC:
+    def _declare(
+        self, masks: list[tuple[bool, ...]], lower: ArrayLike | None, upper: ArrayLike | None
+    ) -> HybridMPC:
         model, M = self.model, self.window
         n, m, p = model.n, model.m, model.p
-        mpc = HybridMPC(horizon=M, modes=tuple(_mode_name(mask) for mask in self._masks))
-        x = mpc.variable("x", steps=M, dim=n, lb=lower, ub=upper, kind="state")
-        w = mpc.variable("w", steps=M - 1, dim=n, kind="input")
-        v = mpc.auxiliary("v", dim=p)
+        mpc = HybridMPC(horizon=M, modes=tuple(_mode_name(mask) for mask in masks))
+        scale = self._scale
+        x = mpc.variable(  # scaled: x_j / scale
+            "x",
+            steps=M,
+            dim=n,
+            lb=None if lower is None else np.asarray(lower, dtype=float) / scale,
+            ub=None if upper is None else np.asarray(upper, dtype=float) / scale,
+            kind="state",
+        )
+        w = mpc.variable("w", steps=M - 1, dim=n, kind="input")  # whitened: L_Q^-1 w_j
+        v = mpc.auxiliary("v", dim=p)  # whitened: R^(-1/2) v_j
         u = mpc.parameter("u", dim=m, steps=M - 1)
         y = mpc.parameter("y", dim=p, steps=M)
         x_bar = mpc.parameter("x_bar", dim=n)
-        mpc.constrain(x[1:] == model.A @ x[:-1] + model.B @ u + model.d + w, name="dynamics")
+        L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(self.Q), np.eye(n), lower=True)
+        mpc.constrain(
+            (L_inv * scale) @ x[1:]
+            - (L_inv @ model.A * scale) @ x[:-1]
+            - (L_inv @ model.B) @ u
+            - L_inv @ model.d
+            == w,
+            name="dynamics",
+        )
+        std = np.sqrt(np.diag(self.R))
+        H = model.H * scale
         for channel in range(p):
-            modes = [_mode_name(mask) for mask in self._masks if mask[channel]]
+            modes = [_mode_name(mask) for mask in masks if mask[channel]]
             mpc.constrain(
-                v[:, channel] == y[:, channel] - model.H[channel : channel + 1] @ x,
+                v[:, channel] == (y[:, channel] - H[channel : channel + 1] @ x) / std[channel],
                 when=modes,
                 name=f"measurement{channel}",
             )
-        mpc.minimize(x[:1] - x_bar, np.linalg.inv(self.P_inf), name="arrival")
-        mpc.minimize(w, np.linalg.inv(self.Q), name="process")
-        mpc.minimize(v, np.linalg.inv(self.R), name="measurement")
+        weight = np.linalg.inv(self.P_inf) * np.outer(scale, scale)
+        mpc.minimize(x[:1] - x_bar / scale, weight, name="arrival")
+        mpc.minimize(w, np.eye(n), name="process")
+        mpc.minimize(v, np.eye(p), name="measurement")
         return mpc
 
     def _kalman_update(
-        self, x: FloatArray, P: FloatArray, y: FloatArray
+        self, x: FloatArray, P: FloatArray, y: FloatArray, measured: NDArray[np.bool_]
     ) -> tuple[FloatArray, FloatArray]:
-        """Measurement update with the finite channels of ``y`` only."""
-        valid = np.isfinite(y)
-        if not valid.any():
-            return x, P
-        H, R = self.model.H[valid], self.R[np.ix_(valid, valid)]
-        gain = scipy.linalg.solve(H @ P @ H.T + R, H @ P, assume_a="pos").T
-        return x + gain @ (y[valid] - H @ x), (np.eye(self.model.n) - gain @ H) @ P
+        """Measurement update with the measured channels of ``y`` only.
+
+        ``R`` is diagonal, so the channels are processed one after the other
+        (scalar innovations, no matrix inverse), exactly as one joint update.
+        """
+        H, variances = self.model.H, self._variances
+        for channel in np.flatnonzero(measured):
+            h = H[channel]
+            Ph = P @ h
+            gain = Ph / (h @ Ph + variances[channel])
+            x = x + gain * (y[channel] - h @ x)
+            P = P - np.outer(gain, Ph)
+        return x, P
 
     def _predict(
         self, x: FloatArray, P: FloatArray, u: FloatArray
@@ -253,48 +334,54 @@ class MovingHorizonEstimator:
         -------
         EstimateResult
         """
-        model = self.model
+        model, M = self.model, self.window
         measurement = np.asarray(y, dtype=float).ravel()
         if measurement.shape != (model.p,):
             raise DataError(f"measurement 'y' must be shaped ({model.p},), got {np.shape(y)}")
-        measurement = np.where(np.isfinite(measurement), measurement, np.nan)
-        skipped = np.isnan(measurement)
-        if self._measurements and u_previous is None:
+        measured = np.isfinite(measurement)
+        if self._count and u_previous is None:
             raise DataError("u_previous is required after the first measurement")
-        u_new = self._vector("u_previous", u_previous, model.m) if self._measurements else None
+        if self._count:
+            u_new = np.asarray(u_previous, dtype=float).ravel()
+            if u_new.shape != (model.m,) or not np.isfinite(u_new).all():
+                u_new = self._vector("u_previous", u_previous, model.m)  # raises
+        skipped = ~measured
         self.skipped_measurements += int(skipped.sum())
-        if len(self._measurements) == self.window:
+        row = self._count
+        if row == M:
             # the window slides: the oldest measurement leaves it and enters the arrival filter
-            oldest, first_input = self._measurements[0], self._inputs[0]
-            x_filtered, P_filtered = self._kalman_update(self._x_pred, self._P_pred, oldest)
-            self._x_pred, self._P_pred = self._predict(x_filtered, P_filtered, first_input)
-        if u_new is not None:
-            self._inputs.append(u_new)
-        self._measurements.append(measurement)
-        if len(self._measurements) < self.window:
+            x_filtered, P_filtered = self._kalman_update(
+                self._x_pred, self._P_pred, self._y[0], self._measured[0]
+            )
+            self._x_pred, self._P_pred = self._predict(x_filtered, P_filtered, self._u[0])
+            for window in (self._y, self._u, self._measured, self._schedule):
+                window[:-1] = window[1:]
+            row = M - 1
+        else:
+            self._count += 1
+        if row:
+            self._u[row - 1] = u_new
+        self._y[row] = np.where(measured, measurement, 0.0)
+        self._measured[row] = measured
+        self._schedule[row] = self._mode_of_bits[self._bit_weights @ measured]
+        if self._count < M:
             return EstimateResult(
                 self._filtered_newest(), SolveStatus.SOLVED, "kalman", skipped, 0.0
             )
-        window_y = np.array(self._measurements)
-        schedule = np.array(
-            [self._codes[tuple(np.isfinite(row))] for row in window_y], dtype=np.int64
-        )
-        self._solver.set(x_bar=self._x_pred, u=np.array(self._inputs), y=np.nan_to_num(window_y))
-        solution = self._solver.solve(schedule=schedule)
+        self._x_bar[:] = self._x_pred
+        solution = self._solver.solve(schedule=self._schedule)
         if not solution.found:
             return EstimateResult(
                 self._filtered_newest(), solution.status, "kalman", skipped, solution.total_time
             )
-        return EstimateResult(
-            solution["x"][-1].copy(), solution.status, "mhe", skipped, solution.total_time
-        )
+        x_newest = solution.x[self._x_index][-model.n :] * self._scale
+        return EstimateResult(x_newest, solution.status, "mhe", skipped, solution.total_time)
 
     def _filtered_newest(self) -> FloatArray:
         """Kalman estimate of the newest state from the lagging filter and the window data."""
         x, P = self._x_pred, self._P_pred
-        inputs = list(self._inputs)
-        for index, measurement in enumerate(self._measurements):
-            x, P = self._kalman_update(x, P, measurement)
-            if index < len(inputs):
-                x, P = self._predict(x, P, inputs[index])
+        for index in range(self._count):
+            x, P = self._kalman_update(x, P, self._y[index], self._measured[index])
+            if index < self._count - 1:
+                x, P = self._predict(x, P, self._u[index])
         return x

@@ -47,7 +47,9 @@ class Measurement:
         Compression of the leg spring, ``L_max - leg length`` (m, >= 0 when compressed).
     accel_z : float
         IMU-like specific force along the world z axis (m/s^2): ``zddot + g``,
-        so it reads about +9.81 at rest.
+        so it reads about +9.81 at rest (plus the sensor's bias and noise).
+
+    A reading a sensor lost (a dropout) is NaN in ``z``, ``zdot`` or ``accel_z``.
     attitude : tuple of float
         Body attitude quaternion ``(w, x, y, z)``; identity for the 1-D robot.
     range_m : float or None
@@ -80,6 +82,8 @@ class GroundTruth:
         Vertical force the leg exerts on the body (N, positive pushes the body up).
     terrain_deflection : float
         How far the terrain surface is pushed down from rest (m, >= 0 down).
+    accel_bias : float
+        Bias of the accelerometer reading ``Measurement.accel_z`` (m/s^2).
     """
 
     time: float
@@ -88,6 +92,7 @@ class GroundTruth:
     contact_force: float
     leg_force: float
     terrain_deflection: float
+    accel_bias: float = 0.0
 
 
 @runtime_checkable

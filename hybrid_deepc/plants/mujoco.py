@@ -106,27 +106,50 @@ class MujocoBindings:
 
 @dataclass(frozen=True)
 class MeasurementNoise:
-    """Standard deviations of zero-mean Gaussian measurement noise (0 = off).
+    """Sensor imperfections of the measurements (all 0 = ideal sensors).
+
+    Every draw comes from the plant's generator, seeded by
+    :meth:`MujocoPlant.reset`: the same seed gives the same noise, bias path
+    and dropouts. The Gaussian draws of the white noise are the same with or
+    without a bias walk or dropouts (those draw after them).
 
     Attributes
     ----------
     position : float
-        On the measured height ``z`` (m).
+        Standard deviation of zero-mean white noise on the measured height ``z`` (m).
     velocity : float
-        On the measured velocity ``zdot`` (m/s).
+        Standard deviation of white noise on the measured velocity ``zdot`` (m/s).
     acceleration : float
-        On the accelerometer reading ``accel_z`` (m/s^2).
+        Standard deviation of white noise on the accelerometer reading ``accel_z`` (m/s^2).
+    accel_bias : float
+        Accelerometer bias at reset (m/s^2), added to ``accel_z``.
+    accel_bias_walk : float
+        Random-walk density of the accelerometer bias (m/s^2 per sqrt(s)): over
+        each control period ``dt`` the bias changes by a Gaussian step of
+        standard deviation ``accel_bias_walk * sqrt(dt)``.
+    dropout : float
+        Probability, independently per step and per channel (``z``, ``zdot``,
+        ``accel_z``), that a reading is lost and reported as NaN, in [0, 1).
+        Consumers must handle NaN (an estimator skips it); the PD controller
+        does not.
     """
 
     position: float = 0.0
     velocity: float = 0.0
     acceleration: float = 0.0
+    accel_bias: float = 0.0
+    accel_bias_walk: float = 0.0
+    dropout: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("position", "velocity", "acceleration"):
+        for name in ("position", "velocity", "acceleration", "accel_bias_walk"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
-                raise PlantError(f"noise {name} std must be a finite number >= 0, got {value}")
+                raise PlantError(f"noise {name} must be a finite number >= 0, got {value}")
+        if not np.isfinite(self.accel_bias):
+            raise PlantError(f"noise accel_bias must be finite, got {self.accel_bias}")
+        if not 0 <= self.dropout < 1:
+            raise PlantError(f"noise dropout must be a probability in [0, 1), got {self.dropout}")
 
 
 def control_substeps(dt: float, timestep: float) -> int:
@@ -171,8 +194,8 @@ class MujocoPlant:
     dt : float
         Control period (s); must be an integer multiple of the model timestep.
     noise : MeasurementNoise, optional
-        Measurement noise (default: none). Drawn from the generator seeded by
-        :meth:`reset`.
+        Measurement noise, accelerometer bias and dropouts (default: none).
+        Drawn from the generator seeded by :meth:`reset`.
 
     Raises
     ------
@@ -202,6 +225,7 @@ class MujocoPlant:
         self.noise = noise or MeasurementNoise()
         self._resolve(bindings)
         self._rng = np.random.default_rng()
+        self._bias = self.noise.accel_bias
         self._closed = False
         self._diverged: str | None = None
         self.reset()
@@ -254,7 +278,7 @@ class MujocoPlant:
         z0 : float, optional
             Initial body height above the nominal ground (m); default: as in the model.
         seed : int, optional
-            Seed of the measurement-noise generator.
+            Seed of the measurement-noise generator (white noise, bias walk, dropouts).
 
         Returns
         -------
@@ -271,9 +295,10 @@ class MujocoPlant:
             data.qpos[model.jnt_qposadr[self._body_joint]] += z0 - height
         self._terrain_rest = data.xpos[self._terrain, 2] if self._terrain >= 0 else 0.0
         self._rng = np.random.default_rng(seed)
+        self._bias = self.noise.accel_bias
         self._warnings = self._warning_counts()
         self._diverged = None
-        self._refresh()
+        self._refresh(elapsed=0.0)
         return self._measurement
 
     def step(self, u: float) -> None:
@@ -297,7 +322,7 @@ class MujocoPlant:
         self.data.ctrl[self._actuator] = u
         mujoco.mj_step(self.model, self.data, nstep=self.substeps)
         self._check_divergence()
-        self._refresh()
+        self._refresh(elapsed=self.dt)
 
     def observe(self) -> Measurement:
         """The measurement at the current time (noise drawn once per step)."""
@@ -360,8 +385,12 @@ class MujocoPlant:
                 f"reduce the timestep or stiffen less (timestep {self.model.opt.timestep} s)"
             )
 
-    def _refresh(self) -> None:
-        """Recompute derived quantities at the current state and cache the readings."""
+    def _refresh(self, elapsed: float) -> None:
+        """Recompute derived quantities at the current state and cache the readings.
+
+        ``elapsed`` (s) is the time since the last refresh, over which the
+        accelerometer bias walks.
+        """
         model, data = self.model, self.data
         mujoco.mj_forward(model, data)
         velocity = np.zeros(6)
@@ -379,15 +408,20 @@ class MujocoPlant:
         compression = (
             float(data.qpos[model.jnt_qposadr[self._leg_joint]]) if self._leg_joint >= 0 else 0.0
         )
-        noise = self.noise
-        draws = self._rng.standard_normal(3)
+        noise, rng = self.noise, self._rng
+        draws = rng.standard_normal(3) * (noise.position, noise.velocity, noise.acceleration)
+        if noise.accel_bias_walk > 0 and elapsed > 0:
+            self._bias += noise.accel_bias_walk * np.sqrt(elapsed) * rng.standard_normal()
+        readings = np.array([z, zdot, float(accel[2]) + self._bias]) + draws
+        if noise.dropout > 0:
+            readings[rng.random(3) < noise.dropout] = np.nan
         self._measurement = Measurement(
             time=float(data.time),
-            z=z + noise.position * draws[0],
-            zdot=zdot + noise.velocity * draws[1],
+            z=float(readings[0]),
+            zdot=float(readings[1]),
             contact=contact,
             leg_compression=compression,
-            accel_z=float(accel[2]) + noise.acceleration * draws[2],
+            accel_z=float(readings[2]),
         )
         leg_force = self._leg_force() if self._leg_joint >= 0 else 0.0
         deflection = (
@@ -400,6 +434,7 @@ class MujocoPlant:
             contact_force=self._foot_contact_force(),
             leg_force=leg_force,
             terrain_deflection=deflection,
+            accel_bias=self._bias,
         )
 
     def _leg_force(self) -> float:

@@ -1,0 +1,414 @@
+"""Moving horizon estimation of the PogoX state and leg force (thesis section 3.3).
+
+The robot is upright and moves vertically only, so the thesis's time-varying
+momentum and IMU dynamics are linear with a known orientation. State, per
+control period ``dt`` (200 Hz)::
+
+    x = (z, p, b, F)     height (m), body momentum p = m_b zdot (kg m/s),
+                         accelerometer bias (m/s^2), interaction force (N)
+
+Continuous-time model, thrust ``u`` (N) held over each period (zero-order hold)::
+
+    zdot = p / m_b
+    pdot = (m_b / m_eff) u + F - m_b g + w_p      momentum dynamics
+    bdot = w_b                                     IMU bias: slow random walk
+    Fdot = w_F                                     force: fast random walk
+
+with ``m_eff = m_b`` (body mass) in stance and ``m_eff = M`` (body + foot) in
+flight: in flight the leg carries the foot, so the body feels only
+``(m_b / M) u``. The contact switch of the measurement selects ``m_eff``;
+this is the time-varying part of ``B_k``, written for the generic
+(time-invariant) estimator as a split input ``(u (1 - c), u c)`` with the
+contact flag ``c`` of the newest measurement. ``F`` is then the leg force on
+the body in stance and 0 in flight, the force of the data-augmented
+dynamics, and ``F >= 0`` is a state bound. The leg force itself, which also
+carries the foot's inertial load ``-(m_f / M) u`` in flight, is reported as
+:attr:`PogoXState.force`.
+
+Discretisation: exact for this linear model, ``A = expm(A_c dt)`` with the
+zero-order-hold input and gravity maps, and the process covariance ``Q`` by
+Van Loan's method from the continuous intensities ``diag(q_z, q_p, q_b, q_F)``
+(so a force random walk also moves the height and the momentum within the
+period, and ``Q`` is dense).
+
+Measurements, with the newest measurement's contact ``c`` and the thrust
+``u`` held since the previous one (it is still applied when the sensors are
+read)::
+
+    z_meas                         = z + v_z                       (motion capture)
+    accel_z - u / m_eff            = F / m_b + b + v_a             (accelerometer)
+
+The accelerometer reads ``zddot + g`` (``Measurement.accel_z``); its known
+thrust part is moved to the left-hand side. A NaN channel is skipped by the
+generic estimator (its residual is switched off in the window, the Kalman
+arrival filter ignores it) and counted in :attr:`PogoXEstimator.skipped_measurements`.
+
+Tuning (:class:`MHETuning`): the measurement standard deviations are the
+sensors' (1 mm, 0.2 m/s^2 for :data:`SENSOR_NOISE`). The force random walk
+``sqrt(q_F) = 400 N/sqrt(s)`` (28 N per period) lets the estimate follow a
+stance that rises to 60 N within about 10 periods; larger values only add
+noise because the accelerometer already measures ``F`` directly. The bias
+intensity ``sqrt(q_b) = 0.01 m/s^2/sqrt(s)`` is about three times the sensor's
+walk, to converge from an unknown initial bias within a few hops. The momentum
+intensity ``sqrt(q_p) = 0.3 N/sqrt(s)`` absorbs the contact flag's timing
+(``m_eff`` switches at the sample where the switch closes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import scipy.linalg
+
+from hybrid_deepc.backends import SolveStatus
+from hybrid_deepc.estimation import LinearModel, MovingHorizonEstimator
+from hybrid_deepc.plants.base import Measurement
+from hybrid_deepc.plants.mujoco import MeasurementNoise
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+
+#: Realistic sensors of a small flying-hopping robot: motion capture with 1 mm
+#: and 1 cm/s white noise, a MEMS accelerometer with 0.2 m/s^2 white noise
+#: (vibration included), an uncalibrated bias of 0.3 m/s^2 walking at
+#: 3e-3 m/s^2/sqrt(s), and 1 % of the readings of each channel lost (NaN).
+SENSOR_NOISE = MeasurementNoise(
+    position=1e-3,
+    velocity=1e-2,
+    acceleration=0.2,
+    accel_bias=0.3,
+    accel_bias_walk=3e-3,
+    dropout=0.01,
+)
+
+#: Index of each state in the estimator's state vector.
+Z, P, BIAS, FORCE = range(4)
+
+
+@dataclass(frozen=True)
+class MHETuning:
+    """Window, noise model and prior of the PogoX estimator (see the module docstring).
+
+    Attributes
+    ----------
+    window : int
+        Measurements in the sliding window (200 Hz samples).
+    position_std : float
+        Motion-capture height noise (m), ``R_z = position_std^2``.
+    accel_std : float
+        Accelerometer noise (m/s^2), ``R_a = accel_std^2``.
+    momentum_rate : float
+        ``sqrt(q_p)``: unmodelled momentum change (N / sqrt(s)).
+    bias_rate : float
+        ``sqrt(q_b)``: bias random walk (m/s^2 / sqrt(s)).
+    force_rate : float
+        ``sqrt(q_F)``: force random walk (N / sqrt(s)).
+    initial_bias_std : float
+        Prior standard deviation of the bias (m/s^2).
+    initial_velocity_std : float
+        Prior standard deviation of the velocity (m/s) around the measured one.
+    initial_force_std : float
+        Prior standard deviation of the force (N) around 0.
+    """
+
+    window: int = 10
+    position_std: float = 1e-3
+    accel_std: float = 0.2
+    momentum_rate: float = 0.3
+    bias_rate: float = 0.01
+    force_rate: float = 400.0
+    initial_bias_std: float = 0.5
+    initial_velocity_std: float = 0.1
+    initial_force_std: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.window, int) or self.window < 2:
+            raise PogoXError(f"MHE window must be an integer >= 2, got {self.window!r}")
+        for name in (
+            "position_std",
+            "accel_std",
+            "momentum_rate",
+            "bias_rate",
+            "force_rate",
+            "initial_bias_std",
+            "initial_velocity_std",
+            "initial_force_std",
+        ):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value > 0):
+                raise PogoXError(f"MHE tuning {name} must be a positive number, got {value}")
+
+
+@dataclass(frozen=True)
+class PogoXModel:
+    """The discretised estimation model and its covariances.
+
+    Attributes
+    ----------
+    linear : LinearModel
+        ``A`` (4, 4), ``B`` (4, 2) for the inputs ``(u (1 - c), u c)``, ``H`` (2, 4)
+        for the measurements ``(z, accel_z - u / m_eff)``, ``d`` (4,) gravity.
+    Q : numpy.ndarray, shape (4, 4)
+        Process noise covariance per period.
+    R : numpy.ndarray, shape (2, 2)
+        Measurement noise covariance.
+    """
+
+    linear: LinearModel
+    Q: np.ndarray
+    R: np.ndarray
+
+
+def pogox_model(robot: RobotParams, sim: SimulationParams, tuning: MHETuning) -> PogoXModel:
+    """Exact discretisation of the continuous model at ``sim.dt``; see the module docstring."""
+    m_b, M, dt = robot.body_mass, robot.mass, sim.dt
+    A_c = np.zeros((4, 4))
+    A_c[Z, P] = 1.0 / m_b
+    A_c[P, FORCE] = 1.0
+    B_c = np.zeros((4, 3))  # inputs u (1 - c), u c and the constant 1 (gravity)
+    B_c[P] = (m_b / M, 1.0, -m_b * sim.gravity)
+    augmented = np.zeros((7, 7))
+    augmented[:4, :4], augmented[:4, 4:] = A_c, B_c
+    discrete = scipy.linalg.expm(augmented * dt)
+    A, B, d = discrete[:4, :4], discrete[:4, 4:6], discrete[:4, 6]
+    intensities = np.diag([0.0, tuning.momentum_rate, tuning.bias_rate, tuning.force_rate]) ** 2
+    van_loan = np.zeros((8, 8))
+    van_loan[:4, :4], van_loan[:4, 4:], van_loan[4:, 4:] = -A_c, intensities, A_c.T
+    blocks = scipy.linalg.expm(van_loan * dt)
+    Q = blocks[4:, 4:].T @ blocks[:4, 4:]
+    H = np.zeros((2, 4))
+    H[0, Z] = 1.0
+    H[1, BIAS], H[1, FORCE] = 1.0, 1.0 / m_b
+    R = np.diag([tuning.position_std, tuning.accel_std]) ** 2
+    return PogoXModel(LinearModel(A, B, H, d), 0.5 * (Q + Q.T), R)
+
+
+@dataclass(frozen=True)
+class PogoXState:
+    """The estimate at one measurement (the state the PogoX controllers read).
+
+    Attributes
+    ----------
+    time : float
+        Time of the measurement (s).
+    z, zdot : float
+        Height (m) and vertical velocity (m/s) of the body.
+    force : float
+        Leg force on the body (N): ``interaction_force`` in stance, the foot's
+        inertial load ``-(m_f / M) u`` in flight (the simulator's ``leg_force``).
+    contact : bool
+        Measured foot contact.
+    bias : float
+        Accelerometer bias (m/s^2).
+    momentum : float
+        Body momentum ``m_b zdot`` (kg m/s), the estimator's own state.
+    interaction_force : float
+        The estimated force state ``F >= 0`` (N): leg force in stance, 0 in flight.
+    source : {"mhe", "kalman"}
+        ``"kalman"`` during the window's warm-up and after a failed solve.
+    """
+
+    time: float
+    z: float
+    zdot: float
+    force: float
+    contact: bool
+    bias: float
+    momentum: float
+    interaction_force: float
+    source: Literal["mhe", "kalman"]
+
+
+@dataclass
+class EstimateHistory:
+    """Every estimate since the last reset, one row per update (arrays of shape (T,)).
+
+    Attributes
+    ----------
+    time, z, zdot, force, bias, interaction_force : numpy.ndarray
+        As in :class:`PogoXState` (s, m, m/s, N, m/s^2, N).
+    contact : numpy.ndarray of bool
+    source : numpy.ndarray of str
+    solve_time : numpy.ndarray
+        Wall time of the QP solve of each update (s; 0 for Kalman steps).
+    """
+
+    time: np.ndarray
+    z: np.ndarray
+    zdot: np.ndarray
+    force: np.ndarray
+    bias: np.ndarray
+    interaction_force: np.ndarray
+    contact: np.ndarray
+    source: np.ndarray
+    solve_time: np.ndarray
+
+
+class PogoXEstimator:
+    """MHE of PogoX's height, velocity, accelerometer bias and leg force.
+
+    Implements the ``StateEstimator`` protocol of the PogoX closed loop:
+    :meth:`update` takes the thrust applied since the last measurement and the
+    new measurement and returns a :class:`PogoXState`.
+
+    Parameters
+    ----------
+    robot, sim : RobotParams, SimulationParams, optional
+        Model parameters (defaults if omitted); ``sim.dt`` is the window's step.
+    tuning : MHETuning, optional
+    solver : str
+        Backend of the window QP (any of :func:`hybrid_deepc.backends.available_backends`).
+    **settings
+        Backend settings.
+
+    Attributes
+    ----------
+    name : str
+        ``"mhe"``.
+    failed_solves : int
+        Updates whose QP failed (the Kalman fallback was reported instead).
+    """
+
+    name = "mhe"
+
+    def __init__(
+        self,
+        robot: RobotParams | None = None,
+        sim: SimulationParams | None = None,
+        tuning: MHETuning | None = None,
+        solver: str = "osqp",
+        **settings: Any,
+    ) -> None:
+        self.robot = robot or RobotParams()
+        self.sim = sim or SimulationParams()
+        self.tuning = tuning or MHETuning()
+        self.model = pogox_model(self.robot, self.sim, self.tuning)
+        lower = np.full(4, -np.inf)
+        lower[FORCE] = 0.0
+        self._mhe = MovingHorizonEstimator(
+            self.model.linear,
+            self.tuning.window,
+            self.model.Q,
+            self.model.R,
+            x0=np.zeros(4),
+            lower=lower,
+            solver=solver,
+            **settings,
+        )
+        self._started = False
+        self.failed_solves = 0
+        self._rows: list[tuple[float, ...]] = []
+        self._sources: list[str] = []
+
+    @property
+    def skipped_measurements(self) -> int:
+        """Missing or NaN measurement channels since the last reset (each counted once)."""
+        return self._mhe.skipped_measurements
+
+    def reset(self) -> None:
+        """Forget every measurement; the next :meth:`update` starts from its measurement."""
+        self._started = False
+        self.failed_solves = 0
+        self._rows.clear()
+        self._sources.clear()
+
+    def _start(self, measurement: Measurement) -> None:
+        """Prior from the first measurement: its height and velocity, zero bias and force."""
+        tuning, m_b = self.tuning, self.robot.body_mass
+        z, zdot = measurement.z, measurement.zdot
+        measured = (np.isfinite(z), np.isfinite(zdot))
+        x0 = np.array([z if measured[0] else self.robot.z_nominal, 0.0, 0.0, 0.0])
+        x0[P] = m_b * zdot if measured[1] else 0.0
+        stds = np.array(
+            [
+                tuning.position_std if measured[0] else 1.0,
+                m_b * (tuning.initial_velocity_std if measured[1] else 5.0),
+                tuning.initial_bias_std,
+                tuning.initial_force_std,
+            ]
+        )
+        self._mhe.reset(x0, np.diag(stds**2))
+        self._started = True
+
+    def update(self, thrust: float | None, measurement: Measurement) -> PogoXState:
+        """Estimate at ``measurement`` after ``thrust`` was held since the previous one.
+
+        Parameters
+        ----------
+        thrust : float or None
+            Thrust applied over the last period (N), as applied (after any
+            clipping). ``None`` for the first measurement after a reset: the
+            estimator then starts from this measurement and takes the thrust
+            held at it as 0 (the plant's state after ``reset``).
+        measurement : Measurement
+            NaN in ``z`` or ``accel_z`` is a lost reading: skipped and counted.
+
+        Returns
+        -------
+        PogoXState
+
+        Raises
+        ------
+        PogoXError
+            If ``thrust`` is None after the first measurement, or not finite.
+        """
+        if thrust is None:
+            if self._started:
+                raise PogoXError("the thrust applied is required after the first measurement")
+            self._start(measurement)
+            applied = 0.0
+        else:
+            applied = float(thrust)
+            if not np.isfinite(applied):
+                raise PogoXError(f"thrust must be finite, got {thrust}")
+            if not self._started:
+                raise PogoXError("the first measurement after a reset takes thrust=None")
+        robot = self.robot
+        stance = 1.0 if measurement.contact else 0.0
+        m_eff = robot.body_mass if measurement.contact else robot.mass
+        y = (measurement.z, measurement.accel_z - applied / m_eff)
+        split = None if thrust is None else (applied * (1.0 - stance), applied * stance)
+        result = self._mhe.update(split, y)
+        self.failed_solves += int(result.source == "kalman" and result.status != SolveStatus.SOLVED)
+        x = result.x
+        force = x[FORCE] - (1.0 - stance) * robot.foot_mass / robot.mass * applied
+        state = PogoXState(
+            time=measurement.time,
+            z=float(x[Z]),
+            zdot=float(x[P] / robot.body_mass),
+            force=float(force),
+            contact=bool(measurement.contact),
+            bias=float(x[BIAS]),
+            momentum=float(x[P]),
+            interaction_force=float(x[FORCE]),
+            source=result.source,
+        )
+        self._rows.append(
+            (
+                state.time,
+                state.z,
+                state.zdot,
+                state.force,
+                state.bias,
+                state.interaction_force,
+                stance,
+                result.solve_time,
+            )
+        )
+        self._sources.append(result.source)
+        return state
+
+    def history(self) -> EstimateHistory:
+        """Every estimate since the last reset, as arrays (one row per update)."""
+        table = np.array(self._rows, dtype=float).reshape(-1, 8).T
+        return EstimateHistory(
+            time=table[0],
+            z=table[1],
+            zdot=table[2],
+            force=table[3],
+            bias=table[4],
+            interaction_force=table[5],
+            contact=table[6].astype(bool),
+            source=np.array(self._sources, dtype=str),
+            solve_time=table[7],
+        )
