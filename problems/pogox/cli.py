@@ -9,18 +9,19 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox import collect, predict
+from problems.pogox import collect, estimate, predict
 
 SUBCOMMANDS = (
     collect.register,
     predict.register,
+    estimate.register,
 )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``pogox`` command and its subcommands (entry point of ``hybrid_deepc.commands``)."""
     parser = subparsers.add_parser(
-        "pogox", help="PogoX in MuJoCo: data collection and the prediction check"
+        "pogox", help="PogoX in MuJoCo: data collection, the prediction and the estimation checks"
     )
     pogox_subparsers = parser.add_subparsers(title="pogox commands", metavar="COMMAND")
     for add in SUBCOMMANDS:

@@ -7,12 +7,13 @@ control period ``dt`` (200 Hz)::
     x = (z, p, b, F)     height (m), body momentum p = m_b zdot (kg m/s),
                          accelerometer bias (m/s^2), interaction force (N)
 
-Continuous-time model, thrust ``u`` (N) held over each period (zero-order hold)::
+(In 1-D with a known mass the thesis's separate velocity and momentum are one
+state: ``zdot = p / m_b``.) Dynamics, thrust ``u`` (N) held over each period::
 
     zdot = p / m_b
     pdot = (m_b / m_eff) u + F - m_b g + w_p      momentum dynamics
-    bdot = w_b                                     IMU bias: slow random walk
-    Fdot = w_F                                     force: fast random walk
+    b_{k+1} = b_k + w_b                            IMU bias: slow random walk
+    F_{k+1} = F_k + w_F                            force: fast random walk
 
 with ``m_eff = m_b`` (body mass) in stance and ``m_eff = M`` (body + foot) in
 flight: in flight the leg carries the foot, so the body feels only
@@ -25,33 +26,58 @@ dynamics, and ``F >= 0`` is a state bound. The leg force itself, which also
 carries the foot's inertial load ``-(m_f / M) u`` in flight, is reported as
 :attr:`PogoXState.force`.
 
-Discretisation: exact for this linear model, ``A = expm(A_c dt)`` with the
-zero-order-hold input and gravity maps, and the process covariance ``Q`` by
-Van Loan's method from the continuous intensities ``diag(q_z, q_p, q_b, q_F)``
-(so a force random walk also moves the height and the momentum within the
-period, and ``Q`` is dense).
+Discretisation, exact for a thrust held over the period (zero-order hold)
+and a force that is linear between samples (first-order hold: the leg force
+is continuous): ``A``, ``B`` and the gravity offset from ``expm``; the force
+increment ``w_F`` also moves the momentum by ``dt w_F / 2`` and the height by
+``dt^2 w_F / (6 m_b)`` within the period, so ``Q = q_F dt g g'`` with
+``g = (dt^2 / (6 m_b), dt / 2, 0, 1)``, plus the white momentum noise
+``q_p`` integrated exactly (Van Loan) and ``q_b dt`` on the bias.
 
 Measurements, with the newest measurement's contact ``c`` and the thrust
 ``u`` held since the previous one (it is still applied when the sensors are
 read)::
 
-    z_meas                         = z + v_z                       (motion capture)
-    accel_z - u / m_eff            = F / m_b + b + v_a             (accelerometer)
+    z_meas                  = z + v_z                    (motion capture)
+    accel_z - u / m_eff     = F / m_b + b + v_a          (accelerometer)
+    0                       = F + v_c     in flight only (contact switch open)
 
 The accelerometer reads ``zddot + g`` (``Measurement.accel_z``); its known
-thrust part is moved to the left-hand side. A NaN channel is skipped by the
-generic estimator (its residual is switched off in the window, the Kalman
-arrival filter ignores it) and counted in :attr:`PogoXEstimator.skipped_measurements`.
+thrust part is moved to the left-hand side. The open contact switch is a
+measurement too: no interaction force in flight (up to the foot's ring-down
+after liftoff, hence soft, ``v_c`` of 0.5 N); it separates the force from the
+bias, so the bias converges within the first flight. In stance that channel
+is absent. A NaN sensor channel is skipped by the generic estimator (its
+residual is switched off in the window, the Kalman arrival filter ignores it)
+and counted in :attr:`PogoXEstimator.skipped_measurements`; the estimate
+coasts on the model and the other channels.
+
+Leg-stop impacts: just after liftoff the extending leg hits its stop and the
+foot yanks the body down for a millisecond or two. When a 200 Hz sample falls
+on that pulse the accelerometer reads up to 30 m/s^2 below the flight value,
+a leg force of -30 N that neither ``F >= 0`` nor the open-switch measurement
+can explain; taken at face value it would drag the bias estimate by 0.3 m/s^2.
+So, in flight, an accelerometer reading whose implied interaction force
+``m_b (accel_z - u / m_eff - b)`` (with the latest bias estimate) exceeds
+``impact_gate`` (5 N, 25 times the accelerometer noise) is rejected like a
+lost one and counted in :attr:`PogoXEstimator.rejected_readings`. At most
+:data:`MAX_REJECTIONS_IN_ROW` readings in a row are rejected, so a badly
+wrong bias estimate cannot lock the accelerometer out.
 
 Tuning (:class:`MHETuning`): the measurement standard deviations are the
-sensors' (1 mm, 0.2 m/s^2 for :data:`SENSOR_NOISE`). The force random walk
-``sqrt(q_F) = 400 N/sqrt(s)`` (28 N per period) lets the estimate follow a
-stance that rises to 60 N within about 10 periods; larger values only add
-noise because the accelerometer already measures ``F`` directly. The bias
-intensity ``sqrt(q_b) = 0.01 m/s^2/sqrt(s)`` is about three times the sensor's
-walk, to converge from an unknown initial bias within a few hops. The momentum
-intensity ``sqrt(q_p) = 0.3 N/sqrt(s)`` absorbs the contact flag's timing
-(``m_eff`` switches at the sample where the switch closes).
+sensors' (1 mm, 0.2 m/s^2 for :data:`SENSOR_NOISE`). The force random walk,
+28 N per period, lets the estimate follow a stance that rises to 60 N within
+about 10 periods; larger values only add noise because the accelerometer
+measures ``F`` directly. The bias walk ``0.01 m/s^2/sqrt(s)`` is about three
+times the sensor's. The momentum noise ``sqrt(q_p) = 0.1 N/sqrt(s)`` absorbs
+what the model leaves out: the foot hitting the leg stop just after liftoff
+(a momentum change of a few cm/s within milliseconds, between accelerometer
+samples) and the contact flag's timing (``m_eff`` switches at the sample where
+the switch changes). Smaller values let those events bias the estimates
+(``0.03``: bias error 0.05 m/s^2 on noiseless data), larger ones follow the
+height noise (``0.3``: velocity RMSE 2.5 instead of 1.5 cm/s). The window
+length matters little here (10, 15 and 20 give the same errors within
+0.01 N and 0.1 mm): the arrival cost carries the older data.
 """
 
 from __future__ import annotations
@@ -81,6 +107,10 @@ SENSOR_NOISE = MeasurementNoise(
     dropout=0.01,
 )
 
+#: Consecutive flight accelerometer readings the impact gate may reject (an
+#: impact spans one sample; more in a row means the bias estimate is off).
+MAX_REJECTIONS_IN_ROW = 3
+
 #: Index of each state in the estimator's state vector.
 Z, P, BIAS, FORCE = range(4)
 
@@ -94,15 +124,20 @@ class MHETuning:
     window : int
         Measurements in the sliding window (200 Hz samples).
     position_std : float
-        Motion-capture height noise (m), ``R_z = position_std^2``.
+        Motion-capture height noise (m).
     accel_std : float
-        Accelerometer noise (m/s^2), ``R_a = accel_std^2``.
+        Accelerometer noise (m/s^2).
+    flight_force_std : float
+        Standard deviation of the interaction force when the contact switch is open (N).
     momentum_rate : float
-        ``sqrt(q_p)``: unmodelled momentum change (N / sqrt(s)).
+        ``sqrt(q_p)``: unmodelled momentum change, white force noise (N / sqrt(s)).
     bias_rate : float
         ``sqrt(q_b)``: bias random walk (m/s^2 / sqrt(s)).
-    force_rate : float
-        ``sqrt(q_F)``: force random walk (N / sqrt(s)).
+    force_step : float
+        Standard deviation of the force random walk per period (N).
+    impact_gate : float
+        Implied interaction force (N) above which a flight accelerometer
+        reading is rejected as a leg-stop impact (see the module docstring).
     initial_bias_std : float
         Prior standard deviation of the bias (m/s^2).
     initial_velocity_std : float
@@ -114,9 +149,11 @@ class MHETuning:
     window: int = 10
     position_std: float = 1e-3
     accel_std: float = 0.2
-    momentum_rate: float = 0.3
+    flight_force_std: float = 0.5
+    momentum_rate: float = 0.1
     bias_rate: float = 0.01
-    force_rate: float = 400.0
+    force_step: float = 28.0
+    impact_gate: float = 5.0
     initial_bias_std: float = 0.5
     initial_velocity_std: float = 0.1
     initial_force_std: float = 5.0
@@ -127,9 +164,11 @@ class MHETuning:
         for name in (
             "position_std",
             "accel_std",
+            "flight_force_std",
             "momentum_rate",
             "bias_rate",
-            "force_rate",
+            "force_step",
+            "impact_gate",
             "initial_bias_std",
             "initial_velocity_std",
             "initial_force_std",
@@ -146,12 +185,12 @@ class PogoXModel:
     Attributes
     ----------
     linear : LinearModel
-        ``A`` (4, 4), ``B`` (4, 2) for the inputs ``(u (1 - c), u c)``, ``H`` (2, 4)
-        for the measurements ``(z, accel_z - u / m_eff)``, ``d`` (4,) gravity.
+        ``A`` (4, 4), ``B`` (4, 2) for the inputs ``(u (1 - c), u c)``, ``H`` (3, 4)
+        for the measurements ``(z, accel_z - u / m_eff, 0 in flight)``, ``d`` (4,) gravity.
     Q : numpy.ndarray, shape (4, 4)
         Process noise covariance per period.
-    R : numpy.ndarray, shape (2, 2)
-        Measurement noise covariance.
+    R : numpy.ndarray, shape (3, 3)
+        Measurement noise covariance (diagonal).
     """
 
     linear: LinearModel
@@ -160,7 +199,7 @@ class PogoXModel:
 
 
 def pogox_model(robot: RobotParams, sim: SimulationParams, tuning: MHETuning) -> PogoXModel:
-    """Exact discretisation of the continuous model at ``sim.dt``; see the module docstring."""
+    """The discretised model at ``sim.dt``; see the module docstring."""
     m_b, M, dt = robot.body_mass, robot.mass, sim.dt
     A_c = np.zeros((4, 4))
     A_c[Z, P] = 1.0 / m_b
@@ -171,15 +210,22 @@ def pogox_model(robot: RobotParams, sim: SimulationParams, tuning: MHETuning) ->
     augmented[:4, :4], augmented[:4, 4:] = A_c, B_c
     discrete = scipy.linalg.expm(augmented * dt)
     A, B, d = discrete[:4, :4], discrete[:4, 4:6], discrete[:4, 6]
-    intensities = np.diag([0.0, tuning.momentum_rate, tuning.bias_rate, tuning.force_rate]) ** 2
-    van_loan = np.zeros((8, 8))
-    van_loan[:4, :4], van_loan[:4, 4:], van_loan[4:, 4:] = -A_c, intensities, A_c.T
+    # white momentum noise integrated over the period (Van Loan, on the (z, p) block)
+    kinematics = A_c[:2, :2]
+    van_loan = np.zeros((4, 4))
+    van_loan[:2, :2], van_loan[2:, 2:] = -kinematics, kinematics.T
+    van_loan[1, 3] = tuning.momentum_rate**2
     blocks = scipy.linalg.expm(van_loan * dt)
-    Q = blocks[4:, 4:].T @ blocks[:4, 4:]
-    H = np.zeros((2, 4))
+    Q = np.zeros((4, 4))
+    Q[:2, :2] = blocks[2:, 2:].T @ blocks[:2, 2:]
+    Q[BIAS, BIAS] = tuning.bias_rate**2 * dt
+    ramp = np.array([dt**2 / (6.0 * m_b), dt / 2.0, 0.0, 1.0])  # first-order-hold force step
+    Q += tuning.force_step**2 * np.outer(ramp, ramp)
+    H = np.zeros((3, 4))
     H[0, Z] = 1.0
     H[1, BIAS], H[1, FORCE] = 1.0, 1.0 / m_b
-    R = np.diag([tuning.position_std, tuning.accel_std]) ** 2
+    H[2, FORCE] = 1.0
+    R = np.diag([tuning.position_std, tuning.accel_std, tuning.flight_force_std]) ** 2
     return PogoXModel(LinearModel(A, B, H, d), 0.5 * (Q + Q.T), R)
 
 
@@ -267,6 +313,12 @@ class PogoXEstimator:
         ``"mhe"``.
     failed_solves : int
         Updates whose QP failed (the Kalman fallback was reported instead).
+    skipped_measurements : int
+        Lost (NaN) height and accelerometer readings since the last reset,
+        each skipped in the window and the arrival filter.
+    rejected_readings : int
+        Flight accelerometer readings rejected by the impact gate since the
+        last reset (skipped the same way, not counted as lost).
     """
 
     name = "mhe"
@@ -295,20 +347,19 @@ class PogoXEstimator:
             solver=solver,
             **settings,
         )
-        self._started = False
-        self.failed_solves = 0
+        self._y = np.empty(3)  # (z, accel_z - u / m_eff, 0 in flight / NaN in stance)
         self._rows: list[tuple[float, ...]] = []
         self._sources: list[str] = []
-
-    @property
-    def skipped_measurements(self) -> int:
-        """Missing or NaN measurement channels since the last reset (each counted once)."""
-        return self._mhe.skipped_measurements
+        self.reset()
 
     def reset(self) -> None:
         """Forget every measurement; the next :meth:`update` starts from its measurement."""
         self._started = False
         self.failed_solves = 0
+        self.skipped_measurements = 0
+        self.rejected_readings = 0
+        self._in_row = 0
+        self._bias = 0.0
         self._rows.clear()
         self._sources.clear()
 
@@ -366,11 +417,24 @@ class PogoXEstimator:
         robot = self.robot
         stance = 1.0 if measurement.contact else 0.0
         m_eff = robot.body_mass if measurement.contact else robot.mass
-        y = (measurement.z, measurement.accel_z - applied / m_eff)
+        y = self._y
+        y[:] = measurement.z, measurement.accel_z - applied / m_eff, np.nan if stance else 0.0
+        self.skipped_measurements += int(np.isnan(y[0])) + int(np.isnan(y[1]))
+        if (
+            not stance
+            and abs(robot.body_mass * (y[1] - self._bias)) > self.tuning.impact_gate
+            and self._in_row < MAX_REJECTIONS_IN_ROW
+        ):
+            y[1] = np.nan
+            self.rejected_readings += 1
+            self._in_row += 1
+        else:
+            self._in_row = 0
         split = None if thrust is None else (applied * (1.0 - stance), applied * stance)
         result = self._mhe.update(split, y)
         self.failed_solves += int(result.source == "kalman" and result.status != SolveStatus.SOLVED)
         x = result.x
+        self._bias = float(x[BIAS])
         force = x[FORCE] - (1.0 - stance) * robot.foot_mass / robot.mass * applied
         state = PogoXState(
             time=measurement.time,

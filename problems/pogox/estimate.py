@@ -1,0 +1,461 @@
+"""The estimation check: the PogoX MHE in the loop of a PD-driven hopping run.
+
+``hybrid-deepc pogox estimate`` hops PogoX on a terrain (``mattress`` by
+default) with realistic sensors (:data:`~problems.pogox.mhe.SENSOR_NOISE`:
+1 mm motion capture, a noisy and biased accelerometer, 1 % lost readings)
+under the data-collection PD height controller, which is fed the estimator's
+height and velocity (so the estimator is in the loop, as it is for DAPC).
+It compares the estimates with the simulator's ground truth:
+
+* force RMSE of :attr:`PogoXState.force` against ``GroundTruth.leg_force``
+  over the whole run, with the goal ``<= 10 %`` of the peak force;
+* height RMSE against the true height, goal ``<= 2 mm``; velocity RMSE;
+* bias error ``|b_est - b_true|`` at the end, and its largest value over the
+  second half of the run, which must stay within :data:`BIAS_TOLERANCE`
+  (the bias has converged);
+* the lost readings skipped, and the wall time of each estimator update
+  (window shift, parameter update, solve) after the window has filled.
+
+The run is a pure function of its configuration and seed (the timings aside).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.mujoco import MeasurementNoise
+from problems.pogox.collect import parse_heights
+from problems.pogox.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
+from problems.pogox.mjcf import make_plant
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.pd import PDGains, PDHeightController, height_schedule
+from problems.pogox.terrains import Terrain, add_terrain_arguments, terrain_from_args
+
+#: Largest bias error (m/s^2) allowed over the second half of a run: a sixth
+#: of the sensor's initial bias in :data:`SENSOR_NOISE`.
+BIAS_TOLERANCE = 0.05
+#: Goals of the issue: force RMSE as a fraction of the peak force, height RMSE (m).
+FORCE_GOAL, HEIGHT_GOAL = 0.10, 2e-3
+
+
+@dataclass(frozen=True)
+class EstimationConfig:
+    """What to run.
+
+    Attributes
+    ----------
+    cycles : int
+        Hop cycles (apex to apex) of the PD controller.
+    heights : tuple of float
+        Lowest and highest apex-target level (m), visited in ascending blocks.
+    height_step : float
+        Spacing of the levels (m).
+    seed : int
+        Seed of the sensor noise, bias walk and dropouts.
+    noise : MeasurementNoise
+    tuning : MHETuning
+    solver : str
+        Backend of the estimator's QP.
+    max_cycle_time : float
+        A cycle that has not reached its apex after this long (s) aborts the run.
+    """
+
+    cycles: int = 8
+    heights: tuple[float, float] = (1.0, 1.4)
+    height_step: float = 0.1
+    seed: int = 0
+    noise: MeasurementNoise = SENSOR_NOISE
+    tuning: MHETuning = field(default_factory=MHETuning)
+    solver: str = "osqp"
+    max_cycle_time: float = 5.0
+
+
+@dataclass(frozen=True)
+class EstimationReport:
+    """The figures of the check (the JSON of ``pogox estimate --json``).
+
+    Attributes
+    ----------
+    terrain : str
+    force_rmse_n, force_peak_n : float
+        Force RMSE and the peak true leg force (N).
+    height_rmse_m : float
+    velocity_rmse_mps : float
+    bias_error : float
+        ``|b_est - b_true|`` at the last step (m/s^2).
+    skipped_measurements : int
+        Lost height and accelerometer readings that were skipped.
+    update_us : dict
+        ``p50`` and ``p95`` of the update wall time (us).
+    """
+
+    terrain: str
+    force_rmse_n: float
+    force_peak_n: float
+    height_rmse_m: float
+    velocity_rmse_mps: float
+    bias_error: float
+    skipped_measurements: int
+    update_us: dict[str, float]
+
+
+@dataclass(frozen=True)
+class TrueSignals:
+    """Simulator ground truth at every measurement, arrays of shape (T,).
+
+    Attributes
+    ----------
+    time, z, zdot, leg_force, accel_bias : numpy.ndarray
+        (s, m, m/s, N, m/s^2).
+    """
+
+    time: np.ndarray
+    z: np.ndarray
+    zdot: np.ndarray
+    leg_force: np.ndarray
+    accel_bias: np.ndarray
+
+
+@dataclass(frozen=True)
+class EstimationRun:
+    """Everything :func:`run_estimation` recorded.
+
+    Attributes
+    ----------
+    report : EstimationReport
+    estimates : EstimateHistory
+    truth : TrueSignals
+    thrusts : list of float or None
+        Thrust held before each measurement (N); None before the first.
+    measurements : list of Measurement
+        What the sensors reported (NaN where a reading was lost).
+    update_seconds : numpy.ndarray, shape (T,)
+        Wall time of each estimator update (s).
+    bias_error_late : float
+        Largest ``|b_est - b_true|`` over the second half of the run (m/s^2).
+    failed_solves : int
+        Updates whose QP failed (Kalman fallback).
+    window : int
+        Window length of the estimator.
+    """
+
+    report: EstimationReport
+    estimates: EstimateHistory
+    truth: TrueSignals
+    thrusts: list[float | None]
+    measurements: list[Measurement]
+    update_seconds: np.ndarray
+    bias_error_late: float
+    failed_solves: int
+    window: int
+
+    def goals_missed(self) -> list[str]:
+        """The issue's goals this run misses (empty when all hold)."""
+        report, missed = self.report, []
+        if report.force_rmse_n > FORCE_GOAL * report.force_peak_n:
+            missed.append(
+                f"force RMSE {report.force_rmse_n:.2f} N > {FORCE_GOAL:.0%} of the "
+                f"{report.force_peak_n:.1f} N peak"
+            )
+        if report.height_rmse_m > HEIGHT_GOAL:
+            missed.append(f"height RMSE {1e3 * report.height_rmse_m:.2f} mm > 2 mm")
+        if self.bias_error_late > BIAS_TOLERANCE:
+            missed.append(
+                f"bias error up to {self.bias_error_late:.3f} m/s^2 over the second half "
+                f"> {BIAS_TOLERANCE} m/s^2 (not converged)"
+            )
+        if self.failed_solves:
+            missed.append(f"{self.failed_solves} estimator solves failed")
+        return missed
+
+
+def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
+    """Root mean square of ``estimate - truth``."""
+    return float(np.sqrt(np.mean((estimate - truth) ** 2)))
+
+
+def update_percentiles(seconds: np.ndarray) -> dict[str, float]:
+    """``p50`` and ``p95`` of update durations, in microseconds."""
+    return {
+        "p50": float(np.percentile(seconds, 50) * 1e6),
+        "p95": float(np.percentile(seconds, 95) * 1e6),
+    }
+
+
+def run_estimation(
+    terrain: Terrain,
+    config: EstimationConfig | None = None,
+    robot: RobotParams | None = None,
+    sim: SimulationParams | None = None,
+    progress: bool = True,
+) -> EstimationRun:
+    """Hop under the PD controller fed by the estimator and score the estimates.
+
+    Parameters
+    ----------
+    terrain : Terrain
+    config : EstimationConfig, optional
+    robot, sim : optional
+        Robot and simulation parameters (defaults if omitted), shared by the
+        plant and the estimator's model.
+    progress : bool
+        Show a progress bar over the cycles.
+
+    Returns
+    -------
+    EstimationRun
+
+    Raises
+    ------
+    PogoXError
+        When a cycle does not reach its apex in time (the estimate misled the
+        controller) or the schedule is bad.
+    """
+    config = config or EstimationConfig()
+    robot, sim = robot or RobotParams(), sim or SimulationParams()
+    _, targets = height_schedule(config.cycles, *config.heights, config.height_step)
+    controller = PDHeightController(
+        PDGains(), robot.mass, sim.gravity, (robot.thrust_min, robot.thrust_max(sim.gravity))
+    )
+    estimator = PogoXEstimator(robot, sim, config.tuning, config.solver)
+    thrusts: list[float | None] = []
+    measurements: list[Measurement] = []
+    truths: list[GroundTruth] = []
+    seconds: list[float] = []
+    max_steps = round(config.max_cycle_time / sim.dt)
+    thrust: float | None = None
+    cycle = steps = 0
+    bar = tqdm(
+        total=config.cycles, desc=f"estimate {terrain.name}", unit="cycle", disable=not progress
+    )
+    with make_plant(robot, terrain, sim, config.noise) as plant, bar:
+        measurement = plant.reset(z0=float(targets[0]), seed=config.seed)
+        while True:
+            thrusts.append(thrust)
+            measurements.append(measurement)
+            truths.append(plant.ground_truth())
+            start = time.perf_counter()
+            state = estimator.update(thrust, measurement)
+            seconds.append(time.perf_counter() - start)
+            seen = dataclasses.replace(measurement, z=state.z, zdot=state.zdot)
+            if thrust is None:
+                controller.reset(seen, float(targets[0]))
+            output = controller.update(seen)
+            if output.apex:
+                cycle, steps = cycle + 1, 0
+                bar.update()
+                if cycle == config.cycles:
+                    break
+                controller.set_target(float(targets[cycle]))
+            steps += 1
+            if steps > max_steps:
+                raise PogoXError(
+                    f"cycle {cycle} did not reach its apex within {config.max_cycle_time} s"
+                )
+            plant.step(output.thrust)
+            thrust = output.thrust
+            measurement = plant.observe()
+    truth = TrueSignals(
+        *(
+            np.array([getattr(t, name) for t in truths])
+            for name in ("time", "z", "zdot", "leg_force", "accel_bias")
+        )
+    )
+    return _score(
+        terrain.name,
+        estimator,
+        estimator.history(),
+        truth,
+        thrusts,
+        measurements,
+        np.array(seconds),
+    )
+
+
+def _score(
+    terrain: str,
+    estimator: PogoXEstimator,
+    estimates: EstimateHistory,
+    truth: TrueSignals,
+    thrusts: list[float | None],
+    measurements: list[Measurement],
+    update_seconds: np.ndarray,
+) -> EstimationRun:
+    bias_error = np.abs(estimates.bias - truth.accel_bias)
+    window = estimator.tuning.window
+    report = EstimationReport(
+        terrain=terrain,
+        force_rmse_n=rmse(estimates.force, truth.leg_force),
+        force_peak_n=float(truth.leg_force.max()),
+        height_rmse_m=rmse(estimates.z, truth.z),
+        velocity_rmse_mps=rmse(estimates.zdot, truth.zdot),
+        bias_error=float(bias_error[-1]),
+        skipped_measurements=estimator.skipped_measurements,
+        update_us=update_percentiles(update_seconds[window - 1 :]),
+    )
+    return EstimationRun(
+        report=report,
+        estimates=estimates,
+        truth=truth,
+        thrusts=thrusts,
+        measurements=measurements,
+        update_seconds=update_seconds,
+        bias_error_late=float(bias_error[bias_error.size // 2 :].max()),
+        failed_solves=estimator.failed_solves,
+        window=window,
+    )
+
+
+def replay(
+    estimator: PogoXEstimator, thrusts: list[float | None], measurements: list[Measurement]
+) -> np.ndarray:
+    """Feed a recorded run to a fresh estimator; the wall time of each update (s).
+
+    The estimator is reset first; its history then holds the replayed estimates.
+    """
+    estimator.reset()
+    seconds = np.empty(len(measurements))
+    for index, (thrust, measurement) in enumerate(zip(thrusts, measurements, strict=True)):
+        start = time.perf_counter()
+        estimator.update(thrust, measurement)
+        seconds[index] = time.perf_counter() - start
+    return seconds
+
+
+def plot_estimates(path: Path, run: EstimationRun) -> None:
+    """Save estimated against true force, height, velocity and bias (PNG).
+
+    Left: the whole run, stance shaded. Right: the second stance, from 50 ms
+    before touchdown to 150 ms after liftoff.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    est, truth, report = run.estimates, run.truth, run.report
+    t = truth.time
+    measured_z = np.array([m.z for m in run.measurements])
+    edges = np.flatnonzero(np.diff(est.contact.astype(int)))
+    starts, ends = edges[::2] + 1, edges[1::2] + 1
+    hop = 1 if ends.size > 1 else 0
+    zoom = (t >= t[starts[hop]] - 0.05) & (t <= t[ends[hop]] + 0.15) if ends.size else t >= 0
+    panels = (
+        ("leg force (N)", truth.leg_force, est.force, None),
+        ("height (m)", truth.z, est.z, measured_z),
+        ("velocity (m/s)", truth.zdot, est.zdot, None),
+        ("accelerometer bias (m/s^2)", truth.accel_bias, est.bias, None),
+    )
+    figure, axes = plt.subplots(
+        len(panels), 2, figsize=(14, 10), sharex="col", gridspec_kw={"width_ratios": (3, 1)}
+    )
+    for row, (label, true, estimate, measured) in zip(axes, panels, strict=True):
+        for axis, shown in zip(row, (slice(None), zoom), strict=True):
+            if measured is not None:
+                axis.plot(t[shown], measured[shown], ".", color="0.5", ms=2, label="measured")
+            axis.plot(t[shown], true[shown], color="tab:blue", lw=1.6, label="true")
+            axis.plot(t[shown], estimate[shown], "--", color="tab:red", lw=1.0, label="MHE")
+            axis.fill_between(
+                t[shown],
+                0,
+                1,
+                where=est.contact[shown],
+                color="0.88",
+                transform=axis.get_xaxis_transform(),
+            )
+        row[0].set_ylabel(label)
+        row[0].legend(loc="upper right", fontsize=8)
+    axes[0, 0].set_title(
+        f"{report.terrain}: force RMSE {report.force_rmse_n:.2f} N (peak "
+        f"{report.force_peak_n:.1f} N), height RMSE {1e3 * report.height_rmse_m:.2f} mm, "
+        f"velocity RMSE {100 * report.velocity_rmse_mps:.2f} cm/s; stance shaded"
+    )
+    axes[0, 1].set_title("one stance")
+    axes[-1, 0].set_xlabel("time (s)")
+    axes[-1, 1].set_xlabel("time (s)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc pogox estimate``: 0 when every goal holds, else 1."""
+    terrain = terrain_from_args(args)
+    noise = dataclasses.replace(SENSOR_NOISE, dropout=args.dropout)
+    config = EstimationConfig(
+        cycles=args.cycles,
+        heights=parse_heights(args.heights),
+        seed=args.seed,
+        noise=noise,
+        tuning=MHETuning(window=args.window),
+        solver=args.solver,
+    )
+    result = run_estimation(terrain, config, progress=not args.json)
+    report = result.report
+    out = Path(args.out) if args.out else Path("runs") / "pogox-estimate" / terrain.name
+    out.mkdir(parents=True, exist_ok=True)
+    plot = out / "estimates.png"
+    plot_estimates(plot, result)
+    missed = result.goals_missed()
+    details = asdict(report) | {
+        "bias_error_late": result.bias_error_late,
+        "failed_solves": result.failed_solves,
+        "samples": len(result.measurements),
+        "solver": config.solver,
+        "window": config.tuning.window,
+        "noise": asdict(noise),
+        "tuning": asdict(config.tuning),
+        "goals_missed": missed,
+    }
+    (out / "summary.json").write_text(json.dumps(details, indent=2))
+    print(
+        f"{report.terrain}, {len(result.measurements)} samples, seed {args.seed}, "
+        f"{config.solver}, window {config.tuning.window}:\n"
+        f"  force RMSE {report.force_rmse_n:.3f} N = "
+        f"{report.force_rmse_n / report.force_peak_n:.2%} of the {report.force_peak_n:.1f} N "
+        f"peak (goal <= {FORCE_GOAL:.0%})\n"
+        f"  height RMSE {1e3 * report.height_rmse_m:.3f} mm (goal <= 2 mm), velocity RMSE "
+        f"{100 * report.velocity_rmse_mps:.2f} cm/s\n"
+        f"  bias error {report.bias_error:.4f} m/s^2 at the end, at most "
+        f"{result.bias_error_late:.4f} over the second half (tolerance {BIAS_TOLERANCE})\n"
+        f"  {report.skipped_measurements} lost readings skipped, {result.failed_solves} failed "
+        f"solves; update p50 {report.update_us['p50']:.0f} us, p95 "
+        f"{report.update_us['p95']:.0f} us\n"
+        f"  {'all goals met' if not missed else 'goals missed: ' + '; '.join(missed)}"
+    )
+    print(f"plot: {plot}  summary: {out / 'summary.json'}")
+    if args.json:
+        print(json.dumps(asdict(report)))
+    return 1 if missed else 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``pogox estimate`` subcommand."""
+    parser = subparsers.add_parser(
+        "estimate",
+        help="MHE of height, velocity, accelerometer bias and leg force on a noisy PD run",
+    )
+    add_terrain_arguments(parser)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument("--cycles", type=int, default=8, help="hop cycles (apex to apex)")
+    parser.add_argument("--heights", default="1.0:1.4", help="apex-target levels LOW:HIGH (m)")
+    parser.add_argument(
+        "--dropout",
+        type=float,
+        default=SENSOR_NOISE.dropout,
+        help="probability that a height or accelerometer reading is lost (NaN)",
+    )
+    parser.add_argument("--window", type=int, default=MHETuning.window, help="MHE window")
+    parser.add_argument("--solver", default="osqp", help="QP backend of the estimator")
+    parser.add_argument("--out", help="output folder (default runs/pogox-estimate/<terrain>)")
+    parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
+    parser.set_defaults(handler=run)
