@@ -205,7 +205,6 @@ class MovingHorizonEstimator:
         self._scale = np.sqrt(np.diag(self.P_inf))
         self._variances = np.diag(self.R).copy()
         self._solver = MPCSolver(self._declare(masks, lower, upper).compile(), solver, **settings)
-        self.solver_name = self._solver.solver_name
         # the window lives in the solver's parameter vector; rows fill up, then slide
         self._y = self._solver.parameter_view("y")
         self._u = self._solver.parameter_view("u")
@@ -214,6 +213,11 @@ class MovingHorizonEstimator:
         self._schedule = np.zeros(window, dtype=np.int64)
         self._x_index = self._solver.compiled.variables["x"].indices
         self.reset(x0, P0)
+
+    @property
+    def solver(self) -> MPCSolver:
+        """The window QP's solver (``setup_calls``, ``form``, ``solver_name``)."""
+        return self._solver
 
     def reset(self, x0: ArrayLike, P0: ArrayLike | None = None) -> None:
         """Start over from the prior ``N(x0, P0)``, keeping the compiled QP and its solver.

@@ -89,6 +89,7 @@ import numpy as np
 import scipy.linalg
 
 from hybrid_deepc.backends import SolveStatus
+from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.estimation import LinearModel, MovingHorizonEstimator
 from hybrid_deepc.plants.base import Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
@@ -110,6 +111,15 @@ SENSOR_NOISE = MeasurementNoise(
 #: Consecutive flight accelerometer readings the impact gate may reject (an
 #: impact spans one sample; more in a row means the bias estimate is off).
 MAX_REJECTIONS_IN_ROW = 3
+
+#: Default backend settings for the window QP, overridden by the caller's. OSQP:
+#: these solves converge in 10 to 40 iterations, so checking termination every
+#: 10 iterations (not 25) and adapting rho at a fixed interval of 50 (so that
+#: short solves never refactorise) save about a third of the solve time; the
+#: estimates agree with Clarabel's and DAQP's within 0.03 N and 0.003 mm.
+SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
+    "osqp": {"check_termination": 10, "adaptive_rho_interval": 50},
+}
 
 #: Index of each state in the estimator's state vector.
 Z, P, BIAS, FORCE = range(4)
@@ -305,7 +315,7 @@ class PogoXEstimator:
     solver : str
         Backend of the window QP (any of :func:`hybrid_deepc.backends.available_backends`).
     **settings
-        Backend settings.
+        Backend settings, on top of :data:`SOLVER_SETTINGS` for that backend.
 
     Attributes
     ----------
@@ -345,12 +355,17 @@ class PogoXEstimator:
             x0=np.zeros(4),
             lower=lower,
             solver=solver,
-            **settings,
+            **(SOLVER_SETTINGS.get(solver, {}) | settings),
         )
         self._y = np.empty(3)  # (z, accel_z - u / m_eff, 0 in flight / NaN in stance)
         self._rows: list[tuple[float, ...]] = []
         self._sources: list[str] = []
         self.reset()
+
+    @property
+    def solver(self) -> MPCSolver:
+        """The window QP's solver (``solver_name``, ``form``, ``setup_calls``)."""
+        return self._mhe.solver
 
     def reset(self) -> None:
         """Forget every measurement; the next :meth:`update` starts from its measurement."""
