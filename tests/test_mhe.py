@@ -126,3 +126,45 @@ def test_bad_arguments_raise() -> None:
         estimator.update(None, [1.0, 0.0])
     with pytest.raises(DataError, match=r"'u_previous' must be finite"):
         estimator.update([np.nan], [1.0, 0.0])
+
+
+def test_reset_restarts_from_a_new_prior_with_the_same_solver() -> None:
+    x, u, y = simulate(30, seed=4, noise=True)
+    reused = MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0] + 1.0, **TIGHT)
+    run(reused, u, y)
+    reused.reset(x[0])
+    fresh = MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0], **TIGHT)
+    again, expected = run(reused, u, y), run(fresh, u, y)
+    np.testing.assert_allclose([r.x for r in again], [r.x for r in expected], atol=1e-8)
+    assert reused.solver.setup_calls == 1
+
+
+def test_a_wide_prior_keeps_the_kalman_estimate_until_the_filter_has_narrowed() -> None:
+    x, u, y = simulate(40, seed=5, noise=True)
+    P0 = np.diag([1.0, 1.0, 1.0])  # far wider than P_inf
+    wide = MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0], P0=P0, **TIGHT)
+    results = run(wide, u, y)
+    sources = [r.source for r in results]
+    first = sources.index("mhe")
+    assert first > 5 and set(sources[first:]) == {"mhe"}
+    ratios = np.diag(wide._P_pred) / np.diag(wide.P_inf)
+    assert ratios.max() <= 100.0
+    eager = MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0], P0=P0, warmup_ratio=np.inf, **TIGHT)
+    assert [r.source for r in run(eager, u, y)].index("mhe") == 5
+    with pytest.raises(DataError, match="warmup_ratio must be at least 1"):
+        MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0], warmup_ratio=0.5)
+
+
+def test_kalman_estimates_are_projected_onto_the_bounds() -> None:
+    x, u, y = simulate(8, seed=6, noise=True)
+    y = y.copy()
+    y[:, 1] -= 30.0  # the filtered bias goes negative
+    free = run(MovingHorizonEstimator(MODEL, 6, Q, R, x0=x[0], **TIGHT), u, y)
+    bounded = MovingHorizonEstimator(
+        MODEL, 6, Q, R, x0=x[0], lower=[-np.inf, -np.inf, 0.0], **TIGHT
+    )
+    results = run(bounded, u, y)
+    assert [r.source for r in results[:5]] == ["kalman"] * 5
+    assert max(r.x[2] for r in free[1:5]) < -0.05
+    assert [r.x[2] for r in results[1:5]] == [0.0] * 4
+    np.testing.assert_array_equal([r.x[:2] for r in results[:5]], [r.x[:2] for r in free[:5]])

@@ -103,6 +103,49 @@ def test_measurement_noise_is_seeded_and_has_the_given_spread() -> None:
     assert errors[:, 2].std() == pytest.approx(0.5, rel=0.1)
 
 
+def test_accelerometer_bias_walk_and_dropouts_are_seeded() -> None:
+    dt, steps, walk, dropout = 0.005, 2000, 0.05, 0.1
+    noise = MeasurementNoise(accel_bias=0.3, accel_bias_walk=walk, dropout=dropout)
+
+    def run(seed: int, sensors: MeasurementNoise) -> tuple[np.ndarray, np.ndarray]:
+        with MujocoPlant(spring_xml(), BINDINGS, dt=dt, noise=sensors) as plant:
+            plant.reset(z0=EQUILIBRIUM + 0.02, seed=seed)
+            readings, biases = [], []
+            for k in range(steps):
+                plant.step(5.0 * np.sin(0.01 * k))
+                m = plant.observe()
+                readings.append((m.z, m.zdot, m.accel_z))
+                biases.append(plant.ground_truth().accel_bias)
+            return np.array(readings), np.array(biases)
+
+    ideal, no_bias = run(seed=5, sensors=MeasurementNoise())
+    readings, bias = run(seed=5, sensors=noise)
+    again, _ = run(seed=5, sensors=noise)
+    other, _ = run(seed=6, sensors=noise)
+    np.testing.assert_array_equal(readings, again)  # NaN in the same places
+    assert not np.array_equal(np.isnan(readings), np.isnan(other))
+    assert np.all(no_bias == 0.0)
+    lost = np.isnan(readings)
+    assert lost.mean() == pytest.approx(dropout, abs=0.015)
+    kept = ~lost
+    # what is not lost is the ideal reading, plus the ground-truth bias on the accelerometer
+    np.testing.assert_array_equal(readings[:, :2][kept[:, :2]], ideal[:, :2][kept[:, :2]])
+    np.testing.assert_allclose(
+        readings[kept[:, 2], 2] - ideal[kept[:, 2], 2], bias[kept[:, 2]], atol=1e-9
+    )
+    steps_of_walk = np.diff(np.concatenate([[0.3], bias]))
+    assert steps_of_walk.std() == pytest.approx(walk * np.sqrt(dt), rel=0.1)
+    assert abs(steps_of_walk.mean()) < 3 * walk * np.sqrt(dt) / np.sqrt(steps)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("dropout", 1.0), ("accel_bias_walk", -1.0), ("accel_bias", np.nan)]
+)
+def test_bad_noise_settings_are_rejected(field: str, value: float) -> None:
+    with pytest.raises(PlantError, match=f"noise {field}"):
+        MeasurementNoise(**{field: value})
+
+
 def test_unstable_simulation_raises_instead_of_returning_garbage(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

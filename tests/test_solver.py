@@ -132,6 +132,26 @@ def test_parameter_never_set_raises_at_solve() -> None:
         mpc_solver.set(x0=[np.nan, 0.0])
 
 
+def test_parameter_view_writes_are_what_the_next_solve_uses() -> None:
+    case = RandomHybrid.draw(17)
+    by_set = MPCSolver(case.declare().compile(), "clarabel", **SETTINGS["clarabel"])
+    by_view = MPCSolver(case.declare().compile(), "clarabel", **SETTINGS["clarabel"])
+    by_set.set(case.values)
+    for name, value in case.values.items():
+        view = by_view.parameter_view(name)
+        view[...] = np.reshape(value, view.shape)
+    np.testing.assert_array_equal(by_view.theta, by_set.theta)
+    expected = by_set.solve(schedule="coupled")["u"]
+    np.testing.assert_allclose(by_view.solve(schedule="coupled")["u"], expected, atol=1e-8)
+    by_view.parameter_view("x0")[0, 0] += 0.5  # the view stays bound to the parameter vector
+    by_set.set(x0=by_view.theta[by_view.compiled.parameters["x0"].indices])
+    np.testing.assert_allclose(
+        by_view.solve(schedule="coupled")["u"], by_set.solve(schedule="coupled")["u"], atol=1e-8
+    )
+    with pytest.raises(ParameterError, match="unknown parameter 'nope'"):
+        by_view.parameter_view("nope")
+
+
 def test_landing_example_runs() -> None:
     result = subprocess.run(
         [sys.executable, "-m", "problems.compliant.landing"], capture_output=True, text=True

@@ -39,10 +39,18 @@ full-information (batch) estimate with prior ``N(x0, Pinf)`` exactly. The
 lagging filter uses only the channels that were measured; the QP weight stays
 ``Pinf`` (an approximation after missing data).
 
-Until ``M`` measurements have arrived the estimator returns the Kalman filter's
-filtered estimate (``EstimateResult.source == "kalman"``). When a solve fails,
+Warm-up: until ``M`` measurements have arrived, and until the lagging
+filter's predicted variances are at most ``warmup_ratio`` times those of
+``Pinf`` (a prior ``P0`` much wider than ``Pinf``, such as an unknown sensor
+bias or a missing first reading, would otherwise be weighted as if it were
+``Pinf``), the estimator returns the Kalman filter's filtered estimate
+(``EstimateResult.source == "kalman"``). Once the window solves, it goes on
+solving until :meth:`~MovingHorizonEstimator.reset`. When a solve fails,
 the documented fallback is the same filtered estimate from the lagging filter
-through the window (``source == "kalman"``, ``status`` the failure).
+through the window (``source == "kalman"``, ``status`` the failure). Every
+reported state is projected onto the bounds: that removes the solver's
+tolerance-level violations and keeps the (unconstrained) Kalman estimates
+inside them.
 
 Hot path: one update writes the newest measurement and input into
 preallocated window arrays that are views of the solver's parameter vector
@@ -160,6 +168,9 @@ class MovingHorizonEstimator:
         State bounds (``-inf``/``inf`` for none), e.g. a non-negative force.
     solver : str
         Backend name; ``**settings`` pass through to it.
+    warmup_ratio : float
+        The window starts solving once the lagging filter's predicted
+        variances are within this factor of ``Pinf``'s (see the module docstring).
 
     Attributes
     ----------
@@ -180,10 +191,13 @@ class MovingHorizonEstimator:
         lower: ArrayLike | None = None,
         upper: ArrayLike | None = None,
         solver: str = "osqp",
+        warmup_ratio: float = 100.0,
         **settings: Any,
     ) -> None:
         if not isinstance(window, int) or window < 2:
             raise DataError(f"MHE window must be an integer >= 2, got {window!r}")
+        if not warmup_ratio >= 1:
+            raise DataError(f"warmup_ratio must be at least 1, got {warmup_ratio!r}")
         n, p = model.n, model.p
         self.model = model
         self.window = window
@@ -204,6 +218,7 @@ class MovingHorizonEstimator:
         self._bit_weights = 1 << np.arange(p)
         self._scale = np.sqrt(np.diag(self.P_inf))
         self._variances = np.diag(self.R).copy()
+        self._variance_limit = warmup_ratio * np.diag(self.P_inf)
         self._solver = MPCSolver(self._declare(masks, lower, upper).compile(), solver, **settings)
         # the window lives in the solver's parameter vector; rows fill up, then slide
         self._y = self._solver.parameter_view("y")
@@ -212,6 +227,8 @@ class MovingHorizonEstimator:
         self._measured = np.zeros((window, p), dtype=bool)
         self._schedule = np.zeros(window, dtype=np.int64)
         self._x_index = self._solver.compiled.variables["x"].indices
+        self._lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+        self._upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
         self.reset(x0, P0)
 
     @property
@@ -236,6 +253,7 @@ class MovingHorizonEstimator:
         self._x_pred = self._vector("x0", x0, n)
         self._P_pred = self.P_inf.copy() if P0 is None else self._covariance("P0", P0, n)
         self._count = 0
+        self._solving = False
         self.skipped_measurements = 0
 
     @staticmethod
@@ -368,7 +386,11 @@ class MovingHorizonEstimator:
         self._y[row] = np.where(measured, measurement, 0.0)
         self._measured[row] = measured
         self._schedule[row] = self._mode_of_bits[self._bit_weights @ measured]
-        if self._count < M:
+        if not self._solving:
+            self._solving = self._count == M and bool(
+                np.all(np.diag(self._P_pred) <= self._variance_limit)
+            )
+        if not self._solving:
             return EstimateResult(
                 self._filtered_newest(), SolveStatus.SOLVED, "kalman", skipped, 0.0
             )
@@ -378,14 +400,19 @@ class MovingHorizonEstimator:
             return EstimateResult(
                 self._filtered_newest(), solution.status, "kalman", skipped, solution.total_time
             )
-        x_newest = solution.x[self._x_index][-model.n :] * self._scale
+        x_newest = np.clip(
+            solution.x[self._x_index][-model.n :] * self._scale, self._lower, self._upper
+        )
         return EstimateResult(x_newest, solution.status, "mhe", skipped, solution.total_time)
 
     def _filtered_newest(self) -> FloatArray:
-        """Kalman estimate of the newest state from the lagging filter and the window data."""
+        """Kalman estimate of the newest state from the lagging filter and the window data.
+
+        Projected onto the state bounds.
+        """
         x, P = self._x_pred, self._P_pred
         for index in range(self._count):
             x, P = self._kalman_update(x, P, self._y[index], self._measured[index])
             if index < self._count - 1:
                 x, P = self._predict(x, P, self._u[index])
-        return x
+        return np.clip(x, self._lower, self._upper)
