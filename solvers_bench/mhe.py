@@ -13,6 +13,12 @@ the same estimates) and the solver set-ups. Results are printed as a
 markdown table and saved as JSON and a PNG bar chart. The goal is an update
 under 300 us.
 
+Shared machines: other processes stretch single updates. The run is
+replayed ``--repeats`` times per backend (a fresh estimator each time, the
+backends taking turns), and the table gives the percentiles of every timed
+update ("all") and of each update's fastest replay ("min"), which keeps what
+the update itself costs, set-ups included, and drops the interference.
+
 Backends that set up one solver per row pattern or schedule (PIQP,
 Clarabel, DAQP on the condensed form) pay a set-up whenever a lost reading
 puts a new pattern in the window; ``--dropout 0`` shows their steady state.
@@ -46,21 +52,40 @@ GOAL_US = 300.0
 
 def run_backend(
     name: str, recorded: EstimationRun, tuning: MHETuning, warmup: int
-) -> dict[str, float | int | str]:
-    """Replay the recorded run on backend ``name``; times in microseconds."""
+) -> tuple[PogoXEstimator, np.ndarray]:
+    """Replay the recorded run on a fresh estimator with backend ``name``.
+
+    Returns the estimator and the wall time of each update after the warm-up (s).
+    """
     estimator = PogoXEstimator(tuning=tuning, solver=name)
-    seconds = replay_run(estimator, recorded.thrusts, recorded.measurements)[warmup:]
+    seconds = replay_run(estimator, recorded.thrusts, recorded.measurements)
+    return estimator, seconds[warmup:]
+
+
+def summarize(
+    name: str,
+    estimator: PogoXEstimator,
+    replays: list[np.ndarray],
+    recorded: EstimationRun,
+    warmup: int,
+) -> dict[str, float | int | str]:
+    """One table row from a backend's replays; times in microseconds."""
     history = estimator.history()
+    fastest = np.min(replays, axis=0)
     solve = history.solve_time[warmup:]
-    total = update_percentiles(seconds)
+    pooled = update_percentiles(np.concatenate(replays))
+    best = update_percentiles(fastest)
     return {
         "backend": name,
         "form": estimator.solver.form,
-        "updates": int(seconds.size),
-        "update_p50_us": total["p50"],
-        "update_p95_us": total["p95"],
+        "updates": int(fastest.size),
+        "repeats": len(replays),
+        "update_p50_us": pooled["p50"],
+        "update_p95_us": pooled["p95"],
+        "min_update_p50_us": best["p50"],
+        "min_update_p95_us": best["p95"],
         "solve_p50_us": float(np.median(solve) * 1e6),
-        "outside_solve_p50_us": float(np.median(seconds - solve) * 1e6),
+        "outside_solve_p50_us": float(np.median(replays[-1] - solve) * 1e6),
         "force_rmse_n": rmse(history.force, recorded.truth.leg_force),
         "failed_solves": estimator.failed_solves,
         "setups": estimator.solver.setup_calls,
@@ -70,14 +95,15 @@ def run_backend(
 def report(rows: list[dict[str, float | int | str]]) -> str:
     """Markdown table of the rows."""
     lines = [
-        "| backend | form | update p50 (us) | update p95 (us) | of which solve p50 (us) "
-        "| outside solve p50 (us) | force RMSE (N) | failed | setups |",
+        "| backend | form | update p50 / p95 (us), all | update p50 / p95 (us), min "
+        "| of which solve p50 (us) | outside solve p50 (us) | force RMSE (N) | failed | setups |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         lines.append(
-            f"| {row['backend']} | {row['form']} | {row['update_p50_us']:.0f} "
-            f"| {row['update_p95_us']:.0f} | {row['solve_p50_us']:.0f} "
+            f"| {row['backend']} | {row['form']} | {row['update_p50_us']:.0f} / "
+            f"{row['update_p95_us']:.0f} | {row['min_update_p50_us']:.0f} / "
+            f"{row['min_update_p95_us']:.0f} | {row['solve_p50_us']:.0f} "
             f"| {row['outside_solve_p50_us']:.0f} | {row['force_rmse_n']:.3f} "
             f"| {row['failed_solves']} | {row['setups']} |"
         )
@@ -85,7 +111,7 @@ def report(rows: list[dict[str, float | int | str]]) -> str:
 
 
 def plot(rows: list[dict[str, float | int | str]], path: Path, title: str) -> None:
-    """Bar chart of update p50 and p95 per backend, with the 300 us goal."""
+    """Bar chart of update p50 and p95 (fastest replay) per backend, with the 300 us goal."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -93,8 +119,8 @@ def plot(rows: list[dict[str, float | int | str]], path: Path, title: str) -> No
 
     x = np.arange(len(rows))
     figure, axis = plt.subplots(figsize=(7, 4))
-    axis.bar(x - 0.2, [row["update_p50_us"] for row in rows], 0.4, label="update p50")
-    axis.bar(x + 0.2, [row["update_p95_us"] for row in rows], 0.4, label="update p95")
+    axis.bar(x - 0.2, [row["min_update_p50_us"] for row in rows], 0.4, label="update p50")
+    axis.bar(x + 0.2, [row["min_update_p95_us"] for row in rows], 0.4, label="update p95")
     axis.axhline(GOAL_US, color="k", ls="--", lw=1, label=f"goal {GOAL_US:.0f} us")
     axis.set_xticks(x, [str(row["backend"]) for row in rows])
     axis.set_yscale("log")
@@ -119,13 +145,23 @@ def run(args: argparse.Namespace) -> int:
     updates = len(recorded.measurements) - args.warmup
     if updates < 200:
         print(f"only {updates} timed updates; use more --cycles", file=sys.stderr)
+    replays: dict[str, list[np.ndarray]] = {name: [] for name in args.backends}
+    estimators: dict[str, PogoXEstimator] = {}
+    rounds = tqdm(range(args.repeats), desc="MHE benchmark", unit="round", disable=args.json)
+    for _ in rounds:
+        for name in args.backends:
+            estimators[name], seconds = run_backend(name, recorded, tuning, args.warmup)
+            replays[name].append(seconds)
     rows = [
-        run_backend(name, recorded, tuning, args.warmup)
-        for name in tqdm(args.backends, desc="MHE benchmark", unit="backend", disable=args.json)
+        summarize(name, estimators[name], replays[name], recorded, args.warmup)
+        for name in args.backends
     ]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    title = f"PogoX MHE update, window {tuning.window}, {updates} updates, dropout {args.dropout:g}"
+    title = (
+        f"PogoX MHE update, window {tuning.window}, {updates} updates x {args.repeats}, "
+        f"dropout {args.dropout:g}"
+    )
     print(f"{title}\n{report(rows)}")
     plot(rows, out / "mhe_update.png", title)
     (out / "mhe.json").write_text(json.dumps(rows, indent=2))
@@ -142,6 +178,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--cycles", type=int, default=6, help="hop cycles of the recorded run")
     parser.add_argument("--warmup", type=int, default=50, help="untimed updates first")
+    parser.add_argument("--repeats", type=int, default=3, help="replays per backend")
     parser.add_argument("--window", type=int, default=MHETuning.window, help="MHE window")
     parser.add_argument(
         "--dropout", type=float, default=SENSOR_NOISE.dropout, help="lost-reading probability"

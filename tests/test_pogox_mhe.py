@@ -278,13 +278,13 @@ def test_update_arguments_are_checked() -> None:
 def test_benchmark_replays_the_same_run_on_each_backend(tmp_path: Path) -> None:
     from solvers_bench import mhe as bench
 
-    status = bench.main(
-        ["--backends", "osqp", "daqp", "--cycles", "5", "--warmup", "20", "--out", str(tmp_path)]
-    )
+    options = ["--cycles", "5", "--warmup", "20", "--repeats", "2", "--out", str(tmp_path)]
+    status = bench.main(["--backends", "osqp", "piqp", *options])
     assert status == 0
     rows = json.loads((tmp_path / "mhe.json").read_text())
-    assert [row["backend"] for row in rows] == ["osqp", "daqp"]
+    assert [row["backend"] for row in rows] == ["osqp", "piqp"]
     assert all(row["updates"] >= 200 and row["failed_solves"] == 0 for row in rows)
+    assert all(row["min_update_p50_us"] <= row["update_p50_us"] for row in rows)
     assert rows[0]["force_rmse_n"] == pytest.approx(rows[1]["force_rmse_n"], rel=1e-2)
     assert rows[0]["setups"] == 1  # OSQP only updates vectors, whatever the lost readings
     assert (tmp_path / "mhe_update.png").stat().st_size > 0

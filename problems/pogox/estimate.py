@@ -452,7 +452,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--dropout",
         type=float,
         default=SENSOR_NOISE.dropout,
-        help="probability that a height or accelerometer reading is lost (NaN)",
+        help="probability that each sensor reading (z, zdot, accel_z) is lost (NaN)",
     )
     parser.add_argument("--window", type=int, default=MHETuning.window, help="MHE window")
     parser.add_argument("--solver", default="osqp", help="QP backend of the estimator")
