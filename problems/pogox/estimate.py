@@ -144,6 +144,10 @@ class EstimationRun:
         Largest ``|b_est - b_true|`` over the second half of the run (m/s^2).
     failed_solves : int
         Updates whose QP failed (Kalman fallback).
+    rejected_readings : int
+        Flight accelerometer readings rejected as leg-stop impacts.
+    force_rmse_stance_n : float
+        Force RMSE over the samples with the contact switch closed (N).
     window : int
         Window length of the estimator.
     """
@@ -156,6 +160,8 @@ class EstimationRun:
     update_seconds: np.ndarray
     bias_error_late: float
     failed_solves: int
+    rejected_readings: int
+    force_rmse_stance_n: float
     window: int
 
     def goals_missed(self) -> list[str]:
@@ -311,6 +317,10 @@ def _score(
         update_seconds=update_seconds,
         bias_error_late=float(bias_error[bias_error.size // 2 :].max()),
         failed_solves=estimator.failed_solves,
+        rejected_readings=estimator.rejected_readings,
+        force_rmse_stance_n=rmse(
+            estimates.force[estimates.contact], truth.leg_force[estimates.contact]
+        ),
         window=window,
     )
 
@@ -408,6 +418,8 @@ def run(args: argparse.Namespace) -> int:
     missed = result.goals_missed()
     details = asdict(report) | {
         "bias_error_late": result.bias_error_late,
+        "force_rmse_stance_n": result.force_rmse_stance_n,
+        "rejected_readings": result.rejected_readings,
         "failed_solves": result.failed_solves,
         "samples": len(result.measurements),
         "solver": config.solver,
@@ -422,13 +434,14 @@ def run(args: argparse.Namespace) -> int:
         f"{config.solver}, window {config.tuning.window}:\n"
         f"  force RMSE {report.force_rmse_n:.3f} N = "
         f"{report.force_rmse_n / report.force_peak_n:.2%} of the {report.force_peak_n:.1f} N "
-        f"peak (goal <= {FORCE_GOAL:.0%})\n"
+        f"peak (goal <= {FORCE_GOAL:.0%}); in stance {result.force_rmse_stance_n:.3f} N\n"
         f"  height RMSE {1e3 * report.height_rmse_m:.3f} mm (goal <= 2 mm), velocity RMSE "
         f"{100 * report.velocity_rmse_mps:.2f} cm/s\n"
         f"  bias error {report.bias_error:.4f} m/s^2 at the end, at most "
         f"{result.bias_error_late:.4f} over the second half (tolerance {BIAS_TOLERANCE})\n"
-        f"  {report.skipped_measurements} lost readings skipped, {result.failed_solves} failed "
-        f"solves; update p50 {report.update_us['p50']:.0f} us, p95 "
+        f"  {report.skipped_measurements} lost readings skipped, {result.rejected_readings} "
+        f"leg-stop impacts rejected, {result.failed_solves} failed solves; update p50 "
+        f"{report.update_us['p50']:.0f} us, p95 "
         f"{report.update_us['p95']:.0f} us\n"
         f"  {'all goals met' if not missed else 'goals missed: ' + '; '.join(missed)}"
     )
