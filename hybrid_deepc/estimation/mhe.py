@@ -330,7 +330,7 @@ class MovingHorizonEstimator:
             Ph = P @ h
             gain = Ph / (h @ Ph + variances[channel])
             x = x + gain * (y[channel] - h @ x)
-            P = P - np.outer(gain, Ph)
+            P = P - gain[:, None] * Ph
         return x, P
 
     def _predict(

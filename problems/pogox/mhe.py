@@ -113,12 +113,13 @@ SENSOR_NOISE = MeasurementNoise(
 MAX_REJECTIONS_IN_ROW = 3
 
 #: Default backend settings for the window QP, overridden by the caller's. OSQP:
-#: these solves converge in 10 to 40 iterations, so checking termination every
-#: 10 iterations (not 25) and adapting rho at a fixed interval of 50 (so that
-#: short solves never refactorise) save about a third of the solve time; the
-#: estimates agree with Clarabel's and DAQP's within 0.03 N and 0.003 mm.
+#: in the whitened window a smaller initial step ``rho = 0.01`` (default 0.1)
+#: converges in 25-30 iterations instead of 35-40, checking termination every
+#: 10 iterations (not 25) stops soon after, and adapting rho at a fixed
+#: interval of 50 keeps these short solves from refactorising. The estimates
+#: agree with DAQP's (an exact active-set solver) within 0.003 N and 0.001 mm.
 SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": {"check_termination": 10, "adaptive_rho_interval": 50},
+    "osqp": {"rho": 0.01, "check_termination": 10, "adaptive_rho_interval": 50},
 }
 
 #: Index of each state in the estimator's state vector.
