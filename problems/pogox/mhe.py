@@ -74,10 +74,12 @@ what the model leaves out: the foot hitting the leg stop just after liftoff
 (a momentum change of a few cm/s within milliseconds, between accelerometer
 samples) and the contact flag's timing (``m_eff`` switches at the sample where
 the switch changes). Smaller values let those events bias the estimates
-(``0.03``: bias error 0.05 m/s^2 on noiseless data), larger ones follow the
-height noise (``0.3``: velocity RMSE 2.5 instead of 1.5 cm/s). The window
-length matters little here (10, 15 and 20 give the same errors within
-0.01 N and 0.1 mm): the arrival cost carries the older data.
+(``0.03`` on noiseless sensors: bias error up to 0.043 instead of 0.015 m/s^2),
+larger ones follow the height noise (``0.3`` with :data:`SENSOR_NOISE`:
+velocity RMSE 2.5 instead of 1.5 cm/s). The window length matters little
+(10, 15 and 20 give the same errors within 0.001 N, 0.001 mm and 0.001 m/s^2
+on the ``pogox estimate`` run): the arrival cost carries the older data, so
+the default is the shortest, fastest of these.
 """
 
 from __future__ import annotations
