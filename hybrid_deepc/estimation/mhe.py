@@ -56,7 +56,8 @@ Hot path: one update writes the newest measurement and input into
 preallocated window arrays that are views of the solver's parameter vector
 (:meth:`MPCSolver.parameter_view`), encodes the new window row's mode with a
 bit-mask lookup, runs one Kalman step of the arrival filter (numpy only) and
-solves; the only per-step input check is the finiteness of the measurement.
+solves; the only per-step input checks are the shapes and the finiteness of
+the measurement (NaN marks a missing channel) and of the input.
 """
 
 from __future__ import annotations
@@ -124,7 +125,7 @@ class EstimateResult:
     Attributes
     ----------
     x : numpy.ndarray, shape (n,)
-        State estimate at the newest measurement.
+        State estimate at the newest measurement, projected onto the bounds.
     status : SolveStatus
         MHE solve status (SOLVED for Kalman warm-up steps).
     source : {"mhe", "kalman"}
