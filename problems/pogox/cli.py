@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox import collect, plan, predict, run
+from problems.pogox import collect, estimate, plan, predict, run
 
 SUBCOMMANDS = (
     collect.register,
     predict.register,
     plan.register,
+    estimate.register,
     run.register_run,
     run.register_compare,
 )
@@ -23,7 +24,8 @@ SUBCOMMANDS = (
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``pogox`` command and its subcommands (entry point of ``hybrid_deepc.commands``)."""
     parser = subparsers.add_parser(
-        "pogox", help="PogoX in MuJoCo: data collection, the prediction check, hop planning"
+        "pogox",
+        help="PogoX in MuJoCo: data, prediction check, DAMP planning, MHE, DAPC closed loops",
     )
     pogox_subparsers = parser.add_subparsers(title="pogox commands", metavar="COMMAND")
     for add in SUBCOMMANDS:
