@@ -38,6 +38,7 @@ knots. Internally ``u`` and ``F`` are scaled by the flight weight ``M g``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi
@@ -450,47 +451,91 @@ class HopPlanner:
         return (s.n_descent + n2 + s.n_ascent + 1) * s.thrust_bounds[1] ** 2
 
     def diagnose(self, n2: int) -> str:
-        """Why there is no hop at ``n2``: which bound, when lifted, lets a hop exist."""
+        """Why there is no hop at ``n2``: the bound in the way and how far it would have to move.
+
+        With the upper thrust bound lifted (then with the period bound
+        lifted), a bisection on that bound finds the least value for which
+        IPOPT finds a hop, to 1 %.
+
+        Returns
+        -------
+        str
+            A sentence naming the cause (or saying that a hop exists).
+        """
         s = self.settings
-        t_max = s.period_bounds[1]
+        t_max, thrust_max = s.period_bounds[1], s.thrust_bounds[1]
         floor = period_floor_message(self.apex, s, n2, t_max)
         if floor is not None:
             return floor
-        nlp = HopNLP(n2, self.ground, s)
-        relaxations = {
-            "thrust": {"thrust_max": self.UNBOUNDED_THRUST * s.flight_mass * s.gravity},
-            "period": {"period_max": self.UNBOUNDED_PERIOD},
-        }
-        found: dict[str, HopPlan] = {}
-        for name, bounds in relaxations.items():
-            try:
-                found[name] = nlp.solve(self.apex, **bounds)
-            except PlanInfeasible:
-                continue
-        thrust_max = s.thrust_bounds[1]
         where = f"(N2 = {n2}, {self.ground.name} ground)"
-        if "thrust" in found:
-            peak = float(found["thrust"].u.max())
-            return (
-                f"apex {self.apex} m needs more thrust than thrust_max = {thrust_max:.3g} N: "
-                f"a hop within T_max = {t_max} s exists only with a peak thrust of {peak:.3g} N "
-                f"{where}; lower the apex or raise the thrust bound"
-            )
-        if "period" in found:
-            period = found["period"].period
-            return (
-                f"apex {self.apex} m needs a longer period than T_max = {t_max} s: with thrust at "
-                f"most thrust_max = {thrust_max:.3g} N a hop exists with a period of "
-                f"{period:.3f} s {where}; lower the apex or raise T_max"
-            )
         try:
             self.plan(n2)
         except PlanInfeasible as error:
+            status = error.status
+        else:
+            return f"a hop with apex {self.apex} m exists {where}"
+        nlp = HopNLP(n2, self.ground, s)
+        weight = s.flight_mass * s.gravity
+        thrust = _least_feasible(
+            lambda value: nlp.solve(self.apex, thrust_max=value),
+            thrust_max,
+            self.UNBOUNDED_THRUST * weight,
+            lambda plan: float(plan.u.max()),
+        )
+        if thrust is not None:
             return (
-                f"no hop with apex {self.apex} m {where}, not even with the thrust or the "
-                f"period bound lifted: IPOPT status {error.status}"
+                f"apex {self.apex} m needs a peak thrust of about {thrust:.3g} N, more than "
+                f"thrust_max = {thrust_max:.3g} N, to hop within T_max = {t_max} s {where}; "
+                "lower the apex or raise the thrust bound"
             )
-        return f"a hop with apex {self.apex} m exists {where}"
+        period = _least_feasible(
+            lambda value: nlp.solve(self.apex, period_max=value),
+            t_max,
+            self.UNBOUNDED_PERIOD,
+            lambda plan: plan.period,
+        )
+        if period is not None:
+            return (
+                f"apex {self.apex} m needs a period of about {period:.3g} s, more than T_max = "
+                f"{t_max} s, with thrust at most thrust_max = {thrust_max:.3g} N {where}; "
+                "lower the apex or raise T_max"
+            )
+        return (
+            f"no hop with apex {self.apex} m {where}, not even with the thrust or the period "
+            f"bound lifted: IPOPT status {status}"
+        )
+
+
+def _least_feasible(
+    solve: Callable[[float], HopPlan],
+    low: float,
+    high: float,
+    used: Callable[[HopPlan], float],
+) -> float | None:
+    """Least bound in ``(low, high]`` for which ``solve`` succeeds, to 1 %.
+
+    ``high`` is first tightened to what the relaxed solution uses of the
+    bound (``used``: its peak thrust or its period), then bisected.
+
+    Returns
+    -------
+    float or None
+        None if ``solve(high)`` fails too.
+    """
+    try:
+        relaxed = solve(high)
+    except PlanInfeasible:
+        return None
+    high = max(min(high, used(relaxed)), low)
+    while high - low > 0.01 * high:
+        middle = (low + high) / 2
+        try:
+            solve(middle)
+        except PlanInfeasible:
+            low = middle
+        else:
+            high = middle
+    return high
 
 
 @dataclass(frozen=True)

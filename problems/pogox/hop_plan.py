@@ -202,10 +202,7 @@ class HopPlan:
             Floats for a float ``time``, arrays shaped like ``time`` otherwise.
         """
         tau = np.mod(np.asarray(time, dtype=float), self.period)
-        i = np.clip(np.searchsorted(self.t, tau, side="left") - 1, 0, self.t.size - 2)
-        h = self.t[i + 1] - self.t[i]
-        s = tau - self.t[i]
-        w = s / h
+        i, s, w = self._locate(tau)
 
         def linear(values: np.ndarray) -> np.ndarray:
             return values[i] + (values[i + 1] - values[i]) * w
@@ -218,6 +215,12 @@ class HopPlan:
                 float(z), float(zdot), float(linear(self.u)), float(linear(self.F)), int(phase)
             )
         return HopReference(z, zdot, linear(self.u), linear(self.F), phase)
+
+    def _locate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Interval ``i`` with ``t_i < tau <= t_{i+1}``, offset ``tau - t_i``, fraction of it."""
+        i = np.clip(np.searchsorted(self.t, tau, side="left") - 1, 0, self.t.size - 2)
+        s = tau - self.t[i]
+        return i, s, s / (self.t[i + 1] - self.t[i])
 
     def thrust_schedule(self, dt: float, duration: float | None = None) -> np.ndarray:
         """Zero-order-hold thrust commands at the control period ``dt`` (s).
@@ -241,10 +244,10 @@ class HopPlan:
         duration = self.period if duration is None else duration
         steps = int(np.ceil(duration / dt - 1e-9))
         impulse = np.r_[0.0, np.cumsum(np.diff(self.t) * (self.u[1:] + self.u[:-1]) / 2)]
-        edges = np.arange(steps + 1) * dt
-        cycles, tau = np.divmod(edges, self.period)
-        total = cycles * impulse[-1] + np.interp(tau, self.t, impulse)
-        return np.diff(total) / dt
+        cycles, tau = np.divmod(np.arange(steps + 1) * dt, self.period)
+        i, s, w = self._locate(tau)
+        within = impulse[i] + self.u[i] * s + (self.u[i + 1] - self.u[i]) * s * w / 2
+        return np.diff(cycles * impulse[-1] + within) / dt
 
     def meta(self) -> dict[str, Any]:
         """Everything but the arrays, JSON-ready (the content of ``plan.json``)."""

@@ -1,0 +1,276 @@
+"""DAMP: the hop NLP against independent references, the N2 search, infeasibility, plan files."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_deepc.cli import main
+from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox.bo import bayesian_search, exhaustive_search, parse_n2_range
+from problems.pogox.collect import CollectionConfig, collect
+from problems.pogox.damp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
+from problems.pogox.dataset import PogoXDataset, load_dataset
+from problems.pogox.ground_models import (
+    DataAugmentedGround,
+    SpringDamperGround,
+    longest_contact,
+)
+from problems.pogox.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
+from problems.pogox.interaction import interaction_trajectories
+from problems.pogox.params import PogoXError, RobotParams
+from problems.pogox.plan import hop_settings
+from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.terrains import make_terrain
+
+REPORT_KEYS = {
+    "apex",
+    "n2",
+    "period_s",
+    "cost",
+    "evaluations",
+    "bo_seconds",
+    "exhaustive_best_n2",
+    "max_dynamics_residual",
+    "max_predictor_residual",
+    "periodicity_error_m",
+    "open_loop_apex_error_m",
+}
+
+
+@pytest.fixture(scope="module")
+def data_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 7-cycle mattress dataset (one cycle per level 1.0 ... 1.6 m)."""
+    folder = tmp_path_factory.mktemp("mattress")
+    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=folder, progress=False)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def dataset(data_folder: Path) -> PogoXDataset:
+    return load_dataset(data_folder)
+
+
+@pytest.fixture(scope="module")
+def small_settings(dataset: PogoXDataset) -> HopSettings:
+    """Few flight intervals: a small NLP."""
+    return hop_settings(dataset, (0.3, 1.5), n_flight=10)
+
+
+def trapezoid_defects(plan: HopPlan) -> np.ndarray:
+    """Collocation defects, written out here independently of the library."""
+    m_flight, m_ground, g = plan.flight_mass, plan.ground_mass, plan.gravity
+    defects = []
+    for i in range(plan.t.size - 1):
+        h = plan.t[i + 1] - plan.t[i]
+        ground = plan.phase[i + 1] == HopPhase.GROUND
+        if ground:
+            acc = [(plan.u[k] + plan.F[k]) / m_ground - g for k in (i, i + 1)]
+        else:
+            acc = [plan.u[k] / m_flight - g for k in (i, i + 1)]
+        defects.append(plan.z[i + 1] - plan.z[i] - h / 2 * (plan.zdot[i] + plan.zdot[i + 1]))
+        defects.append(plan.zdot[i + 1] - plan.zdot[i] - h / 2 * (acc[0] + acc[1]))
+    return np.array(defects)
+
+
+def test_plan_satisfies_collocation_predictor_guards_and_bounds(
+    dataset: PogoXDataset, small_settings: HopSettings
+) -> None:
+    n2 = longest_contact(dataset)
+    ground = DataAugmentedGround.from_dataset(dataset)
+    plan = HopNLP(n2, ground, small_settings).solve(1.2)
+    assert np.abs(trapezoid_defects(plan)).max() < 1e-6
+    # predictor equation against an independent fit and its own predict(), zero history
+    predictor = DataTransitionMatrix.fit(
+        interaction_trajectories(dataset), 30, n2, lambda_g=1.0, lambda_y=1e4
+    )
+    inputs = np.column_stack([plan.z[plan.ground] - 0.5, plan.zdot[plan.ground]])
+    expected = predictor.predict(np.zeros((30, 2)), np.zeros((30, 1)), inputs)[:, 0]
+    np.testing.assert_allclose(plan.F[plan.ground], expected, atol=1e-6)
+    residuals = plan_residuals(plan, ground.force_matrix(n2))
+    assert residuals.dynamics < 1e-6 and residuals.predictor < 1e-6
+    # periodic apex-to-apex, touchdown guard, liftoff guard, unilateral force
+    assert abs(plan.z[0] - 1.2) < 1e-4 and abs(plan.z[-1] - 1.2) < 1e-4
+    assert abs(plan.zdot[0]) < 1e-6 and abs(plan.zdot[-1]) < 1e-6
+    assert plan.z[plan.touchdown_index] == pytest.approx(0.5, abs=1e-8)
+    assert np.all(plan.z[: plan.touchdown_index] >= 0.5 - 1e-8)
+    assert np.all(plan.z[plan.ground] <= 0.5 + 1e-8)
+    assert abs(plan.F[plan.liftoff_index]) < 1e-6 and plan.F[plan.ground].min() > -1e-6
+    assert plan.F[plan.ground].max() > 30.0  # a real bounce, not a hover
+    flight = plan.phase != HopPhase.GROUND
+    assert np.all(plan.F[flight] == 0.0)
+    # phases, steps, period and thrust bounds
+    assert np.bincount(plan.phase).tolist() == [11, n2, 10]
+    steps = np.diff(plan.t)
+    np.testing.assert_allclose(steps[:10], plan.dt_descent)
+    np.testing.assert_allclose(steps[10 : 10 + n2], dataset.dt)
+    np.testing.assert_allclose(steps[10 + n2 :], plan.dt_ascent)
+    assert plan.period == pytest.approx(10 * plan.dt_descent + n2 * 0.005 + 10 * plan.dt_ascent)
+    assert 0.3 - 1e-8 <= plan.period <= 1.5 + 1e-8
+    thrust_max = RobotParams().thrust_max(9.81)
+    assert plan.u.min() >= -1e-8 and plan.u.max() <= thrust_max + 1e-8
+    assert plan.cost == pytest.approx(np.sum(plan.u**2))
+    # interpolation passes through the knots and repeats with the period
+    reference = plan.reference_at(plan.t[:-1])
+    for name in ("z", "zdot", "u", "F"):
+        np.testing.assert_allclose(getattr(reference, name), getattr(plan, name)[:-1], atol=1e-9)
+    later = plan.reference_at(plan.t[5] + 3 * plan.period)
+    assert later.z == pytest.approx(plan.z[5]) and later.phase == HopPhase.DESCENT
+
+
+def test_spring_damper_plan_follows_the_static_law(
+    dataset: PogoXDataset, small_settings: HopSettings
+) -> None:
+    model = SpringDamperModel.fit(interaction_trajectories(dataset))
+    plan = HopNLP(30, SpringDamperGround(model), small_settings).solve(1.2)
+    d, zdot = plan.z[plan.ground] - 0.5, plan.zdot[plan.ground]
+    static = -model.stiffness * d - model.damping * zdot
+    np.testing.assert_allclose(plan.F[plan.ground], static, atol=1e-6)
+    assert np.abs(trapezoid_defects(plan)).max() < 1e-6
+
+
+@pytest.mark.parametrize(
+    ("model", "n2_range", "budget"),
+    [
+        ("spring-damper", (22, 46), 8),
+        pytest.param("data-augmented", (24, 44), 7, marks=pytest.mark.slow),
+    ],
+)
+def test_bo_finds_the_exhaustive_optimum_with_a_third_of_the_evaluations(
+    dataset: PogoXDataset,
+    small_settings: HopSettings,
+    model: str,
+    n2_range: tuple[int, int],
+    budget: int,
+) -> None:
+    # an interior minimum of J(N2), infeasible N2 at the top of the spring-damper range
+    grounds = {"spring-damper": SpringDamperGround, "data-augmented": DataAugmentedGround}
+    planner = HopPlanner(grounds[model].from_dataset(dataset), small_settings, 1.3)
+    low, high = n2_range
+    reference = exhaustive_search(planner.cost, low, high, progress=False)
+    assert low < reference.best.n2 < high
+    assert 3 * budget <= high - low + 1
+    runs = [
+        bayesian_search(
+            planner.cost, low, high, budget, planner.cost_bound, seed=seed, progress=False
+        )
+        for seed in (0, 0, 3)
+    ]
+    for search in runs:
+        assert len({e.n2 for e in search.evaluations}) == len(search.evaluations) == budget
+        assert search.best.cost <= 1.01 * reference.best.cost
+    assert [e.n2 for e in runs[0].evaluations] == [e.n2 for e in runs[1].evaluations]
+
+
+def test_infeasible_requests_name_their_cause(
+    dataset: PogoXDataset, small_settings: HopSettings
+) -> None:
+    ground = SpringDamperGround(SpringDamperModel(400.0, 5.0))
+    with pytest.raises(PlanError, match="not above the touchdown height"):
+        HopPlanner(ground, small_settings, 0.45)
+    planner = HopPlanner(ground, small_settings, 3.0)
+    assert planner.cost(30) == float("inf")
+    assert "more than T_max = 1.5 s" in planner.diagnose(30)
+    weak = HopSettings(robot=RobotParams(thrust_max_ratio=0.1), period_bounds=(0.3, 2.0))
+    planner = HopPlanner(ground, weak, 1.3)
+    assert planner.cost(30) == float("inf")
+    assert "more than thrust_max = 1.03 N" in planner.diagnose(30)
+    with pytest.raises(PogoXError, match="empty N2 range 20:10"):
+        parse_n2_range("20:10")
+    with pytest.raises(PogoXError, match="must start at 2"):
+        parse_n2_range("1:10")
+
+
+@pytest.mark.parametrize(
+    ("arguments", "cause"),
+    [
+        (["--n2-range", "20:10"], "empty N2 range 20:10"),
+        (["--n2-range", "40:60"], "beyond the longest contact in the data (30 samples)"),
+        (["--apex", "3.0", "--n2-range", "25:40"], "more than T_max = 1.5 s"),
+        (["--apex", "0.4"], "not above the touchdown height"),
+    ],
+)
+def test_plan_command_reports_infeasible_requests_in_one_line(
+    data_folder: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    arguments: list[str],
+    cause: str,
+) -> None:
+    command = ["pogox", "plan", "--data", str(data_folder), "--out", str(tmp_path)]
+    assert main([*command, "--no-progress", *arguments]) == 2
+    error = capsys.readouterr().err.strip()
+    assert cause in error and "Traceback" not in error and len(error.splitlines()) == 1
+
+
+def test_plan_csv_round_trip(
+    dataset: PogoXDataset, small_settings: HopSettings, tmp_path: Path
+) -> None:
+    plan = HopNLP(30, SpringDamperGround.from_dataset(dataset), small_settings).solve(1.1)
+    save_plan(plan, tmp_path)
+    lines = (tmp_path / CSV_NAME).read_text().splitlines()
+    assert lines[0] == "t,phase,z,zdot,u,F" and len(lines) == plan.t.size + 1
+    assert lines[1].split(",")[1] == "descent" and lines[-1].split(",")[1] == "ascent"
+    loaded = load_plan(tmp_path)
+    for name in ("t", "phase", "z", "zdot", "u", "F"):
+        np.testing.assert_array_equal(getattr(loaded, name), getattr(plan, name))
+    assert loaded.meta() == json.loads(json.dumps(plan.meta()))
+    # each zero-order-hold command is the mean of the plan's thrust over its period
+    schedule = loaded.thrust_schedule(0.005, 1.5 * loaded.period)
+    assert schedule.size == int(np.ceil(1.5 * loaded.period / 0.005))
+    for k in (0, 50, 150, schedule.size - 1):
+        fine = np.linspace(k * 0.005, (k + 1) * 0.005, 4001)
+        mean = np.trapezoid(loaded.reference_at(fine).u, fine) / 0.005
+        assert schedule[k] == pytest.approx(mean, abs=1e-4)
+    (tmp_path / CSV_NAME).write_text("time,z\n0,1\n")
+    with pytest.raises(PogoXError, match="does not have the plan columns"):
+        load_plan(tmp_path)
+    with pytest.raises(PogoXError, match="no hop plan"):
+        load_plan(tmp_path / "missing")
+
+
+def test_plan_command_damp_is_more_trackable_than_spring_damper(
+    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    status = main(
+        [
+            "pogox",
+            "plan",
+            "--data",
+            str(data_folder),
+            "--apex",
+            "1.3",
+            "--n2-range",
+            "20:40",
+            "--evaluations",
+            "4",
+            "--initial",
+            "3",
+            "--check-exhaustive",
+            "--json",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert status == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert REPORT_KEYS <= set(report)
+    assert report["n2_range"] == [20, 30] and report["n2_support"] == 30
+    assert report["exhaustive_best_n2"] == report["n2"]
+    assert report["evaluations"] <= (30 - 20 + 1) / 2
+    assert report["max_dynamics_residual"] < 1e-6 and report["max_predictor_residual"] < 1e-6
+    assert report["periodicity_error_m"] < 1e-4
+    # the thesis's claim: the data-augmented plan is the more trackable one
+    spring = report["spring_damper"]
+    assert abs(report["open_loop_apex_error_m"]) < abs(spring["open_loop_apex_error_m"])
+    assert report["cost"] < spring["cost"]
+    plan = load_plan(tmp_path)
+    assert plan.n_ground == report["n2"] and plan.info["ground_model"]["name"] == "data-augmented"
+    assert load_plan(tmp_path / "spring_damper").info["ground_model"]["name"] == "spring-damper"
+    for picture in ("trajectory.png", "cost_n2.png"):
+        assert (tmp_path / picture).stat().st_size > 10_000
+    assert json.loads((tmp_path / "summary.json").read_text()) == report
