@@ -5,5 +5,7 @@ Modules, one job each: ``params`` (physical and simulation parameters),
 MuJoCo plant), ``pd`` (PD height controller and hand-crafted height
 trajectories), ``dataset`` (npz / CSV / JSON storage), ``interaction`` (the
 signals of the data-augmented dynamics), ``collect``, ``spring_damper``,
-``predict`` and ``cli`` (the ``hybrid-deepc pogox`` command group).
+``predict``, the hop planner (``ground_models``, ``damp``, ``bo``,
+``hop_plan``, ``replay``, ``plan``) and ``cli`` (the ``hybrid-deepc pogox``
+command group).
 """

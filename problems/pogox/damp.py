@@ -275,23 +275,19 @@ class HopNLP:
         """Ballistic descent, a half-sine dip over the ground phase, ballistic ascent."""
         s, n1, n2, n3 = self.settings, self.settings.n_descent, self.n2, self.settings.n_ascent
         g, length = s.gravity, s.robot.z_nominal
-        low, high = s.step_bounds
-        speed = np.sqrt(2 * g * (apex - length))
-        dt1 = float(np.clip(speed / g / n1, low, high))
-        dt3 = float(np.clip(speed / g / n3, low, high))
-        t1 = dt1 * np.arange(n1 + 1)
-        fall = np.sqrt(2 * (apex - length) / g)
-        t1 = t1 * min(1.0, fall / t1[-1])
+        fall = np.sqrt(2 * (apex - length) / g)  # free-fall time from the apex to touchdown
+        speed = g * fall
+        t1 = np.linspace(0.0, fall, n1 + 1)
+        t3 = np.linspace(fall, 0.0, n3 + 1)[1:]
         tau = s.dt_ground * n2
         t2 = s.dt_ground * np.arange(1, n2 + 1)
-        t3 = t1[::-1][1:]
         z = np.r_[
             apex - g * t1**2 / 2,
             length - speed * tau / np.pi * np.sin(np.pi * t2 / tau),
             apex - g * t3**2 / 2,
         ]
         zdot = np.r_[-g * t1, -speed * np.cos(np.pi * t2 / tau), g * t3]
-        z[n1] = length
+        dt1, dt3 = (float(np.clip(fall / n, *s.step_bounds)) for n in (n1, n3))
         inputs = np.column_stack([z[n1 + 1 : n1 + n2 + 1] - length, zdot[n1 + 1 : n1 + n2 + 1]])
         force = np.maximum(self.force_matrix @ inputs.ravel(), 0.0) / self._weight
         variables = self._vars
