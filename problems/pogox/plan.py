@@ -275,6 +275,7 @@ def plan_variant(
         "search": {
             "method": "bayesian (bayes_opt GP, expected improvement)",
             "n2_range": [low, high],
+            "n2_requested": list(options.n2_range),
             "seed": options.seed,
             "seconds": search.seconds,
             "evaluations": [
@@ -331,21 +332,23 @@ def plan_hops(
         raise PlanError(too_long)
     terrain = dataset_terrain(dataset)
     sim = SimulationParams(**dataset.meta["simulation"])
-    grounds: list[GroundModel] = [
+    damp = plan_variant(
         DataAugmentedGround.from_dataset(dataset, t_ini, lambda_g, lambda_y),
+        settings,
+        apex,
+        (low, high),
+        options,
+        terrain,
+        sim,
+    )
+    spring_damper = plan_variant(
         SpringDamperGround.from_dataset(dataset),
-    ]
-    damp, spring_damper = (
-        plan_variant(
-            ground,
-            settings,
-            apex,
-            (low, high),
-            options if index == 0 else dataclasses.replace(options, exhaustive=False),
-            terrain,
-            sim,
-        )
-        for index, ground in enumerate(grounds)
+        settings,
+        apex,
+        (low, high),
+        dataclasses.replace(options, exhaustive=False),
+        terrain,
+        sim,
     )
     return PlanningResult(apex, terrain.name, (low, high), support, damp, spring_damper)
 
@@ -404,8 +407,9 @@ def plot_trajectories(path: Path, result: PlanningResult) -> None:
     axes[2].set_xlabel("time since the apex (s)")
     axes[2].set_xlim(0, max(result.damp.plan.period, result.spring_damper.plan.period) * 1.05)
     axes[0].set_title(
-        f"{result.terrain}: planned hops to {result.apex} m (solid) and their thrust replayed "
-        "open loop in MuJoCo (dotted); shading: planned ground phase"
+        f"{result.terrain}: planned hops to {result.apex} m (solid), their thrust replayed open "
+        "loop in MuJoCo (dotted)\nshading: planned ground phases",
+        fontsize=10,
     )
     figure.tight_layout()
     figure.savefig(path, dpi=120)
@@ -456,8 +460,9 @@ def plot_costs(path: Path, result: PlanningResult) -> None:
     axis.set_ylabel("J(N2) = sum u^2 (N^2)")
     low, high = result.n2_range
     axis.set_title(
-        f"{result.terrain}, apex {result.apex} m: J(N2) over {low}:{high} (longest contact in "
-        f"the data {result.n2_support}); numbers give the BO order"
+        f"{result.terrain}, apex {result.apex} m: J(N2) over {low}:{high}\n(longest contact in "
+        f"the data: {result.n2_support} samples; numbers give the BO order)",
+        fontsize=10,
     )
     axis.legend(fontsize=8)
     figure.tight_layout()
