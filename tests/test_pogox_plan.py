@@ -165,6 +165,19 @@ def test_bo_finds_the_exhaustive_optimum_with_a_third_of_the_evaluations(
     assert [e.n2 for e in runs[0].evaluations] == [e.n2 for e in runs[1].evaluations]
 
 
+def test_bo_never_repeats_an_n2_and_scores_infeasible_ones_at_the_bound() -> None:
+    costs = {n2: float("inf") if n2 > 16 else (n2 - 13) ** 2 + 5.0 for n2 in range(10, 21)}
+    search = bayesian_search(costs.__getitem__, 10, 20, 50, lambda n2: 1e3, progress=False)
+    assert sorted(e.n2 for e in search.evaluations) == list(range(10, 21))  # budget clipped
+    assert search.best.n2 == 13 and search.best.cost == 5.0
+    assert [e.feasible for e in search.evaluations] == [
+        costs[e.n2] < 1e3 for e in search.evaluations
+    ]
+    hopeless = bayesian_search(lambda n2: float("inf"), 5, 8, 3, lambda n2: 1.0, progress=False)
+    with pytest.raises(PogoXError, match="no N2 of those evaluated"):
+        _ = hopeless.best
+
+
 def test_infeasible_requests_name_their_cause(
     dataset: PogoXDataset, small_settings: HopSettings
 ) -> None:
