@@ -141,8 +141,12 @@ def run_closed_loop(
     cycles: int,
     log_path: Path,
     progress: bool = True,
+    seed: int | None = None,
 ) -> RunResult:
-    """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring."""
+    """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring.
+
+    ``seed`` seeds the plant's measurement noise.
+    """
     dt = plant.dt
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
@@ -150,7 +154,7 @@ def run_closed_loop(
         np.array([reference.touchdown_time, reference.liftoff_time])
     )
     touchdown_height, liftoff_height = (float(h) for h in event_heights)
-    measurement = plant.reset(z0=apex)
+    measurement = plant.reset(z0=apex, seed=seed)
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)

@@ -22,6 +22,7 @@ from problems.pogox.dapc import DapcConfig, HybridMPCController, TrackedHop, gro
 from problems.pogox.dataset import PogoXDataset
 from problems.pogox.estimators import OracleEstimator
 from problems.pogox.interaction import interaction_trajectories
+from problems.pogox.mhe import SENSOR_NOISE, PogoXEstimator
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.pd import PDGains, PDHeightController
@@ -106,22 +107,29 @@ def run_one(
     )
     controller = make_controller(name, robot, sim, reference, models, config)
     true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
-    plant = make_plant(true_robot, terrain_from_args(args), sim)
+    noise = SENSOR_NOISE if args.noise else None
+    plant = make_plant(true_robot, terrain_from_args(args), sim, noise)
     with plant:
+        estimator = (
+            OracleEstimator(plant) if args.estimator == "oracle" else PogoXEstimator(robot, sim)
+        )
         result = run_closed_loop(
             controller,
             plant,
-            OracleEstimator(plant),
+            estimator,
             reference,
             robot,
             args.cycles,
             out / f"{name}_log.csv",
             progress=not args.json,
+            seed=args.seed,
         )
     result.metrics |= {
         "terrain": args.terrain,
         "solver": args.solver if name != "pd" else "n/a",
         "mass_error": args.mass_error,
+        "estimator": args.estimator,
+        "noise": bool(args.noise),
     }
     return result
 
@@ -173,10 +181,8 @@ JSON_KEYS = (
 def summary(result: RunResult) -> dict[str, object]:
     """The issue's JSON object for one run (plus ``fell`` and ``mass_error``)."""
     metrics = result.metrics
-    return {key: metrics[key] for key in JSON_KEYS} | {
-        "fell": metrics["fell"],
-        "mass_error": metrics["mass_error"],
-    }
+    extras = ("fell", "mass_error", "estimator", "noise")
+    return {key: metrics[key] for key in JSON_KEYS} | {key: metrics[key] for key in extras}
 
 
 def table(results: list[RunResult]) -> str:
@@ -247,6 +253,16 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
     )
+    parser.add_argument(
+        "--estimator",
+        choices=("mhe", "oracle"),
+        default="mhe",
+        help="state and force source: the MHE, or the simulator's leg force (simulation only)",
+    )
+    parser.add_argument(
+        "--noise", action="store_true", help="realistic sensor noise, bias and dropouts"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
     parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
     parser.add_argument(
         "--reference",
