@@ -7,8 +7,16 @@ import pytest
 import scipy.signal
 from hypothesis import HealthCheck, settings
 
+# derandomize: the examples are a fixed function of each test, so CI and every
+# developer run the same cases (no flaky failures from a random draw); no
+# example database, so a local failure cannot replay somewhere else.
 settings.register_profile(
-    "default", deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow]
+    "default",
+    deadline=None,
+    max_examples=40,
+    derandomize=True,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("default")
 
