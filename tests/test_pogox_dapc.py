@@ -14,6 +14,7 @@ from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
 from problems.pogox.dataset import PogoXDataset
 from problems.pogox.estimators import OracleEstimator
+from problems.pogox.mhe import SENSOR_NOISE, PogoXEstimator
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.plan_reference import SampledHop, recorded_hop
@@ -224,3 +225,26 @@ def test_run_command_prints_the_issue_json(
     assert set(report["solve_ms"]) == {"p50", "p95", "max"}
     assert (tmp_path / "out" / "sd-mpc_log.csv").is_file()
     assert (tmp_path / "out" / "sd-mpc_tracking.png").stat().st_size > 0
+
+
+def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(
+    dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
+) -> None:
+    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+    controller = make_controller("dapc", ROBOT, SIM, reference, models, DapcConfig())
+    with make_plant(ROBOT, make_terrain("mattress"), SIM, SENSOR_NOISE) as plant:
+        result = run_closed_loop(
+            controller,
+            plant,
+            PogoXEstimator(ROBOT, SIM),
+            reference,
+            ROBOT,
+            3,
+            tmp_path / "log.csv",
+            progress=False,
+            seed=1,
+        )
+    metrics = result.metrics
+    assert not metrics["fell"] and metrics["touchdowns"] >= 3
+    assert metrics["fallbacks"] == 0
+    assert np.isfinite(metrics["height_rmse_m"]) and metrics["height_rmse_m"] < 0.02

@@ -198,10 +198,11 @@ def run_closed_loop(
             measurement = plant.observe()
             state = estimator.update(out.thrust, measurement)
             height = touchdown_height if measurement.contact else liftoff_height
-            lag = event_lag(height, measurement.z, measurement.zdot, dt)
+            lag = event_lag(height, state.z, state.zdot, dt)  # the estimate: finite on dropouts
             cycle_time_before = clock.time + dt - lag
             event = clock.advance(measurement.contact, lag)
-            highest = max(highest, measurement.z)
+            true_height = plant.ground_truth().z
+            highest = max(highest, true_height)
             since_touchdown += 1
             if event == "touchdown":
                 touchdown_errors.append(abs(cycle_time_before - reference.touchdown_time))
@@ -214,7 +215,7 @@ def run_closed_loop(
             if bar.n % 100 == 0:
                 elapsed = time.perf_counter() - wall_start
                 bar.set_postfix(rtf=f"{measurement.time / max(elapsed, 1e-9):.2f}", refresh=False)
-            if since_touchdown * dt > 3 * reference.period or measurement.z < robot.foot_radius:
+            if since_touchdown * dt > 3 * reference.period or true_height < robot.foot_radius:
                 fell = True
                 break
         bar.close()
