@@ -10,7 +10,8 @@ the new state (``mj_forward``), so :meth:`MujocoPlant.observe` and
 command still applied (zero-order hold).
 
 What a robot could measure (:class:`Measurement`: body height and velocity,
-a contact switch from a touch sensor, the leg compression, an accelerometer)
+a contact switch from a touch sensor, the leg compression, an accelerometer,
+optionally a range sensor)
 is kept apart from simulator-only ground truth (:class:`GroundTruth`: the
 foot contact force from ``mj_contactForce``, the force the leg exerts on the
 body, the terrain deflection).
@@ -86,6 +87,12 @@ class MujocoBindings:
         the leg force; without it both are 0.
     terrain_body : str, optional
         Body whose drop below its rest height (at ``qpos0``) is the terrain deflection.
+    range_sensor : str, optional
+        MuJoCo ``rangefinder`` sensor on a site; its reading is ``Measurement.range_m``
+        (m; None when the ray hits nothing, which MuJoCo reports as -1). The ray
+        runs along the site's +z axis (``zaxis="0 0 -1"`` looks down), ignores the
+        geoms of the site's own body but not those of its child bodies, and
+        intersects geoms only (not flex elements).
     ground_height : float
         World height of the nominal ground (m); ``z`` is measured from it.
     contact_threshold : float
@@ -100,6 +107,7 @@ class MujocoBindings:
     foot_geom: str | None = None
     leg_joint: str | None = None
     terrain_body: str | None = None
+    range_sensor: str | None = None
     ground_height: float = 0.0
     contact_threshold: float = 1e-3
 
@@ -227,6 +235,7 @@ class MujocoPlant:
         self._foot = self._id(obj.mjOBJ_GEOM, b.foot_geom, "foot geom")
         self._leg_joint = self._id(obj.mjOBJ_JOINT, b.leg_joint, "leg joint")
         self._terrain = self._id(obj.mjOBJ_BODY, b.terrain_body, "terrain body")
+        self._range = self._id(obj.mjOBJ_SENSOR, b.range_sensor, "range sensor")
         slide = mujoco.mjtJoint.mjJNT_SLIDE
         for joint, what in ((self._body_joint, "body joint"), (self._leg_joint, "leg joint")):
             if joint >= 0 and model.jnt_type[joint] != slide:
@@ -237,6 +246,9 @@ class MujocoPlant:
             raise PlantError(f"sensor '{b.accelerometer}' is not an accelerometer")
         if self._touch >= 0 and model.sensor_type[self._touch] != mujoco.mjtSensor.mjSENS_TOUCH:
             raise PlantError(f"sensor '{b.touch_sensor}' is not a touch sensor")
+        rangefinder = mujoco.mjtSensor.mjSENS_RANGEFINDER
+        if self._range >= 0 and model.sensor_type[self._range] != rangefinder:
+            raise PlantError(f"sensor '{b.range_sensor}' is not a rangefinder")
         if self._leg_joint >= 0:
             if model.body_parentid[model.jnt_bodyid[self._leg_joint]] != self._body:
                 raise PlantError(
@@ -379,6 +391,10 @@ class MujocoPlant:
         compression = (
             float(data.qpos[model.jnt_qposadr[self._leg_joint]]) if self._leg_joint >= 0 else 0.0
         )
+        range_m = None
+        if self._range >= 0:
+            reading = float(data.sensordata[model.sensor_adr[self._range]])
+            range_m = reading if reading >= 0.0 else None
         noise = self.noise
         draws = self._rng.standard_normal(3)
         self._measurement = Measurement(
@@ -388,6 +404,7 @@ class MujocoPlant:
             contact=contact,
             leg_compression=compression,
             accel_z=float(accel[2]) + noise.acceleration * draws[2],
+            range_m=range_m,
         )
         leg_force = self._leg_force() if self._leg_joint >= 0 else 0.0
         deflection = (

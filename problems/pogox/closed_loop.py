@@ -15,12 +15,24 @@ their tracking errors are measured against the same reference:
 
 A run stops early as ``fell`` when the robot stops hopping: no touchdown for
 three plan periods, or the body below the foot radius.
+
+Time: the plan time and the logged ``time`` start at 0 at the first controlled
+step, whatever the plant's clock (MuJoCo starts at 0, PX4 reports its boot
+time); the estimator and the controller see measurements on that time base.
+
+Ground truth (the logged ``z``, ``zdot``, ``force_true``, and so the metrics)
+comes from a :data:`TruthSource`: the MuJoCo plant's own ``ground_truth`` when
+it is driven directly, the physics core's behind the loopback autopilot, or
+:class:`MeasuredTruth` (the measurement, forces unknown) on a real vehicle.
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
+import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -30,7 +42,7 @@ from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from problems.pogox.dapc import ControlStep, EstimatedState, HopReference
-from problems.pogox.params import RobotParams
+from problems.pogox.params import PogoXError, RobotParams
 from problems.pogox.pd import PDHeightController
 from problems.pogox.schedule import HopClock
 
@@ -73,8 +85,8 @@ class StateEstimator(Protocol):
         ...
 
 
-class SimulatedPlant(Protocol):
-    """A plant with ground truth (the MuJoCo adapter)."""
+class ControlledPlant(Protocol):
+    """What the closed loop drives: the stepping half of the Plant protocol."""
 
     dt: float
 
@@ -84,7 +96,25 @@ class SimulatedPlant(Protocol):
 
     def observe(self) -> Measurement: ...
 
-    def ground_truth(self) -> GroundTruth: ...
+
+#: Where the run's ground truth comes from: called once per step, before the command.
+TruthSource = Callable[[], GroundTruth]
+
+
+@dataclass(frozen=True)
+class MeasuredTruth:
+    """The truth source of a plant without ground truth (a real vehicle).
+
+    Height and velocity are the plant's measurement; the forces and the
+    terrain deflection are unknown (NaN).
+    """
+
+    plant: ControlledPlant
+
+    def __call__(self) -> GroundTruth:
+        """The newest measurement as :class:`GroundTruth` (forces NaN)."""
+        m = self.plant.observe()
+        return GroundTruth(m.time, m.z, m.zdot, math.nan, math.nan, math.nan)
 
 
 @dataclass
@@ -134,19 +164,53 @@ def plan_apex(reference: HopReference) -> float:
 
 def run_closed_loop(
     controller: Controller,
-    plant: SimulatedPlant,
+    plant: ControlledPlant,
     estimator: StateEstimator,
     reference: HopReference,
     robot: RobotParams,
     cycles: int,
     log_path: Path,
     progress: bool = True,
+    truth: TruthSource | None = None,
 ) -> RunResult:
-    """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring."""
+    """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring.
+
+    Parameters
+    ----------
+    controller, plant, estimator
+        What runs; ``plant.reset(z0=apex)`` starts it (a real vehicle, or the
+        loopback autopilot, must already be at the apex).
+    reference : HopReference
+        The plan tracked.
+    robot : RobotParams
+        The robot (for the fall check).
+    cycles : int
+        Plan periods to run.
+    log_path : pathlib.Path
+        CSV log, written row by row.
+    progress : bool
+        Show a progress bar.
+    truth : TruthSource, optional
+        Ground truth for the log; default ``plant.ground_truth`` (a simulator).
+
+    Raises
+    ------
+    PogoXError
+        Without ``truth``, if the plant has no ``ground_truth``.
+    """
+    if truth is None:
+        truth = getattr(plant, "ground_truth", None)
+        if truth is None:
+            raise PogoXError(
+                f"run_closed_loop: {type(plant).__name__} has no ground_truth(); "
+                "pass truth= (e.g. MeasuredTruth(plant))"
+            )
     dt = plant.dt
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
     measurement = plant.reset(z0=apex)
+    start_time = measurement.time
+    measurement = dataclasses.replace(measurement, time=0.0)
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)
@@ -167,17 +231,17 @@ def run_closed_loop(
         )
         for _ in range(steps):
             out = controller.step(state, clock)
-            truth = plant.ground_truth()
+            true = truth()
             row = (
                 measurement.time,
                 clock.time,
-                truth.z,
-                truth.zdot,
+                true.z,
+                true.zdot,
                 out.z_ref,
                 out.zdot_ref,
                 out.thrust,
                 int(measurement.contact),
-                truth.leg_force,
+                true.leg_force,
                 state.force,
                 out.sequence.value if out.sequence else "",
                 out.status,
@@ -187,7 +251,8 @@ def run_closed_loop(
             writer.writerow(row)
             rows.append(row)
             plant.step(out.thrust)
-            measurement = plant.observe()
+            raw = plant.observe()
+            measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
             cycle_time_before = clock.time + dt
             event = clock.advance(measurement.contact)

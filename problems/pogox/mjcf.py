@@ -4,12 +4,18 @@ Kinematic tree (world z up)::
 
     world
     +-- terrain bodies (see problems.pogox.terrains)
-    +-- pogo_body    slide joint body_z (the thrust motor acts on it), IMU site
+    +-- pogo_body    slide joint body_z (the thrust motor acts on it), IMU site,
+    |                downward range-sensor site beside the leg
         +-- pogo_foot    slide joint leg (+z = compression, spring k, stop at
                          0 = full extension), foot sphere, touch site
 
 The body frame origin is its centre of mass. At ``qpos = 0`` the body is at
 ``z = 1 m`` with the leg fully extended; :meth:`MujocoPlant.reset` moves it.
+
+The range sensor (``RobotParams.range_sensor_x``, ``range_sensor_z``) reads the
+distance from the underside of the body to the terrain surface beside the
+foot; it is bound (``Measurement.range_m``) on every terrain whose surface a
+MuJoCo rangefinder can see (not ``flex``).
 """
 
 from __future__ import annotations
@@ -57,6 +63,8 @@ def _assemble(robot: RobotParams, ground: TerrainMjcf, sim: SimulationParams) ->
       <geom name="frame" type="box" size="0.15 0.15 0.03" mass="0" contype="0" conaffinity="0"
             rgba="0.8 0.3 0.2 1"/>
       <site name="imu" pos="0 0 0"/>
+      <site name="range" pos="{r.range_sensor_x} 0 {r.range_sensor_z}" zaxis="0 0 -1"
+            size="0.005"/>
       <body name="pogo_foot" pos="0 0 {-foot_offset}">
         <joint name="leg" type="slide" axis="0 0 1" stiffness="{r.leg_stiffness}"
                damping="{r.leg_damping}" range="0 {r.leg_travel}" solreflimit="{solref}"/>
@@ -75,6 +83,7 @@ def _assemble(robot: RobotParams, ground: TerrainMjcf, sim: SimulationParams) ->
   <sensor>
     <accelerometer name="imu_accel" site="imu"/>
     <touch name="foot_touch" site="foot_touch"/>
+    <rangefinder name="range" site="range"/>
   </sensor>
 </mujoco>
 """
@@ -82,6 +91,7 @@ def _assemble(robot: RobotParams, ground: TerrainMjcf, sim: SimulationParams) ->
 
 def pogox_bindings(terrain: Terrain, sim: SimulationParams) -> MujocoBindings:
     """The adapter bindings of :func:`pogox_mjcf`'s element names."""
+    ground = terrain.mjcf(sim)
     return MujocoBindings(
         body="pogo_body",
         body_joint="body_z",
@@ -90,7 +100,8 @@ def pogox_bindings(terrain: Terrain, sim: SimulationParams) -> MujocoBindings:
         touch_sensor="foot_touch",
         foot_geom="foot",
         leg_joint="leg",
-        terrain_body=terrain.mjcf(sim).surface_body,
+        terrain_body=ground.surface_body,
+        range_sensor="range" if ground.range_visible else None,
     )
 
 

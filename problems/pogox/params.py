@@ -47,6 +47,12 @@ class RobotParams:
     thrust_min, thrust_max_ratio : float
         Thrust bounds: ``thrust_min`` (N) and ``thrust_max_ratio`` times the
         total weight.
+    range_sensor_x, range_sensor_z : float
+        Where the downward range sensor sits in the body frame (m): beside the
+        leg, ``range_sensor_x`` from its axis (more than ``foot_radius``, so the
+        beam passes the foot), and ``range_sensor_z`` above the body centre of
+        mass (negative: below it, here the underside of the frame). It reads the
+        distance to the terrain surface beside the foot.
     """
 
     body_mass: float = 1.0
@@ -58,6 +64,8 @@ class RobotParams:
     foot_radius: float = 0.03
     thrust_min: float = 0.0
     thrust_max_ratio: float = 2.0
+    range_sensor_x: float = 0.06
+    range_sensor_z: float = -0.03
 
     @property
     def mass(self) -> float:
@@ -72,6 +80,11 @@ class RobotParams:
     def z_nominal(self) -> float:
         """Body height at touchdown on the undeformed terrain, spring uncompressed (m)."""
         return self.leg_length
+
+    @property
+    def touchdown_range(self) -> float:
+        """Range reading at touchdown on the undeformed terrain, spring uncompressed (m)."""
+        return self.leg_length + self.range_sensor_z
 
 
 @dataclass(frozen=True)

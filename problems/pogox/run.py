@@ -1,8 +1,9 @@
-"""``hybrid-deepc pogox run`` and ``pogox compare``: PogoX closed loops in MuJoCo.
+"""``hybrid-deepc pogox run`` and ``pogox compare``: PogoX closed loops in MuJoCo or over PX4.
 
 Pipeline: the dataset (collected if missing) -> the data transition matrix
 and the spring-damper model fitted on the same data -> the DAMP hop plan
-(planned if missing) -> the controller(s) tracking the plan on the plant.
+(planned if missing) -> the controller(s) tracking the plan on the plant
+(``--plant``, see :mod:`problems.pogox.plants`).
 """
 
 from __future__ import annotations
@@ -16,16 +17,22 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.closed_loop import PDTracker, RunResult, plot_tracking, run_closed_loop
+from problems.pogox.closed_loop import (
+    PDTracker,
+    RunResult,
+    plan_apex,
+    plot_tracking,
+    run_closed_loop,
+)
 from problems.pogox.collect import ensure_dataset
 from problems.pogox.dapc import DapcConfig, HopReference, HybridMPCController, ground_model
 from problems.pogox.dataset import PogoXDataset
-from problems.pogox.estimators import OracleEstimator
+from problems.pogox.estimators import ESTIMATORS, make_estimator
 from problems.pogox.interaction import interaction_trajectories
-from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.pd import PDGains, PDHeightController
 from problems.pogox.plan_reference import obtain_reference
+from problems.pogox.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
 from problems.pogox.spring_damper import SpringDamperModel
 from problems.pogox.terrains import add_terrain_arguments, terrain_from_args
 
@@ -106,22 +113,36 @@ def run_one(
     )
     controller = make_controller(name, robot, sim, reference, models, config)
     true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
-    plant = make_plant(true_robot, terrain_from_args(args), sim)
-    with plant:
+    estimator_name = args.estimator or ("oracle" if args.plant == "mujoco" else "newton")
+    px4 = px4_config(
+        robot,
+        sim,
+        args.connection,
+        connect_timeout_s=args.connect_timeout,
+        origin_height_m=args.origin_height,
+    )
+    terrain = terrain_from_args(args)
+    with open_plant(
+        args.plant, robot, true_robot, terrain, sim, plan_apex(reference), px4
+    ) as session:
         result = run_closed_loop(
             controller,
-            plant,
-            OracleEstimator(plant),
+            session.plant,
+            make_estimator(estimator_name, robot, session.simulator),
             reference,
             robot,
             args.cycles,
             out / f"{name}_log.csv",
             progress=not args.json,
+            truth=session.truth,
         )
+        result.metrics |= session.report()
     result.metrics |= {
         "terrain": args.terrain,
         "solver": args.solver if name != "pd" else "n/a",
         "mass_error": args.mass_error,
+        "plant": args.plant,
+        "estimator": estimator_name,
     }
     return result
 
@@ -166,12 +187,26 @@ JSON_KEYS = (
 )
 
 
+#: Keys added to the JSON object of a run, when the run has them (the link's only over PX4).
+EXTRA_KEYS = (
+    "fell",
+    "mass_error",
+    "plant",
+    "estimator",
+    "setpoint_rate_hz",
+    "missed_deadlines",
+    "overruns",
+    "thrust_clamped",
+    "max_setpoint_gap_s",
+    "physics_skipped_ticks",
+)
+
+
 def summary(result: RunResult) -> dict[str, object]:
-    """The issue's JSON object for one run (plus ``fell`` and ``mass_error``)."""
+    """The issue's JSON object for one run, plus :data:`EXTRA_KEYS` where present."""
     metrics = result.metrics
     return {key: metrics[key] for key in JSON_KEYS} | {
-        "fell": metrics["fell"],
-        "mass_error": metrics["mass_error"],
+        key: metrics[key] for key in EXTRA_KEYS if key in metrics
     }
 
 
@@ -194,6 +229,18 @@ def table(results: list[RunResult]) -> str:
     return "\n".join(lines)
 
 
+def link_line(result: RunResult) -> str | None:
+    """One line on the real-time link of a run over PX4 (None for MuJoCo)."""
+    m = result.metrics
+    if "setpoint_rate_hz" not in m:
+        return None
+    return (
+        f"{m['controller']} over {m['plant']}: setpoints {m['setpoint_rate_hz']:.1f} Hz, "
+        f"missed deadlines {m['missed_deadlines']}, overruns {m['overruns']}, "
+        f"thrust clamped {m['thrust_clamped']}, estimator {m['estimator']}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
     reference, models, out = _prepare(args)
@@ -203,6 +250,8 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary(result)))
     else:
         print(table([result]))
+        if (line := link_line(result)) is not None:
+            print(line)
         print(f"log: {result.log_path}  plot: {out / f'{args.controller}_tracking.png'}")
     return 0
 
@@ -218,6 +267,8 @@ def compare(args: argparse.Namespace) -> int:
         print(json.dumps(objects))
     else:
         print(table(results))
+        for line in filter(None, map(link_line, results)):
+            print(line)
         print(f"plot: {out / 'compare_tracking.png'}  summary: {out / 'summary.json'}")
     return 0
 
@@ -243,6 +294,32 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
     )
+    parser.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default="mujoco",
+        help="mujoco (direct), px4-loopback (MuJoCo behind a loopback PX4 autopilot, real "
+        "MAVLink, real time) or px4 (a vehicle or SITL at --connection)",
+    )
+    parser.add_argument(
+        "--connection",
+        default=DEFAULT_CONNECTION,
+        help=f"MAVLink connection of --plant px4 (default {DEFAULT_CONNECTION})",
+    )
+    parser.add_argument(
+        "--connect-timeout", type=float, default=5.0, help="wait for PX4 to answer (s)"
+    )
+    parser.add_argument(
+        "--origin-height",
+        type=float,
+        default=0.0,
+        help="height of PX4's local origin above the ground (m, --plant px4)",
+    )
+    parser.add_argument(
+        "--estimator",
+        choices=ESTIMATORS,
+        help="state estimator (default oracle on mujoco, newton over PX4)",
+    )
     parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -250,7 +327,9 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 
 def register_run(subparsers: argparse._SubParsersAction) -> None:
     """Add ``pogox run``."""
-    parser = subparsers.add_parser("run", help="closed loop of one controller in MuJoCo")
+    parser = subparsers.add_parser(
+        "run", help="closed loop of one controller in MuJoCo or over PX4"
+    )
     parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
     _add_common(parser)
     parser.set_defaults(handler=run)

@@ -35,11 +35,15 @@ class TerrainMjcf:
         Elements inside ``<tendon>`` (may be empty).
     surface_body : str or None
         Body whose drop below its rest height is the terrain deflection.
+    range_visible : bool
+        Whether a MuJoCo ``rangefinder`` sees the surface; rangefinders
+        intersect geoms only, so a flex surface is invisible to them.
     """
 
     worldbody: str
     tendon: str = ""
     surface_body: str | None = None
+    range_visible: bool = True
 
 
 class Terrain(Protocol):
@@ -192,7 +196,9 @@ class FlexTerrain:
       <pin gridrange="0 0 0 {nodes} {nodes} 0"/>
     </flexcomp>"""
         center = self.cells
-        return TerrainMjcf(worldbody=worldbody, surface_body=f"flex_{center}_{center}_2")
+        return TerrainMjcf(
+            worldbody=worldbody, surface_body=f"flex_{center}_{center}_2", range_visible=False
+        )
 
 
 #: Terrains by name; ``mattress`` is the default.

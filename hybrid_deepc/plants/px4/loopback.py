@@ -21,7 +21,11 @@ every ``core.dt`` seconds with the newest received thrust held in between
 (zero-order hold), as a vehicle would. In OFFBOARD and armed the thrust is the
 received normalised thrust through ``thrust_model``; in every other mode the
 core gets ``idle_thrust_n``: there is no position or landing controller, and
-the commanded attitude is not applied (the cores are 1-D).
+the commanded attitude is not applied (the cores are 1-D). With
+``hold_until_offboard`` the core is not stepped at all until it is first armed
+in OFFBOARD: it hangs at its initial state, as if held by hand, so a vehicle
+that cannot hover by itself (PogoX at the apex of its hop) survives the
+adapter's pre-stream and mode switch.
 
 The physics core is any object with the :class:`~hybrid_deepc.plants.Plant`
 methods ``reset(z0)``, ``step(u)``, ``observe()`` and attribute ``dt``, e.g.
@@ -112,6 +116,11 @@ class LoopbackConfig:
         Thrust on the core outside OFFBOARD or disarmed (N).
     initial_height_m : float or None
         ``z0`` for the core's reset at start.
+    hold_until_offboard : bool
+        Hold the core at its initial state, unstepped (no gravity, no thrust,
+        its clock stopped), until the first time it is armed in OFFBOARD; from
+        then on it flies in every mode. Telemetry meanwhile reports the initial
+        measurement.
     range_limits_m : tuple of float
         DISTANCE_SENSOR ``(min_distance, max_distance)`` (m).
     """
@@ -127,6 +136,7 @@ class LoopbackConfig:
     offboard_loss_timeout_s: float = 1.0
     idle_thrust_n: float = 0.0
     initial_height_m: float | None = None
+    hold_until_offboard: bool = False
     range_limits_m: tuple[float, float] = (0.0, 10.0)
 
 
@@ -175,6 +185,7 @@ class LoopbackAutopilot:
         self.config = config
         self._mode: Px4Mode = AUTO_LOITER
         self._armed = False
+        self._held = config.hold_until_offboard
         self._transmitting = True
         self.error: BaseException | None = None
         self._link: MavlinkLink | None = None
@@ -202,6 +213,11 @@ class LoopbackAutopilot:
     def armed(self) -> bool:
         """Whether it is armed."""
         return self._armed
+
+    @property
+    def held(self) -> bool:
+        """Whether the core is still held at its initial state (``hold_until_offboard``)."""
+        return self._held
 
     @property
     def thrust_setpoint(self) -> float:
@@ -310,7 +326,13 @@ class LoopbackAutopilot:
         ):
             logger.warning("loopback: offboard setpoints lost, switching to AUTO.LAND")
             self._mode = AUTO_LAND
-        if self._armed and self._mode == OFFBOARD:
+        engaged = self._armed and self._mode == OFFBOARD
+        if self._held:
+            if not engaged:
+                return
+            logger.info("loopback: armed in OFFBOARD, releasing the held core")
+            self._held = False
+        if engaged:
             self.core.step(self.config.thrust_model.newtons(self._thrust))
         else:
             self.core.step(self.config.idle_thrust_n)

@@ -14,8 +14,10 @@ Threads: a receive thread (:mod:`~hybrid_deepc.plants.px4.receiver`) and a
 transmit thread (:mod:`~hybrid_deepc.plants.px4.streamer`); the caller's
 thread only sends commands and waits for the control period. Timing is real
 time: :meth:`Px4Plant.step` sleeps until the next multiple of ``dt`` since
-:meth:`Px4Plant.reset` (a step that starts late resynchronises and is counted
-in ``overruns``).
+:meth:`Px4Plant.reset`. A step called after its period has ended (the
+controller computed for longer than ``dt``) returns at once and is counted in
+``missed_deadlines``; one more than a whole period late also resynchronises
+the clock and is counted in ``overruns``.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ logger = logging.getLogger(__name__)
 
 #: PX4 leaves OFFBOARD when setpoints come slower than this (Hz).
 PX4_MIN_SETPOINT_RATE_HZ = 2.0
+
+#: :meth:`Px4Plant.reset` warns when the vehicle is farther than this from the ``z0`` asked (m).
+RESET_HEIGHT_TOLERANCE_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -184,14 +189,17 @@ class Px4Stats:
         SET_ATTITUDE_TARGET and HEARTBEAT messages sent.
     thrust_clamped : int
         Steps whose thrust was outside the safe range.
+    missed_deadlines : int
+        Steps called after the end of their control period.
     overruns : int
-        Steps that started more than one period late.
+        Steps called more than one period late (the clock was resynchronised).
     """
 
     receive: ReceiveCounts
     setpoints_sent: int
     heartbeats_sent: int
     thrust_clamped: int
+    missed_deadlines: int
     overruns: int
 
 
@@ -225,6 +233,7 @@ class Px4Plant:
         self._closed = False
         self._next_tick = 0.0
         self._clamped = 0
+        self._missed = 0
         self._overruns = 0
 
     # ------------------------------------------------------------------ state
@@ -254,6 +263,7 @@ class Px4Plant:
             setpoints_sent=self._streamer.setpoints_sent,
             heartbeats_sent=self._streamer.heartbeats_sent,
             thrust_clamped=self._clamped,
+            missed_deadlines=self._missed,
             overruns=self._overruns,
         )
 
@@ -336,8 +346,9 @@ class Px4Plant:
         """Connect if needed, then pre-stream setpoints, switch to OFFBOARD and arm.
 
         A real vehicle starts where it stands: ``z0`` and ``seed`` are ignored
-        (a warning is logged for ``z0``). Calling it again once engaged only
-        restarts the control-period clock.
+        (a warning is logged when the measured height is more than
+        :data:`RESET_HEIGHT_TOLERANCE_M` from ``z0``). Calling it again once
+        engaged only restarts the control-period clock.
 
         Raises
         ------
@@ -351,13 +362,18 @@ class Px4Plant:
             OFFBOARD and armed.
         """
         del seed
-        if z0 is not None:
-            logger.warning("Px4Plant.reset: z0=%s ignored, a real vehicle starts where it is", z0)
         self.open()
         if not self._engaged:
             self._engage()
         self._next_tick = time.monotonic()
-        return self.observe()
+        measured = self.observe()
+        if z0 is not None and abs(measured.z - z0) > RESET_HEIGHT_TOLERANCE_M:
+            logger.warning(
+                "Px4Plant.reset: z0=%.3f m asked, the vehicle is at %.3f m (it starts where it is)",
+                z0,
+                measured.z,
+            )
+        return measured
 
     def _engage(self) -> None:
         config, streamer, commands = self.config, self._streamer, self._commands
@@ -421,9 +437,11 @@ class Px4Plant:
         delay = self._next_tick - time.monotonic()
         if delay > 0.0:
             time.sleep(delay)
-        elif delay < -self.dt:
-            self._overruns += 1
-            self._next_tick = time.monotonic()
+        else:
+            self._missed += 1
+            if delay < -self.dt:
+                self._overruns += 1
+                self._next_tick = time.monotonic()
         self._raise_if_failed()
 
     def observe(self) -> Measurement:

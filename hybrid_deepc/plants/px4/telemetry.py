@@ -63,7 +63,11 @@ class RangeContactModel:
         Range reading at touchdown with the leg at rest length (m).
     contact_threshold_m : float
         Compression above which the foot counts as in contact (m). DISTANCE_SENSOR
-        reports whole centimetres, so keep it at 0.01 m or more.
+        reports whole centimetres, so with ``touchdown_range_m`` on a whole
+        centimetre the compression read is whole centimetres too: a threshold
+        of 0.005 m means contact from a reading 1 cm short of touchdown (a true
+        compression of 0.5 cm or more), clear of rounding either way. A noisy
+        sensor needs a threshold above its noise.
     """
 
     touchdown_range_m: float
