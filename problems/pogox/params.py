@@ -51,8 +51,11 @@ class RobotParams:
         Where the downward range sensor sits in the body frame (m): beside the
         leg, ``range_sensor_x`` from its axis (more than ``foot_radius``, so the
         beam passes the foot), and ``range_sensor_z`` above the body centre of
-        mass (negative: below it, here the underside of the frame). It reads the
-        distance to the terrain surface beside the foot.
+        mass (negative: below it, near the underside of the frame). It reads the
+        distance to the terrain surface beside the foot. -0.025 m puts the
+        touchdown range (:attr:`touchdown_range`, 0.475 m) midway between two
+        centimetre readings of MAVLink's DISTANCE_SENSOR, so that contact from
+        the range is exact without noise (see ``RangeContactModel``).
     """
 
     body_mass: float = 1.0
@@ -65,7 +68,7 @@ class RobotParams:
     thrust_min: float = 0.0
     thrust_max_ratio: float = 2.0
     range_sensor_x: float = 0.06
-    range_sensor_z: float = -0.03
+    range_sensor_z: float = -0.025
 
     @property
     def mass(self) -> float:

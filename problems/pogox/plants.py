@@ -47,8 +47,9 @@ PLANTS = ("mujoco", "px4-loopback", "px4")
 #: PX4 SITL's offboard API port, where the adapter listens by default.
 DEFAULT_CONNECTION = "udpin:0.0.0.0:14540"
 
-#: Contact from one centimetre of range below the touchdown range (see RangeContactModel).
-CONTACT_THRESHOLD_M = 0.005
+#: Contact as soon as the range reads below the touchdown range. Exact without noise, since
+#: ``RobotParams.touchdown_range`` lies midway between two centimetre readings.
+CONTACT_THRESHOLD_M = 0.0
 
 
 def thrust_model(robot: RobotParams, sim: SimulationParams) -> ThrustModel:

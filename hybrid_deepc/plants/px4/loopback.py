@@ -18,10 +18,13 @@ where the adapter can tell:
 
 Physics runs in real time (wall clock), not lock-step: the core is stepped
 every ``core.dt`` seconds with the newest received thrust held in between
-(zero-order hold), as a vehicle would. In OFFBOARD and armed the thrust is the
-received normalised thrust through ``thrust_model``; in every other mode the
-core gets ``idle_thrust_n``: there is no position or landing controller, and
-the commanded attitude is not applied (the cores are 1-D). With
+(zero-order hold), as a vehicle would. Telemetry goes out right after the
+physics tick that produced it, stamped with that tick's boot time, every
+``round(interval / core.dt)`` ticks (every tick at most: a requested rate above
+the physics rate gets the physics rate). In OFFBOARD and armed the thrust is
+the received normalised thrust through ``thrust_model``; in every other mode
+the core gets ``idle_thrust_n``: there is no position or landing controller,
+and the commanded attitude is not applied (the cores are 1-D). With
 ``hold_until_offboard`` the core is not stepped at all until it is first armed
 in OFFBOARD: it hangs at its initial state, as if held by hand, so a vehicle
 that cannot hover by itself (PogoX at the apex of its hop) survives the
@@ -194,8 +197,8 @@ class LoopbackAutopilot:
         self._boot = time.monotonic()
         self._measurement: Measurement | None = None
         self._thrust = 0.0
-        self._intervals: dict[int, float] = {}
-        self._next_publish: dict[int, float] = {}
+        self._ticks_between: dict[int, int] = {}
+        self._ticks_left: dict[int, int] = {}
         self._stream_since: float | None = None
         self._last_setpoint: float | None = None
         self._max_gap = 0.0
@@ -302,13 +305,14 @@ class LoopbackAutopilot:
         next_tick = time.monotonic() + dt
         next_heartbeat = time.monotonic()
         while not self._stopping:
-            wake = min(next_tick, next_heartbeat, *self._next_publish.values())
+            wake = min(next_tick, next_heartbeat)
             messages = link.receive(max(0.0, wake - time.monotonic()))
             now = time.monotonic()
             for message in messages:
                 self._handle(message, now)
             if now >= next_tick:
                 self._tick(now)
+                self._publish_due(now)
                 next_tick += dt
                 if now - next_tick > MAX_LAG_TICKS * dt:
                     skipped = int((now - next_tick) / dt)
@@ -317,7 +321,6 @@ class LoopbackAutopilot:
             if now >= next_heartbeat:
                 self._send(self._heartbeat())
                 next_heartbeat = max(next_heartbeat + 1.0 / self.config.heartbeat_rate_hz, now)
-            self._publish_due(now)
 
     def _tick(self, now: float) -> None:
         if self._mode == OFFBOARD and (
@@ -392,7 +395,7 @@ class LoopbackAutopilot:
     def _on_command(self, message: Any, now: float) -> int:
         command = message.command
         if command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(message.param1), message.param2, now)
+            return self._set_interval(int(message.param1), message.param2)
         if command == mavlink2.MAV_CMD_DO_SET_MODE:
             if not int(message.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink2.MAV_RESULT_UNSUPPORTED
@@ -410,16 +413,16 @@ class LoopbackAutopilot:
             return mavlink2.MAV_RESULT_ACCEPTED
         return mavlink2.MAV_RESULT_UNSUPPORTED
 
-    def _set_interval(self, message_id: int, interval_us: float, now: float) -> int:
+    def _set_interval(self, message_id: int, interval_us: float) -> int:
         if message_id not in PUBLISHABLE:
             return mavlink2.MAV_RESULT_UNSUPPORTED
         if interval_us < 0.0:
-            self._intervals.pop(message_id, None)
-            self._next_publish.pop(message_id, None)
+            self._ticks_between.pop(message_id, None)
+            self._ticks_left.pop(message_id, None)
         else:
             period = interval_us * 1e-6 if interval_us > 0.0 else 1.0 / self.config.default_rate_hz
-            self._intervals[message_id] = period
-            self._next_publish[message_id] = now
+            self._ticks_between[message_id] = max(1, round(period / self.core.dt))
+            self._ticks_left[message_id] = 1
         return mavlink2.MAV_RESULT_ACCEPTED
 
     def _set_mode(self, mode: Px4Mode, now: float) -> int:
@@ -450,14 +453,16 @@ class LoopbackAutopilot:
         )
 
     def _publish_due(self, now: float) -> None:
-        for message_id, due in list(self._next_publish.items()):
-            if now >= due:
-                message = self._telemetry(message_id, now)
-                if message is not None:
-                    self._send(message)
-                    self._published += 1
-                period = self._intervals[message_id]
-                self._next_publish[message_id] = max(due + period, now)
+        """Send the telemetry due at this physics tick (``now``: its time)."""
+        for message_id, left in list(self._ticks_left.items()):
+            if left > 1:
+                self._ticks_left[message_id] = left - 1
+                continue
+            self._ticks_left[message_id] = self._ticks_between[message_id]
+            message = self._telemetry(message_id, now)
+            if message is not None:
+                self._send(message)
+                self._published += 1
 
     def _telemetry(self, message_id: int, now: float) -> Any | None:
         m, mav = self._measurement, self._link.mav

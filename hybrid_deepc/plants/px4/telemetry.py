@@ -63,11 +63,13 @@ class RangeContactModel:
         Range reading at touchdown with the leg at rest length (m).
     contact_threshold_m : float
         Compression above which the foot counts as in contact (m). DISTANCE_SENSOR
-        reports whole centimetres, so with ``touchdown_range_m`` on a whole
-        centimetre the compression read is whole centimetres too: a threshold
-        of 0.005 m means contact from a reading 1 cm short of touchdown (a true
-        compression of 0.5 cm or more), clear of rounding either way. A noisy
-        sensor needs a threshold above its noise.
+        reports whole centimetres. With ``touchdown_range_m`` midway between two
+        whole centimetres (e.g. 0.475 m) every reading is either below it or
+        above it, and a threshold of 0 decides contact exactly for a noiseless
+        sensor; with ``touchdown_range_m`` on a whole centimetre, the reading
+        equal to it stands for compressions of -0.5 to 0.5 cm and the contact
+        events come up to 0.5 cm of leg travel early or late. A noisy sensor
+        needs a threshold above its noise.
     """
 
     touchdown_range_m: float
