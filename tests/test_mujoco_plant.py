@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -140,3 +141,28 @@ def test_closed_plant_refuses_to_step() -> None:
     plant.close()
     with pytest.raises(PlantError, match="closed"):
         plant.step(0.0)
+
+
+def ranged_xml(look: str) -> str:
+    """The spring mass above a floor at z = 0, with a rangefinder looking ``look`` (x y z)."""
+    return (
+        spring_xml()
+        .replace("<worldbody>", '<worldbody><geom name="floor" type="plane" size="1 1 0.1"/>')
+        .replace('<site name="imu"/>', f'<site name="imu"/><site name="range" zaxis="{look}"/>')
+        .replace("</sensor>", '<rangefinder name="range" site="range"/></sensor>')
+    )
+
+
+def test_range_sensor_reads_the_distance_along_its_site_axis() -> None:
+    bindings = dataclasses.replace(BINDINGS, range_sensor="range")
+    with MujocoPlant(ranged_xml("0 0 -1"), bindings, dt=0.005) as plant:
+        assert plant.reset(z0=EQUILIBRIUM).range_m == pytest.approx(EQUILIBRIUM, abs=1e-12)
+        for _ in range(20):
+            plant.step(0.0)
+            assert plant.observe().range_m == pytest.approx(plant.ground_truth().z, abs=1e-12)
+    with MujocoPlant(ranged_xml("0 0 1"), bindings, dt=0.005) as plant:
+        assert plant.observe().range_m is None  # nothing above: MuJoCo reports -1
+    with MujocoPlant(ranged_xml("0 0 -1"), BINDINGS, dt=0.005) as plant:
+        assert plant.observe().range_m is None  # not bound
+    with pytest.raises(PlantError, match="'acc' is not a rangefinder"):
+        MujocoPlant(spring_xml(), dataclasses.replace(BINDINGS, range_sensor="acc"), dt=0.005)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from hybrid_deepc.plants.px4 import RangeContactModel
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.terrains import MattressTerrain, make_terrain
@@ -127,3 +128,32 @@ def test_terrain_parameters_are_configurable_and_checked() -> None:
         make_terrain("trampoline")
     with pytest.raises(PogoXError, match="not a valid float"):
         make_terrain("mattress", {"stiffness": "soft"})
+
+
+@pytest.mark.parametrize("terrain", ["rigid", "mattress"])
+def test_range_sensor_sees_the_surface_beside_the_foot_and_gives_the_contact(
+    terrain: str,
+) -> None:
+    # range = body height + sensor height - surface height, the surface being pushed down
+    # by the terrain deflection; the contact from a centimetre reading is the touch contact
+    contact_model = RangeContactModel(ROBOT.touchdown_range, contact_threshold_m=0.0)
+    with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
+        plant.reset(z0=0.8)
+        touch, ranged = [], []
+        for _ in range(150):
+            plant.step(3.0)
+            measured, truth = plant.observe(), plant.ground_truth()
+            assert measured.range_m is not None
+            surface = -truth.terrain_deflection
+            assert measured.range_m == pytest.approx(
+                truth.z + ROBOT.range_sensor_z - surface, abs=1e-9
+            )
+            touch.append(measured.contact)
+            ranged.append(contact_model.leg(round(measured.range_m, 2))[0])
+    assert sum(np.diff(touch) != 0) == 2  # one touchdown, one liftoff
+    assert ranged == touch
+
+
+def test_flex_is_invisible_to_the_range_sensor() -> None:
+    with make_plant(ROBOT, make_terrain("flex"), SIM) as plant:
+        assert plant.reset(z0=0.8).range_m is None

@@ -208,7 +208,7 @@ def test_pd_height_controller_reaches_and_holds_height_over_mavlink() -> None:
     assert stats.thrust_clamped > 0  # take-off asks for more than the maximum thrust
     gap = pilot.stats.max_setpoint_gap_s
     assert gap < 0.1 and gap == pytest.approx(stalled_from, abs=0.05), gap
-    assert stats.overruns >= 1  # the stalled step, resynchronised
+    assert stats.missed_deadlines >= stats.overruns >= 1  # the stalled step, resynchronised
 
 
 def flood(port: int, stop: threading.Event, sent: dict[str, int]) -> None:
@@ -303,3 +303,21 @@ def test_pogox_mujoco_plant_as_physics_core_tracks_like_the_direct_run() -> None
     assert np.all(np.abs(loop_z[-100:] - 1.0) < 0.03)
     assert np.sqrt(np.mean((loop_z - direct_z) ** 2)) < 0.03
     assert np.max(np.abs(loop_z - direct_z)) < 0.08
+
+
+def test_held_core_waits_at_its_initial_state_until_armed_in_offboard() -> None:
+    """Held by hand at 1 m through the pre-stream and the mode switch, then released."""
+    core = VerticalPointMass(MASS, dt=0.005, gravity=GRAVITY)
+    loopback = LoopbackConfig(
+        thrust_model=THRUST, initial_height_m=1.0, hold_until_offboard=True, **QUICK_STREAM_RULE
+    )
+    hover = adapter_config("", initial_thrust_n=MASS * GRAVITY, **QUICK_PRESTREAM)
+    with loopback_plant(core, loopback, hover) as (px4, pilot):
+        assert wait_for(lambda: pilot.stats.published > 0)
+        assert pilot.held and pilot.stats.physics_steps == 0  # publishing, not stepping
+        m = px4.reset()  # 0.4 s of pre-stream at 0 N would have dropped it 0.8 m
+        assert not pilot.held
+        assert m.z == pytest.approx(1.0, abs=1e-3) and core.z == pytest.approx(1.0, abs=1e-3)
+        assert pilot.stats.physics_steps > 0
+        fly(px4, 0.3, target=1.2)
+        assert pilot.measurement.z > 1.01

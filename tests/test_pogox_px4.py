@@ -1,0 +1,173 @@
+"""The PogoX closed loop over PX4: DAPC through real MAVLink against the loopback autopilot.
+
+The loopback runs the PogoX MuJoCo plant in real time; the adapter sees only
+telemetry (contact from the range sensor). Every test joins the threads it
+started (checked after each test).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import socket
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hybrid_deepc.cli import main
+from hybrid_deepc.plants.base import GroundTruth
+from problems.pogox.closed_loop import RunResult, plan_apex, run_closed_loop
+from problems.pogox.collect import CollectionConfig, collect
+from problems.pogox.dapc import DapcConfig
+from problems.pogox.dataset import PogoXDataset, load_dataset
+from problems.pogox.estimators import NewtonEstimator
+from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.plan_reference import SampledHop, recorded_hop
+from problems.pogox.plants import PlantSession, loopback_config, open_plant, px4_config
+from problems.pogox.run import FittedModels, fit_models, make_controller
+from problems.pogox.terrains import make_terrain
+
+ROBOT, SIM = RobotParams(), SimulationParams()
+MATTRESS = make_terrain("mattress")
+#: PX4's 1 s OFFBOARD rule and 1.5 s pre-stream shortened, to keep the tests quick.
+QUICK_PX4 = {"offboard_prestream_s": 0.4}
+QUICK_LOOPBACK = {"offboard_min_duration_s": 0.3}
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_threads() -> Iterator[None]:
+    yield
+    left = [t.name for t in threading.enumerate() if t.name.startswith("px4-")]
+    assert not left, f"threads still running: {left}"
+
+
+@pytest.fixture(scope="module")
+def data_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("mattress")
+    collect(MATTRESS, CollectionConfig(cycles=14), out=folder, progress=False)
+    return folder
+
+
+@pytest.fixture(scope="module")
+def dataset(data_folder: Path) -> PogoXDataset:
+    return load_dataset(data_folder)
+
+
+@pytest.fixture(scope="module")
+def reference(dataset: PogoXDataset) -> SampledHop:
+    return recorded_hop(dataset, 1.3)
+
+
+@pytest.fixture(scope="module")
+def models(dataset: PogoXDataset) -> FittedModels:
+    return fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+
+
+@dataclasses.dataclass
+class ContactRecorder:
+    """A truth source that also records the simulator's own (touch-sensor) contact."""
+
+    session: PlantSession
+    contact: list[bool] = dataclasses.field(default_factory=list)
+
+    def __call__(self) -> GroundTruth:
+        self.contact.append(self.session.simulator.observe().contact)
+        return self.session.truth()
+
+
+def dapc_run(
+    kind: str, reference: SampledHop, models: FittedModels, log: Path
+) -> tuple[RunResult, list[bool]]:
+    """Three plan periods of DAPC with the Newton estimator on ``kind``."""
+    controller = make_controller("dapc", ROBOT, SIM, reference, models, DapcConfig())
+    apex = plan_apex(reference)
+    px4 = px4_config(ROBOT, SIM, **QUICK_PX4)
+    loopback = dataclasses.replace(loopback_config(ROBOT, SIM, apex), **QUICK_LOOPBACK)
+    with open_plant(kind, ROBOT, ROBOT, MATTRESS, SIM, apex, px4, loopback) as session:
+        recorder = ContactRecorder(session)
+        result = run_closed_loop(
+            controller,
+            session.plant,
+            NewtonEstimator(ROBOT.body_mass),
+            reference,
+            ROBOT,
+            3,
+            log,
+            progress=False,
+            truth=recorder,
+        )
+        result.metrics |= session.report()
+    return result, recorder.contact
+
+
+def events(contact: np.ndarray) -> np.ndarray:
+    """Step indices where the contact flag changes."""
+    return np.flatnonzero(np.diff(contact.astype(int)))
+
+
+def test_dapc_over_mavlink_hops_and_tracks_like_the_direct_run(
+    reference: SampledHop, models: FittedModels, tmp_path: Path
+) -> None:
+    direct, _ = dapc_run("mujoco", reference, models, tmp_path / "direct.csv")
+    looped, touch = dapc_run("px4-loopback", reference, models, tmp_path / "loopback.csv")
+    d, m = direct.metrics, looped.metrics
+    assert not d["fell"] and not m["fell"]
+    assert m["touchdowns"] >= 3 and m["fallbacks"] == 0
+    # measured on 2 busy shared cores: direct 1.95 mm; over MAVLink 2.0 mm when no
+    # deadline is missed, up to 7.2 mm (median 4.8) with load from other processes
+    assert m["height_rmse_m"] < d["height_rmse_m"] + 0.008
+    assert m["apex_error_m"] < 0.02
+    # contact over PX4 (range sensor, whole centimetres) against the simulator's touch sensor
+    measured = looped.samples["contact"].astype(bool)
+    truth = np.array(touch)
+    assert len(events(measured)) == len(events(truth)) >= 6
+    assert np.all(np.abs(events(measured) - events(truth)) <= 2)
+    # real time: one setpoint per control period, few deadlines missed
+    steps = len(measured)
+    assert 0.9 / SIM.dt < m["setpoint_rate_hz"] < 1.1 / SIM.dt
+    assert m["missed_deadlines"] < 0.1 * steps
+    assert m["real_time_factor"] == pytest.approx(1.0, abs=0.1)
+
+
+def test_flex_terrain_is_refused_over_px4() -> None:
+    with (
+        pytest.raises(PogoXError, match="invisible to MuJoCo's rangefinder"),
+        open_plant("px4-loopback", ROBOT, ROBOT, make_terrain("flex"), SIM, 1.3),
+    ):
+        pass
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_run_command_over_px4_fails_clearly_when_nothing_answers(
+    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    silent = f"udpout:127.0.0.1:{free_udp_port()}"
+    args = ["pogox", "run", "--plant", "px4", "--connection", silent, "--connect-timeout", "0.3"]
+    status = main([*args, "--controller", "pd", "--data", str(data_folder), "--out", str(tmp_path)])
+    assert status == 2
+    assert "no PX4 HEARTBEAT from the autopilot within 0.30 s" in capsys.readouterr().err
+
+
+def test_run_command_over_the_loopback_reports_the_link(
+    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    args = ["pogox", "run", "--plant", "px4-loopback", "--controller", "sd-mpc", "--cycles", "1"]
+    status = main([*args, "--json", "--data", str(data_folder), "--out", str(tmp_path)])
+    assert status == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert (report["plant"], report["estimator"], report["fell"]) == (
+        "px4-loopback",
+        "newton",
+        False,
+    )
+    assert report["setpoint_rate_hz"] > 0.9 / SIM.dt
+    assert {"missed_deadlines", "overruns", "thrust_clamped"} <= set(report)
+    assert (tmp_path / "sd-mpc_log.csv").is_file()
