@@ -177,9 +177,11 @@ def run_closed_loop(
 
     Parameters
     ----------
-    controller, plant, estimator
-        What runs; ``plant.reset(z0=apex)`` starts it (a real vehicle, or the
-        loopback autopilot, must already be at the apex).
+    controller : Controller
+    plant : ControlledPlant
+        ``plant.reset(z0=apex)`` starts it (a real vehicle, or the loopback
+        autopilot, must already be at the apex).
+    estimator : StateEstimator
     reference : HopReference
         The plan tracked.
     robot : RobotParams
@@ -231,17 +233,17 @@ def run_closed_loop(
         )
         for _ in range(steps):
             out = controller.step(state, clock)
-            true = truth()
+            actual = truth()
             row = (
                 measurement.time,
                 clock.time,
-                true.z,
-                true.zdot,
+                actual.z,
+                actual.zdot,
                 out.z_ref,
                 out.zdot_ref,
                 out.thrust,
                 int(measurement.contact),
-                true.leg_force,
+                actual.leg_force,
                 state.force,
                 out.sequence.value if out.sequence else "",
                 out.status,

@@ -17,16 +17,25 @@ centimetres) through a :class:`~hybrid_deepc.plants.px4.RangeContactModel`
 whose touchdown range is the robot's geometry. The adapter paces the loop at
 the control period; :meth:`PlantSession.report` gives the setpoint rate and
 the missed deadlines of the run.
+
+Ground truth over the loopback is the core's at the physics tick the newest
+measurement came from (:class:`TickTruth`), so that the logged truth and the
+measurement describe the same instant, as in the direct run; the core's
+current state would be up to a tick (at 3 m/s, 15 mm) newer, by an amount
+that depends on the phase between the two real-time loops.
 """
 
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
+from hybrid_deepc.plants.base import GroundTruth
+from hybrid_deepc.plants.mujoco import MujocoPlant
 from hybrid_deepc.plants.px4 import (
     LoopbackAutopilot,
     LoopbackConfig,
@@ -86,6 +95,39 @@ def loopback_config(robot: RobotParams, sim: SimulationParams, apex: float) -> L
     return LoopbackConfig(
         thrust_model=thrust_model(robot, sim), initial_height_m=apex, hold_until_offboard=True
     )
+
+
+class TickTruth:
+    """The loopback core's ground truth per physics tick, looked up by sample time.
+
+    Its :meth:`record` is the autopilot's ``on_tick``. Only the newest
+    ``history`` ticks are kept.
+
+    Parameters
+    ----------
+    core : MujocoPlant
+        The loopback's physics core.
+    history : int
+        Ticks kept.
+    """
+
+    def __init__(self, core: MujocoPlant, history: int = 64) -> None:
+        self._core = core
+        self._ticks: deque[tuple[float, GroundTruth]] = deque(maxlen=history)
+
+    def record(self, boot_time: float) -> None:
+        """Keep the core's ground truth at the tick of time ``boot_time`` (s since boot)."""
+        self._ticks.append((boot_time, self._core.ground_truth()))
+
+    def at(self, boot_time: float) -> GroundTruth:
+        """The ground truth of the tick nearest ``boot_time`` (s since boot).
+
+        The core's current one before the first tick is recorded.
+        """
+        ticks = list(self._ticks)  # one C-level copy: safe against the recording thread
+        if not ticks:
+            return self._core.ground_truth()
+        return min(ticks, key=lambda tick: abs(tick[0] - boot_time))[1]
 
 
 @dataclass
@@ -209,12 +251,13 @@ def open_plant(
                 f"terrain '{terrain.name}' is invisible to MuJoCo's rangefinder (it intersects "
                 "geoms only), so there is no contact over PX4; use rigid or mattress"
             )
-        core = make_plant(true_robot, terrain, sim)
         loopback = loopback or loopback_config(robot, sim, apex)
-        with loopback_plant(core, loopback, px4) as (plant, pilot):
-            report = LinkReport(plant, pilot)
-            report.start()
-            yield PlantSession(plant, core.ground_truth, core, report)
+        with make_plant(true_robot, terrain, sim) as core:
+            ticks = TickTruth(core)
+            with loopback_plant(core, loopback, px4, ticks.record) as (plant, pilot):
+                report = LinkReport(plant, pilot)
+                report.start()
+                yield PlantSession(plant, lambda: ticks.at(plant.observe().time), core, report)
     else:
         with Px4Plant(px4) as plant:
             report = LinkReport(plant)

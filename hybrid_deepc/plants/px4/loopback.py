@@ -44,7 +44,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from types import TracebackType
@@ -181,11 +181,21 @@ class LoopbackAutopilot:
         The simulated vehicle; reset at :meth:`start` to ``initial_height_m``.
     config : LoopbackConfig
         Connection, timing rules, thrust model.
+    on_tick : callable, optional
+        Called in the autopilot thread after every physics tick (held ticks
+        included) with the tick's time since boot (s), the time its telemetry
+        carries; e.g. to record the core's ground truth per published sample.
     """
 
-    def __init__(self, core: PhysicsCore, config: LoopbackConfig) -> None:
+    def __init__(
+        self,
+        core: PhysicsCore,
+        config: LoopbackConfig,
+        on_tick: Callable[[float], None] | None = None,
+    ) -> None:
         self.core = core
         self.config = config
+        self._on_tick = on_tick
         self._mode: Px4Mode = AUTO_LOITER
         self._armed = False
         self._held = config.hold_until_offboard
@@ -312,6 +322,8 @@ class LoopbackAutopilot:
                 self._handle(message, now)
             if now >= next_tick:
                 self._tick(now)
+                if self._on_tick is not None:
+                    self._on_tick(now - self._boot)
                 self._publish_due(now)
                 next_tick += dt
                 if now - next_tick > MAX_LAG_TICKS * dt:
@@ -515,13 +527,17 @@ class LoopbackAutopilot:
 
 @contextmanager
 def loopback_plant(
-    core: PhysicsCore, loopback: LoopbackConfig, adapter: Px4Config
+    core: PhysicsCore,
+    loopback: LoopbackConfig,
+    adapter: Px4Config,
+    on_tick: Callable[[float], None] | None = None,
 ) -> Iterator[tuple[Px4Plant, LoopbackAutopilot]]:
     """A :class:`Px4Plant` connected to a :class:`LoopbackAutopilot` flying ``core``.
 
     The autopilot listens on ``loopback.connection`` (a ``udpin:`` address;
     port 0 picks a free one) and the adapter's connection is replaced by
-    ``udpout:`` to it. Both are closed on exit, the adapter first.
+    ``udpout:`` to it. Both are closed on exit, the adapter first. ``on_tick``
+    goes to the autopilot (see :class:`LoopbackAutopilot`).
 
     Raises
     ------
@@ -530,7 +546,7 @@ def loopback_plant(
     """
     if not loopback.connection.startswith("udpin:"):
         raise PlantError(f"loopback_plant needs a udpin: loopback, got {loopback.connection!r}")
-    with LoopbackAutopilot(core, loopback) as pilot:
+    with LoopbackAutopilot(core, loopback, on_tick) as pilot:
         host = loopback.connection.split(":")[1]
         config = replace(adapter, connection=f"udpout:{host}:{pilot.port}")
         with Px4Plant(config) as plant:
