@@ -157,8 +157,13 @@ class LinkReport:
         self._start = (time.monotonic(), self._setpoints())
 
     def __call__(self) -> dict[str, object]:
-        """``setpoint_rate_hz``, ``missed_deadlines``, ``overruns``, ``thrust_clamped``, and
-        over the loopback the longest setpoint gap and the physics ticks it skipped."""
+        """The counters since :meth:`start`, as run metrics.
+
+        ``setpoint_rate_hz`` (setpoints received by the loopback, or sent to a
+        vehicle, per second), ``missed_deadlines``, ``overruns``,
+        ``thrust_clamped``; over the loopback also ``max_setpoint_gap_s`` and
+        ``physics_skipped_ticks``.
+        """
         started, setpoints = self._start
         elapsed = time.monotonic() - started
         stats = self.plant.stats
