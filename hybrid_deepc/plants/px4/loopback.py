@@ -18,10 +18,17 @@ where the adapter can tell:
 
 Physics runs in real time (wall clock), not lock-step: the core is stepped
 every ``core.dt`` seconds with the newest received thrust held in between
-(zero-order hold), as a vehicle would. In OFFBOARD and armed the thrust is the
-received normalised thrust through ``thrust_model``; in every other mode the
-core gets ``idle_thrust_n``: there is no position or landing controller, and
-the commanded attitude is not applied (the cores are 1-D).
+(zero-order hold), as a vehicle would. Telemetry goes out right after the
+physics tick that produced it, stamped with that tick's boot time, every
+``round(interval / core.dt)`` ticks (every tick at most: a requested rate above
+the physics rate gets the physics rate). In OFFBOARD and armed the thrust is
+the received normalised thrust through ``thrust_model``; in every other mode
+the core gets ``idle_thrust_n``: there is no position or landing controller,
+and the commanded attitude is not applied (the cores are 1-D). With
+``hold_until_offboard`` the core is not stepped at all until it is first armed
+in OFFBOARD: it hangs at its initial state, as if held by hand, so a vehicle
+that cannot hover by itself (PogoX at the apex of its hop) survives the
+adapter's pre-stream and mode switch.
 
 The physics core is any object with the :class:`~hybrid_deepc.plants.Plant`
 methods ``reset(z0)``, ``step(u)``, ``observe()`` and attribute ``dt``, e.g.
@@ -37,7 +44,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from types import TracebackType
@@ -112,6 +119,11 @@ class LoopbackConfig:
         Thrust on the core outside OFFBOARD or disarmed (N).
     initial_height_m : float or None
         ``z0`` for the core's reset at start.
+    hold_until_offboard : bool
+        Hold the core at its initial state, unstepped (no gravity, no thrust,
+        its clock stopped), until the first time it is armed in OFFBOARD; from
+        then on it flies in every mode. Telemetry meanwhile reports the initial
+        measurement.
     range_limits_m : tuple of float
         DISTANCE_SENSOR ``(min_distance, max_distance)`` (m).
     """
@@ -127,6 +139,7 @@ class LoopbackConfig:
     offboard_loss_timeout_s: float = 1.0
     idle_thrust_n: float = 0.0
     initial_height_m: float | None = None
+    hold_until_offboard: bool = False
     range_limits_m: tuple[float, float] = (0.0, 10.0)
 
 
@@ -168,13 +181,24 @@ class LoopbackAutopilot:
         The simulated vehicle; reset at :meth:`start` to ``initial_height_m``.
     config : LoopbackConfig
         Connection, timing rules, thrust model.
+    on_tick : callable, optional
+        Called in the autopilot thread after every physics tick (held ticks
+        included) with the tick's time since boot (s), the time its telemetry
+        carries; e.g. to record the core's ground truth per published sample.
     """
 
-    def __init__(self, core: PhysicsCore, config: LoopbackConfig) -> None:
+    def __init__(
+        self,
+        core: PhysicsCore,
+        config: LoopbackConfig,
+        on_tick: Callable[[float], None] | None = None,
+    ) -> None:
         self.core = core
         self.config = config
+        self._on_tick = on_tick
         self._mode: Px4Mode = AUTO_LOITER
         self._armed = False
+        self._held = config.hold_until_offboard
         self._transmitting = True
         self.error: BaseException | None = None
         self._link: MavlinkLink | None = None
@@ -183,8 +207,8 @@ class LoopbackAutopilot:
         self._boot = time.monotonic()
         self._measurement: Measurement | None = None
         self._thrust = 0.0
-        self._intervals: dict[int, float] = {}
-        self._next_publish: dict[int, float] = {}
+        self._ticks_between: dict[int, int] = {}
+        self._ticks_left: dict[int, int] = {}
         self._stream_since: float | None = None
         self._last_setpoint: float | None = None
         self._max_gap = 0.0
@@ -202,6 +226,11 @@ class LoopbackAutopilot:
     def armed(self) -> bool:
         """Whether it is armed."""
         return self._armed
+
+    @property
+    def held(self) -> bool:
+        """Whether the core is still held at its initial state (``hold_until_offboard``)."""
+        return self._held
 
     @property
     def thrust_setpoint(self) -> float:
@@ -286,13 +315,16 @@ class LoopbackAutopilot:
         next_tick = time.monotonic() + dt
         next_heartbeat = time.monotonic()
         while not self._stopping:
-            wake = min(next_tick, next_heartbeat, *self._next_publish.values())
+            wake = min(next_tick, next_heartbeat)
             messages = link.receive(max(0.0, wake - time.monotonic()))
             now = time.monotonic()
             for message in messages:
                 self._handle(message, now)
             if now >= next_tick:
                 self._tick(now)
+                if self._on_tick is not None:
+                    self._on_tick(now - self._boot)
+                self._publish_due(now)
                 next_tick += dt
                 if now - next_tick > MAX_LAG_TICKS * dt:
                     skipped = int((now - next_tick) / dt)
@@ -301,7 +333,6 @@ class LoopbackAutopilot:
             if now >= next_heartbeat:
                 self._send(self._heartbeat())
                 next_heartbeat = max(next_heartbeat + 1.0 / self.config.heartbeat_rate_hz, now)
-            self._publish_due(now)
 
     def _tick(self, now: float) -> None:
         if self._mode == OFFBOARD and (
@@ -310,7 +341,13 @@ class LoopbackAutopilot:
         ):
             logger.warning("loopback: offboard setpoints lost, switching to AUTO.LAND")
             self._mode = AUTO_LAND
-        if self._armed and self._mode == OFFBOARD:
+        engaged = self._armed and self._mode == OFFBOARD
+        if self._held:
+            if not engaged:
+                return
+            logger.info("loopback: armed in OFFBOARD, releasing the held core")
+            self._held = False
+        if engaged:
             self.core.step(self.config.thrust_model.newtons(self._thrust))
         else:
             self.core.step(self.config.idle_thrust_n)
@@ -370,7 +407,7 @@ class LoopbackAutopilot:
     def _on_command(self, message: Any, now: float) -> int:
         command = message.command
         if command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(message.param1), message.param2, now)
+            return self._set_interval(int(message.param1), message.param2)
         if command == mavlink2.MAV_CMD_DO_SET_MODE:
             if not int(message.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink2.MAV_RESULT_UNSUPPORTED
@@ -388,16 +425,16 @@ class LoopbackAutopilot:
             return mavlink2.MAV_RESULT_ACCEPTED
         return mavlink2.MAV_RESULT_UNSUPPORTED
 
-    def _set_interval(self, message_id: int, interval_us: float, now: float) -> int:
+    def _set_interval(self, message_id: int, interval_us: float) -> int:
         if message_id not in PUBLISHABLE:
             return mavlink2.MAV_RESULT_UNSUPPORTED
         if interval_us < 0.0:
-            self._intervals.pop(message_id, None)
-            self._next_publish.pop(message_id, None)
+            self._ticks_between.pop(message_id, None)
+            self._ticks_left.pop(message_id, None)
         else:
             period = interval_us * 1e-6 if interval_us > 0.0 else 1.0 / self.config.default_rate_hz
-            self._intervals[message_id] = period
-            self._next_publish[message_id] = now
+            self._ticks_between[message_id] = max(1, round(period / self.core.dt))
+            self._ticks_left[message_id] = 1
         return mavlink2.MAV_RESULT_ACCEPTED
 
     def _set_mode(self, mode: Px4Mode, now: float) -> int:
@@ -428,14 +465,16 @@ class LoopbackAutopilot:
         )
 
     def _publish_due(self, now: float) -> None:
-        for message_id, due in list(self._next_publish.items()):
-            if now >= due:
-                message = self._telemetry(message_id, now)
-                if message is not None:
-                    self._send(message)
-                    self._published += 1
-                period = self._intervals[message_id]
-                self._next_publish[message_id] = max(due + period, now)
+        """Send the telemetry due at this physics tick (``now``: its time)."""
+        for message_id, left in list(self._ticks_left.items()):
+            if left > 1:
+                self._ticks_left[message_id] = left - 1
+                continue
+            self._ticks_left[message_id] = self._ticks_between[message_id]
+            message = self._telemetry(message_id, now)
+            if message is not None:
+                self._send(message)
+                self._published += 1
 
     def _telemetry(self, message_id: int, now: float) -> Any | None:
         m, mav = self._measurement, self._link.mav
@@ -488,13 +527,17 @@ class LoopbackAutopilot:
 
 @contextmanager
 def loopback_plant(
-    core: PhysicsCore, loopback: LoopbackConfig, adapter: Px4Config
+    core: PhysicsCore,
+    loopback: LoopbackConfig,
+    adapter: Px4Config,
+    on_tick: Callable[[float], None] | None = None,
 ) -> Iterator[tuple[Px4Plant, LoopbackAutopilot]]:
     """A :class:`Px4Plant` connected to a :class:`LoopbackAutopilot` flying ``core``.
 
     The autopilot listens on ``loopback.connection`` (a ``udpin:`` address;
     port 0 picks a free one) and the adapter's connection is replaced by
-    ``udpout:`` to it. Both are closed on exit, the adapter first.
+    ``udpout:`` to it. Both are closed on exit, the adapter first. ``on_tick``
+    goes to the autopilot (see :class:`LoopbackAutopilot`).
 
     Raises
     ------
@@ -503,7 +546,7 @@ def loopback_plant(
     """
     if not loopback.connection.startswith("udpin:"):
         raise PlantError(f"loopback_plant needs a udpin: loopback, got {loopback.connection!r}")
-    with LoopbackAutopilot(core, loopback) as pilot:
+    with LoopbackAutopilot(core, loopback, on_tick) as pilot:
         host = loopback.connection.split(":")[1]
         config = replace(adapter, connection=f"udpout:{host}:{pilot.port}")
         with Px4Plant(config) as plant:

@@ -63,7 +63,13 @@ class RangeContactModel:
         Range reading at touchdown with the leg at rest length (m).
     contact_threshold_m : float
         Compression above which the foot counts as in contact (m). DISTANCE_SENSOR
-        reports whole centimetres, so keep it at 0.01 m or more.
+        reports whole centimetres. With ``touchdown_range_m`` midway between two
+        whole centimetres (e.g. 0.475 m) every reading is either below it or
+        above it, and a threshold of 0 decides contact exactly for a noiseless
+        sensor; with ``touchdown_range_m`` on a whole centimetre, the reading
+        equal to it stands for compressions of -0.5 to 0.5 cm and the contact
+        events come up to 0.5 cm of leg travel early or late. A noisy sensor
+        needs a threshold above its noise.
     """
 
     touchdown_range_m: float
