@@ -259,6 +259,7 @@ def run_closed_loop(
             )
             writer.writerow(row)
             rows.append(row)
+            highest = max(highest, actual.z)
             plant.step(out.thrust)
             raw = plant.observe()
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
@@ -267,8 +268,6 @@ def run_closed_loop(
             lag = event_lag(height, state.z, state.zdot, dt)  # the estimate: finite on dropouts
             cycle_time_before = clock.time + dt - lag
             event = clock.advance(measurement.contact, lag)
-            true_height = truth().z
-            highest = max(highest, true_height)
             since_touchdown += 1
             if event == "touchdown":
                 touchdown_errors.append(abs(cycle_time_before - reference.touchdown_time))
@@ -281,7 +280,7 @@ def run_closed_loop(
             if bar.n % 100 == 0:
                 elapsed = time.perf_counter() - wall_start
                 bar.set_postfix(rtf=f"{measurement.time / max(elapsed, 1e-9):.2f}", refresh=False)
-            if since_touchdown * dt > 3 * reference.period or true_height < robot.foot_radius:
+            if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
                 fell = True
                 break
         bar.close()

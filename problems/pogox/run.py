@@ -114,7 +114,7 @@ def run_one(
     )
     controller = make_controller(name, robot, sim, reference, models, config)
     true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
-    estimator_name = args.estimator
+    estimator_name = args.estimator or ("mhe" if args.plant == "mujoco" else "newton")
     px4 = px4_config(
         robot,
         sim,
@@ -327,9 +327,8 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--estimator",
         choices=ESTIMATORS,
-        default="mhe",
-        help="state and force source: the MHE (default), the simulator's leg force (oracle, "
-        "simulation only) or Newton's law on the IMU (newton)",
+        help="state and force source: the MHE (default on mujoco), Newton's law on the IMU "
+        "(newton, default over PX4) or the simulator's leg force (oracle, simulation only)",
     )
     parser.add_argument(
         "--noise", action="store_true", help="realistic sensor noise, bias and dropouts"
