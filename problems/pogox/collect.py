@@ -30,6 +30,7 @@ from problems.pogox.mjcf import make_plant
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.pd import ControlOutput, PDGains, PDHeightController, height_schedule
 from problems.pogox.terrains import (
+    DEFAULT_TERRAIN,
     Terrain,
     add_terrain_arguments,
     terrain_from_args,
@@ -254,6 +255,32 @@ def ensure_dataset(
             f"the dataset in {folder} was collected on '{dataset.terrain}', not '{terrain.name}'"
         )
     return dataset
+
+
+def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[PogoXDataset, Path]:
+    """The dataset a command's ``--data`` / ``--terrain`` options name, and its folder.
+
+    Without ``--data`` the terrain's default folder is used and collected first
+    if missing (:func:`ensure_dataset`). With ``--data`` the folder must hold a
+    dataset; a ``--terrain`` given as well must match it.
+
+    Raises
+    ------
+    PogoXError
+        On a terrain mismatch; :func:`~problems.pogox.dataset.load_dataset`'s
+        error when ``--data`` holds no dataset.
+    """
+    if args.data is None:
+        folder = default_folder(args.terrain or DEFAULT_TERRAIN)
+        return ensure_dataset(terrain_from_args(args), folder, progress), folder
+    folder = Path(args.data)
+    dataset = load_dataset(folder)
+    if args.terrain is not None and args.terrain != dataset.terrain:
+        raise PogoXError(
+            f"--terrain {args.terrain} does not match the dataset in {folder} "
+            f"(collected on '{dataset.terrain}')"
+        )
+    return dataset, folder
 
 
 def run(args: argparse.Namespace) -> int:

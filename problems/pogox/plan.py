@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from problems.pogox.bo import SearchResult, bayesian_search, exhaustive_search, parse_n2_range
-from problems.pogox.collect import collect, default_folder
+from problems.pogox.collect import dataset_from_args
 from problems.pogox.damp import (
     HopPlanner,
     HopSettings,
@@ -46,7 +45,7 @@ from problems.pogox.damp import (
     period_floor_message,
     plan_residuals,
 )
-from problems.pogox.dataset import NPZ_NAME, PogoXDataset, load_dataset
+from problems.pogox.dataset import PogoXDataset
 from problems.pogox.ground_models import (
     DEFAULT_LAMBDA_G,
     DEFAULT_LAMBDA_Y,
@@ -60,11 +59,9 @@ from problems.pogox.hop_plan import HopPlan, save_plan
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.replay import OpenLoopReplay, replay_open_loop
 from problems.pogox.terrains import (
-    DEFAULT_TERRAIN,
     TERRAINS,
     Terrain,
     add_terrain_arguments,
-    terrain_from_args,
 )
 
 DEFAULT_APEX = 1.3
@@ -495,16 +492,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
     )
     period_bounds = parse_period(args.period)
-    folder = Path(args.data) if args.data else default_folder(args.terrain or DEFAULT_TERRAIN)
-    if args.data is None and not (folder / NPZ_NAME).is_file():
-        print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
-        collect(terrain_from_args(args), out=folder, progress=not args.no_progress)
-    dataset = load_dataset(folder)
-    if args.terrain is not None and args.terrain != dataset.terrain:
-        raise PogoXError(
-            f"--terrain {args.terrain} does not match the dataset in {folder} "
-            f"(collected on '{dataset.terrain}')"
-        )
+    dataset, folder = dataset_from_args(args, progress=not args.no_progress)
     result = plan_hops(
         dataset,
         apex=args.apex,

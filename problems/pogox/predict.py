@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,8 +26,8 @@ import numpy as np
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.predictors import DataTransitionMatrix, LinearPredictor
-from problems.pogox.collect import collect, default_folder, parse_heights
-from problems.pogox.dataset import NPZ_NAME, PogoXDataset, load_dataset
+from problems.pogox.collect import dataset_from_args, parse_heights
+from problems.pogox.dataset import PogoXDataset
 from problems.pogox.interaction import (
     cycles_at_levels,
     interaction_signals,
@@ -36,7 +35,7 @@ from problems.pogox.interaction import (
 )
 from problems.pogox.params import PogoXError
 from problems.pogox.spring_damper import SpringDamperModel
-from problems.pogox.terrains import DEFAULT_TERRAIN, add_terrain_arguments, terrain_from_args
+from problems.pogox.terrains import add_terrain_arguments
 
 DEFAULT_LAMBDA_G = 1.0
 DEFAULT_LAMBDA_Y = 1e4
@@ -267,16 +266,7 @@ def plot_forecast(path: Path, result: PredictionResult) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``hybrid-deepc pogox predict``."""
-    folder = Path(args.data) if args.data else default_folder(args.terrain or DEFAULT_TERRAIN)
-    if args.data is None and not (folder / NPZ_NAME).is_file():
-        print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
-        collect(terrain_from_args(args), out=folder, progress=not args.json)
-    dataset = load_dataset(folder)
-    if args.terrain is not None and args.terrain != dataset.terrain:
-        raise PogoXError(
-            f"--terrain {args.terrain} does not match the dataset in {folder} "
-            f"(collected on '{dataset.terrain}')"
-        )
+    dataset, folder = dataset_from_args(args, progress=not args.json)
     result = prediction_check(
         dataset,
         t_ini=args.t_ini,

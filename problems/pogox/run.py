@@ -24,7 +24,7 @@ from problems.pogox.closed_loop import (
     plot_tracking,
     run_closed_loop,
 )
-from problems.pogox.collect import default_folder, ensure_dataset
+from problems.pogox.collect import dataset_from_args
 from problems.pogox.dapc import DapcConfig, HybridMPCController, TrackedHop, ground_model
 from problems.pogox.dataset import PogoXDataset
 from problems.pogox.estimators import ESTIMATORS, make_estimator
@@ -166,9 +166,7 @@ def parse_settings(items: list[str]) -> dict[str, object]:
 
 
 def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
-    terrain = terrain_from_args(args)
-    folder = Path(args.data) if args.data else default_folder(terrain.name)
-    dataset = ensure_dataset(terrain, folder, progress=not args.json)
+    dataset, folder = dataset_from_args(args, progress=not args.json)
     config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
     models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
     if args.reference == "damp":
@@ -176,7 +174,7 @@ def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
         reference = damp_reference(dataset, folder, args.apex, plan_folder, not args.json)
     else:
         reference = recorded_hop(dataset, args.apex)
-    out = Path(args.out) if args.out else Path("runs") / "pogox-run" / terrain.name
+    out = Path(args.out) if args.out else Path("runs") / "pogox-run" / dataset.terrain
     out.mkdir(parents=True, exist_ok=True)
     return reference, models, out
 
