@@ -16,8 +16,9 @@ class RecordingSolver:
     """Stands in for an :class:`~hybrid_deepc.control.MPCSolver` and records every solve.
 
     Each :meth:`solve` appends a :class:`~solvers_bench.runner.Step` with copies
-    of all parameter values set so far and the encoded schedule, then
-    delegates; everything else is the wrapped solver's.
+    of every parameter value in the wrapped solver's parameter vector (however
+    it was written: :meth:`set` or a ``parameter_view``) and the encoded
+    schedule, then delegates; everything else is the wrapped solver's.
 
     Parameters
     ----------
@@ -26,14 +27,11 @@ class RecordingSolver:
 
     def __init__(self, solver: MPCSolver) -> None:
         self._solver = solver
-        self._values: dict[str, np.ndarray] = {}
         self.steps: list[Step] = []
 
     def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
-        """Record and forward the values."""
-        items = dict(values or {}) | kwargs
-        self._solver.set(items)
-        self._values.update({name: np.array(value, dtype=float) for name, value in items.items()})
+        """Forward the values."""
+        self._solver.set(dict(values or {}) | kwargs)
 
     def solve(
         self,
@@ -44,8 +42,13 @@ class RecordingSolver:
         """Record the step, then solve it."""
         if parameters:
             self.set(parameters)
-        codes = self._solver.compiled.encode_schedule(schedule).copy()
-        self.steps.append(Step(dict(self._values), codes))
+        compiled, theta = self._solver.compiled, self._solver.theta
+        values = {
+            name: theta[block.indices].reshape(block.shape).copy()
+            for name, block in compiled.parameters.items()
+        }
+        codes = compiled.encode_schedule(schedule).copy()
+        self.steps.append(Step(values, codes))
         return self._solver.solve(schedule=codes, warm_start=warm_start)
 
     def __getattr__(self, name: str) -> Any:
