@@ -52,30 +52,45 @@ def pogox_model() -> LinearModel:
 
 
 def mhe_writer(model: LinearModel, P_inf: FloatArray, Q: FloatArray, R: FloatArray) -> Writer:
-    """The window QP of :mod:`hybrid_deepc.estimation.mhe`, written step by step."""
+    """The window QP of :mod:`hybrid_deepc.estimation.mhe`, written step by step.
+
+    In the estimator's variables: states scaled by ``sqrt(diag(P_inf))``, process
+    noise whitened by the Cholesky factor of ``Q``, measurement residuals by the
+    standard deviations of ``R`` (the same optimum and objective as the plain
+    weighted least squares, better conditioned).
+    """
     n, m, p, M = model.n, model.m, model.p, WINDOW
+    scale = np.sqrt(np.diag(P_inf))
+    S = np.diag(scale)
     arrival = scipy.linalg.cholesky(np.linalg.inv(P_inf))  # upper: ||arrival d||^2 = d' P^-1 d
+    L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(Q), np.eye(n), lower=True)
+    std = np.sqrt(np.diag(R))
 
     def write(modeller: Modeller) -> None:
-        x = modeller.variable("x", M * n)
-        w = modeller.variable("w", (M - 1) * n)
-        v = modeller.variable("v", M * p)
+        x = modeller.variable("x", M * n)  # scaled
+        w = modeller.variable("w", (M - 1) * n)  # whitened
+        v = modeller.variable("v", M * p)  # whitened
         u = modeller.parameter("u", (M - 1) * m)
         y = modeller.parameter("y", M * p)
         x_bar = modeller.parameter("x_bar", n)
-        A_blocks = np.kron(np.eye(M - 1), model.A)
-        B_blocks = np.kron(np.eye(M - 1), model.B)
-        H_blocks = np.kron(np.eye(M), model.H)
+        steps = M - 1
+        next_state = np.kron(np.eye(steps), L_inv @ S)
+        this_state = np.kron(np.eye(steps), L_inv @ model.A @ S)
+        inputs = np.kron(np.eye(steps), L_inv @ model.B)
         modeller.equal(
-            x[n:] - A_blocks @ x[: (M - 1) * n] - B_blocks @ u - np.tile(model.d, M - 1) - w
+            next_state @ x[n:]
+            - this_state @ x[: steps * n]
+            - inputs @ u
+            - np.tile(L_inv @ model.d, steps)
+            - w
         )
-        modeller.equal(v - y + H_blocks @ x)
-        lower = np.tile([-np.inf, -np.inf, FORCE_MIN], M)
+        whiten = np.kron(np.eye(M), np.diag(1.0 / std))
+        modeller.equal(v - whiten @ y + (whiten @ np.kron(np.eye(M), model.H @ S)) @ x)
         forces = np.arange(2, M * n, n)
-        modeller.box(x[forces], lower[forces], np.inf)
-        modeller.squares(arrival @ (x[:n] - x_bar), 1.0)
-        modeller.squares(w, np.tile(1.0 / np.diag(Q), M - 1))
-        modeller.squares(v, np.tile(1.0 / np.diag(R), M))
+        modeller.box(x[forces], FORCE_MIN / scale[2], np.inf)
+        modeller.squares(arrival @ (S @ x[:n] - x_bar), 1.0)
+        modeller.squares(w, 1.0)
+        modeller.squares(v, 1.0)
 
     return write
 
