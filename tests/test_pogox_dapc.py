@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.closed_loop import run_closed_loop
+from problems.pogox.closed_loop import RunResult, run_closed_loop
 from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
 from problems.pogox.dataset import PogoXDataset
@@ -120,23 +120,21 @@ def test_failed_solves_apply_the_shifted_plan_then_hover(
     assert set(broken.failures) == {"max_iterations"}
 
 
+def short_run(name: str, dataset: PogoXDataset, reference: SampledHop, log: Path) -> RunResult:
+    """Three plan periods of controller ``name`` on the mattress with the oracle estimator."""
+    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
+    controller = make_controller(name, ROBOT, SIM, reference, models, DapcConfig())
+    with make_plant(ROBOT, make_terrain("mattress"), SIM) as plant:
+        return run_closed_loop(
+            controller, plant, OracleEstimator(plant), reference, ROBOT, 3, log, progress=False
+        )
+
+
 @pytest.mark.parametrize("name", ["dapc", "sd-mpc", "pd"])
 def test_short_closed_loop_keeps_hopping(
     name: str, dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
 ) -> None:
-    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
-    controller = make_controller(name, ROBOT, SIM, reference, models, DapcConfig())
-    with make_plant(ROBOT, make_terrain("mattress"), SIM) as plant:
-        result = run_closed_loop(
-            controller,
-            plant,
-            OracleEstimator(plant),
-            reference,
-            ROBOT,
-            3,
-            tmp_path / "log.csv",
-            progress=False,
-        )
+    result = short_run(name, dataset, reference, tmp_path / "log.csv")
     metrics = result.metrics
     assert not metrics["fell"]
     assert metrics["touchdowns"] >= 3
@@ -150,22 +148,10 @@ def test_short_closed_loop_keeps_hopping(
 def test_dapc_tracks_better_than_sd_mpc(
     dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
 ) -> None:
-    models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
-    rmse = {}
-    for name in ("dapc", "sd-mpc"):
-        controller = make_controller(name, ROBOT, SIM, reference, models, DapcConfig())
-        with make_plant(ROBOT, make_terrain("mattress"), SIM) as plant:
-            result = run_closed_loop(
-                controller,
-                plant,
-                OracleEstimator(plant),
-                reference,
-                ROBOT,
-                3,
-                tmp_path / f"{name}.csv",
-                progress=False,
-            )
-        rmse[name] = result.metrics["height_rmse_m"]
+    rmse = {
+        name: short_run(name, dataset, reference, tmp_path / f"{name}.csv").metrics["height_rmse_m"]
+        for name in ("dapc", "sd-mpc")
+    }
     assert rmse["dapc"] < rmse["sd-mpc"]
 
 
