@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybrid_deepc import MPCSolver
-from hybrid_deepc.backends import SolveStatus
+from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile import ParameterError
 from hybrid_deepc.model import HybridMPC
 from problems.compliant.landing import build_landing_mpc
@@ -191,3 +191,12 @@ def test_prepare_does_the_setup_work_before_the_loop() -> None:
         objective, _ = case.reference(schedule)
         assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
     assert mpc_solver.setup_calls == case.horizon + 1
+
+
+def test_a_backend_instance_serves_one_condensed_schedule_only() -> None:
+    case = RandomHybrid.draw(15)
+    mpc_solver = MPCSolver(case.declare().compile(), make_backend("daqp"), form="condensed")
+    mpc_solver.set(case.values)
+    assert mpc_solver.solve(schedule="free").found
+    with pytest.raises(BackendError, match="pass the solver name 'daqp'"):
+        mpc_solver.solve(schedule="coupled")

@@ -31,7 +31,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from hybrid_deepc.backends import QPBackend, QPSolution, SolveStatus, make_backend
+from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.compile.condensed import CondensedQP, condense
 from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError
 from hybrid_deepc.model.expressions import FloatArray
@@ -131,6 +131,7 @@ class MPCSolver:
     ) -> None:
         self.compiled = compiled
         self._solver_name = solver if isinstance(solver, str) else solver.name
+        self._given_instance = isinstance(solver, QPBackend)
         self._settings = settings
         prototype = solver if isinstance(solver, QPBackend) else make_backend(solver, **settings)
         if form == "auto":
@@ -161,8 +162,11 @@ class MPCSolver:
         if self._prototype is not None:
             backend, self._prototype = self._prototype, None
             return backend
-        if not isinstance(self._solver_name, str):
-            raise ValueError("a backend instance serves one schedule only; pass a solver name")
+        if self._given_instance:
+            raise BackendError(
+                f"the condensed form needs one backend per schedule: pass the solver name "
+                f"'{self._solver_name}' (and its settings) instead of a backend instance"
+            )
         return make_backend(self._solver_name, **self._settings)
 
     # -- parameters --------------------------------------------------------------------
