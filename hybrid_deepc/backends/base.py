@@ -332,7 +332,10 @@ Entry = TypeVar("Entry")
 
 
 class PatternCache(Generic[Entry]):
-    """Set-up solver instances keyed by row-type pattern, least recently used evicted.
+    """Set-up solver instances keyed by an integer pattern, least recently used evicted.
+
+    Backends key it by row-type pattern; :class:`~hybrid_deepc.control.MPCSolver`
+    by encoded mode schedule (one condensation and backend each).
 
     A backend whose solver structure depends on the row types keeps one set-up
     instance per distinct pattern: revisiting a pattern re-uses its instance
@@ -348,14 +351,21 @@ class PatternCache(Generic[Entry]):
 
     def __init__(self, capacity: int) -> None:
         if capacity < 1:
-            raise BackendError(f"max_patterns must be at least 1, got {capacity}")
+            raise BackendError(
+                f"cache capacity (max_patterns, max_cached_schedules) must be at least 1, "
+                f"got {capacity}"
+            )
         self.capacity = capacity
         self._entries: OrderedDict[bytes, Entry] = OrderedDict()
 
     def __len__(self) -> int:
         return len(self._entries)
 
-    def lookup(self, pattern: NDArray[np.int8]) -> Entry | None:
+    def values(self) -> list[Entry]:
+        """Every instance kept, least recently used first."""
+        return list(self._entries.values())
+
+    def lookup(self, pattern: NDArray[np.integer]) -> Entry | None:
         """The instance set up for ``pattern``, or ``None``."""
         key = pattern.tobytes()
         entry = self._entries.get(key)
@@ -363,7 +373,7 @@ class PatternCache(Generic[Entry]):
             self._entries.move_to_end(key)
         return entry
 
-    def store(self, pattern: NDArray[np.int8], entry: Entry) -> Entry:
+    def store(self, pattern: NDArray[np.integer], entry: Entry) -> Entry:
         """Keep ``entry`` for ``pattern`` (evicting the oldest beyond capacity) and return it."""
         self._entries[pattern.tobytes()] = entry
         if len(self._entries) > self.capacity:

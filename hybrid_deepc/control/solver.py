@@ -22,7 +22,6 @@ says so and it carries no values.
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -32,6 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
+from hybrid_deepc.backends.base import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, condense
 from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError
 from hybrid_deepc.model.expressions import FloatArray
@@ -141,8 +141,9 @@ class MPCSolver:
         self.form: Literal["sparse", "condensed"] = form
         self._prototype: QPBackend | None = prototype
         self._sparse_backend: QPBackend | None = None
-        self._cache: OrderedDict[bytes, tuple[CondensedQP, QPBackend]] = OrderedDict()
-        self._max_cached = max_cached_schedules
+        self._cache: PatternCache[tuple[CondensedQP, QPBackend]] = PatternCache(
+            max_cached_schedules
+        )
         self.theta = np.zeros(compiled.n_theta)
         self._is_set = dict.fromkeys(compiled.parameters, False)
         self.solves = 0
@@ -224,17 +225,9 @@ class MPCSolver:
             codes = self.compiled.encode_schedule(schedule)
             if self.form == "sparse":
                 if self._sparse_backend is None:
-                    self._sparse_backend = self._new_backend()
-                    q, l, u = self.compiled.vectors(self.theta, codes)
-                    self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
-                continue
-            key = codes.tobytes()
-            if key not in self._cache:
-                condensed = condense(self.compiled, codes)
-                f, lo, hi = condensed.vectors(self.theta)
-                backend = self._new_backend()
-                backend.setup(condensed.H, f, condensed.G, lo, hi)
-                self._store(key, condensed, backend)
+                    self._sparse_ready(codes)
+            elif self._cache.lookup(codes) is None:
+                self._condensed_ready(codes)
 
     def solve(
         self,
@@ -266,7 +259,7 @@ class MPCSolver:
             raw, x = self._solve_condensed(codes, warm_start)
         self.solves += 1
         return MPCSolution(
-            status=raw.status if x is not None else _failed_status(raw),
+            status=raw.status,
             x=x,
             iterations=raw.iterations,
             solver_time=raw.solver_time,
@@ -277,33 +270,39 @@ class MPCSolver:
             _theta=self.theta.copy(),
         )
 
-    def _solve_sparse(
-        self, codes: IntArray, warm_start: bool
-    ) -> tuple[QPSolution, FloatArray | None]:
+    def _sparse_ready(self, codes: IntArray) -> QPBackend:
+        """The sparse backend with the vectors of ``codes``: set up on first use, else updated."""
         q, l, u = self.compiled.vectors(self.theta, codes)
         if self._sparse_backend is None:
             self._sparse_backend = self._new_backend()
             self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
         else:
             self._sparse_backend.update(q, l, u)
-        raw = _solve(self._sparse_backend, warm_start)
+        return self._sparse_backend
+
+    def _condensed_ready(self, codes: IntArray) -> tuple[CondensedQP, QPBackend]:
+        """The condensation of ``codes`` and its backend, set up on first use, else updated."""
+        entry = self._cache.lookup(codes)
+        if entry is None:
+            condensed = condense(self.compiled, codes)
+            f, lo, hi = condensed.vectors(self.theta)
+            backend = self._new_backend()
+            backend.setup(condensed.H, f, condensed.G, lo, hi)
+            return self._cache.store(codes, (condensed, backend))
+        condensed, backend = entry
+        backend.update(*condensed.vectors(self.theta))
+        return condensed, backend
+
+    def _solve_sparse(
+        self, codes: IntArray, warm_start: bool
+    ) -> tuple[QPSolution, FloatArray | None]:
+        raw = _solve(self._sparse_ready(codes), warm_start)
         return raw, raw.x if raw.status.found else None
 
     def _solve_condensed(
         self, codes: IntArray, warm_start: bool
     ) -> tuple[QPSolution, FloatArray | None]:
-        key = codes.tobytes()
-        entry = self._cache.get(key)
-        condensed = entry[0] if entry else condense(self.compiled, codes)
-        f, lo, hi = condensed.vectors(self.theta)
-        if entry is None:
-            backend = self._new_backend()
-            backend.setup(condensed.H, f, condensed.G, lo, hi)
-            self._store(key, condensed, backend)
-        else:
-            backend = entry[1]
-            backend.update(f, lo, hi)
-            self._cache.move_to_end(key)
+        condensed, backend = self._condensed_ready(codes)
         raw = _solve(backend, warm_start)
         if not raw.status.found:
             return raw, None
@@ -318,18 +317,9 @@ class MPCSolver:
             return raw, None
         return raw, x
 
-    def _store(self, key: bytes, condensed: CondensedQP, backend: QPBackend) -> None:
-        self._cache[key] = (condensed, backend)
-        if len(self._cache) > self._max_cached:
-            self._cache.popitem(last=False)
-
 
 def _solve(backend: QPBackend, warm_start: bool) -> QPSolution:
     """The backend's solve, warm-started as it does by default or from zeros."""
     if warm_start:
         return backend.solve()
     return backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
-
-
-def _failed_status(raw: QPSolution) -> SolveStatus:
-    return raw.status if not raw.status.found else SolveStatus.SOLVER_ERROR
