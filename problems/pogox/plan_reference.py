@@ -23,6 +23,7 @@ from problems.pogox.dataset import PogoXDataset
 from problems.pogox.hop_plan import HopPlan, load_plan
 from problems.pogox.params import PogoXError
 from problems.pogox.plan import SearchOptions, plan_hops, write_outputs
+from problems.pogox.schedule import check_hop_timing
 
 
 @dataclass(frozen=True)
@@ -56,11 +57,7 @@ class SampledHop:
             raise PogoXError("a sampled hop needs t, z, zdot of the same 1-D shape")
         if not np.all(np.diff(self.t) > 0) or self.t[0] != 0.0 or self.t[-1] > self.period:
             raise PogoXError("a sampled hop needs increasing times from 0 within the period")
-        if not 0.0 < self.touchdown_time < self.liftoff_time < self.period:
-            raise PogoXError(
-                f"hop timing must satisfy 0 < touchdown < liftoff < period, got "
-                f"{self.touchdown_time}, {self.liftoff_time}, {self.period}"
-            )
+        check_hop_timing(self.touchdown_time, self.liftoff_time, self.period)
 
     def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height (m) and velocity (m/s) at cycle times ``times`` (s), periodic interpolation."""

@@ -66,6 +66,15 @@ def contact_schedule(in_contact: bool, steps_to_event: int, horizon: int) -> np.
     return codes
 
 
+def check_hop_timing(touchdown_time: float, liftoff_time: float, period: float) -> None:
+    """Raise :class:`PogoXError` unless ``0 < touchdown < liftoff < period`` (s)."""
+    if not 0.0 < touchdown_time < liftoff_time < period:
+        raise PogoXError(
+            "hop plan timing must satisfy 0 < touchdown < liftoff < period, got "
+            f"{touchdown_time}, {liftoff_time}, {period}"
+        )
+
+
 def event_lag(event_height: float, z: float, zdot: float, dt: float) -> float:
     """Time (s) since the body passed the plan's height at a contact event, in ``[0, dt]``.
 
@@ -104,11 +113,7 @@ class HopClock:
     liftoffs: int = 0
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.touchdown_time < self.liftoff_time < self.period:
-            raise PogoXError(
-                "hop plan timing must satisfy 0 < touchdown < liftoff < period, got "
-                f"{self.touchdown_time}, {self.liftoff_time}, {self.period}"
-            )
+        check_hop_timing(self.touchdown_time, self.liftoff_time, self.period)
 
     def reset(self, cycle_time: float, in_contact: bool) -> None:
         """Start at ``cycle_time`` (s) with the given contact state."""
