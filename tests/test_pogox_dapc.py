@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.closed_loop import RunResult, run_closed_loop
+from problems.pogox.closed_loop import RunResult, ground_force_prediction_rmse, run_closed_loop
 from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
 from problems.pogox.dataset import PogoXDataset
@@ -148,11 +148,30 @@ def test_short_closed_loop_keeps_hopping(
 def test_dapc_tracks_better_than_sd_mpc(
     dataset: PogoXDataset, reference: SampledHop, tmp_path: Path
 ) -> None:
-    rmse = {
-        name: short_run(name, dataset, reference, tmp_path / f"{name}.csv").metrics["height_rmse_m"]
+    metrics = {
+        name: short_run(name, dataset, reference, tmp_path / f"{name}.csv").metrics
         for name in ("dapc", "sd-mpc")
     }
-    assert rmse["dapc"] < rmse["sd-mpc"]
+    assert metrics["dapc"]["height_rmse_m"] < metrics["sd-mpc"]["height_rmse_m"]
+    # the data-augmented ground model predicts the force it meets in the loop far better
+    force_error = {name: m["ground_force_prediction_rmse_n"] for name, m in metrics.items()}
+    assert 0 < force_error["dapc"] < 0.5 * force_error["sd-mpc"]
+
+
+def test_ground_force_prediction_rmse_pairs_predictions_with_later_contact_steps() -> None:
+    force = np.array([0.0, 10.0, 20.0, 30.0, np.nan])
+    contact = np.array([False, True, True, True, True])
+    plans = [
+        np.array([np.nan, 11.0, 22.0]),  # errors 1 (step 1) and 2 (step 2)
+        None,  # a fallback step: no prediction
+        np.array([20.0, 27.0, 5.0]),  # error 0, -3; step 4's force is unknown
+        np.array([30.0, 9.0, 9.0]),  # error 0; the rest lies past the run
+        np.array([np.nan]),
+    ]
+    expected = np.sqrt(np.mean(np.square([1.0, 2.0, 0.0, -3.0, 0.0])))
+    assert ground_force_prediction_rmse(plans, force, contact) == pytest.approx(expected)
+    assert np.isnan(ground_force_prediction_rmse([None] * 5, force, contact))
+    assert np.isnan(ground_force_prediction_rmse(plans, force, np.zeros(5, dtype=bool)))
 
 
 def test_diverse_cycles_spread_over_the_levels(dataset: PogoXDataset) -> None:

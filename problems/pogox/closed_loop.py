@@ -6,6 +6,11 @@ their tracking errors are measured against the same reference:
 
 * ``height_rmse_m``, ``velocity_rmse_mps``: RMS of ``z - z_ref`` and
   ``zdot - zdot_ref`` over every step of the run;
+* ``height_rmse_stance_m``, ``height_rmse_flight_m``: the height RMS over the
+  steps with and without measured contact;
+* ``ground_force_prediction_rmse_n``: how well the controller's ground model
+  predicted the leg force it met (:func:`ground_force_prediction_rmse`; NaN
+  for controllers without a model, and where the true force is unknown);
 * ``apex_error_m``: mean absolute difference between each measured apex
   (highest point between a liftoff and the next touchdown) and the plan's apex;
 * ``touchdown_timing_error_s``: mean absolute difference between the plan time
@@ -32,7 +37,7 @@ import csv
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -156,6 +161,45 @@ class RunResult:
     samples: dict[str, np.ndarray] = field(repr=False)
 
 
+def ground_force_prediction_rmse(
+    plans: Sequence[np.ndarray | None], force: np.ndarray, contact: np.ndarray
+) -> float:
+    """RMS error (N) of a controller's ground-force predictions against the forces that came.
+
+    Parameters
+    ----------
+    plans : sequence of numpy.ndarray or None, length K
+        Per step ``k`` the predicted leg force of the steps ``k .. k + N - 1``
+        (:attr:`~problems.pogox.dapc.ControlStep.force_plan`: NaN where the
+        prediction is in flight), or None.
+    force : numpy.ndarray, shape (K,)
+        True leg force on the body at each step (N); NaN where unknown.
+    contact : numpy.ndarray of bool, shape (K,)
+        Measured contact at each step.
+
+    Returns
+    -------
+    float
+        RMS over every pair (step ``k``, offset ``j``) where the prediction is a
+        ground step, the robot was in contact at step ``k + j`` and the force
+        there is known; NaN when there is no such pair.
+    """
+    errors = []
+    for k, plan in enumerate(plans):
+        if plan is None:
+            continue
+        offsets = np.arange(min(plan.size, force.size - k))
+        target = k + offsets
+        keep = np.isfinite(plan[offsets]) & contact[target] & np.isfinite(force[target])
+        errors.append(plan[offsets][keep] - force[target][keep])
+    return rms(np.concatenate(errors) if errors else np.empty(0))
+
+
+def rms(values: np.ndarray) -> float:
+    """Root mean square of ``values``; NaN when empty."""
+    return float(np.sqrt(np.mean(np.square(values)))) if values.size else float("nan")
+
+
 def plan_apex(reference: TrackedHop) -> float:
     """The plan's apex height (m): its height at cycle time 0."""
     z, _ = reference.state_at(np.array([0.0]))
@@ -224,6 +268,7 @@ def run_closed_loop(
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)
     rows: list[tuple] = []
+    force_plans: list[np.ndarray | None] = []
     apexes, touchdown_errors = [], []
     highest, since_touchdown, fell = -np.inf, 0, False
     wall_start = time.perf_counter()
@@ -259,6 +304,7 @@ def run_closed_loop(
             )
             writer.writerow(row)
             rows.append(row)
+            force_plans.append(out.force_plan)
             highest = max(highest, actual.z)
             plant.step(out.thrust)
             raw = plant.observe()
@@ -287,11 +333,18 @@ def run_closed_loop(
     wall = time.perf_counter() - wall_start
     samples = {name: np.array([row[i] for row in rows]) for i, name in enumerate(LOG_FIELDS)}
     step_ms = samples["step_ms"].astype(float)
+    height_error = samples["z"] - samples["z_ref"]
+    in_contact = samples["contact"].astype(bool)
     metrics = {
         "controller": controller.name,
         "cycles": cycles,
-        "height_rmse_m": float(np.sqrt(np.mean((samples["z"] - samples["z_ref"]) ** 2))),
-        "velocity_rmse_mps": float(np.sqrt(np.mean((samples["zdot"] - samples["zdot_ref"]) ** 2))),
+        "height_rmse_m": rms(height_error),
+        "height_rmse_stance_m": rms(height_error[in_contact]),
+        "height_rmse_flight_m": rms(height_error[~in_contact]),
+        "ground_force_prediction_rmse_n": ground_force_prediction_rmse(
+            force_plans, samples["force_true"].astype(float), in_contact
+        ),
+        "velocity_rmse_mps": rms(samples["zdot"] - samples["zdot_ref"]),
         "apex_error_m": float(np.mean(np.abs(np.array(apexes) - apex))) if apexes else float("nan"),
         "touchdown_timing_error_s": (
             float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")

@@ -47,6 +47,7 @@ from hybrid_deepc.model import Affine, HybridMPC, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
 from problems.pogox.schedule import (
+    GROUND,
     MODES,
     HopClock,
     SequenceType,
@@ -211,6 +212,10 @@ class ControlStep:
         True when the thrust came from the documented fallback.
     solve_time : float
         Wall time of the QP step (s): parameter update, solve, unpacking.
+    force_plan : numpy.ndarray or None
+        The leg force (N) the controller's ground model predicts for the steps
+        ``0 .. N-1`` of its horizon, shape ``(N,)``, NaN where its schedule is
+        in flight; None for controllers without a model and on fallback steps.
     """
 
     thrust: float
@@ -220,6 +225,7 @@ class ControlStep:
     status: str
     fallback: bool
     solve_time: float
+    force_plan: np.ndarray | None = None
 
 
 class HybridMPCController:
@@ -303,6 +309,7 @@ class HybridMPCController:
         self.solver.set(values)
         solution = self.solver.solve(schedule=codes)
         fallback = not solution.found
+        force_plan = None
         if fallback:
             self.fallbacks += 1
             self.failures[str(solution.status)] = self.failures.get(str(solution.status), 0) + 1
@@ -312,6 +319,7 @@ class HybridMPCController:
             self._plan = solution["u"][:, 0].copy()
             self._plan_age = 0
             thrust = float(self._plan[0])
+            force_plan = np.where(codes == GROUND, solution["F"][:, 0], np.nan)
         gate = 1.0 if state.contact else 0.0
         self._history.append(
             (gate * (state.z - self.robot.z_nominal), gate * state.zdot, gate * state.force)
@@ -324,6 +332,7 @@ class HybridMPCController:
             status=str(solution.status),
             fallback=fallback,
             solve_time=solution.total_time,
+            force_plan=force_plan,
         )
 
 

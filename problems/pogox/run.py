@@ -195,6 +195,9 @@ JSON_KEYS = (
 
 #: Keys added to the JSON object of a run, when the run has them (the link's only over PX4).
 EXTRA_KEYS = (
+    "height_rmse_stance_m",
+    "height_rmse_flight_m",
+    "ground_force_prediction_rmse_n",
     "fell",
     "mass_error",
     "plant",
@@ -220,16 +223,20 @@ def summary(result: RunResult) -> dict[str, object]:
 def table(results: list[RunResult]) -> str:
     """Markdown table of the metrics."""
     lines = [
-        "| controller | height RMSE (mm) | velocity RMSE (m/s) | apex error (mm) "
-        "| touchdown timing (ms) | fallbacks | step p50 / p95 / max (ms) | fell |",
-        "|---|---|---|---|---|---|---|---|",
+        "| controller | height RMSE (mm) | stance / flight (mm) | velocity RMSE (m/s) "
+        "| apex error (mm) | touchdown timing (ms) | ground force prediction RMSE (N) "
+        "| fallbacks | step p50 / p95 / max (ms) | fell |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for result in results:
         m = result.metrics
         solve = m["solve_ms"]
         lines.append(
-            f"| {m['controller']} | {1e3 * m['height_rmse_m']:.2f} | {m['velocity_rmse_mps']:.3f} "
+            f"| {m['controller']} | {1e3 * m['height_rmse_m']:.2f} "
+            f"| {1e3 * m['height_rmse_stance_m']:.2f} / {1e3 * m['height_rmse_flight_m']:.2f} "
+            f"| {m['velocity_rmse_mps']:.3f} "
             f"| {1e3 * m['apex_error_m']:.1f} | {1e3 * m['touchdown_timing_error_s']:.1f} "
+            f"| {m['ground_force_prediction_rmse_n']:.2f} "
             f"| {m['fallbacks']} | {solve['p50']:.2f} / {solve['p95']:.2f} / {solve['max']:.2f} "
             f"| {m['fell']} |"
         )
