@@ -43,6 +43,11 @@ def recorded() -> EstimationRun:
     return run_estimation(MattressTerrain(), SHORT, progress=False)
 
 
+def lost_readings(measurement: Measurement) -> int:
+    """The sensor channels of ``measurement`` that are NaN (height, velocity, accelerometer)."""
+    return int(np.isnan([measurement.z, measurement.zdot, measurement.accel_z]).sum())
+
+
 def test_discretisation_matches_an_ode_solve_with_a_linear_force() -> None:
     """One period of the continuous dynamics, thrust held, force ramping linearly."""
     model = pogox_model(ROBOT, SIM, MHETuning())
@@ -110,8 +115,10 @@ def test_exact_recovery_on_noiseless_data_of_the_same_model() -> None:
         inputs.append(np.array([0.0, rng.uniform(0.0, 20.0)]))  # stance: u c
         x = linear.A @ x + linear.B @ inputs[-1] + linear.d
         states.append(x)
-    for state in states:  # measured height and accelerometer; no open-switch channel
-        ys.append([state[0], state[3] / ROBOT.body_mass + state[2], np.nan])
+    for state in states:  # measured height, velocity, accelerometer; no open-switch channel
+        ys.append(
+            [state[0], state[1] / ROBOT.body_mass, state[3] / ROBOT.body_mass + state[2], np.nan]
+        )
     tight = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 50000}
     estimator = MovingHorizonEstimator(
         linear, 10, model.Q, model.R, x0=states[0], lower=[-np.inf, -np.inf, -np.inf, 0.0], **tight
@@ -173,7 +180,7 @@ def test_force_estimate_is_never_negative(recorded: EstimationRun) -> None:
 
 
 def test_lost_readings_are_counted_and_the_estimate_coasts(recorded: EstimationRun) -> None:
-    lost = sum(int(np.isnan(m.z)) + int(np.isnan(m.accel_z)) for m in recorded.measurements)
+    lost = sum(lost_readings(m) for m in recorded.measurements)
     assert recorded.report.skipped_measurements == lost > 0
     # a 40 ms motion-capture outage in the middle of a stance, on top of the dropouts
     stance = np.flatnonzero(recorded.estimates.contact)
@@ -197,7 +204,7 @@ def test_lost_readings_are_counted_and_the_estimate_coasts(recorded: EstimationR
 def test_heavy_dropouts_on_the_plant_path_are_skipped() -> None:
     noise = dataclasses.replace(SENSOR_NOISE, dropout=0.2)
     run = run_estimation(MattressTerrain(), dataclasses.replace(SHORT, noise=noise), False)
-    lost = sum(int(np.isnan(m.z)) + int(np.isnan(m.accel_z)) for m in run.measurements)
+    lost = sum(lost_readings(m) for m in run.measurements)
     assert run.report.skipped_measurements == lost
     assert lost > 0.3 * len(run.measurements)
     assert run.failed_solves == 0

@@ -39,6 +39,7 @@ Measurements, with the newest measurement's contact ``c`` and the thrust
 read)::
 
     z_meas                  = z + v_z                    (motion capture)
+    zdot_meas               = p / m_b + v_v              (motion capture)
     accel_z - u / m_eff     = F / m_b + b + v_a          (accelerometer)
     0                       = F + v_c     in flight only (contact switch open)
 
@@ -53,7 +54,12 @@ and counted in :attr:`PogoXEstimator.skipped_measurements`; the estimate
 coasts on the model and the other channels.
 
 Leg-stop impacts: just after liftoff the extending leg hits its stop and the
-foot yanks the body down for a millisecond or two. When a 200 Hz sample falls
+foot yanks the body down for a millisecond or two; the body loses 3-7 cm/s
+between two samples. The motion-capture velocity sees that loss at once: with
+the height alone the estimate kept about 7 cm/s too much velocity for the
+first 10-15 samples of every flight, which left both MPCs 1-2 mm below the
+plan for the rest of the flight (``pogox compare``: DAPC height RMSE 2.74 mm
+without the velocity channel, 1.56 mm with it). When a 200 Hz sample falls
 on that pulse the accelerometer reads up to 30 m/s^2 below the flight value,
 a leg force of -30 N that neither ``F >= 0`` nor the open-switch measurement
 can explain; taken at face value it would drag the bias estimate by 0.3 m/s^2.
@@ -65,7 +71,7 @@ lost one and counted in :attr:`PogoXEstimator.rejected_readings`. At most
 wrong bias estimate cannot lock the accelerometer out.
 
 Tuning (:class:`MHETuning`): the measurement standard deviations are the
-sensors' (1 mm, 0.2 m/s^2 for :data:`SENSOR_NOISE`). The force random walk,
+sensors' (1 mm, 1 cm/s, 0.2 m/s^2 for :data:`SENSOR_NOISE`). The force random walk,
 28 N per period, lets the estimate follow a stance that rises to 60 N within
 about 10 periods; larger values only add noise because the accelerometer
 measures ``F`` directly. The bias walk ``0.01 m/s^2/sqrt(s)`` is about three
@@ -126,6 +132,8 @@ SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
 
 #: Index of each state in the estimator's state vector.
 Z, P, BIAS, FORCE = range(4)
+#: Index of the accelerometer channel in the measurement vector.
+ACCEL = 2
 
 
 @dataclass(frozen=True)
@@ -138,6 +146,8 @@ class MHETuning:
         Measurements in the sliding window (200 Hz samples).
     position_std : float
         Motion-capture height noise (m).
+    velocity_std : float
+        Motion-capture velocity noise (m/s).
     accel_std : float
         Accelerometer noise (m/s^2).
     flight_force_std : float
@@ -161,6 +171,7 @@ class MHETuning:
 
     window: int = 10
     position_std: float = 1e-3
+    velocity_std: float = 1e-2
     accel_std: float = 0.2
     flight_force_std: float = 0.5
     momentum_rate: float = 0.1
@@ -176,6 +187,7 @@ class MHETuning:
             raise PogoXError(f"MHE window must be an integer >= 2, got {self.window!r}")
         for name in (
             "position_std",
+            "velocity_std",
             "accel_std",
             "flight_force_std",
             "momentum_rate",
@@ -198,11 +210,12 @@ class PogoXModel:
     Attributes
     ----------
     linear : LinearModel
-        ``A`` (4, 4), ``B`` (4, 2) for the inputs ``(u (1 - c), u c)``, ``H`` (3, 4)
-        for the measurements ``(z, accel_z - u / m_eff, 0 in flight)``, ``d`` (4,) gravity.
+        ``A`` (4, 4), ``B`` (4, 2) for the inputs ``(u (1 - c), u c)``, ``H`` (4, 4)
+        for the measurements ``(z, zdot, accel_z - u / m_eff, 0 in flight)``, ``d`` (4,)
+        gravity.
     Q : numpy.ndarray, shape (4, 4)
         Process noise covariance per period.
-    R : numpy.ndarray, shape (3, 3)
+    R : numpy.ndarray, shape (4, 4)
         Measurement noise covariance (diagonal).
     """
 
@@ -234,11 +247,13 @@ def pogox_model(robot: RobotParams, sim: SimulationParams, tuning: MHETuning) ->
     Q[BIAS, BIAS] = tuning.bias_rate**2 * dt
     ramp = np.array([dt**2 / (6.0 * m_b), dt / 2.0, 0.0, 1.0])  # first-order-hold force step
     Q += tuning.force_step**2 * np.outer(ramp, ramp)
-    H = np.zeros((3, 4))
+    H = np.zeros((4, 4))
     H[0, Z] = 1.0
-    H[1, BIAS], H[1, FORCE] = 1.0, 1.0 / m_b
-    H[2, FORCE] = 1.0
-    R = np.diag([tuning.position_std, tuning.accel_std, tuning.flight_force_std]) ** 2
+    H[1, P] = 1.0 / m_b
+    H[2, BIAS], H[2, FORCE] = 1.0, 1.0 / m_b
+    H[3, FORCE] = 1.0
+    stds = (tuning.position_std, tuning.velocity_std, tuning.accel_std, tuning.flight_force_std)
+    R = np.diag(stds) ** 2
     return PogoXModel(LinearModel(A, B, H, d), 0.5 * (Q + Q.T), R)
 
 
@@ -327,7 +342,7 @@ class PogoXEstimator:
     failed_solves : int
         Updates whose QP failed (the Kalman fallback was reported instead).
     skipped_measurements : int
-        Lost (NaN) height and accelerometer readings since the last reset,
+        Lost (NaN) height, velocity and accelerometer readings since the last reset,
         each skipped in the window and the arrival filter.
     rejected_readings : int
         Flight accelerometer readings rejected by the impact gate since the
@@ -360,7 +375,7 @@ class PogoXEstimator:
             solver=solver,
             **(SOLVER_SETTINGS.get(solver, {}) | settings),
         )
-        self._y = np.empty(3)  # (z, accel_z - u / m_eff, 0 in flight / NaN in stance)
+        self._y = np.empty(4)  # (z, zdot, accel_z - u / m_eff, 0 in flight / NaN in stance)
         self._rows: list[tuple[float, ...]] = []
         self._sources: list[str] = []
         self.reset()
@@ -410,7 +425,7 @@ class PogoXEstimator:
             estimator then starts from this measurement and takes the thrust
             held at it as 0 (the plant's state after ``reset``).
         measurement : Measurement
-            NaN in ``z`` or ``accel_z`` is a lost reading: skipped and counted.
+            NaN in ``z``, ``zdot`` or ``accel_z`` is a lost reading: skipped and counted.
 
         Returns
         -------
@@ -436,14 +451,19 @@ class PogoXEstimator:
         stance = 1.0 if measurement.contact else 0.0
         m_eff = robot.body_mass if measurement.contact else robot.mass
         y = self._y
-        y[:] = measurement.z, measurement.accel_z - applied / m_eff, np.nan if stance else 0.0
-        self.skipped_measurements += int(np.isnan(y[0])) + int(np.isnan(y[1]))
+        y[:] = (
+            measurement.z,
+            measurement.zdot,
+            measurement.accel_z - applied / m_eff,
+            np.nan if stance else 0.0,
+        )
+        self.skipped_measurements += int(np.isnan(y[:3]).sum())
         if (
             not stance
-            and abs(robot.body_mass * (y[1] - self._bias)) > self.tuning.impact_gate
+            and abs(robot.body_mass * (y[ACCEL] - self._bias)) > self.tuning.impact_gate
             and self._in_row < MAX_REJECTIONS_IN_ROW
         ):
-            y[1] = np.nan
+            y[ACCEL] = np.nan
             self.rejected_readings += 1
             self._in_row += 1
         else:
