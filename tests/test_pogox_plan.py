@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from problems.pogox.dataset import PogoXDataset, load_dataset
 from problems.pogox.ground_models import (
     DataAugmentedGround,
     SpringDamperGround,
-    longest_contact,
+    contact_support,
 )
 from problems.pogox.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
 from problems.pogox.interaction import interaction_trajectories
@@ -76,10 +77,22 @@ def trapezoid_defects(plan: HopPlan) -> np.ndarray:
     return np.array(defects)
 
 
+def test_contact_support_needs_enough_contacts_that_long() -> None:
+    lengths = [3, 5, 9, 5, 6, 7]
+    contact = np.concatenate([np.r_[np.ones(n), np.zeros(4)] for n in lengths])
+    data = SimpleNamespace(samples={"contact": np.r_[1.0, contact]})  # one longer, first run
+    # runs of 4, 5, 9, 5, 6, 7 samples: five of them last at least 5
+    assert contact_support(data) == 5
+    assert contact_support(data, min_contacts=2) == 7
+    assert contact_support(data, min_contacts=1) == 9
+    with pytest.raises(PogoXError, match="6 contacts"):
+        contact_support(data, min_contacts=7)
+
+
 def test_plan_satisfies_collocation_predictor_guards_and_bounds(
     dataset: PogoXDataset, small_settings: HopSettings
 ) -> None:
-    n2 = longest_contact(dataset)
+    n2 = contact_support(dataset)
     ground = DataAugmentedGround.from_dataset(dataset)
     plan = HopNLP(n2, ground, small_settings).solve(1.2)
     assert np.abs(trapezoid_defects(plan)).max() < 1e-6
@@ -201,7 +214,7 @@ def test_infeasible_requests_name_their_cause(
     ("arguments", "cause"),
     [
         (["--n2-range", "20:10"], "empty N2 range 20:10"),
-        (["--n2-range", "40:60"], "beyond the longest contact in the data (30 samples)"),
+        (["--n2-range", "40:60"], "beyond the data's support (30 samples)"),
         (["--apex", "3.0", "--n2-range", "25:40"], "more than T_max = 1.5 s"),
         (["--apex", "0.4"], "not above the touchdown height"),
     ],

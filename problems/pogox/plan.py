@@ -8,12 +8,13 @@ replayed open loop on the terrain the data came from
 (:mod:`problems.pogox.replay`). The data-augmented (DAMP) plan is the
 product; the spring-damper plan is the conventional comparison.
 
-The ``N2`` range is capped at the longest contact in the dataset
-(:func:`~problems.pogox.ground_models.longest_contact`) for both models
+The ``N2`` range is capped at the data's support, the longest ground phase
+that at least five contacts of the data last
+(:func:`~problems.pogox.ground_models.contact_support`), for both models
 unless ``--extrapolate`` is given: beyond it the data transition matrix
 is asked for forces at horizon steps no data window supports, and the
 cheapest plans there are the ones that exploit that extrapolation (on the
-default mattress data: N2 = 33 against a longest contact of 30, open-loop
+default mattress data: N2 = 33 against a support of 30, open-loop
 apex error 0.14 m instead of 0.06 m).
 
 Outputs in the output folder: the DAMP plan (``plan.csv``, ``plan.json``,
@@ -53,7 +54,7 @@ from problems.pogox.ground_models import (
     DataAugmentedGround,
     GroundModel,
     SpringDamperGround,
-    longest_contact,
+    contact_support,
 )
 from problems.pogox.hop_plan import HopPlan, save_plan
 from problems.pogox.params import PogoXError, RobotParams, SimulationParams
@@ -86,7 +87,7 @@ class SearchOptions:
     seed : int
         Seed of the BO.
     extrapolate : bool
-        Allow ``N2`` beyond the longest contact in the data.
+        Allow ``N2`` beyond the data's support.
     exhaustive : bool
         Also evaluate every ``N2`` of the range for the DAMP plan (the check).
     progress : bool
@@ -217,7 +218,7 @@ def capped_range(requested: tuple[int, int], support: int, extrapolate: bool) ->
         return low, high
     if low > support:
         raise PogoXError(
-            f"N2 range {low}:{high} lies beyond the longest contact in the data ({support} "
+            f"N2 range {low}:{high} lies beyond the data's support ({support} "
             "samples): the ground models would extrapolate; lower the range or pass --extrapolate"
         )
     return low, support
@@ -322,7 +323,7 @@ def plan_hops(
     options = options or SearchOptions()
     settings = hop_settings(dataset, period_bounds)
     check_apex(apex, settings)
-    support = longest_contact(dataset)
+    support = contact_support(dataset)
     low, high = capped_range(options.n2_range, support, options.extrapolate)
     too_long = period_floor_message(apex, settings, low, settings.period_bounds[1])
     if too_long is not None:
@@ -457,8 +458,8 @@ def plot_costs(path: Path, result: PlanningResult) -> None:
     axis.set_ylabel("J(N2) = sum u^2 (N^2)")
     low, high = result.n2_range
     axis.set_title(
-        f"{result.terrain}, apex {result.apex} m: J(N2) over {low}:{high}\n(longest contact in "
-        f"the data: {result.n2_support} samples; numbers give the BO order)",
+        f"{result.terrain}, apex {result.apex} m: J(N2) over {low}:{high}\n(data support: "
+        f"{result.n2_support} samples; numbers give the BO order)",
         fontsize=10,
     )
     axis.legend(fontsize=8)
@@ -546,7 +547,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--n2-range",
         default=DEFAULT_N2_RANGE,
-        help="ground samples LOW:HIGH searched (capped at the longest contact in the data)",
+        help="ground samples LOW:HIGH searched (capped at the data's support)",
     )
     parser.add_argument(
         "--evaluations", type=int, default=DEFAULT_EVALUATIONS, help="BO budget (NLP solves)"
@@ -566,7 +567,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--extrapolate",
         action="store_true",
-        help="let N2 exceed the longest contact in the data",
+        help="let N2 exceed the data's support",
     )
     parser.add_argument(
         "--check-exhaustive",
