@@ -56,6 +56,12 @@ from problems.pogox.schedule import (
 )
 from problems.pogox.spring_damper import SpringDamperModel
 
+#: Default backend settings of the hybrid MPC, under the caller's. OSQP: its
+#: default tolerances (1e-3) plan thrusts noticeably off on this problem
+#: (``pogox run --solver osqp``, 10 cycles: height RMSE 1.72 mm against 1.56 mm
+#: with DAQP or with these, at a p50 step of 0.39 against 0.62 ms).
+SOLVER_SETTINGS: dict[str, dict[str, Any]] = {"osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6}}
+
 
 @dataclass(frozen=True)
 class DapcConfig:
@@ -74,10 +80,9 @@ class DapcConfig:
     solver : str
         Backend name (``hybrid_deepc.backends.available_backends()``). The
         default, DAQP on the condensed QP, is exact (active set) and the
-        fastest here; OSQP needs tight tolerances (e.g. ``eps_abs=1e-6``) to
-        plan thrusts accurately on this problem.
+        fastest here.
     solver_settings : dict
-        Passed to the backend.
+        Passed to the backend, on top of :data:`SOLVER_SETTINGS` for it.
     """
 
     horizon: int = 20
@@ -266,7 +271,8 @@ class HybridMPCController:
                 f"needs t_ini={config.t_ini}, horizon={config.horizon}"
             )
         self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
-        self.solver = MPCSolver(self.compiled, config.solver, **config.solver_settings)
+        settings = SOLVER_SETTINGS.get(config.solver, {}) | config.solver_settings
+        self.solver = MPCSolver(self.compiled, config.solver, **settings)
         self.solver.prepare(
             [
                 contact_schedule(contact, switch, config.horizon)
