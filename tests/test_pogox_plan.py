@@ -11,6 +11,7 @@ import pytest
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.predictors import DataTransitionMatrix
+from problems.pogox import plan_reference
 from problems.pogox.bo import bayesian_search, exhaustive_search, parse_n2_range
 from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.damp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
@@ -24,6 +25,7 @@ from problems.pogox.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save
 from problems.pogox.interaction import interaction_trajectories
 from problems.pogox.params import PogoXError, RobotParams
 from problems.pogox.plan import hop_settings
+from problems.pogox.plan_reference import damp_reference
 from problems.pogox.spring_damper import SpringDamperModel
 from problems.pogox.terrains import make_terrain
 
@@ -300,3 +302,30 @@ def test_plan_command_damp_is_more_trackable_than_spring_damper(
     for picture in ("trajectory.png", "cost_n2.png"):
         assert (tmp_path / picture).stat().st_size > 10_000
     assert json.loads((tmp_path / "summary.json").read_text()) == report
+
+
+def test_cached_plan_is_reused_only_for_the_same_data(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    data, plans = tmp_path / "data", tmp_path / "plan"
+    dataset = collect(
+        make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False
+    )
+    first = damp_reference(dataset, data, 1.3, plans, progress=False)
+    assert "planned now" in first.source
+    again = damp_reference(dataset, data, 1.3, plans, progress=False)
+    assert "planned now" not in again.source
+    np.testing.assert_array_equal(again.plan.z, first.plan.z)
+
+    def planning_again(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("planned again")
+
+    monkeypatch.setattr(plan_reference, "plan_hops", planning_again)
+    with pytest.raises(RuntimeError, match="planned again"):  # another apex
+        damp_reference(dataset, data, 1.2, plans, progress=False)
+    # the same folder re-collected with another seed: the plan no longer fits its data
+    other = collect(
+        make_terrain("mattress"), CollectionConfig(cycles=7, seed=1), out=data, progress=False
+    )
+    with pytest.raises(RuntimeError, match="planned again"):
+        damp_reference(other, data, 1.3, plans, progress=False)

@@ -19,6 +19,7 @@ cycles it finished. Loading reads ``samples.npz``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from dataclasses import dataclass
@@ -267,6 +268,20 @@ class DatasetWriter:
         if exc_type is None:
             self.meta["complete"] = True
             write_meta(self.folder / META_NAME, self.meta)
+
+
+def dataset_fingerprint(folder: str | Path) -> str:
+    """SHA-256 (hex) of the samples file in ``folder``: which data a plan was made from.
+
+    Raises
+    ------
+    PogoXError
+        If the folder has no samples file.
+    """
+    npz = Path(folder) / NPZ_NAME
+    if not npz.is_file():
+        raise PogoXError(f"no PogoX dataset in {folder} (need {NPZ_NAME})")
+    return hashlib.sha256(npz.read_bytes()).hexdigest()
 
 
 def load_dataset(folder: str | Path) -> PogoXDataset:

@@ -46,7 +46,7 @@ from problems.pogox.damp import (
     period_floor_message,
     plan_residuals,
 )
-from problems.pogox.dataset import PogoXDataset
+from problems.pogox.dataset import PogoXDataset, dataset_fingerprint
 from problems.pogox.ground_models import (
     DEFAULT_LAMBDA_G,
     DEFAULT_LAMBDA_Y,
@@ -472,7 +472,10 @@ def write_outputs(result: PlanningResult, out: Path, dataset_folder: Path) -> di
     """Write both plans, the summary and the plots; returns the report."""
     out.mkdir(parents=True, exist_ok=True)
     for folder, variant in ((out, result.damp), (out / "spring_damper", result.spring_damper)):
-        info = variant.plan.info | {"dataset": str(dataset_folder)}
+        info = variant.plan.info | {
+            "dataset": str(dataset_folder),
+            "dataset_sha256": dataset_fingerprint(dataset_folder),
+        }
         save_plan(dataclasses.replace(variant.plan, info=info), folder)
     report = result.report()
     (out / "summary.json").write_text(json.dumps(report, indent=2))

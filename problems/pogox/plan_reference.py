@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from problems.pogox.dataset import PogoXDataset
+from problems.pogox.dataset import PogoXDataset, dataset_fingerprint
 from problems.pogox.hop_plan import HopPlan, load_plan
 from problems.pogox.params import PogoXError
 from problems.pogox.plan import SearchOptions, plan_hops, write_outputs
@@ -148,13 +148,17 @@ def damp_reference(
     """The DAMP plan for ``apex`` (m) made from this dataset, planned first if not cached.
 
     A plan in ``plan_folder`` (default :func:`default_plan_folder`) is reused
-    when it was made for the same apex from the same dataset folder; otherwise
+    when it was made for the same apex from the same data (the dataset folder
+    and the fingerprint of its samples, :func:`dataset_fingerprint`); otherwise
     ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
     """
     folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
     try:
         plan = load_plan(folder)
-        if abs(plan.apex - apex) < 1e-9 and plan.info.get("dataset") == str(dataset_folder):
+        same_data = plan.info.get("dataset") == str(dataset_folder) and plan.info.get(
+            "dataset_sha256"
+        ) == dataset_fingerprint(dataset_folder)
+        if abs(plan.apex - apex) < 1e-9 and same_data:
             return PlannedHop(plan, f"DAMP plan ({folder})")
     except PogoXError:
         pass
