@@ -341,6 +341,22 @@ def test_bad_vectors_raise_before_the_solver(name, vector, index, value, message
     np.testing.assert_allclose(after.x, before.x, atol=1e-6)
 
 
+@pytest.mark.parametrize("name", BACKENDS)
+def test_unchecked_update_solves_the_same_and_every_solve_times_its_solver_calls(
+    name: str,
+) -> None:
+    qp = random_qp(6, 8, seed=5)
+    backend, first = solved_by(name, qp)
+    q = qp.q + 0.5
+    backend.update(q, qp.l, qp.u)
+    checked = backend.solve()
+    backend.update(q, qp.l, qp.u, validate=False)
+    unchecked = backend.solve()
+    np.testing.assert_allclose(unchecked.x, checked.x, atol=1e-6)
+    for solution in (first, checked, unchecked):
+        assert 0.0 < solution.call_time < 10.0
+
+
 @pytest.mark.parametrize("name", ["osqp", "daqp", "clarabel"])
 def test_bad_matrices_raise(name: str) -> None:
     qp = random_qp(4, 5, seed=2)

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile import ParameterError
-from hybrid_deepc.model import HybridMPC
+from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
 from tests.hybrid_problems import RandomHybrid
 from tests.test_backends import TIGHT
@@ -47,6 +47,7 @@ def test_every_backend_matches_the_direct_cvxpy_model(
     np.testing.assert_allclose(solution["u"], reference_u, rtol=1e-5, atol=1e-5)
     assert solution["u"].shape == (case.horizon, 2)
     assert solution.total_time >= solution.solver_time or np.isnan(solution.solver_time)
+    assert 0.0 < solution.call_time <= solution.total_time
 
 
 @pytest.mark.parametrize(
@@ -169,6 +170,37 @@ def test_parameter_view_writes_are_what_the_next_solve_uses() -> None:
     )
     with pytest.raises(ParameterError, match="unknown parameter 'nope'"):
         by_view.parameter_view("nope")
+
+
+@pytest.mark.parametrize(("solver", "form"), [("osqp", "sparse"), ("daqp", "condensed")])
+@pytest.mark.filterwarnings("ignore:overflow encountered in matmul")  # the 1e200 products
+def test_non_finite_values_never_reach_the_solver(solver: str, form: str) -> None:
+    case = RandomHybrid.draw(18)
+    mpc_solver = MPCSolver(case.declare().compile(), solver, form=form)
+    mpc_solver.set(case.values)
+    assert mpc_solver.solve(schedule="coupled").found
+    x0 = mpc_solver.parameter_view("x0")
+    good = x0.copy()
+    x0[0, 1] = np.nan  # written past set()'s checks
+    with pytest.raises(ParameterError, match="'x0' has a non-finite value at step 0, channel 1"):
+        mpc_solver.solve(schedule="coupled")
+    x0[0, 1] = 1e200  # finite, but its products are not meaningful QP data
+    with pytest.raises(ParameterError, match="larger than 1e\\+150"):
+        mpc_solver.solve(schedule="coupled")
+    x0[...] = good
+    assert mpc_solver.solve(schedule="coupled").found
+
+
+def test_an_encoded_schedule_of_any_integer_type_is_one_schedule() -> None:
+    case = RandomHybrid.draw(19)
+    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    mpc_solver.set(case.values)
+    codes = mpc_solver.compiled.encode_schedule(["free"] * 2 + ["coupled"] * (case.horizon - 2))
+    for dtype in (np.int64, np.int32, np.uint8, np.int64):
+        assert mpc_solver.solve(schedule=codes.astype(dtype)).found
+    assert mpc_solver.setup_calls == 1
+    with pytest.raises(ModelError, match="encoded schedule must be shaped"):
+        mpc_solver.solve(schedule=np.full(case.horizon, 7))
 
 
 def test_landing_example_runs() -> None:

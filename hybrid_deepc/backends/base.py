@@ -21,10 +21,11 @@ allowed, wrong shapes) raises :class:`BackendError` before reaching the solver.
 
 from __future__ import annotations
 
+import time
 import warnings
 from abc import ABC, abstractmethod
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
@@ -35,8 +36,10 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from hybrid_deepc.errors import HybridDeepcError
+from hybrid_deepc.numerics import all_finite, evaluation_copy
 
 FloatArray = NDArray[np.float64]
+Result = TypeVar("Result")
 
 
 class BackendError(HybridDeepcError, ValueError):
@@ -81,6 +84,13 @@ class QPSolution:
         The solver's own reported time for this solve (s), NaN if not reported.
     info : dict
         Solver-specific extras (raw status string, residuals, ...).
+    call_time : float
+        Wall time (s) spent inside the solver library's own calls since the
+        previous solve: its vector update(s) and this solve, measured around
+        those calls by the backend (NaN until :meth:`QPBackend.solve` sets it).
+        ``solver_time`` is what the solver reports for its solve; ``call_time``
+        adds the update and the crossing into the library (argument
+        conversion, result objects).
     """
 
     status: SolveStatus
@@ -90,6 +100,7 @@ class QPSolution:
     iterations: int
     solver_time: float
     info: dict[str, Any] = field(default_factory=dict)
+    call_time: float = float("nan")
 
     @classmethod
     def failed(
@@ -391,7 +402,8 @@ class QPBackend(ABC):
     :meth:`setup` and :meth:`update` validate their input here (shapes, NaN/inf,
     ``l <= u``; matrices only at setup) and hand it to the solver-specific
     ``_setup`` / ``_update``; :meth:`solve` checks the warm starts and calls
-    ``_solve``.
+    ``_solve``. Backends make every call into the solver library of an update
+    or a solve through :meth:`_call`, which times it (``QPSolution.call_time``).
 
     Parameters
     ----------
@@ -421,7 +433,9 @@ class QPBackend(ABC):
         self.n = 0
         self.m = 0
         self.P: sp.csc_matrix | None = None
+        self._P_product: sp.csc_matrix | FloatArray | None = None
         self._q = np.empty(0)
+        self._call_s = 0.0
 
     def setup(
         self,
@@ -459,9 +473,22 @@ class QPBackend(ABC):
         self._q = q.copy()
         self._setup(P, self._q, A, l, u)
         self.P = P
+        self._P_product = evaluation_copy(P)
+        self._call_s = 0.0
 
-    def update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+    def update(self, q: FloatArray, l: FloatArray, u: FloatArray, validate: bool = True) -> None:
         """Replace the vectors ``q``, ``l``, ``u`` (same sizes as at setup).
+
+        Parameters
+        ----------
+        q : numpy.ndarray, shape (n,)
+        l, u : numpy.ndarray, shape (m,)
+        validate : bool
+            Check the vectors first (:func:`check_vectors`). ``False`` is for
+            callers that guarantee what the checks ensure: float arrays of the
+            setup's sizes, ``q`` finite, no NaN, ``l <= u``, no ``+inf`` lower or
+            ``-inf`` upper bound (:class:`~hybrid_deepc.control.MPCSolver`,
+            whose vectors come from a checked map of a checked parameter vector).
 
         Raises
         ------
@@ -470,9 +497,17 @@ class QPBackend(ABC):
         """
         if self.P is None:
             raise BackendError(f"backend '{self.name}': call setup() before update()")
-        q, l, u = check_vectors(q, l, u, self.n, self.m)
+        if validate:
+            q, l, u = check_vectors(q, l, u, self.n, self.m)
         np.copyto(self._q, q)
         self._update(self._q, l, u)
+
+    def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
+        """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
+        start = time.perf_counter()
+        result = function(*args, **kwargs)
+        self._call_s += time.perf_counter() - start
+        return result
 
     @abstractmethod
     def _setup(
@@ -507,7 +542,9 @@ class QPBackend(ABC):
             raise BackendError(f"backend '{self.name}': call setup() before solve()")
         if x0 is not None or y0 is not None:
             x0, y0 = check_warm_start(x0, y0, self.n, self.m)
-        return self._solve(x0, y0)
+        solution = self._solve(x0, y0)
+        solution.call_time, self._call_s = self._call_s, 0.0
+        return solution
 
     def _result(
         self,
@@ -524,12 +561,12 @@ class QPBackend(ABC):
         """
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
-        if x is None or not np.isfinite(x).all():
+        if x is None or not all_finite(x):
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
-        objective = float(0.5 * x @ (self.P @ x) + self._q @ x)
-        return QPSolution(status, x, y, objective, iterations, solver_time, dict(info))
+        objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
+        return QPSolution(status, x, y, objective, iterations, solver_time, info)
 
 
 class PatternCachedBackend(QPBackend, Generic[Entry]):

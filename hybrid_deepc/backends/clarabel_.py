@@ -104,20 +104,26 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
         n_ineq = rows.matrix.shape[0] - rows.n_eq
         cones = [clarabel.ZeroConeT(rows.n_eq)] if rows.n_eq else []
         cones += [clarabel.NonnegativeConeT(n_ineq)] if n_ineq else []
-        solver = clarabel.DefaultSolver(
-            self._P_triu, q, rows.matrix, rows.fill(l, u), cones, self._clarabel_settings
+        solver = self._call(
+            clarabel.DefaultSolver,
+            self._P_triu,
+            q,
+            rows.matrix,
+            rows.fill(l, u),
+            cones,
+            self._clarabel_settings,
         )
         self.setup_calls += 1
         return _Instance(rows, solver)
 
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
-        entry.solver.update(q=q, b=entry.rows.fill(l, u))
+        self._call(entry.solver.update, q=q, b=entry.rows.fill(l, u))
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
         instance = self._current
         start = time.perf_counter()
-        solution = instance.solver.solve()
+        solution = self._call(instance.solver.solve)
         elapsed = time.perf_counter() - start
         raw = str(solution.status)
         return self._result(

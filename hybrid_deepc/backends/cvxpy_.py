@@ -145,7 +145,9 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
             instance.x.value = x0
         with collected_warnings() as messages:
             try:
-                instance.problem.solve(solver=self.solver, warm_start=True, **self.settings)
+                self._call(
+                    instance.problem.solve, solver=self.solver, warm_start=True, **self.settings
+                )
             except cp.SolverError as error:
                 return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
         stats = instance.problem.solver_stats

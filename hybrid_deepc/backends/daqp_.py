@@ -107,6 +107,7 @@ class DaqpBackend(QPBackend):
             )
         )
         self._scale2 = np.concatenate((self._scale, self._scale))
+        self._scaled = bool((self._scale2 != 1.0).any())
         self._f = np.empty(n)
         self._lu = np.empty(2 * m)
         self._bounds = np.empty(2 * m)
@@ -114,6 +115,7 @@ class DaqpBackend(QPBackend):
         self._bl = self._bounds[m:]
         self._fill(q, l, u)
         self._types = row_types(self._bl, self._bu)
+        self._pattern = self._row_pattern()
         model = daqp.Model()
         unknown = set(self.settings) - set(model.settings)
         if unknown:
@@ -137,10 +139,17 @@ class DaqpBackend(QPBackend):
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
         np.take(q, self._perm, out=self._f)
-        self._lu[: self.m] = l
-        self._lu[self.m :] = u
+        np.concatenate((l, u), out=self._lu)
         np.take(self._lu, self._source, out=self._bounds)
-        self._bounds *= self._scale2
+        if self._scaled:
+            self._bounds *= self._scale2
+
+    def _row_pattern(self) -> bytes:
+        """What the row types depend on, as bytes: which bounds are finite, which are equal.
+
+        Two ufuncs instead of :func:`row_types`, computed only when this changes.
+        """
+        return np.isfinite(self._bounds).tobytes() + np.equal(self._bu, self._bl).tobytes()
 
     def _sense(self, y: FloatArray | None = None) -> np.ndarray:
         """Sense flags: equalities, plus the rows a multiplier guess ``y`` activates."""
@@ -155,22 +164,25 @@ class DaqpBackend(QPBackend):
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         self._fill(q, l, u)
-        types = row_types(self._bl, self._bu)
-        if np.array_equal(types, self._types):
-            self._update_flag = self._model.update(f=self._f, bupper=self._bu, blower=self._bl)
+        pattern = self._row_pattern()
+        if pattern == self._pattern:
+            self._update_flag = self._call(
+                self._model.update, f=self._f, bupper=self._bu, blower=self._bl
+            )
         else:
-            self._types = types
-            self._update_flag = self._model.update(
-                f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense()
+            self._pattern = pattern
+            self._types = row_types(self._bl, self._bu)
+            self._update_flag = self._call(
+                self._model.update, f=self._f, bupper=self._bu, blower=self._bl, sense=self._sense()
             )
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from the kept working set, or from the rows ``y0`` activates (``x0`` ignored)."""
         if y0 is not None:
-            self._update_flag = self._model.update(sense=self._sense(y0))
+            self._update_flag = self._call(self._model.update, sense=self._sense(y0))
         if self._update_flag < 0:
             return QPSolution.failed(SolveStatus.SOLVER_ERROR, update_flag=self._update_flag)
-        x_daqp, _, flag, info = self._model.solve()
+        x_daqp, _, flag, info = self._call(self._model.solve)
         x = np.empty(self.n)
         x[self._perm] = x_daqp
         y = np.empty(self.m)

@@ -82,13 +82,13 @@ class OsqpBackend(QPBackend):
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         np.maximum(l, -self._infinity, out=self._l)
         np.minimum(u, self._infinity, out=self._u)
-        self._solver.update_data_vec(q=q, l=self._l, u=self._u)
+        self._call(self._solver.update_data_vec, q=q, l=self._l, u=self._u)
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve, warm-started from ``x0``/``y0`` when given, else from the last solution."""
         if x0 is not None or y0 is not None:
-            self._solver.warm_start(x=x0, y=y0)
-        self._solver.solve()
+            self._call(self._solver.warm_start, x=x0, y=y0)
+        self._call(self._solver.solve)
         info = self._solver.info
         solution = self._solver.solution  # each access of .x / .y returns a new array
         return self._result(

@@ -115,17 +115,17 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
             matrices["A"] = self._A_rows[instance.eq].tocsc()
         if instance.ineq.size:
             matrices["G"] = self._A_rows[instance.ineq].tocsc()
-        solver.setup(self._P_triu, q, **matrices, **instance.fill(l, u))
+        self._call(solver.setup, self._P_triu, q, **matrices, **instance.fill(l, u))
         self.setup_calls += 1
         return instance
 
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
-        entry.solver.update(c=q, **entry.fill(l, u))
+        self._call(entry.solver.update, c=q, **entry.fill(l, u))
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
         instance = self._current
-        status = instance.solver.solve()
+        status = self._call(instance.solver.solve)
         result = instance.solver.result
         y = np.zeros(self.m)
         y[instance.eq] = result.y

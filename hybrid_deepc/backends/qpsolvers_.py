@@ -117,8 +117,8 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
         self.setup_calls += 1
         with collected_warnings() as messages:
             try:
-                solution = qpsolvers.solve_problem(
-                    problem, self.solver, initvals=x0, **self.settings
+                solution = self._call(
+                    qpsolvers.solve_problem, problem, self.solver, initvals=x0, **self.settings
                 )
             except (qpsolvers.QPError, ValueError) as error:
                 return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))

@@ -10,6 +10,11 @@ and the QP becomes dense in ``w``:
     min 1/2 w'Hw + f'w   s.t.  lo <= G w <= hi,
     f = f0 + F_theta theta,  lo = lo0 + Lo_theta theta,  hi = hi0 + Hi_theta theta.
 
+Per step, ``f``, ``lo``, ``hi`` and the offset ``t0 + T_theta theta`` of ``x``
+come from one product: the schedule's
+:class:`~hybrid_deepc.compile.sparse.VectorMap` stacks the four maps
+(``F_theta`` ... ``T_theta`` are views of its matrix).
+
 Elimination through the dynamics: when the non-input variables form a square,
 well-conditioned block ``E_B`` of the equalities (the usual MPC case: states and
 auxiliary signals are determined by the inputs), the inputs are kept (``w`` =
@@ -27,7 +32,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray
+from hybrid_deepc.compile.sparse import CompiledQP, IntArray, VectorMap
 from hybrid_deepc.model.expressions import FloatArray
 
 #: Reciprocal condition number of ``E_B`` below which the null-space method is used.
@@ -56,6 +61,8 @@ class CondensedQP:
     check_A, check_l0, check_L_theta, check_u0, check_U_theta
         Those rows of ``A`` (dense) and their bound maps.
     method : {"inputs", "nullspace"}
+    vector_map : VectorMap
+        ``[f; lo; hi]`` and, after them, the offset ``t0 + T_theta theta`` of ``x``.
     """
 
     H: FloatArray
@@ -76,6 +83,7 @@ class CondensedQP:
     check_u0: FloatArray
     check_U_theta: FloatArray
     method: Literal["inputs", "nullspace"]
+    vector_map: VectorMap
 
     @property
     def n(self) -> int:
@@ -83,16 +91,25 @@ class CondensedQP:
         return self.H.shape[0]
 
     def vectors(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``f``, ``lo``, ``hi`` for the parameter vector ``theta``."""
-        return (
-            self.f0 + self.F_theta @ theta,
-            self.lo0 + self.Lo_theta @ theta,
-            self.hi0 + self.Hi_theta @ theta,
-        )
+        """``f``, ``lo``, ``hi`` for the parameter vector ``theta``.
+
+        Raises
+        ------
+        ParameterError
+            See :meth:`VectorMap.products`.
+        """
+        return self.vector_map.vectors(self.vector_map.products(theta))
 
     def expand(self, w: FloatArray, theta: FloatArray) -> FloatArray:
         """The full decision vector ``x`` for condensed variables ``w``."""
-        return self.T @ w + self.t0 + self.T_theta @ theta
+        return self.expand_from(w, self.vector_map.products(theta))
+
+    def expand_from(self, w: FloatArray, products: FloatArray) -> FloatArray:
+        """``x`` for ``w`` and the :meth:`VectorMap.products` of the same ``theta``."""
+        x = self.T @ w
+        x += self.t0
+        x += products[self.vector_map.n + 2 * self.vector_map.m :]
+        return x
 
     def satisfies_checked_rows(self, x: FloatArray, theta: FloatArray, rtol: float) -> bool:
         """Whether ``x`` satisfies the rows in ``check_rows`` (tolerance relative to the bounds)."""
@@ -173,18 +190,29 @@ def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
     check = inequality_rows[fixed]
     if deficient:
         check = np.concatenate([equality_rows, check])
+    k, r = T.shape[1], lo0.size
+    # one stacked map for f, lo, hi and the offset of x; the attributes are views of it
+    matrix = np.vstack([F_theta, Lo_theta, Hi_theta, T_theta])
+    vector_map = VectorMap.build(
+        matrix,
+        np.concatenate([f0, lo0, hi0]),
+        k,
+        np.isfinite(lo0),
+        np.isfinite(hi0),
+        qp.parameters,
+    )
     return CondensedQP(
         H=H,
         f0=f0,
-        F_theta=F_theta,
+        F_theta=matrix[:k],
         G=G[kept],
         lo0=lo0,
-        Lo_theta=Lo_theta,
+        Lo_theta=matrix[k : k + r],
         hi0=hi0,
-        Hi_theta=Hi_theta,
+        Hi_theta=matrix[k + r : k + 2 * r],
         T=T,
         t0=t0,
-        T_theta=T_theta,
+        T_theta=matrix[k + 2 * r :],
         check_rows=check,
         check_A=qp.A[check].toarray(),
         check_l0=qp.l0[check],
@@ -192,4 +220,5 @@ def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
         check_u0=qp.u0[check],
         check_U_theta=qp.U_theta[check].toarray(),
         method=method,
+        vector_map=vector_map,
     )

@@ -9,6 +9,12 @@ schedule: every mode-conditional row whose step's mode is not one of its modes
 gets ``(-inf, +inf)``. ``P`` and ``A`` never depend on ``theta`` or on the
 schedule, so their sparsity is the same for every schedule and a solver is
 set up once. Equalities are rows with ``l == u``.
+
+Per step, the vectors of a schedule come from its :class:`VectorMap`
+(:meth:`CompiledQP.vector_map`): one product of a stacked map with ``theta``,
+one finiteness test of the products, and one scatter into the schedule's
+constant vectors (with their ``±inf`` entries). The condensed form builds its maps the same way
+(:mod:`hybrid_deepc.compile.condensed`).
 """
 
 from __future__ import annotations
@@ -23,18 +29,9 @@ from numpy.typing import ArrayLike, NDArray
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.model.expressions import FloatArray, ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
+from hybrid_deepc.numerics import all_finite, evaluation_copy
 
 IntArray = NDArray[np.int64]
-
-#: Parameter maps with at most this many entries are also kept as dense arrays
-#: for the per-step products (a dense matrix-vector product of this size is
-#: faster than scipy's sparse one, whose call overhead dominates small problems).
-DENSE_MAP_MAX_ENTRIES = 250_000
-
-
-def _evaluation_copy(matrix: sp.csr_matrix) -> sp.csr_matrix | FloatArray:
-    rows, columns = matrix.shape
-    return matrix.toarray() if rows * columns <= DENSE_MAP_MAX_ENTRIES else matrix
 
 
 class ParameterError(HybridDeepcError, ValueError):
@@ -47,6 +44,142 @@ class Block:
 
     indices: slice
     shape: tuple[int, int]
+
+
+def _block_at(blocks: Mapping[str, Block], index: int) -> tuple[str, int, int]:
+    """Name, step and channel of the flat ``index`` in a layout of blocks."""
+    for name, block in blocks.items():
+        if block.indices.start <= index < block.indices.stop:
+            step, channel = divmod(index - block.indices.start, block.shape[1])
+            return name, step, channel
+    raise IndexError(index)
+
+
+def _non_finite_error(name: str, step: int, channel: int) -> ParameterError:
+    return ParameterError(
+        f"parameter '{name}' has a non-finite value at step {step}, channel {channel}"
+    )
+
+
+#: Products of the parameter maps beyond this magnitude are rejected: they are
+#: not meaningful QP data, and below it the squared norm of the products (the
+#: finiteness test) cannot overflow.
+MAX_VECTOR_MAGNITUDE = 1e150
+
+
+@dataclass(frozen=True)
+class VectorMap:
+    """The vectors of one QP under one mode schedule as one affine map of ``theta``.
+
+    ``products = matrix @ theta``; ``[q; l; u]`` is ``base`` (the constant
+    parts, ``-inf`` lower and ``+inf`` upper bounds where absent or switched
+    off by the schedule) with ``products[sources]`` added at ``positions``.
+    Theta enters a row through its expression, never through its bounds, so
+    both bounds of a row have the same map row: ``u`` adds ``l``'s product,
+    which keeps ``l <= u`` exact whenever the constant bounds are ordered and
+    equality rows bitwise equal. Rows of ``matrix`` beyond those the sources
+    use may carry other linear quantities of ``theta`` (the condensed form's
+    offset of ``x``).
+
+    Attributes
+    ----------
+    n, m : int
+        Lengths of ``q`` and of ``l``, ``u``.
+    matrix : numpy.ndarray or scipy.sparse.csr_matrix, shape (k, n_theta)
+        Rows ``[q (n); l (m); u (m); extra]``; dense unless large
+        (:func:`hybrid_deepc.numerics.evaluation_copy`).
+    base : numpy.ndarray, shape (n + 2 m,)
+    positions, sources : numpy.ndarray of int
+        Where products are added to ``base`` and which product goes there.
+    parameters : dict of str to Block
+        Layout of ``theta`` (for error messages).
+    """
+
+    n: int
+    m: int
+    matrix: FloatArray | sp.csr_matrix
+    base: FloatArray
+    positions: IntArray
+    sources: IntArray
+    parameters: dict[str, Block]
+
+    def products(self, theta: FloatArray) -> FloatArray:
+        """``matrix @ theta``, checked finite and below :data:`MAX_VECTOR_MAGNITUDE`.
+
+        Raises
+        ------
+        ParameterError
+            When ``theta`` has a non-finite entry (naming the parameter, step and
+            channel) or the products are out of range.
+        """
+        products = self.matrix @ theta
+        if not products @ products <= MAX_VECTOR_MAGNITUDE**2:  # False on NaN and inf too
+            bad = np.flatnonzero(~np.isfinite(theta))
+            if bad.size:
+                raise _non_finite_error(*_block_at(self.parameters, int(bad[0])))
+            raise ParameterError(
+                f"the parameter values make a QP vector entry larger than "
+                f"{MAX_VECTOR_MAGNITUDE:g} in magnitude: scale the problem"
+            )
+        return products
+
+    def vectors(self, products: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``q``, ``l``, ``u`` (new arrays) from :meth:`products`."""
+        stacked = self.base.copy()
+        stacked[self.positions] += products[self.sources]
+        n, m = self.n, self.m
+        return stacked[:n], stacked[n : n + m], stacked[n + m :]
+
+    @classmethod
+    def build(
+        cls,
+        matrix: FloatArray | sp.csr_matrix,
+        offset: FloatArray,
+        n: int,
+        lower_present: NDArray[np.bool_],
+        upper_present: NDArray[np.bool_],
+        parameters: dict[str, Block],
+    ) -> VectorMap:
+        """The map whose products are laid out as ``[q (n); l (m); u (m); extra]``.
+
+        Parameters
+        ----------
+        matrix : numpy.ndarray or scipy.sparse.csr_matrix
+            The map of ``theta``, kept as given (shared, not copied).
+        offset : numpy.ndarray, shape (n + 2 m,)
+            Constant parts of ``q``, ``l``, ``u``.
+        n : int
+            Length of ``q``.
+        lower_present, upper_present : numpy.ndarray of bool, shape (m,)
+            Which bounds are present under the schedule (finite and switched on).
+        parameters : dict of str to Block
+            Layout of ``theta``.
+
+        Raises
+        ------
+        ValueError
+            When a row with both bounds present has two different map rows.
+        """
+        m = lower_present.size
+        lower = np.flatnonzero(lower_present)
+        upper = np.flatnonzero(upper_present)
+        both = np.flatnonzero(lower_present & upper_present)
+        if (abs(matrix[n + both] - matrix[n + m + both]) > 0).sum():
+            raise ValueError("both bounds of a row must have the same map of theta")
+        base = offset.copy()
+        base[n : n + m][~lower_present] = -np.inf
+        base[n + m :][~upper_present] = np.inf
+        return cls(
+            n=n,
+            m=m,
+            matrix=matrix,
+            base=base,
+            positions=np.concatenate([np.arange(n), n + lower, n + m + upper]),
+            sources=np.concatenate(
+                [np.arange(n), n + lower, np.where(lower_present[upper], n, n + m) + upper]
+            ),
+            parameters=parameters,
+        )
 
 
 @dataclass
@@ -104,13 +237,13 @@ class CompiledQP:
     horizon: int
 
     def __post_init__(self) -> None:
-        # one stacked map for q, l, u: a single product per step
-        self._vector_map = _evaluation_copy(
+        # one stacked map for q, l, u shared by every schedule: a single product per step
+        self._map = evaluation_copy(
             sp.csr_matrix(sp.vstack([self.Q_theta, self.L_theta, self.U_theta]))
         )
-        self._vector_offset = np.concatenate([self.q0, self.l0, self.u0])
-        self._q_map = _evaluation_copy(self.Q_theta)
-        self._cost_map = _evaluation_copy(self.cost_R_theta)
+        self._offset = np.concatenate([self.q0, self.l0, self.u0])
+        self._q_map = evaluation_copy(self.Q_theta)
+        self._cost_map = evaluation_copy(self.cost_R_theta)
         self._conditional_index = np.arange(self.conditional_rows.size)
 
     @property
@@ -135,7 +268,8 @@ class CompiledQP:
 
         ``None`` means the first mode everywhere; a single mode name applies it
         to every step. An integer array of the right shape is checked and
-        returned as is (the fast path for loops that encode schedules once).
+        returned as is, as ``int64`` (the fast path for loops that encode
+        schedules once).
         """
         if isinstance(schedule, np.ndarray) and schedule.dtype.kind in "iu":
             if schedule.shape != (self.horizon,) or not (
@@ -145,7 +279,7 @@ class CompiledQP:
                     f"encoded schedule must be shaped ({self.horizon},) with entries in "
                     f"0..{len(self.modes) - 1}"
                 )
-            return schedule
+            return schedule.astype(np.int64, copy=False)
         if schedule is None:
             return np.zeros(self.horizon, dtype=np.int64)
         if isinstance(schedule, str):
@@ -176,18 +310,31 @@ class CompiledQP:
 
     # -- vectors -----------------------------------------------------------------------
 
+    def vector_map(self, codes: IntArray) -> VectorMap:
+        """The :class:`VectorMap` of the encoded schedule ``codes`` (its product is shared)."""
+        active = np.ones(self.m, dtype=bool)
+        active[self.conditional_rows[~self.active_conditional(codes)]] = False
+        return VectorMap.build(
+            self._map,
+            self._offset,
+            self.n,
+            active & np.isfinite(self.l0),
+            active & np.isfinite(self.u0),
+            self.parameters,
+        )
+
     def vectors(
         self, theta: FloatArray, codes: IntArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``q``, ``l``, ``u`` for the parameter vector ``theta`` and the schedule ``codes``."""
-        stacked = self._vector_offset + self._vector_map @ theta
-        n, m = self.n, self.m
-        q, l, u = stacked[:n], stacked[n : n + m], stacked[n + m :]
-        np.copyto(u, l, where=self.equality)  # bitwise l == u whatever the rounding of the product
-        inactive = self.conditional_rows[~self.active_conditional(codes)]
-        l[inactive] = -np.inf
-        u[inactive] = np.inf
-        return q, l, u
+        """``q``, ``l``, ``u`` for the parameter vector ``theta`` and the schedule ``codes``.
+
+        Raises
+        ------
+        ParameterError
+            See :meth:`VectorMap.products`.
+        """
+        vector_map = self.vector_map(codes)
+        return vector_map.vectors(vector_map.products(theta))
 
     def objective(self, x: FloatArray, theta: FloatArray) -> float:
         """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector."""
@@ -225,33 +372,35 @@ class CompiledQP:
                 raise ParameterError(
                     f"unknown parameter '{name}'; parameters: {sorted(self.parameters)}"
                 )
-            theta[block.indices] = self.check_parameter(name, value)
+            theta[block.indices] = _checked_parameter(name, block, value)
         return theta
 
     def check_parameter(self, name: str, value: ArrayLike) -> FloatArray:
         """Validate one parameter value and return it flattened (time-major)."""
-        block = self.parameters[name]
-        array = np.asarray(value, dtype=float)
-        steps, dim = block.shape
-        if array.shape != block.shape and array.size == steps * dim and array.ndim <= 1:
-            array = array.reshape(block.shape)
-        if array.shape != block.shape:
-            raise ParameterError(
-                f"parameter '{name}' must be shaped {block.shape}, got {np.shape(value)}"
-            )
-        finite = np.isfinite(array)
-        if not finite.all():
-            step, channel = np.argwhere(~finite)[0]
-            raise ParameterError(
-                f"parameter '{name}' has a non-finite value at step {step}, channel {channel}"
-            )
-        return array.ravel()
+        return _checked_parameter(name, self.parameters[name], value)
 
     def unpack(self, x: FloatArray) -> dict[str, FloatArray]:
         """Split a decision vector into named signals shaped ``(steps, dim)`` (views)."""
         return {
             name: x[block.indices].reshape(block.shape) for name, block in self.variables.items()
         }
+
+
+def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
+    """``value`` of parameter ``name`` checked (shape, finiteness) and flattened (time-major)."""
+    array = np.asarray(value, dtype=float)
+    steps, dim = block.shape
+    if array.shape != block.shape and array.size == steps * dim and array.ndim <= 1:
+        array = array.reshape(block.shape)
+    if array.shape != block.shape:
+        raise ParameterError(
+            f"parameter '{name}' must be shaped {block.shape}, got {np.shape(value)}"
+        )
+    flat = array.ravel()
+    if not all_finite(flat):
+        step, channel = divmod(int(np.flatnonzero(~np.isfinite(flat))[0]), dim)
+        raise _non_finite_error(name, step, channel)
+    return flat
 
 
 def compile_problem(problem: HybridMPC) -> CompiledQP:

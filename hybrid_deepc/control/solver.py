@@ -17,6 +17,16 @@ Two forms:
 ``form="auto"`` takes the backend's preferred form (dense backends: condensed).
 A solve never raises for a failed or infeasible QP: the solution's ``status``
 says so and it carries no values.
+
+The per-step path: :meth:`MPCSolver.set` checks the values it writes into the
+parameter vector (shape, finiteness); :meth:`MPCSolver.solve` looks the
+schedule up (an encoded ``int64`` schedule already seen skips its checks) and
+takes its :class:`~hybrid_deepc.compile.sparse.VectorMap`: one product gives
+every vector, checked finite (which also catches non-finite values written
+through a :meth:`~MPCSolver.parameter_view`; ``l <= u`` holds by
+construction), then the backend's update without its own checks (the first
+vectors of every schedule go through them, at setup or in a checked update),
+the solve, and in the condensed form one product back to ``x``.
 """
 
 from __future__ import annotations
@@ -33,7 +43,7 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.base import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, condense
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError
+from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError, VectorMap
 from hybrid_deepc.model.expressions import FloatArray
 
 Form = Literal["auto", "sparse", "condensed"]
@@ -41,6 +51,15 @@ Form = Literal["auto", "sparse", "condensed"]
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
 CONDENSED_CHECK_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class _Scheduled:
+    """What the solves under one schedule need: its vector map, backend and condensation."""
+
+    vector_map: VectorMap
+    backend: QPBackend
+    condensed: CondensedQP | None
 
 
 @dataclass
@@ -55,6 +74,9 @@ class MPCSolution:
     iterations : int
     solver_time : float
         Solver's own reported time (s).
+    call_time : float
+        Wall time (s) inside the solver library's update and solve calls
+        (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
     total_time : float
         Wall time of the whole solve call (s): parameter update, vectors,
         backend update and solve, unpacking.
@@ -68,6 +90,7 @@ class MPCSolution:
     x: FloatArray | None
     iterations: int
     solver_time: float
+    call_time: float
     total_time: float
     schedule: IntArray
     raw: QPSolution
@@ -116,7 +139,8 @@ class MPCSolver:
         Backend name (see :func:`hybrid_deepc.backends.available_backends`) or instance.
     form : {"auto", "sparse", "condensed"}
     max_cached_schedules : int
-        Condensed form: how many schedules keep their condensation and backend.
+        How many schedules keep their vector map (and, in the condensed form,
+        their condensation and backend).
     **settings
         Passed to the backend (solver settings, names as the solver spells them).
     """
@@ -141,11 +165,10 @@ class MPCSolver:
         self.form: Literal["sparse", "condensed"] = form
         self._prototype: QPBackend | None = prototype
         self._sparse_backend: QPBackend | None = None
-        self._cache: PatternCache[tuple[CondensedQP, QPBackend]] = PatternCache(
-            max_cached_schedules
-        )
+        self._cache: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
+        self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
-        self._is_set = dict.fromkeys(compiled.parameters, False)
+        self._unset = set(compiled.parameters)
         self.solves = 0
 
     @property
@@ -156,8 +179,10 @@ class MPCSolver:
     @property
     def setup_calls(self) -> int:
         """Total number of backend setups so far (all cached schedules together)."""
-        backends = [self._sparse_backend] + [backend for _, backend in self._cache.values()]
-        return sum(backend.setup_calls for backend in backends if backend is not None)
+        backends = {id(entry.backend): entry.backend for entry in self._cache.values()}
+        if self._sparse_backend is not None:
+            backends[id(self._sparse_backend)] = self._sparse_backend
+        return sum(backend.setup_calls for backend in backends.values())
 
     def _new_backend(self) -> QPBackend:
         if self._prototype is not None:
@@ -178,20 +203,21 @@ class MPCSolver:
         Raises
         ------
         ParameterError
-            On an unknown name, a wrong shape or NaN/inf (the value is not stored).
+            On an unknown name, a wrong shape or NaN/inf (that value is not stored).
         """
-        items = dict(values or {}) | kwargs
+        items = (dict(values or {}) | kwargs) if kwargs else (values or {})
         self.compiled.pack_parameters(items, self.theta)
-        for name in items:
-            self._is_set[name] = True
+        if self._unset:
+            self._unset.difference_update(items)
 
     def parameter_view(self, name: str) -> FloatArray:
         """Writable view, shape ``(steps, dim)``, of parameter ``name`` in the parameter vector.
 
         Writing into the view sets the parameter for the next solve without the
-        checks of :meth:`set` (shape, finiteness): the fast path for loops that
-        validate their data once, such as an estimator's sliding window. The
-        caller must keep the values finite. The view stays valid for the life
+        checks of :meth:`set`: the fast path for loops that validate their data
+        once, such as an estimator's sliding window. A non-finite value written
+        there makes the next solve raise :class:`ParameterError` (naming it)
+        before anything reaches the solver. The view stays valid for the life
         of the solver.
 
         Raises
@@ -204,30 +230,21 @@ class MPCSolver:
             raise ParameterError(
                 f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
             )
-        self._is_set[name] = True
+        self._unset.discard(name)
         return self.theta[block.indices].reshape(block.shape)
-
-    def _require_parameters(self) -> None:
-        missing = [name for name, done in self._is_set.items() if not done]
-        if missing:
-            raise ParameterError(f"parameters never set: {missing}")
 
     # -- solving -----------------------------------------------------------------------
 
     def prepare(self, schedules: Sequence[Sequence[str] | Sequence[int] | IntArray]) -> None:
         """Do the one-time work for these schedules now instead of at their first solve.
 
-        Sparse form: sets the backend up (once). Condensed form: condenses and
-        sets up one backend per schedule (with the current parameter values),
-        so that a real-time loop never pays for a first-seen schedule.
+        Sparse form: sets the backend up (once) and builds each schedule's vector
+        map. Condensed form: condenses and sets up one backend per schedule (with
+        the current parameter values), so that a real-time loop never pays for
+        a first-seen schedule.
         """
         for schedule in schedules:
-            codes = self.compiled.encode_schedule(schedule)
-            if self.form == "sparse":
-                if self._sparse_backend is None:
-                    self._sparse_ready(codes)
-            elif self._cache.lookup(codes) is None:
-                self._condensed_ready(codes)
+            self._scheduled(self.compiled.encode_schedule(schedule))
 
     def solve(
         self,
@@ -247,22 +264,46 @@ class MPCSolver:
             Start from the backend's previous solution or working set (its
             default). ``False`` starts from zero primal and dual values: a cold
             start for OSQP and DAQP (interior-point backends always start cold).
+
+        Raises
+        ------
+        ParameterError
+            When a parameter was never set or holds a non-finite value, or the
+            products of the parameter maps are out of range.
         """
         start = time.perf_counter()
         if parameters:
             self.set(parameters)
-        self._require_parameters()
-        codes = self.compiled.encode_schedule(schedule)
-        if self.form == "sparse":
-            raw, x = self._solve_sparse(codes, warm_start)
+        if self._unset:
+            missing = [name for name in self.compiled.parameters if name in self._unset]
+            raise ParameterError(f"parameters never set: {missing}")
+        entry, codes = self._lookup(schedule)
+        vector_map, backend = entry.vector_map, entry.backend
+        products = vector_map.products(self.theta)
+        backend.update(*vector_map.vectors(products), validate=False)
+        if warm_start:
+            raw = backend.solve()
         else:
-            raw, x = self._solve_condensed(codes, warm_start)
+            raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
+        x = raw.x if raw.status.found else None
+        if x is not None and entry.condensed is not None:
+            x = entry.condensed.expand_from(x, products)
+            if not entry.condensed.satisfies_checked_rows(x, self.theta, CONDENSED_CHECK_TOL):
+                call_time = raw.call_time
+                raw = QPSolution.failed(
+                    SolveStatus.PRIMAL_INFEASIBLE,
+                    raw.iterations,
+                    raw.solver_time,
+                    reason="a row the condensed QP cannot enforce is violated",
+                )
+                raw.call_time, x = call_time, None
         self.solves += 1
         return MPCSolution(
             status=raw.status,
             x=x,
             iterations=raw.iterations,
             solver_time=raw.solver_time,
+            call_time=raw.call_time,
             total_time=time.perf_counter() - start,
             schedule=codes,
             raw=raw,
@@ -270,56 +311,44 @@ class MPCSolver:
             _theta=self.theta.copy(),
         )
 
-    def _sparse_ready(self, codes: IntArray) -> QPBackend:
-        """The sparse backend with the vectors of ``codes``: set up on first use, else updated."""
-        q, l, u = self.compiled.vectors(self.theta, codes)
-        if self._sparse_backend is None:
-            self._sparse_backend = self._new_backend()
-            self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
-        else:
-            self._sparse_backend.update(q, l, u)
-        return self._sparse_backend
+    def _lookup(
+        self, schedule: Sequence[str] | Sequence[int] | str | IntArray | None
+    ) -> tuple[_Scheduled, IntArray]:
+        """The entry of ``schedule`` and its codes; a stored encoded schedule skips its checks."""
+        if (
+            isinstance(schedule, np.ndarray)
+            and schedule.dtype == np.int64
+            and schedule.shape == self._schedule_shape
+        ):
+            entry = self._cache.lookup(schedule)  # only checked schedules are stored
+            if entry is not None:
+                return entry, schedule
+        codes = self.compiled.encode_schedule(schedule)
+        return self._scheduled(codes), codes
 
-    def _condensed_ready(self, codes: IntArray) -> tuple[CondensedQP, QPBackend]:
-        """The condensation of ``codes`` and its backend, set up on first use, else updated."""
+    def _scheduled(self, codes: IntArray) -> _Scheduled:
+        """The entry of the encoded schedule ``codes``, made on first sight.
+
+        A new entry's backend gets the schedule's first vectors through its
+        checks: set up (the sparse form's first schedule, every condensed one)
+        or a checked update (the sparse form's later schedules).
+        """
         entry = self._cache.lookup(codes)
-        if entry is None:
+        if entry is not None:
+            return entry
+        if self.form == "sparse":
+            vector_map = self.compiled.vector_map(codes)
+            q, l, u = vector_map.vectors(vector_map.products(self.theta))
+            if self._sparse_backend is None:
+                self._sparse_backend = self._new_backend()
+                self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+            else:
+                self._sparse_backend.update(q, l, u)
+            entry = _Scheduled(vector_map, self._sparse_backend, None)
+        else:
             condensed = condense(self.compiled, codes)
             f, lo, hi = condensed.vectors(self.theta)
             backend = self._new_backend()
             backend.setup(condensed.H, f, condensed.G, lo, hi)
-            return self._cache.store(codes, (condensed, backend))
-        condensed, backend = entry
-        backend.update(*condensed.vectors(self.theta))
-        return condensed, backend
-
-    def _solve_sparse(
-        self, codes: IntArray, warm_start: bool
-    ) -> tuple[QPSolution, FloatArray | None]:
-        raw = _solve(self._sparse_ready(codes), warm_start)
-        return raw, raw.x if raw.status.found else None
-
-    def _solve_condensed(
-        self, codes: IntArray, warm_start: bool
-    ) -> tuple[QPSolution, FloatArray | None]:
-        condensed, backend = self._condensed_ready(codes)
-        raw = _solve(backend, warm_start)
-        if not raw.status.found:
-            return raw, None
-        x = condensed.expand(raw.x, self.theta)
-        if not condensed.satisfies_checked_rows(x, self.theta, CONDENSED_CHECK_TOL):
-            raw = QPSolution.failed(
-                SolveStatus.PRIMAL_INFEASIBLE,
-                raw.iterations,
-                raw.solver_time,
-                reason="a row the condensed QP cannot enforce is violated",
-            )
-            return raw, None
-        return raw, x
-
-
-def _solve(backend: QPBackend, warm_start: bool) -> QPSolution:
-    """The backend's solve, warm-started as it does by default or from zeros."""
-    if warm_start:
-        return backend.solve()
-    return backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
+            entry = _Scheduled(condensed.vector_map, backend, condensed)
+        return self._cache.store(codes.copy(), entry)
