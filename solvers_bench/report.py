@@ -5,11 +5,26 @@ JSON: one entry per case and contender with the issue's keys ``case``,
 ``success_rate``, ``objective_rel_error`` (the largest over the steps), plus
 ``family``, ``settings``, ``steps``, ``shgm_us`` (shifted geometric mean,
 :func:`solvers_bench.metrics.shifted_geometric_mean`), ``iterations``
-(median), ``overhead_us`` (median of step time minus the solver's own time),
-``overhead_ratio`` (that over the median solver time), ``ratio_to_fastest``
-(p50 over the lowest p50 among the case's contenders with success rate 1,
-or among all when none has), residuals, ``setup_ms`` and the case's
-``scale`` (horizon or data length).
+(median), the overheads below, ``ratio_to_fastest`` (p50 over the lowest p50
+among the case's contenders with success rate 1, or among all when none
+has), residuals, ``setup_ms`` and the case's ``scale`` (horizon or data
+length).
+
+Two overheads, each the median over the steps of the step time minus an
+inner time, and that over the inner time's median:
+
+* over the solver's reported time (``solver_us``: the median of what the
+  solver reports for its solve, e.g. DAQP's ``solve_time``):
+  ``overhead_us`` and ``overhead_ratio``. Everything that is not the
+  solver's own algorithm: the framework's Python (parameter checks, the
+  parameter-map product, result objects) *and* the solver library's update
+  call and its Python interface;
+* over the solver call (``solver_call_us``: the median wall time of the
+  solver library's own update and solve calls, measured around them by the
+  hybrid_deepc backend, e.g. ``daqp.Model.update`` + ``daqp.Model.solve``;
+  NaN for the usual ways, which are not measured): ``call_overhead_us`` and
+  ``call_overhead_ratio``. The framework's own cost alone: what a hand-written
+  loop calling the same library directly would also pay is left out.
 """
 
 from __future__ import annotations
@@ -36,12 +51,9 @@ def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dic
     scale = {case.name: case.scale for case in cases}
     entries = []
     for row in rows:
-        wall, solver = row["wall_s"], row["solver_s"]
-        reported = np.isfinite(solver)
-        solver_us = float(np.median(solver[reported])) * 1e6 if reported.any() else math.nan
-        overhead_us = (
-            float(np.median((wall - solver)[reported])) * 1e6 if reported.any() else math.nan
-        )
+        wall = row["wall_s"]
+        solver_us, overhead_us = _overhead(wall, row["solver_s"])
+        call_us, call_overhead_us = _overhead(wall, row["call_s"])
         entries.append(
             {
                 "case": row["case"],
@@ -60,6 +72,9 @@ def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dic
                 "iterations": row["iterations"],
                 "overhead_us": overhead_us,
                 "overhead_ratio": overhead_us / solver_us if solver_us > 0 else math.nan,
+                "solver_call_us": call_us,
+                "call_overhead_us": call_overhead_us,
+                "call_overhead_ratio": call_overhead_us / call_us if call_us > 0 else math.nan,
                 "claimed_rate": row["claimed_rate"],
                 "steps": row["steps"],
                 "setup_ms": row["setup_ms"],
@@ -75,6 +90,21 @@ def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dic
         for entry in members:
             entry["ratio_to_fastest"] = entry["p50_us"] / fastest
     return entries
+
+
+def _overhead(wall: np.ndarray, inner: np.ndarray) -> tuple[float, float]:
+    """Median inner time and median of step minus inner time (us), NaN where never measured."""
+    measured = np.isfinite(inner)
+    if not measured.any():
+        return math.nan, math.nan
+    return (
+        float(np.median(inner[measured])) * 1e6,
+        float(np.median((wall - inner)[measured])) * 1e6,
+    )
+
+
+def _percent(ratio: float) -> str:
+    return "n/a" if not math.isfinite(ratio) else f"{100 * ratio:.0f}%"
 
 
 def _number(value: float, digits: int = 0) -> str:
@@ -96,16 +126,16 @@ def case_table(case: Case, entries: Sequence[dict[str, Any]]) -> str:
         f"({facts})",
         "",
         "| contender | p50 (us) | p95 (us) | max (us) | shgm (us) | solver p50 (us) "
-        "| overhead | iters | success | objective error (max) | p50 / fastest | steps |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| overhead / solver | solver call p50 (us) | overhead / call | iters | success "
+        "| objective error (max) | p50 / fastest | steps |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for entry in sorted(entries, key=lambda entry: entry["p50_us"]):
-        ratio = entry["overhead_ratio"]
         lines.append(
             f"| {entry['contender']} | {_number(entry['p50_us'])} | {_number(entry['p95_us'])} "
             f"| {_number(entry['max_us'])} | {_number(entry['shgm_us'])} "
-            f"| {_number(entry['solver_us'], 1)} "
-            f"| {'n/a' if not math.isfinite(ratio) else f'{100 * ratio:.0f}%'} "
+            f"| {_number(entry['solver_us'], 1)} | {_percent(entry['overhead_ratio'])} "
+            f"| {_number(entry['solver_call_us'], 1)} | {_percent(entry['call_overhead_ratio'])} "
             f"| {_number(entry['iterations'])} | {entry['success_rate']:.3f} "
             f"| {_error(entry['objective_rel_error'])} | {entry['ratio_to_fastest']:.1f} "
             f"| {entry['steps']} |"
@@ -182,7 +212,9 @@ def goals(entries: Sequence[dict[str, Any]]) -> list[str]:
         verdict = "met" if ratio <= OVERHEAD_GOAL else "NOT met"
         lines.append(
             f"- framework overhead of {entry['contender']}: {entry['overhead_us']:.0f} us over "
-            f"{entry['solver_us']:.1f} us solver time = {100 * ratio:.0f}% (goal 30%: {verdict})"
+            f"{entry['solver_us']:.1f} us solver time = {100 * ratio:.0f}% (goal 30%: {verdict}); "
+            f"{entry['call_overhead_us']:.0f} us over the {entry['solver_call_us']:.1f} us "
+            f"solver call = {_percent(entry['call_overhead_ratio'])}"
         )
     horizon = [e for e in entries if e["case"].startswith("dapc-horizon-")]
     for name in dict.fromkeys(e["contender"] for e in horizon):

@@ -96,12 +96,16 @@ class Outcome:
     solver_time : float
         The solver's own reported time (s), NaN if not reported.
     iterations : int
+    call_time : float
+        Wall time (s) of the solver library's own update and solve calls,
+        measured around them by the backend (NaN where not measured).
     """
 
     solved: bool
     payload: Any
     solver_time: float
     iterations: int
+    call_time: float = float("nan")
 
 
 class Contender(ABC):
@@ -187,6 +191,7 @@ def run_contender(
         tier,
     )
     solver = np.array([outcome.solver_time for outcome in outcomes])
+    call = np.array([outcome.call_time for outcome in outcomes])
     claimed = np.array([outcome.solved for outcome in outcomes])
     return {
         "case": case.name,
@@ -197,6 +202,7 @@ def run_contender(
         "setup_ms": setup_s * 1e3,
         "wall_s": wall,
         "solver_s": solver,
+        "call_s": call,
         "iterations": float(np.median([outcome.iterations for outcome in outcomes])),
         "claimed_rate": float(claimed.mean()),
         **scores,

@@ -3,7 +3,8 @@
 Per step: ``solver.set(values)`` (parameter update), ``solver.solve(schedule=codes)``
 (vectors, backend update, warm-started solve) and the decision vector of the
 solution (its named signals are views of it). In a cold case the solve is
-started cold (``warm_start=False``).
+started cold (``warm_start=False``). The outcome carries the solver's reported
+time and the wall time of the solver library's calls (``MPCSolution.call_time``).
 """
 
 from __future__ import annotations
@@ -45,7 +46,13 @@ class CompiledContender(Contender):
         """``set``, ``solve``; the solution's decision vector."""
         self.solver.set(step.values)
         solution = self.solver.solve(schedule=step.codes, warm_start=self.warm_start)
-        return Outcome(solution.found, solution.x, solution.solver_time, solution.iterations)
+        return Outcome(
+            solution.found,
+            solution.x,
+            solution.solver_time,
+            solution.iterations,
+            solution.call_time,
+        )
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
         """The solution's ``x`` (None unless found)."""
