@@ -138,9 +138,9 @@ class DaqpBackend(QPBackend):
 
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
-        np.take(q, self._perm, out=self._f)
+        q.take(self._perm, out=self._f)
         np.concatenate((l, u), out=self._lu)
-        np.take(self._lu, self._source, out=self._bounds)
+        self._lu.take(self._source, out=self._bounds)
         if self._scaled:
             self._bounds *= self._scale2
 

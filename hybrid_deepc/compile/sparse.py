@@ -71,15 +71,15 @@ MAX_VECTOR_MAGNITUDE = 1e150
 class VectorMap:
     """The vectors of one QP under one mode schedule as one affine map of ``theta``.
 
-    ``products = matrix @ theta``; ``[q; l; u]`` is ``base`` (the constant
-    parts, ``-inf`` lower and ``+inf`` upper bounds where absent or switched
-    off by the schedule) with ``products[sources]`` added at ``positions``.
-    Theta enters a row through its expression, never through its bounds, so
-    both bounds of a row have the same map row: ``u`` adds ``l``'s product,
-    which keeps ``l <= u`` exact whenever the constant bounds are ordered and
-    equality rows bitwise equal. Rows of ``matrix`` beyond those the sources
-    use may carry other linear quantities of ``theta`` (the condensed form's
-    offset of ``x``).
+    ``products = matrix @ theta`` and ``[q; l; u] = products[sources] + base``
+    with ``base`` the constant parts, ``-inf`` lower and ``+inf`` upper bounds
+    where absent or switched off by the schedule (an infinite entry stays so
+    whatever finite product is added to it). Theta enters a row through its
+    expression, never through its bounds, so both bounds of a row have the
+    same map row: ``u`` adds ``l``'s product, which keeps ``l <= u`` exact
+    whenever the constant bounds are ordered and equality rows bitwise equal.
+    Rows of ``matrix`` beyond those the sources use may carry other linear
+    quantities of ``theta`` (the condensed form's offset of ``x``).
 
     Attributes
     ----------
@@ -89,8 +89,8 @@ class VectorMap:
         Rows ``[q (n); l (m); u (m); extra]``; dense unless large
         (:func:`hybrid_deepc.numerics.evaluation_copy`).
     base : numpy.ndarray, shape (n + 2 m,)
-    positions, sources : numpy.ndarray of int
-        Where products are added to ``base`` and which product goes there.
+    sources : numpy.ndarray of int, shape (n + 2 m,)
+        The product each entry of ``[q; l; u]`` adds to ``base``.
     parameters : dict of str to Block
         Layout of ``theta`` (for error messages).
     """
@@ -99,7 +99,6 @@ class VectorMap:
     m: int
     matrix: FloatArray | sp.csr_matrix
     base: FloatArray
-    positions: IntArray
     sources: IntArray
     parameters: dict[str, Block]
 
@@ -125,8 +124,8 @@ class VectorMap:
 
     def vectors(self, products: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``q``, ``l``, ``u`` (new arrays) from :meth:`products`."""
-        stacked = self.base.copy()
-        stacked[self.positions] += products[self.sources]
+        stacked = products.take(self.sources)
+        stacked += self.base
         n, m = self.n, self.m
         return stacked[:n], stacked[n : n + m], stacked[n + m :]
 
@@ -161,8 +160,7 @@ class VectorMap:
             When a row with both bounds present has two different map rows.
         """
         m = lower_present.size
-        lower = np.flatnonzero(lower_present)
-        upper = np.flatnonzero(upper_present)
+        rows = np.arange(m)
         both = np.flatnonzero(lower_present & upper_present)
         if (abs(matrix[n + both] - matrix[n + m + both]) > 0).sum():
             raise ValueError("both bounds of a row must have the same map of theta")
@@ -174,9 +172,8 @@ class VectorMap:
             m=m,
             matrix=matrix,
             base=base,
-            positions=np.concatenate([np.arange(n), n + lower, n + m + upper]),
             sources=np.concatenate(
-                [np.arange(n), n + lower, np.where(lower_present[upper], n, n + m) + upper]
+                [np.arange(n), n + rows, np.where(lower_present, n, n + m) + rows]
             ),
             parameters=parameters,
         )
