@@ -1,12 +1,13 @@
 """``hybrid-deepc bench`` (and ``python -m solvers_bench``): every case, every contender.
 
-Cases (``--case``, all by default): ``dapc`` (the PogoX DAPC over a recorded
-closed loop, sequential and warm-started), ``dapc-cold`` (the same steps,
-cold), ``horizon`` (horizons 10-80), ``data`` (data lengths 1k-100k),
-``deepc`` (classic DeePC on the four-tank system) and ``mhe`` (the PogoX
-MHE); see :mod:`solvers_bench.cases`. Prints a markdown table per case and
-the goals, and writes ``bench.md``, ``bench.json`` and ``bench.png`` to
-``--out``. ``--json`` prints the JSON entries instead of the tables.
+Cases (``--case``; all by default, all but ``deepc`` with ``--quick``):
+``dapc`` (the PogoX DAPC over a recorded closed loop, sequential and
+warm-started), ``dapc-cold`` (the same steps, cold), ``horizon`` (horizons
+10-80), ``data`` (data lengths 1k-100k), ``deepc`` (classic DeePC on the
+four-tank system) and ``mhe`` (the PogoX MHE); see :mod:`solvers_bench.cases`.
+Prints a markdown table per case and the goals, and writes ``bench.md``,
+``bench.json`` and ``bench.png`` to ``--out``. ``--json`` prints the JSON
+entries instead of the tables.
 
 BLAS runs on one thread during the run (the contenders' dense products are
 small; extra threads only contend for a shared machine's cores).
@@ -24,10 +25,10 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from solvers_bench.cases import CASES, Options
+from solvers_bench.cases import CASES, QUICK_CASES, Options
 from solvers_bench.contenders import make_contender
 from solvers_bench.metrics import Tier
-from solvers_bench.reference import high_accuracy_reference
+from solvers_bench.reference import high_accuracy_reference, shared_references
 from solvers_bench.report import write_outputs
 from solvers_bench.runner import run_case
 
@@ -42,20 +43,21 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     options = Options(quick=args.quick, out=out, seed=args.seed)
     tier = Tier()
-    names = args.case or list(CASES)
+    names = args.case or (QUICK_CASES if args.quick else list(CASES))
+    reference = shared_references(high_accuracy_reference)
     cases, rows = [], []
     with threadpool_limits(limits=1, user_api="blas"):
         for name in tqdm(names, desc="bench", unit="case", disable=args.json):
             for case in CASES[name](options):
                 contenders = [make_contender(contender) for contender in case.contenders]
-                rows += run_case(
-                    case, contenders, high_accuracy_reference, tier, args.seed, not args.json
-                )
+                rows += run_case(case, contenders, reference, tier, args.seed, not args.json)
                 cases.append(case)
     elapsed = time.perf_counter() - start
+    not_run = [name for name in CASES if name not in names]
     header = (
         f"# solvers_bench{' (--quick)' if args.quick else ''}\n\n"
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+        + (f"Cases not run: {', '.join(not_run)} (--case names them). " if not_run else "")
+        + f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
         f"{platform.python_version()}; load average at the end "
         f"{', '.join(f'{value:.1f}' for value in os.getloadavg())}; {elapsed:.0f} s. "
         f"Success: solved and residuals under the '{tier.name}' tier "

@@ -8,9 +8,14 @@ same point: their largest relative difference (``formulation_gap``) says
 whether the two formulations are the same problem. A step the reference
 fails on is solved by the compiled QP with the same tight Clarabel instead
 (counted in the case's ``reference_fallbacks``).
+
+Cases that replay the same recording (``dapc``, ``dapc-cold`` and the
+horizon-20 case) share one reference: :func:`shared_references`.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 import numpy as np
 
@@ -44,5 +49,22 @@ def high_accuracy_reference(case: Case) -> Reference:
             fallback.set(step.values)
             objective = fallback.solve(schedule=step.codes).objective
         objectives.append(objective)
-    case.extra["reference_fallbacks"] = fallbacks
-    return Reference(np.array(objectives), float(max(gaps, default=np.nan)))
+    return Reference(np.array(objectives), float(max(gaps, default=np.nan)), fallbacks)
+
+
+def shared_references(reference: Callable[[Case], Reference]) -> Callable[[Case], Reference]:
+    """``reference`` computed once per compiled problem and step sequence.
+
+    Keyed by the identity of the case's ``compiled`` and ``steps`` objects
+    (cases built from one recording share both); the first case of each key
+    is kept, so that the identities stay unique while the function lives.
+    """
+    computed: dict[tuple[int, int], tuple[Case, Reference]] = {}
+
+    def shared(case: Case) -> Reference:
+        key = (id(case.compiled), id(case.steps))
+        if key not in computed:
+            computed[key] = (case, reference(case))
+        return computed[key][1]
+
+    return shared

@@ -144,10 +144,11 @@ class Contender(ABC):
 
 @dataclass
 class Reference:
-    """High-accuracy objectives of every step, and how well the two formulations agree."""
+    """High-accuracy objectives of every step, the formulations' agreement, the fallbacks."""
 
     objective: FloatArray
     formulation_gap: float
+    fallbacks: int = 0
 
 
 def timed_steps(indices: Sequence[int], count: int | None, spread: bool) -> list[int]:
@@ -219,6 +220,7 @@ def run_case(
 ) -> list[dict[str, Any]]:
     """Every contender on ``case``, against ``reference(case)``; one row each."""
     solved_reference = reference(case)
+    case.extra["reference_fallbacks"] = solved_reference.fallbacks
     case.extra["formulation_gap"] = solved_reference.formulation_gap
     rows = []
     bar = tqdm(contenders, desc=case.name, unit="contender", disable=not progress, leave=False)

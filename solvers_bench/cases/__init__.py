@@ -2,7 +2,8 @@
 
 ``--quick`` shortens every case (one recorded hop for the DAPC cases, fewer
 horizons and data lengths, fewer contenders, no rebuild-every-step
-contenders) while keeping at least 200 timed steps per figure.
+contenders) while keeping at least 200 timed steps per figure, and runs the
+cases of :data:`QUICK_CASES` unless ``--case`` names others.
 """
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ def data(options: Options) -> list[Case]:
 
 def deepc(options: Options) -> list[Case]:
     """Classic DeePC on the four-tank system."""
-    if options.quick:
-        return [deepc_case(["hd:daqp/condensed", "hd:osqp/condensed"], 150, 200, options.seed)]
+    if options.quick:  # OSQP condensed: tens of ms per step here, and it misses the accuracy tier
+        return [deepc_case(["hd:daqp/condensed"], 150, 200, options.seed)]
     contenders = [*HYBRID, "cvxpy:CLARABEL", "casadi:osqp"]  # CVXPY + OSQP: seconds per step
     return [deepc_case(contenders, 400, 300, options.seed)]
 
@@ -102,3 +103,8 @@ CASES: dict[str, Callable[[Options], list[Case]]] = {
     "deepc": deepc,
     "mhe": mhe,
 }
+#: The cases of a plain ``--quick`` run: all but ``deepc``, whose high-accuracy
+#: reference alone (CVXPY + Clarabel at 1e-10, about 50 ms per step on a
+#: 245-variable QP with dense Hankel blocks) takes 10 s of the 200 steps
+#: (``--quick --case deepc`` runs it).
+QUICK_CASES = [name for name in CASES if name != "deepc"]

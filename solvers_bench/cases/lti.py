@@ -23,7 +23,8 @@ Cases:
   (``G`` has the same shape whatever the data length).
 
 The sequences are closed loops of the MPC on the simulated system (recorded
-with PIQP).
+with DAQP in the condensed form: one mode, so one condensation, and the same
+closed loop as PIQP's to about 1e-5 in five times less time).
 """
 
 from __future__ import annotations
@@ -65,7 +66,7 @@ U_BOUND = 2.0
 SET_POINTS = np.array([[0.65, 0.77], [0.3, 0.5], [0.8, 0.4], [0.5, 0.9]])
 SET_POINT_STEPS = 50
 DTM_LAMBDA_G, DTM_LAMBDA_Y = 1.0, 1e4
-RECORDING_SOLVER = "piqp"
+RECORDING_SOLVER = "daqp"
 
 
 def experiment(samples: int, seed: int) -> Trajectory:
