@@ -13,7 +13,7 @@ and the QP becomes dense in ``w``:
 Per step, ``f``, ``lo``, ``hi`` and the offset ``t0 + T_theta theta`` of ``x``
 come from one product: the schedule's
 :class:`~hybrid_deepc.compile.sparse.VectorMap` stacks the four maps
-(``F_theta`` ... ``T_theta`` are views of its matrix).
+(``T_theta`` is a view of its matrix).
 
 Elimination through the dynamics: when the non-input variables form a square,
 well-conditioned block ``E_B`` of the equalities (the usual MPC case: states and
@@ -32,7 +32,7 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray, VectorMap
+from hybrid_deepc.compile.sparse import CompiledQP, IntArray, VectorMap, compact_map
 from hybrid_deepc.model.expressions import FloatArray
 
 #: Reciprocal condition number of ``E_B`` below which the null-space method is used.
@@ -108,7 +108,7 @@ class CondensedQP:
         """``x`` for ``w`` and the :meth:`VectorMap.products` of the same ``theta``."""
         x = self.T @ w
         x += self.t0
-        x += products[self.vector_map.n + 2 * self.vector_map.m :]
+        x += products[products.size - x.size :]
         return x
 
     def satisfies_checked_rows(self, x: FloatArray, theta: FloatArray, rtol: float) -> bool:
@@ -191,10 +191,11 @@ def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
     if deficient:
         check = np.concatenate([equality_rows, check])
     k, r = T.shape[1], lo0.size
-    # one stacked map for f, lo, hi and the offset of x; the attributes are views of it
-    matrix = np.vstack([F_theta, Lo_theta, Hi_theta, T_theta])
+    # one stacked map for f, lo, hi and, in its last rows, the offset of x
+    matrix, index = compact_map(np.vstack([F_theta, Lo_theta, Hi_theta, T_theta]), k + 2 * r)
     vector_map = VectorMap.build(
         matrix,
+        index,
         np.concatenate([f0, lo0, hi0]),
         k,
         np.isfinite(lo0),
@@ -204,15 +205,15 @@ def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
     return CondensedQP(
         H=H,
         f0=f0,
-        F_theta=matrix[:k],
+        F_theta=F_theta,
         G=G[kept],
         lo0=lo0,
-        Lo_theta=matrix[k : k + r],
+        Lo_theta=Lo_theta,
         hi0=hi0,
-        Hi_theta=matrix[k + r : k + 2 * r],
+        Hi_theta=Hi_theta,
         T=T,
         t0=t0,
-        T_theta=matrix[k + 2 * r :],
+        T_theta=matrix[matrix.shape[0] - T.shape[0] :],
         check_rows=check,
         check_A=qp.A[check].toarray(),
         check_l0=qp.l0[check],

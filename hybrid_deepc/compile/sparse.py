@@ -67,6 +67,36 @@ def _non_finite_error(name: str, step: int, channel: int) -> ParameterError:
 MAX_VECTOR_MAGNITUDE = 1e150
 
 
+def compact_map(
+    matrix: FloatArray | sp.spmatrix, head: int
+) -> tuple[FloatArray | sp.csr_matrix, IntArray]:
+    """``matrix`` without the zero rows among its first ``head``, and where each of those went.
+
+    The non-zero rows among the first ``head`` come first, then one zero row
+    (where all of their zero rows go), then the rows after ``head``, unchanged
+    and in order (the tail of a product is the tail's product). A dense
+    ``matrix`` stays dense; a sparse one becomes dense unless large
+    (:func:`hybrid_deepc.numerics.evaluation_copy`).
+
+    Returns
+    -------
+    matrix : numpy.ndarray or scipy.sparse.csr_matrix
+    index : numpy.ndarray of int, shape (head,)
+        The row of the compact matrix that each of the first ``head`` rows became.
+    """
+    if sp.issparse(matrix):
+        csr = sp.csr_matrix(matrix)
+        kept = np.flatnonzero(np.diff(csr.indptr[: head + 1]) > 0)
+        zero = sp.csr_matrix((1, csr.shape[1]))
+        compact = evaluation_copy(sp.vstack([csr[kept], zero, csr[head:]], format="csr"))
+    else:
+        kept = np.flatnonzero(np.any(matrix[:head] != 0, axis=1))
+        compact = np.vstack([matrix[kept], np.zeros((1, matrix.shape[1])), matrix[head:]])
+    index = np.full(head, kept.size)
+    index[kept] = np.arange(kept.size)
+    return compact, index
+
+
 @dataclass(frozen=True)
 class VectorMap:
     """The vectors of one QP under one mode schedule as one affine map of ``theta``.
@@ -78,16 +108,16 @@ class VectorMap:
     expression, never through its bounds, so both bounds of a row have the
     same map row: ``u`` adds ``l``'s product, which keeps ``l <= u`` exact
     whenever the constant bounds are ordered and equality rows bitwise equal.
-    Rows of ``matrix`` beyond those the sources use may carry other linear
-    quantities of ``theta`` (the condensed form's offset of ``x``).
+    The map keeps only the rows a product can make non-zero
+    (:func:`compact_map`); rows after them may carry other linear quantities
+    of ``theta`` (the condensed form's offset of ``x``, the last rows).
 
     Attributes
     ----------
     n, m : int
         Lengths of ``q`` and of ``l``, ``u``.
     matrix : numpy.ndarray or scipy.sparse.csr_matrix, shape (k, n_theta)
-        Rows ``[q (n); l (m); u (m); extra]``; dense unless large
-        (:func:`hybrid_deepc.numerics.evaluation_copy`).
+        From :func:`compact_map`.
     base : numpy.ndarray, shape (n + 2 m,)
     sources : numpy.ndarray of int, shape (n + 2 m,)
         The product each entry of ``[q; l; u]`` adds to ``base``.
@@ -133,18 +163,20 @@ class VectorMap:
     def build(
         cls,
         matrix: FloatArray | sp.csr_matrix,
+        index: IntArray,
         offset: FloatArray,
         n: int,
         lower_present: NDArray[np.bool_],
         upper_present: NDArray[np.bool_],
         parameters: dict[str, Block],
     ) -> VectorMap:
-        """The map whose products are laid out as ``[q (n); l (m); u (m); extra]``.
+        """The map of the vectors whose map of ``theta`` is ``[Q; L; U]`` (rows n, m, m).
 
         Parameters
         ----------
-        matrix : numpy.ndarray or scipy.sparse.csr_matrix
-            The map of ``theta``, kept as given (shared, not copied).
+        matrix, index : numpy.ndarray or scipy.sparse.csr_matrix, numpy.ndarray of int
+            :func:`compact_map` of ``[Q; L; U]`` (and any rows after), with
+            ``head = n + 2 m``; kept as given (shared, not copied).
         offset : numpy.ndarray, shape (n + 2 m,)
             Constant parts of ``q``, ``l``, ``u``.
         n : int
@@ -162,7 +194,7 @@ class VectorMap:
         m = lower_present.size
         rows = np.arange(m)
         both = np.flatnonzero(lower_present & upper_present)
-        if (abs(matrix[n + both] - matrix[n + m + both]) > 0).sum():
+        if (abs(matrix[index[n + both]] - matrix[index[n + m + both]]) > 0).sum():
             raise ValueError("both bounds of a row must have the same map of theta")
         base = offset.copy()
         base[n : n + m][~lower_present] = -np.inf
@@ -172,9 +204,9 @@ class VectorMap:
             m=m,
             matrix=matrix,
             base=base,
-            sources=np.concatenate(
-                [np.arange(n), n + rows, np.where(lower_present, n, n + m) + rows]
-            ),
+            sources=index[
+                np.concatenate([np.arange(n), n + rows, np.where(lower_present, n, n + m) + rows])
+            ],
             parameters=parameters,
         )
 
@@ -235,8 +267,8 @@ class CompiledQP:
 
     def __post_init__(self) -> None:
         # one stacked map for q, l, u shared by every schedule: a single product per step
-        self._map = evaluation_copy(
-            sp.csr_matrix(sp.vstack([self.Q_theta, self.L_theta, self.U_theta]))
+        self._map, self._map_index = compact_map(
+            sp.vstack([self.Q_theta, self.L_theta, self.U_theta]), self.n + 2 * self.m
         )
         self._offset = np.concatenate([self.q0, self.l0, self.u0])
         self._q_map = evaluation_copy(self.Q_theta)
@@ -313,6 +345,7 @@ class CompiledQP:
         active[self.conditional_rows[~self.active_conditional(codes)]] = False
         return VectorMap.build(
             self._map,
+            self._map_index,
             self._offset,
             self.n,
             active & np.isfinite(self.l0),
