@@ -50,6 +50,9 @@ def test_quick_run_writes_the_json_table_and_plot(tmp_path: Path, capsys) -> Non
         assert 0.0 <= entry["success_rate"] <= 1.0
         assert math.isfinite(entry["objective_rel_error"])
         assert entry["steps"] >= 200
+        # the solver library's calls are timed by the backend, inside each timed step
+        assert 0.0 < entry["solver_call_us"] <= entry["max_us"]
+        assert math.isfinite(entry["call_overhead_us"]) and math.isfinite(entry["overhead_us"])
     table = (tmp_path / "bench.md").read_text()
     assert "### data scaling" in table and "DataTransitionMatrix.fit" in table
     assert (tmp_path / "bench.png").stat().st_size > 0
