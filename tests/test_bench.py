@@ -36,25 +36,39 @@ KEYS = {
 
 
 def test_quick_run_writes_the_json_table_and_plot(tmp_path: Path, capsys) -> None:
+    """The whole ``--quick`` run, CI's smoke test of every case it runs."""
     from hybrid_deepc.cli import main
 
-    assert main(["bench", "--quick", "--case", "data", "--json", "--out", str(tmp_path)]) == 0
+    assert main(["bench", "--quick", "--json", "--out", str(tmp_path)]) == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     saved = json.loads((tmp_path / "bench.json").read_text())
     assert printed == saved
-    assert {entry["case"] for entry in saved} == {"data-1000", "data-10000"}
+    assert {entry["case"] for entry in saved} == {
+        "dapc",
+        "dapc-cold",
+        "dapc-horizon-10",
+        "dapc-horizon-20",
+        "data-1000",
+        "data-10000",
+        "mhe",
+    }
     for entry in saved:
         for key, kind in KEYS.items():
             assert isinstance(entry[key], kind), key
         assert entry["p50_us"] <= entry["p95_us"] <= entry["max_us"]
         assert 0.0 <= entry["success_rate"] <= 1.0
         assert math.isfinite(entry["objective_rel_error"])
-        assert entry["steps"] >= 200
-        # the solver library's calls are timed by the backend, inside each timed step
-        assert 0.0 < entry["solver_call_us"] <= entry["max_us"]
-        assert math.isfinite(entry["call_overhead_us"]) and math.isfinite(entry["overhead_us"])
+        assert entry["steps"] >= 196  # one recorded hop less the warm-up in --quick
+        if entry["family"] == "hybrid_deepc":
+            # the solver library's calls are timed by the backend, inside each timed step
+            assert 0.0 < entry["solver_call_us"] <= entry["max_us"]
+            assert math.isfinite(entry["call_overhead_us"]) and math.isfinite(entry["overhead_us"])
+    best = {entry["contender"]: entry for entry in saved if entry["case"] == "dapc"}
+    assert best["hd:daqp/condensed"]["success_rate"] == 1.0
+    assert best["hd:daqp/condensed"]["objective_rel_error"] < 1e-4
     table = (tmp_path / "bench.md").read_text()
     assert "### data scaling" in table and "DataTransitionMatrix.fit" in table
+    assert "## Goals (PogoX DAPC sequential case)" in table
     assert (tmp_path / "bench.png").stat().st_size > 0
 
 
