@@ -22,7 +22,16 @@ DENSE_MAX_ENTRIES = 250_000
 
 
 def evaluation_copy(matrix: sp.spmatrix | sp.sparray) -> sp.spmatrix | FloatArray:
-    """``matrix`` as a dense array when it has at most :data:`DENSE_MAX_ENTRIES` entries."""
+    """``matrix`` as a dense array when it has at most :data:`DENSE_MAX_ENTRIES` entries.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse matrix or array, shape (rows, columns)
+
+    Returns
+    -------
+    numpy.ndarray or the sparse ``matrix`` itself, shape (rows, columns)
+    """
     rows, columns = matrix.shape
     return matrix.toarray() if rows * columns <= DENSE_MAX_ENTRIES else matrix
 
@@ -32,6 +41,10 @@ def all_finite(vector: FloatArray) -> bool:
 
     One reduction in the common case (``vector @ vector`` is finite); the
     entry-wise test runs only when it is not (a NaN or inf, or entries above
-    about 1e154 whose squares overflow).
+    about 1e154 whose squares overflow, which numpy warns about).
+
+    Parameters
+    ----------
+    vector : numpy.ndarray, shape (k,)
     """
     return math.isfinite(vector @ vector) or bool(np.isfinite(vector).all())

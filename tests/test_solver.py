@@ -232,3 +232,63 @@ def test_a_backend_instance_serves_one_condensed_schedule_only() -> None:
     assert mpc_solver.solve(schedule="free").found
     with pytest.raises(BackendError, match="pass the solver name 'daqp'"):
         mpc_solver.solve(schedule="coupled")
+
+
+def _rate_limited_tracking() -> HybridMPC:
+    """Inputs only, no equality row: ``min sum (u - ref)^2``, ``|u| <= 1``, ``u+ - u <= 0.5``."""
+    mpc = HybridMPC(horizon=4, modes=("only",), dt=0.1)
+    u = mpc.input("u", lb=-1.0, ub=1.0)
+    reference = mpc.parameter("ref", steps=4)
+    mpc.parameter("unused")  # enters no QP vector
+    mpc.constrain(u[1:] - u[:-1] <= 0.5, name="rate")
+    mpc.minimize(u - reference, 1.0)
+    return mpc
+
+
+@pytest.mark.parametrize(("solver", "form"), [("daqp", "condensed"), ("osqp", "sparse")])
+@pytest.mark.parametrize("dense_max_entries", [250_000, 0])  # dense and sparse parameter maps
+def test_problem_without_equality_rows_and_a_nan_in_an_unused_parameter(
+    solver: str, form: str, dense_max_entries: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr("hybrid_deepc.numerics.DENSE_MAX_ENTRIES", dense_max_entries)
+    mpc_solver = MPCSolver(_rate_limited_tracking().compile(), solver, form=form, **TIGHT[solver])
+    mpc_solver.set(ref=[[2.0], [0.0], [-3.0], [0.2]], unused=[0.0])
+    solution = mpc_solver.solve()
+    # clipped to the bounds, then the rate limit holds the last step at u_3 + 0.5
+    np.testing.assert_allclose(solution["u"][:, 0], [1.0, 0.0, -1.0, -0.5], atol=1e-6)
+    assert 0.0 < solution.call_time <= solution.total_time
+    mpc_solver.parameter_view("unused")[...] = np.nan
+    with pytest.raises(ParameterError, match="'unused' has a non-finite value"):
+        mpc_solver.solve()
+
+
+def test_call_time_is_this_solves_own_after_preparing_schedules() -> None:
+    case = RandomHybrid.draw(21)
+    mpc_solver = MPCSolver(case.declare().compile(), "clarabel")
+    mpc_solver.set(case.values)
+    mpc_solver.prepare(
+        [["free"] * k + ["coupled"] * (case.horizon - k) for k in range(case.horizon + 1)]
+    )
+    solution = mpc_solver.solve(schedule="coupled")
+    assert solution.found and 0.0 < solution.call_time <= solution.total_time
+
+
+def test_a_failed_first_setup_leaves_the_solver_usable() -> None:
+    class FailsOnce(type(make_backend("osqp"))):  # type: ignore[misc]
+        failures = 1
+
+        def _setup(self, *args: object) -> None:
+            if self.failures:
+                self.failures -= 1
+                raise BackendError("the solver rejected the problem once")
+            super()._setup(*args)
+
+    case = RandomHybrid.draw(22)
+    mpc_solver = MPCSolver(case.declare().compile(), FailsOnce(**TIGHT["osqp"]), form="sparse")
+    mpc_solver.set(case.values)
+    with pytest.raises(BackendError, match="rejected the problem once"):
+        mpc_solver.solve(schedule="coupled")
+    solution = mpc_solver.solve(schedule="coupled")
+    objective, _ = case.reference(["coupled"] * case.horizon)
+    assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
+    assert mpc_solver.setup_calls == 1

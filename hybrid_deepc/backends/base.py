@@ -85,9 +85,11 @@ class QPSolution:
     info : dict
         Solver-specific extras (raw status string, residuals, ...).
     call_time : float
-        Wall time (s) spent inside the solver library's own calls since the
-        previous solve: its vector update(s) and this solve, measured around
-        those calls by the backend (NaN until :meth:`QPBackend.solve` sets it).
+        Wall time (s) spent inside the solver library's own calls for the last
+        :meth:`QPBackend.update` before this solve (if any since the previous
+        solve) and this solve, measured around those calls by the backend (NaN
+        until :meth:`QPBackend.solve` sets it). Earlier updates without a solve,
+        such as those that prepare schedules, do not count.
         ``solver_time`` is what the solver reports for its solve; ``call_time``
         adds the update and the crossing into the library (argument
         conversion, result objects).
@@ -500,6 +502,7 @@ class QPBackend(ABC):
         if validate:
             q, l, u = check_vectors(q, l, u, self.n, self.m)
         np.copyto(self._q, q)
+        self._call_s = 0.0  # call_time: the last update before a solve, and the solve
         self._update(self._q, l, u)
 
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:

@@ -49,11 +49,13 @@ class CondensedQP:
     Attributes
     ----------
     H : numpy.ndarray, shape (k, k)
-    f0, F_theta : constant and parameter parts of the linear cost.
     G : numpy.ndarray, shape (r, k)
-        Remaining (inequality) rows.
-    lo0, Lo_theta, hi0, Hi_theta : their bounds (inf entries have zero map rows).
-    T, t0, T_theta : the map back to ``x``.
+        Remaining (inequality) rows; their bounds and the linear cost are in
+        ``vector_map``.
+    T : numpy.ndarray, shape (n, k)
+    t0 : numpy.ndarray, shape (n,)
+        The map back to ``x = T w + t0 + T_theta theta`` (``T_theta theta``: the
+        last ``n`` products of ``vector_map``).
     check_rows : numpy.ndarray of int
         Rows of the sparse QP the condensed QP cannot enforce, verified after
         each solve: inequality rows that do not depend on ``w`` ("fixed"), and
@@ -66,16 +68,9 @@ class CondensedQP:
     """
 
     H: FloatArray
-    f0: FloatArray
-    F_theta: FloatArray
     G: FloatArray
-    lo0: FloatArray
-    Lo_theta: FloatArray
-    hi0: FloatArray
-    Hi_theta: FloatArray
     T: FloatArray
     t0: FloatArray
-    T_theta: FloatArray
     check_rows: IntArray
     check_A: FloatArray
     check_l0: FloatArray
@@ -132,6 +127,8 @@ def _elimination(
 ) -> tuple[FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
     """``T``, ``S`` with ``t(theta) = S e(theta)``, and whether ``E`` is rank deficient."""
     n = qp.n
+    if rows.size == 0:  # no equality row under this schedule: every variable stays free
+        return np.eye(n), np.zeros((n, 0)), False, "inputs"
     E = qp.A[rows].toarray()
     inputs = np.zeros(n, dtype=bool)
     for name, block in qp.variables.items():
@@ -204,16 +201,9 @@ def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
     )
     return CondensedQP(
         H=H,
-        f0=f0,
-        F_theta=F_theta,
         G=G[kept],
-        lo0=lo0,
-        Lo_theta=Lo_theta,
-        hi0=hi0,
-        Hi_theta=Hi_theta,
         T=T,
         t0=t0,
-        T_theta=matrix[matrix.shape[0] - T.shape[0] :],
         check_rows=check,
         check_A=qp.A[check].toarray(),
         check_l0=qp.l0[check],

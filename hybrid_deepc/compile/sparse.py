@@ -78,6 +78,12 @@ def compact_map(
     ``matrix`` stays dense; a sparse one becomes dense unless large
     (:func:`hybrid_deepc.numerics.evaluation_copy`).
 
+    Parameters
+    ----------
+    matrix : numpy.ndarray or scipy.sparse matrix, shape (rows, n_theta)
+    head : int
+        How many leading rows to compact (``head <= rows``).
+
     Returns
     -------
     matrix : numpy.ndarray or scipy.sparse.csr_matrix
@@ -135,6 +141,14 @@ class VectorMap:
     def products(self, theta: FloatArray) -> FloatArray:
         """``matrix @ theta``, checked finite and below :data:`MAX_VECTOR_MAGNITUDE`.
 
+        Parameters
+        ----------
+        theta : numpy.ndarray, shape (n_theta,)
+
+        Returns
+        -------
+        numpy.ndarray, shape (k,)
+
         Raises
         ------
         ParameterError
@@ -142,18 +156,26 @@ class VectorMap:
             channel) or the products are out of range.
         """
         products = self.matrix @ theta
-        if not products @ products <= MAX_VECTOR_MAGNITUDE**2:  # False on NaN and inf too
+        in_range = products @ products <= MAX_VECTOR_MAGNITUDE**2  # False on NaN and inf too
+        if in_range and not isinstance(self.matrix, np.ndarray):
+            in_range = all_finite(theta)  # a sparse product skips what multiplies no entry
+        if not in_range:
             bad = np.flatnonzero(~np.isfinite(theta))
             if bad.size:
                 raise _non_finite_error(*_block_at(self.parameters, int(bad[0])))
             raise ParameterError(
-                f"the parameter values make a QP vector entry larger than "
-                f"{MAX_VECTOR_MAGNITUDE:g} in magnitude: scale the problem"
+                f"the parameter values make the QP vectors larger than "
+                f"{MAX_VECTOR_MAGNITUDE:g} in norm: scale the problem"
             )
         return products
 
     def vectors(self, products: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``q``, ``l``, ``u`` (new arrays) from :meth:`products`."""
+        """``q``, ``l``, ``u`` (new arrays, shapes ``(n,)``, ``(m,)``, ``(m,)``) from :meth:`products`.
+
+        Parameters
+        ----------
+        products : numpy.ndarray, shape (k,)
+        """
         stacked = products.take(self.sources)
         stacked += self.base
         n, m = self.n, self.m
@@ -188,14 +210,17 @@ class VectorMap:
 
         Raises
         ------
-        ValueError
+        ModelError
             When a row with both bounds present has two different map rows.
         """
         m = lower_present.size
         rows = np.arange(m)
         both = np.flatnonzero(lower_present & upper_present)
         if (abs(matrix[index[n + both]] - matrix[index[n + m + both]]) > 0).sum():
-            raise ValueError("both bounds of a row must have the same map of theta")
+            raise ModelError(
+                "both bounds of a row must have the same map of theta (theta enters a row "
+                "through its expression, not its bounds)"
+            )
         base = offset.copy()
         base[n : n + m][~lower_present] = -np.inf
         base[n + m :][~upper_present] = np.inf

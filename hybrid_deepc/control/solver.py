@@ -38,6 +38,7 @@ from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
@@ -74,9 +75,6 @@ class MPCSolution:
     iterations : int
     solver_time : float
         Solver's own reported time (s).
-    call_time : float
-        Wall time (s) inside the solver library's update and solve calls
-        (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
     total_time : float
         Wall time of the whole solve call (s): parameter update, vectors,
         backend update and solve, unpacking.
@@ -84,18 +82,22 @@ class MPCSolution:
         The encoded mode schedule.
     raw : QPSolution
         The backend's result.
+    call_time : float
+        Wall time (s) inside the solver library's calls of this solve's backend
+        update and solve
+        (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
     """
 
     status: SolveStatus
     x: FloatArray | None
     iterations: int
     solver_time: float
-    call_time: float
     total_time: float
     schedule: IntArray
     raw: QPSolution
     _compiled: CompiledQP = field(repr=False)
     _theta: FloatArray = field(repr=False)
+    call_time: float = float("nan")
 
     @cached_property
     def objective(self) -> float:
@@ -194,6 +196,24 @@ class MPCSolver:
                 f"'{self._solver_name}' (and its settings) instead of a backend instance"
             )
         return make_backend(self._solver_name, **self._settings)
+
+    def _set_up(
+        self,
+        P: sp.spmatrix | FloatArray,
+        q: FloatArray,
+        A: sp.spmatrix | FloatArray,
+        l: FloatArray,
+        u: FloatArray,
+    ) -> QPBackend:
+        """A new backend set up with this problem; on failure the backend is kept for the next."""
+        backend = self._new_backend()
+        try:
+            backend.setup(P, q, A, l, u)
+        except BaseException:
+            if self._prototype is None:
+                self._prototype = backend
+            raise
+        return backend
 
     # -- parameters --------------------------------------------------------------------
 
@@ -340,15 +360,13 @@ class MPCSolver:
             vector_map = self.compiled.vector_map(codes)
             q, l, u = vector_map.vectors(vector_map.products(self.theta))
             if self._sparse_backend is None:
-                self._sparse_backend = self._new_backend()
-                self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+                self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
             else:
                 self._sparse_backend.update(q, l, u)
             entry = _Scheduled(vector_map, self._sparse_backend, None)
         else:
             condensed = condense(self.compiled, codes)
             f, lo, hi = condensed.vectors(self.theta)
-            backend = self._new_backend()
-            backend.setup(condensed.H, f, condensed.G, lo, hi)
+            backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
             entry = _Scheduled(condensed.vector_map, backend, condensed)
         return self._cache.store(codes.copy(), entry)
