@@ -170,7 +170,7 @@ class VectorMap:
         return products
 
     def vectors(self, products: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``q``, ``l``, ``u`` (new arrays, shapes ``(n,)``, ``(m,)``, ``(m,)``) from :meth:`products`.
+        """``q``, ``l``, ``u`` from :meth:`products` (new arrays, shapes (n,), (m,), (m,)).
 
         Parameters
         ----------
