@@ -9,7 +9,12 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.closed_loop import RunResult, ground_force_prediction_rmse, run_closed_loop
+from problems.pogox.closed_loop import (
+    RunResult,
+    ground_force_prediction_rmse,
+    predicted_force,
+    run_closed_loop,
+)
 from problems.pogox.collect import CollectionConfig, collect
 from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
 from problems.pogox.dataset import PogoXDataset
@@ -170,6 +175,11 @@ def test_ground_force_prediction_rmse_pairs_predictions_with_later_contact_steps
     ]
     expected = np.sqrt(np.mean(np.square([1.0, 2.0, 0.0, -3.0, 0.0])))
     assert ground_force_prediction_rmse(plans, force, contact) == pytest.approx(expected)
+    # the logged prediction: made `lookahead` steps before, NaN without one
+    assert predicted_force(plans, 2, 2) == 22.0 and predicted_force(plans, 3, 1) == 27.0
+    assert np.isnan(predicted_force(plans, 1, 2))  # before the first step
+    assert np.isnan(predicted_force(plans, 2, 1))  # step 1 made no prediction
+    assert np.isnan(predicted_force(plans, 4, 4))  # plan 0 is 3 steps long
     assert np.isnan(ground_force_prediction_rmse([None] * 5, force, contact))
     assert np.isnan(ground_force_prediction_rmse(plans, force, np.zeros(5, dtype=bool)))
 
@@ -230,6 +240,9 @@ def test_run_command_prints_the_issue_json(
     assert set(report["solve_ms"]) == {"p50", "p95", "max"}
     assert (tmp_path / "out" / "sd-mpc_log.csv").is_file()
     assert (tmp_path / "out" / "sd-mpc_tracking.png").stat().st_size > 0
+    assert (tmp_path / "out" / "sd-mpc_force_prediction.png").stat().st_size > 0
+    assert report["ground_force_prediction_rmse_n"] > 0
+    assert report["height_rmse_stance_m"] > 0 and report["height_rmse_flight_m"] > 0
 
 
 def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(

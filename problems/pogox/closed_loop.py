@@ -51,6 +51,11 @@ from problems.pogox.params import PogoXError, RobotParams
 from problems.pogox.pd import PDHeightController
 from problems.pogox.schedule import HopClock, event_lag
 
+#: How far ahead (steps) the logged ``force_predicted`` was predicted: the
+#: controller's prediction, made this many steps earlier, of the leg force at
+#: the logged step (NaN where there is none, or it was a flight step).
+FORCE_LOOKAHEAD = 10
+
 LOG_FIELDS = (
     "time",
     "cycle_time",
@@ -62,6 +67,7 @@ LOG_FIELDS = (
     "contact",
     "force_true",
     "force_estimate",
+    "force_predicted",
     "sequence",
     "status",
     "fallback",
@@ -195,6 +201,17 @@ def ground_force_prediction_rmse(
     return rms(np.concatenate(errors) if errors else np.empty(0))
 
 
+def predicted_force(plans: Sequence[np.ndarray | None], step: int, lookahead: int) -> float:
+    """The leg force (N) predicted for ``step`` by the plan made ``lookahead`` steps before it.
+
+    NaN when that step has no plan (``pd``, a fallback, the first steps), the
+    plan is shorter, or it put the step in flight.
+    """
+    made = step - lookahead
+    plan = plans[made] if made >= 0 else None
+    return float(plan[lookahead]) if plan is not None and lookahead < plan.size else float("nan")
+
+
 def rms(values: np.ndarray) -> float:
     """Root mean square of ``values``; NaN when empty."""
     return float(np.sqrt(np.mean(np.square(values)))) if values.size else float("nan")
@@ -283,8 +300,9 @@ def run_closed_loop(
             disable=not progress,
             mininterval=0.5,
         )
-        for _ in range(steps):
+        for k in range(steps):
             out = controller.step(state, clock)
+            force_plans.append(out.force_plan)
             actual = truth()
             row = (
                 measurement.time,
@@ -297,6 +315,7 @@ def run_closed_loop(
                 int(measurement.contact),
                 actual.leg_force,
                 state.force,
+                predicted_force(force_plans, k, FORCE_LOOKAHEAD),
                 out.sequence.value if out.sequence else "",
                 out.status,
                 int(out.fallback),
@@ -304,7 +323,6 @@ def run_closed_loop(
             )
             writer.writerow(row)
             rows.append(row)
-            force_plans.append(out.force_plan)
             highest = max(highest, actual.z)
             plant.step(out.thrust)
             raw = plant.observe()
@@ -398,6 +416,7 @@ def plot_tracking(results: list[RunResult], reference: TrackedHop, path: Path) -
             lw=1,
             label=f"{result.controller} contact",
         )
+
     axes[0].set_ylabel("height z (m)")
     axes[1].set_ylabel("velocity (m/s)")
     axes[2].set_ylabel("height error (mm)")
@@ -408,3 +427,52 @@ def plot_tracking(results: list[RunResult], reference: TrackedHop, path: Path) -
     figure.tight_layout()
     figure.savefig(path, dpi=120)
     plt.close(figure)
+
+
+def plot_force_predictions(results: list[RunResult], path: Path) -> bool:
+    """The leg force of one stance and its prediction :data:`FORCE_LOOKAHEAD` steps ahead.
+
+    One panel per model-based controller (those with a ``force_predicted``
+    column that is not all NaN), around the middle stance of its run: the true
+    leg force and what the controller's ground model had predicted for each
+    step ten steps (50 ms) before. Returns False, writing nothing, when no
+    result has a prediction (``pd`` alone).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    predicting = [
+        r for r in results if np.isfinite(r.samples["force_predicted"].astype(float)).any()
+    ]
+    if not predicting:
+        return False
+    figure, axes = plt.subplots(1, len(predicting), figsize=(5 * len(predicting), 3.6), sharey=True)
+    for axis, result in zip(np.atleast_1d(axes), predicting, strict=True):
+        s = result.samples
+        contact = s["contact"].astype(int)
+        touchdowns = np.flatnonzero(np.diff(contact) == 1) + 1
+        liftoffs = np.flatnonzero(np.diff(contact) == -1) + 1
+        first = touchdowns[len(touchdowns) // 2]
+        last = liftoffs[liftoffs > first][0] if (liftoffs > first).any() else contact.size
+        window = slice(max(first - 6, 0), min(last + 6, contact.size))
+        t = 1e3 * (s["time"][window].astype(float) - float(s["time"][first]))
+        axis.plot(t, s["force_true"][window].astype(float), "k-", lw=1.2, label="true")
+        axis.plot(
+            t,
+            s["force_predicted"][window].astype(float),
+            "o--",
+            ms=3,
+            lw=1,
+            label=f"predicted {FORCE_LOOKAHEAD} steps before",
+        )
+        rmse = result.metrics.get("ground_force_prediction_rmse_n", float("nan"))
+        axis.set_title(f"{result.controller}: horizon RMSE {rmse:.2f} N", fontsize=10)
+        axis.set_xlabel("time from touchdown (ms)")
+        axis.legend(fontsize=8)
+    np.atleast_1d(axes)[0].set_ylabel("leg force on the body (N)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return True

@@ -21,6 +21,7 @@ from problems.pogox.closed_loop import (
     PDTracker,
     RunResult,
     plan_apex,
+    plot_force_predictions,
     plot_tracking,
     run_closed_loop,
 )
@@ -259,14 +260,17 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
     reference, models, out = _prepare(args)
     result = run_one(args.controller, args, reference, models, out)
-    plot_tracking([result], reference, out / f"{args.controller}_tracking.png")
+    plots = [out / f"{args.controller}_tracking.png"]
+    plot_tracking([result], reference, plots[0])
+    if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
+        plots.append(out / f"{args.controller}_force_prediction.png")
     if args.json:
         print(json.dumps(summary(result)))
     else:
         print(table([result]))
         if (line := link_line(result)) is not None:
             print(line)
-        print(f"log: {result.log_path}  plot: {out / f'{args.controller}_tracking.png'}")
+        print(f"log: {result.log_path}  plots: {', '.join(map(str, plots))}")
     return 0
 
 
@@ -275,6 +279,7 @@ def compare(args: argparse.Namespace) -> int:
     reference, models, out = _prepare(args)
     results = [run_one(name, args, reference, models, out) for name in CONTROLLERS]
     plot_tracking(results, reference, out / "compare_tracking.png")
+    plot_force_predictions(results, out / "force_prediction.png")
     objects = [summary(result) for result in results]
     (out / "summary.json").write_text(json.dumps(objects, indent=2))
     if args.json:
@@ -283,7 +288,10 @@ def compare(args: argparse.Namespace) -> int:
         print(table(results))
         for line in filter(None, map(link_line, results)):
             print(line)
-        print(f"plot: {out / 'compare_tracking.png'}  summary: {out / 'summary.json'}")
+        print(
+            f"plots: {out / 'compare_tracking.png'}, {out / 'force_prediction.png'}  "
+            f"summary: {out / 'summary.json'}"
+        )
     return 0
 
 
