@@ -71,7 +71,9 @@ def test_discretisation_matches_an_ode_solve_with_a_linear_force() -> None:
     np.testing.assert_allclose(model.Q[BIAS], [0, 0, 0.01**2 * dt, 0], atol=1e-15)
 
 
-def synthetic_hops(steps: int, seed: int) -> tuple[list[float | None], list[Measurement], dict]:
+def synthetic_hops(
+    steps: int, seed: int, constant_thrust: float | None = None
+) -> tuple[list[float | None], list[Measurement], dict]:
     """Noiseless data of the estimator's own linear model: flights and half-sine stances.
 
     The interval into step ``k`` uses the contact of step ``k`` (as the estimator does);
@@ -86,6 +88,8 @@ def synthetic_hops(steps: int, seed: int) -> tuple[list[float | None], list[Meas
     contact = (phase >= 30) & (phase < 50)
     force = np.where(contact, 40.0 * np.sin(np.pi * (phase - 29) / 21), 0.0)
     thrust = rng.uniform(2.0, 18.0, steps)
+    if constant_thrust is not None:
+        thrust[:] = constant_thrust
     x = np.array([0.8, -0.5, 0.0, 0.0])  # a zero bias: the prior is exact
     states, thrusts, measurements = [], [None], []
     for j in range(steps):
@@ -155,6 +159,27 @@ def test_the_estimator_tracks_noiseless_hops_of_its_own_model() -> None:
     leg_force = np.array([s.force for s in states[1:]])
     np.testing.assert_allclose(leg_force[flight], -load[flight], atol=1e-3)
     assert estimator.skipped_measurements == 0 and estimator.rejected_readings == 0
+
+
+def test_a_repeated_measurement_and_a_missing_period_over_a_link() -> None:
+    """Same samples as above with a constant thrust; the link repeats sample 60 and loses 120."""
+    thrusts, measurements, truth = synthetic_hops(200, seed=5, constant_thrust=9.0)
+    tight = {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 50000}
+    estimator = PogoXEstimator(ROBOT, SIM, MHETuning(window=8), "osqp", **tight)
+    states = {}
+    for k, (thrust, measurement) in enumerate(zip(thrusts, measurements, strict=True)):
+        if k == 120:
+            continue  # lost on the link: the next measurement comes two periods later
+        states[k] = estimator.update(thrust, measurement)
+        if k == 60:
+            again = estimator.update(thrust, measurement)  # delivered twice
+            assert again == states[60]
+    assert estimator.repeated_measurements == 1 and estimator.missed_periods == 1
+    x = truth["x"]
+    after = [k for k in states if k > 120]
+    np.testing.assert_allclose([states[k].z for k in after], x[after, 0], atol=1e-6)
+    np.testing.assert_allclose([states[k].zdot for k in after], x[after, 1], atol=1e-4)
+    assert len(estimator.history().time) == len(states) + 1
 
 
 def test_pd_run_on_the_mattress_meets_the_goals(recorded: EstimationRun) -> None:

@@ -53,6 +53,15 @@ residual is switched off in the window, the Kalman arrival filter ignores it)
 and counted in :attr:`PogoXEstimator.skipped_measurements`; the estimate
 coasts on the model and the other channels.
 
+Measurement times: the model steps one control period per measurement. A
+measurement with the previous one's time (a link that delivered the same
+sample twice) returns the previous estimate; a gap of ``k`` periods steps the
+window through ``k - 1`` periods with every channel missing and the thrust
+held (both counted). Over the PX4 loopback, where about one sample in a
+hundred came twice or not at all, this took the height estimate's error from
+5-6 mm RMS with spikes to 0.2 mm in flight (``pogox run --plant px4-loopback
+--estimator mhe``: tracking 4.7 -> 3.3 mm).
+
 Leg-stop impacts: just after liftoff the extending leg hits its stop and the
 foot yanks the body down for a millisecond or two; the body loses 3-7 cm/s
 between two samples. The motion-capture velocity sees that loss at once: with
@@ -115,6 +124,9 @@ SENSOR_NOISE = MeasurementNoise(
     accel_bias_walk=3e-3,
     dropout=0.01,
 )
+
+#: The measurement vector of a period without a measurement: every channel missing.
+_MISSING = np.full(4, np.nan)
 
 #: Consecutive flight accelerometer readings the impact gate may reject (an
 #: impact spans one sample; more in a row means the bias estimate is off).
@@ -347,6 +359,13 @@ class PogoXEstimator:
     rejected_readings : int
         Flight accelerometer readings rejected by the impact gate since the
         last reset (skipped the same way, not counted as lost).
+    repeated_measurements : int
+        Measurements whose time was that of the previous one (a link that
+        delivered the same sample twice): the previous estimate is returned.
+    missed_periods : int
+        Control periods with no measurement (a gap of ``k`` periods between two
+        measurement times counts ``k - 1``): the window steps through each with
+        every channel missing and the thrust held.
     """
 
     name = "mhe"
@@ -393,6 +412,10 @@ class PogoXEstimator:
         self.rejected_readings = 0
         self._in_row = 0
         self._bias = 0.0
+        self.repeated_measurements = 0
+        self.missed_periods = 0
+        self._time = -np.inf
+        self._stance = 0.0
         self._rows.clear()
         self._sources.clear()
 
@@ -447,8 +470,19 @@ class PogoXEstimator:
                 raise PogoXError(f"thrust must be finite, got {thrust}")
             if not self._started:
                 raise PogoXError("the first measurement after a reset takes thrust=None")
+            periods = round((measurement.time - self._time) / self.sim.dt)
+            if periods < 1:
+                self.repeated_measurements += 1
+                self._rows.append(self._rows[-1])
+                self._sources.append(self._sources[-1])
+                return self._state
+            for _ in range(periods - 1):
+                self._mhe.update((applied * (1.0 - self._stance), applied * self._stance), _MISSING)
+                self.missed_periods += 1
+        self._time = measurement.time
         robot = self.robot
         stance = 1.0 if measurement.contact else 0.0
+        self._stance = stance
         m_eff = robot.body_mass if measurement.contact else robot.mass
         y = self._y
         y[:] = (
@@ -498,6 +532,7 @@ class PogoXEstimator:
             )
         )
         self._sources.append(result.source)
+        self._state = state
         return state
 
     def history(self) -> EstimateHistory:
