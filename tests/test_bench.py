@@ -5,6 +5,7 @@ Times are never asserted.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -16,12 +17,15 @@ from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.dapc import DapcConfig, DataAugmentedGround, build_hybrid_mpc
+from problems.pogox.mhe import PogoXEstimator
 from problems.pogox.params import RobotParams, SimulationParams
 from solvers_bench.cases.dapc import dapc_parameters, dapc_writer
+from solvers_bench.cases.mhe import mhe_parameters, mhe_writer
 from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.metrics import Scorer, Tier, shifted_geometric_mean
 from solvers_bench.modelling import CasadiModeller, CvxpyModeller
 from solvers_bench.reference import CLARABEL_TIGHT
+from tests.test_pogox_mhe import synthetic_hops
 
 KEYS = {
     "case": str,
@@ -135,3 +139,35 @@ def test_warmup_covers_every_schedule_and_shgm_charges_failures(dapc_problem) ->
     times = np.full(4, 1e-4)
     assert shifted_geometric_mean(times, np.ones(4, bool)) == pytest.approx(1e-4)
     assert shifted_geometric_mean(times, np.array([True, True, True, False])) > 1e-4
+
+
+@pytest.mark.parametrize("tool", ["cvxpy", "casadi"])
+def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
+    """A window of the PogoX MHE with stance rows (no contact channel) and lost readings."""
+    thrusts, measurements, _ = synthetic_hops(52, seed=6)
+    measurements[45] = dataclasses.replace(measurements[45], z=np.nan, accel_z=np.nan)
+    estimator = PogoXEstimator(solver="clarabel", **CLARABEL_TIGHT)
+    window = estimator._mhe
+    window._solver = recorder = RecordingSolver(window._solver)
+    for thrust, measurement in zip(thrusts, measurements, strict=True):
+        estimator.update(thrust, measurement)
+    step = recorder.steps[-1]  # rows 42..51: stance with a lost reading, then flight
+    modes = {recorder.compiled.modes[code] for code in step.codes}
+    assert len(modes) >= 3
+    # DAQP (active set, exact): an interior point's tolerance is relative to terms of ~1e5
+    # here (the whitened data), which cancel to an optimum of ~0.2
+    solver = MPCSolver(recorder.compiled, "daqp")
+    solver.set(step.values)
+    solution = solver.solve(schedule=step.codes)
+    modeller = (
+        CvxpyModeller("CLARABEL", CLARABEL_TIGHT)
+        if tool == "cvxpy"
+        else CasadiModeller("osqp", {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "verbose": False}})
+    )
+    mhe_writer(window)(modeller)
+    modeller.finish()
+    modeller.set(mhe_parameters(recorder.compiled.modes)(step))
+    answer = modeller.solve()
+    assert answer.solved
+    assert answer.objective == pytest.approx(solution.objective, rel=1e-6)
+    np.testing.assert_allclose(answer.values["x"], solution["x"].ravel(), atol=1e-5)

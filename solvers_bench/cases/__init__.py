@@ -92,7 +92,9 @@ def mhe(options: Options) -> list[Case]:
     contenders = (
         ["hd:daqp/condensed", "hd:piqp/sparse"] if options.quick else [*HYBRID, *ACCURATE_USUAL]
     )
-    return [mhe_case(contenders, _cycles(options), options.out, options.seed)]
+    if options.quick:  # two hops, about 400 window QPs
+        return [mhe_case(contenders, 2, (1.2, 1.3), options.seed)]
+    return [mhe_case(contenders, 6, (1.0, 1.4), options.seed)]
 
 
 CASES: dict[str, Callable[[Options], list[Case]]] = {

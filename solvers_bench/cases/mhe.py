@@ -1,70 +1,62 @@
-"""The PogoX MHE case: the generic moving horizon estimator on a PogoX-like linear model.
+"""The PogoX MHE case: the window QP of :mod:`problems.pogox.mhe`'s estimator.
 
-Model (``problems/pogox/mhe.py`` is not on main yet, so the generic
-:class:`~hybrid_deepc.estimation.mhe.MovingHorizonEstimator` runs on this
-linear model): state ``(z, zdot, F)`` with ``F`` the leg force as a random
-walk, ``z+ = z + dt zdot``, ``zdot+ = zdot + dt (u + F) / m - dt g``; ``z`` and
-``zdot`` measured (standard deviations 1 mm and 1 cm/s), thrust ``u`` known.
-Process noise standard deviations: 1e-4 m, 1e-3 m/s, 2 N per step; the force
-is bounded below by -5 N. Window of 20 measurements.
+Sequence: one run of the estimation check (:func:`problems.pogox.estimate.run_estimation`:
+PD-driven hops on the mattress with the realistic sensors of
+:data:`~problems.pogox.mhe.SENSOR_NOISE`, lost readings included), replayed
+through a :class:`~problems.pogox.mhe.PogoXEstimator` whose window solver
+records every QP it is asked (:class:`~solvers_bench.cases.recording.RecordingSolver`
+in place of the generic estimator's solver). The window's mode schedule
+changes with the data: the contact-switch channel exists in flight only, and
+lost or impact-rejected readings switch their channel off.
 
-Sequence: the thrust and the true ``z``, ``zdot`` of the recorded DAPC
-closed loop (:mod:`solvers_bench.cases.dapc`) with seeded measurement noise;
-the estimator runs on PIQP with its solver wrapped to record every window QP
-(the estimator keeps its :class:`~hybrid_deepc.control.MPCSolver` in
-``_solver``). The case replays those QPs; the median of the whole
-``update()`` (Kalman arrival cost included) on the recording backend is
-reported as ``update_p50_us``.
+The usual way (:func:`mhe_writer`) writes the same window QP variable by
+variable from the estimator's model, covariances and bounds: states scaled by
+``sqrt(diag(Pinf))``, process noise whitened by the Cholesky factor of ``Q``,
+each measurement residual whitened by its standard deviation and gated by a
+0/1 parameter that says whether that channel was measured at that row (the
+whitened data enter through variables equal to them, which keeps the gated
+rows free of parameters, as CVXPY's DPP rules need).
 """
 
 from __future__ import annotations
 
-import time
-from pathlib import Path
+from collections.abc import Callable
 
 import numpy as np
 import scipy.linalg
 
 from hybrid_deepc.data import FloatArray
-from hybrid_deepc.estimation.mhe import LinearModel, MovingHorizonEstimator
-from problems.pogox.params import RobotParams, SimulationParams
-from solvers_bench.cases.dapc import record
-from solvers_bench.cases.lti import flat_parameters
-from solvers_bench.cases.recording import RecordingSolver
+from hybrid_deepc.estimation.mhe import MovingHorizonEstimator
+from problems.pogox.estimate import EstimationConfig, replay, run_estimation
+from problems.pogox.mhe import PogoXEstimator
+from problems.pogox.terrains import MattressTerrain
+from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.modelling import Modeller, Writer
-from solvers_bench.runner import Case
+from solvers_bench.runner import Case, Step
 
-WINDOW = 20
-MEASUREMENT_STD = np.array([1e-3, 1e-2])  # m, m/s
-PROCESS_STD = np.array([1e-4, 1e-3, 2.0])  # m, m/s, N per step
-FORCE_MIN = -5.0  # N
 RECORDING_SOLVER = "piqp"
+#: Mode names of the generic estimator: ``"measured:"`` and one 0/1 digit per channel.
+MODE_PREFIX = "measured:"
 
 
-def pogox_model() -> LinearModel:
-    """``(z, zdot, F)`` with the thrust as input (module docstring)."""
-    robot, sim = RobotParams(), SimulationParams()
-    dt, mass = sim.dt, robot.body_mass
-    A = np.array([[1.0, dt, 0.0], [0.0, 1.0, dt / mass], [0.0, 0.0, 1.0]])
-    B = np.array([[0.0], [dt / mass], [0.0]])
-    H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    return LinearModel(A, B, H, np.array([0.0, -dt * sim.gravity, 0.0]))
-
-
-def mhe_writer(model: LinearModel, P_inf: FloatArray, Q: FloatArray, R: FloatArray) -> Writer:
+def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
     """The window QP of :mod:`hybrid_deepc.estimation.mhe`, written step by step.
 
-    In the estimator's variables: states scaled by ``sqrt(diag(P_inf))``, process
-    noise whitened by the Cholesky factor of ``Q``, measurement residuals by the
-    standard deviations of ``R`` (the same optimum and objective as the plain
-    weighted least squares, better conditioned).
+    Parameters
+    ----------
+    estimator : MovingHorizonEstimator
+        Its model, window, ``Q``, ``R``, ``P_inf`` and state bounds define the QP.
     """
-    n, m, p, M = model.n, model.m, model.p, WINDOW
-    scale = np.sqrt(np.diag(P_inf))
+    model, M = estimator.model, estimator.window
+    n, m, p = model.n, model.m, model.p
+    scale = np.sqrt(np.diag(estimator.P_inf))
     S = np.diag(scale)
-    arrival = scipy.linalg.cholesky(np.linalg.inv(P_inf))  # upper: ||arrival d||^2 = d' P^-1 d
-    L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(Q), np.eye(n), lower=True)
-    std = np.sqrt(np.diag(R))
+    arrival = scipy.linalg.cholesky(np.linalg.inv(estimator.P_inf))  # ||arrival d||^2 = d'P^-1 d
+    L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(estimator.Q), np.eye(n), lower=True)
+    std = np.sqrt(np.diag(estimator.R))
+    lower = np.tile(estimator._lower / scale, M)
+    upper = np.tile(estimator._upper / scale, M)
+    bounded = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper))
 
     def write(modeller: Modeller) -> None:
         x = modeller.variable("x", M * n)  # scaled
@@ -73,21 +65,23 @@ def mhe_writer(model: LinearModel, P_inf: FloatArray, Q: FloatArray, R: FloatArr
         u = modeller.parameter("u", (M - 1) * m)
         y = modeller.parameter("y", M * p)
         x_bar = modeller.parameter("x_bar", n)
+        measured = modeller.parameter("measured", M * p)
         steps = M - 1
-        next_state = np.kron(np.eye(steps), L_inv @ S)
-        this_state = np.kron(np.eye(steps), L_inv @ model.A @ S)
-        inputs = np.kron(np.eye(steps), L_inv @ model.B)
         modeller.equal(
-            next_state @ x[n:]
-            - this_state @ x[: steps * n]
-            - inputs @ u
+            np.kron(np.eye(steps), L_inv @ S) @ x[n:]
+            - np.kron(np.eye(steps), L_inv @ model.A @ S) @ x[: steps * n]
+            - np.kron(np.eye(steps), L_inv @ model.B) @ u
             - np.tile(L_inv @ model.d, steps)
             - w
         )
         whiten = np.kron(np.eye(M), np.diag(1.0 / std))
-        modeller.equal(v - whiten @ y + (whiten @ np.kron(np.eye(M), model.H @ S)) @ x)
-        forces = np.arange(2, M * n, n)
-        modeller.box(x[forces], FORCE_MIN / scale[2], np.inf)
+        # the whitened data as variables, so that the gated rows hold no parameter (DPP)
+        data = modeller.variable("data", M * p)
+        modeller.equal(data - whiten @ y)
+        residual = v - data + (whiten @ np.kron(np.eye(M), model.H @ S)) @ x
+        modeller.equal(modeller.gate(measured, residual))
+        if bounded.size:
+            modeller.box(x[bounded], lower[bounded], upper[bounded])
         modeller.squares(arrival @ (S @ x[:n] - x_bar), 1.0)
         modeller.squares(w, 1.0)
         modeller.squares(v, 1.0)
@@ -95,42 +89,52 @@ def mhe_writer(model: LinearModel, P_inf: FloatArray, Q: FloatArray, R: FloatArr
     return write
 
 
-def mhe_case(contenders: list[str], cycles: int, out: Path, seed: int) -> Case:
-    """The ``mhe`` case (see the module docstring)."""
-    log = record(20, cycles, out).log
-    rng = np.random.default_rng(seed)
-    z = log["z"].astype(float) + MEASUREMENT_STD[0] * rng.standard_normal(log["z"].size)
-    zdot = log["zdot"].astype(float) + MEASUREMENT_STD[1] * rng.standard_normal(z.size)
-    thrust = log["thrust"].astype(float)
-    model = pogox_model()
-    Q, R = np.diag(PROCESS_STD**2), np.diag(MEASUREMENT_STD**2)
-    lower = np.array([-np.inf, -np.inf, FORCE_MIN])
-    estimator = MovingHorizonEstimator(
-        model, WINDOW, Q, R, x0=[z[0], zdot[0], 0.0], lower=lower, solver=RECORDING_SOLVER
-    )
-    recorder = RecordingSolver(estimator._solver)
-    estimator._solver = recorder
-    updates = []
-    for k in range(z.size):
-        start = time.perf_counter()
-        result = estimator.update(thrust[k - 1] if k else None, [z[k], zdot[k]])
-        if result.source == "mhe":
-            updates.append(time.perf_counter() - start)
+def mhe_parameters(modes: tuple[str, ...]) -> Callable[[Step], dict[str, FloatArray]]:
+    """The writer's parameters of a recorded step: the window's values and measured flags.
+
+    Parameters
+    ----------
+    modes : tuple of str
+        The compiled window QP's mode names (``"measured:0110"``: channels 1 and 2 measured).
+    """
+    flags = np.array([[float(digit) for digit in mode[len(MODE_PREFIX) :]] for mode in modes])
+
+    def parameters(step: Step) -> dict[str, FloatArray]:
+        values = {name: value.ravel() for name, value in step.values.items()}
+        return values | {"measured": flags[step.codes].ravel()}
+
+    return parameters
+
+
+def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], seed: int) -> Case:
+    """The ``mhe`` case: ``cycles`` PD hops to apex levels in ``heights`` (m); module docstring."""
+    config = EstimationConfig(cycles=cycles, heights=heights, seed=seed)
+    recorded = run_estimation(MattressTerrain(), config, progress=False)
+    estimator = PogoXEstimator(solver=RECORDING_SOLVER)
+    window = estimator._mhe
+    recorder = RecordingSolver(window._solver)
+    window._solver = recorder
+    seconds = replay(estimator, recorded.thrusts, recorded.measurements)
     compiled = recorder.compiled
+    steps = recorder.steps
     return Case(
         name="mhe",
         description=(
-            f"PogoX-like MHE (z, zdot, leg force), window {WINDOW}, on the recorded DAPC run: "
-            f"{len(recorder.steps)} window QPs, sequential, warm-started"
+            f"PogoX MHE (z, momentum, accelerometer bias, leg force; window {window.window}) "
+            f"on {cycles} PD hops with realistic sensors: {len(steps)} window QPs, sequential, "
+            f"warm-started, {len({step.codes.tobytes() for step in steps})} distinct schedules"
         ),
         compiled=compiled,
-        steps=recorder.steps,
-        writer=mhe_writer(model, estimator.P_inf, Q, R),
-        parameters=flat_parameters,
+        steps=steps,
+        writer=mhe_writer(window),
+        parameters=mhe_parameters(compiled.modes),
         contenders=contenders,
+        warmup=warmup_length(steps),
         extra={
             "variables": compiled.n,
             "rows": compiled.m,
-            f"update_p50_us ({RECORDING_SOLVER})": round(float(np.median(updates)) * 1e6),
+            f"update_p50_us ({RECORDING_SOLVER})": round(
+                float(np.median(seconds[len(seconds) - len(steps) :])) * 1e6
+            ),
         },
     )
