@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_deepc.timing import percentiles
 from solvers_bench.metrics import shifted_geometric_mean
 from solvers_bench.runner import Case
 
@@ -54,13 +55,14 @@ def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dic
         wall = row["wall_s"]
         solver_us, overhead_us = _overhead(wall, row["solver_s"])
         call_us, call_overhead_us = _overhead(wall, row["call_s"])
+        latency = percentiles(np.asarray(wall) * 1e6)
         entries.append(
             {
                 "case": row["case"],
                 "contender": row["contender"],
-                "p50_us": float(np.median(wall)) * 1e6,
-                "p95_us": float(np.percentile(wall, 95)) * 1e6,
-                "max_us": float(np.max(wall)) * 1e6,
+                "p50_us": latency["p50"],
+                "p95_us": latency["p95"],
+                "max_us": latency["max"],
                 "solver_us": solver_us,
                 "success_rate": row["success_rate"],
                 "objective_rel_error": row["objective_rel_error"],

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_deepc.timing import percentiles
+
 
 @dataclass(frozen=True)
 class TimingSummary:
@@ -21,12 +23,8 @@ class TimingSummary:
     @classmethod
     def of(cls, seconds: np.ndarray) -> TimingSummary:
         """Summarise an array of durations in seconds."""
-        return cls(
-            float(np.median(seconds)),
-            float(np.percentile(seconds, 95)),
-            float(np.max(seconds)),
-            int(seconds.size),
-        )
+        summary = percentiles(seconds)
+        return cls(summary["p50"], summary["p95"], summary["max"], int(np.size(seconds)))
 
 
 def time_calls(function: Callable[[], object], repeats: int, warmup: int = 1) -> np.ndarray:

@@ -32,3 +32,16 @@ def test_library_errors_become_one_line_messages(
     status = main(["lti-demo", "--samples", "30", "--out", str(tmp_path)])
     assert status == 2
     assert "not persistently exciting" in capsys.readouterr().err
+
+
+def test_percentiles_summarise_durations_in_their_own_unit() -> None:
+    import numpy as np
+    import pytest
+
+    from hybrid_deepc.timing import percentiles
+
+    summary = percentiles(np.arange(1.0, 101.0))  # 1 .. 100
+    assert summary == {"p50": 50.5, "p95": pytest.approx(95.05), "max": 100.0}
+    assert percentiles([3.0]) == {"p50": 3.0, "p95": 3.0, "max": 3.0}
+    with pytest.raises(ValueError, match="no durations"):
+        percentiles([])

@@ -46,6 +46,7 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.timing import percentiles
 from problems.pogox.dapc import ControlStep, EstimatedState, TrackedHop
 from problems.pogox.params import PogoXError, RobotParams
 from problems.pogox.pd import PDHeightController
@@ -368,11 +369,7 @@ def run_closed_loop(
             float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")
         ),
         "fallbacks": int(controller.fallbacks),
-        "solve_ms": {
-            "p50": float(np.median(step_ms)),
-            "p95": float(np.percentile(step_ms, 95)),
-            "max": float(np.max(step_ms)),
-        },
+        "solve_ms": percentiles(step_ms),
         "touchdowns": clock.touchdowns,
         "fell": fell,
         "real_time_factor": float(samples["time"][-1] / wall) if wall > 0 else float("nan"),

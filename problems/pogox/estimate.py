@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
+from hybrid_deepc.timing import percentiles
 from problems.pogox.collect import parse_heights
 from problems.pogox.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
 from problems.pogox.mjcf import make_plant
@@ -191,10 +192,8 @@ def rmse(estimate: np.ndarray, truth: np.ndarray) -> float:
 
 def update_percentiles(seconds: np.ndarray) -> dict[str, float]:
     """``p50`` and ``p95`` of update durations, in microseconds."""
-    return {
-        "p50": float(np.percentile(seconds, 50) * 1e6),
-        "p95": float(np.percentile(seconds, 95) * 1e6),
-    }
+    summary = percentiles(np.asarray(seconds) * 1e6)
+    return {"p50": summary["p50"], "p95": summary["p95"]}
 
 
 def run_estimation(
