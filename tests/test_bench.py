@@ -166,7 +166,7 @@ def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
     )
     mhe_writer(window)(modeller)
     modeller.finish()
-    modeller.set(mhe_parameters(recorder.compiled.modes)(step))
+    modeller.set(mhe_parameters(window)(step))
     answer = modeller.solve()
     assert answer.solved
     assert answer.objective == pytest.approx(solution.objective, rel=1e-6)

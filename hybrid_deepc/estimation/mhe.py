@@ -177,6 +177,9 @@ class MovingHorizonEstimator:
     ----------
     P_inf : numpy.ndarray, shape (n, n)
         Stationary predicted covariance, the arrival weight's inverse.
+    mode_channels : numpy.ndarray of bool, shape (n_modes, p)
+        The channels each mode of the window QP measures (row ``k``: mode ``k``
+        of ``solver.compiled.modes``; a window row's schedule code picks it).
     skipped_measurements : int
         Missing or NaN measurement channels since construction or :meth:`reset`.
     """
@@ -217,6 +220,7 @@ class MovingHorizonEstimator:
         for index, mask in enumerate(masks):
             self._mode_of_bits[sum(1 << i for i, flag in enumerate(mask) if flag)] = index
         self._bit_weights = 1 << np.arange(p)
+        self.mode_channels = np.array(masks, dtype=bool).reshape(len(masks), p)
         self._scale = np.sqrt(np.diag(self.P_inf))
         self._variances = np.diag(self.R).copy()
         self._variance_limit = warmup_ratio * np.diag(self.P_inf)

@@ -35,8 +35,6 @@ from solvers_bench.modelling import Modeller, Writer
 from solvers_bench.runner import Case, Step
 
 RECORDING_SOLVER = "piqp"
-#: Mode names of the generic estimator: ``"measured:"`` and one 0/1 digit per channel.
-MODE_PREFIX = "measured:"
 
 
 def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
@@ -89,15 +87,15 @@ def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
     return write
 
 
-def mhe_parameters(modes: tuple[str, ...]) -> Callable[[Step], dict[str, FloatArray]]:
+def mhe_parameters(estimator: MovingHorizonEstimator) -> Callable[[Step], dict[str, FloatArray]]:
     """The writer's parameters of a recorded step: the window's values and measured flags.
 
     Parameters
     ----------
-    modes : tuple of str
-        The compiled window QP's mode names (``"measured:0110"``: channels 1 and 2 measured).
+    estimator : MovingHorizonEstimator
+        Whose window QP was recorded (its ``mode_channels`` decode the schedule).
     """
-    flags = np.array([[float(digit) for digit in mode[len(MODE_PREFIX) :]] for mode in modes])
+    flags = estimator.mode_channels.astype(float)
 
     def parameters(step: Step) -> dict[str, FloatArray]:
         values = {name: value.ravel() for name, value in step.values.items()}
@@ -127,14 +125,14 @@ def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], s
         compiled=compiled,
         steps=steps,
         writer=mhe_writer(window),
-        parameters=mhe_parameters(compiled.modes),
+        parameters=mhe_parameters(window),
         contenders=contenders,
         warmup=warmup_length(steps),
         extra={
             "variables": compiled.n,
             "rows": compiled.m,
             f"update_p50_us ({RECORDING_SOLVER})": round(
-                float(np.median(seconds[len(seconds) - len(steps) :])) * 1e6
+                float(np.median(seconds[estimator.history().source == "mhe"])) * 1e6
             ),
         },
     )
