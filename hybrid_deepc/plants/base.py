@@ -95,6 +95,21 @@ class GroundTruth:
     accel_bias: float = 0.0
 
 
+class ClosedOnExit:
+    """``with plant: ...`` returns the plant and calls its ``close()`` on exit."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()  # type: ignore[attr-defined]
+
+
 @runtime_checkable
 class Plant(Protocol):
     """A system driven at a fixed control period ``dt``.

@@ -38,13 +38,12 @@ refuses further steps until :meth:`MujocoPlant.reset`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import TracebackType
-from typing import Self
 
 import mujoco
 import numpy as np
 
 from hybrid_deepc.plants.base import (
+    ClosedOnExit,
     GroundTruth,
     Measurement,
     PlantError,
@@ -190,7 +189,7 @@ def control_substeps(dt: float, timestep: float) -> int:
     return substeps
 
 
-class MujocoPlant:
+class MujocoPlant(ClosedOnExit):
     """A MuJoCo model driven at a fixed control period; implements ``Plant``.
 
     Parameters
@@ -349,17 +348,6 @@ class MujocoPlant:
     def close(self) -> None:
         """Mark the plant closed (idempotent); further calls raise :class:`PlantError`."""
         self._closed = True
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
 
     @property
     def time(self) -> float:

@@ -9,13 +9,11 @@ the ground at ``z = 0`` stops it without bouncing.
 from __future__ import annotations
 
 import math
-from types import TracebackType
-from typing import Self
 
-from hybrid_deepc.plants.base import Measurement, PlantError
+from hybrid_deepc.plants.base import ClosedOnExit, Measurement, PlantError
 
 
-class VerticalPointMass:
+class VerticalPointMass(ClosedOnExit):
     """``m zddot = u - m g`` above a rigid, perfectly inelastic ground at ``z = 0``.
 
     Each step integrates the constant-acceleration flight exactly over ``dt``.
@@ -84,14 +82,3 @@ class VerticalPointMass:
 
     def close(self) -> None:
         """Nothing to release."""
-
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
