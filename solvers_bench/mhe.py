@@ -36,16 +36,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from problems.pogox.estimate import (
+from problems.pogox.checks.estimate import (
     EstimationConfig,
     EstimationRun,
     rmse,
     run_estimation,
     update_percentiles,
 )
-from problems.pogox.estimate import replay as replay_run
-from problems.pogox.mhe import SENSOR_NOISE, MHETuning, PogoXEstimator
-from problems.pogox.terrains import MattressTerrain
+from problems.pogox.checks.estimate import replay as replay_run
+from problems.pogox.estimation.mhe import SENSOR_NOISE, MHETuning, PogoXEstimator
+from problems.pogox.robot.terrains import MattressTerrain
 
 GOAL_US = 300.0
 

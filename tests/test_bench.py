@@ -16,9 +16,9 @@ import pytest
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.dapc import DapcConfig, DataAugmentedGround, build_hybrid_mpc
-from problems.pogox.mhe import PogoXEstimator
-from problems.pogox.params import RobotParams, SimulationParams
+from problems.pogox.control.dapc import DapcConfig, DataAugmentedGround, build_hybrid_mpc
+from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from solvers_bench.cases.dapc import dapc_parameters, dapc_writer
 from solvers_bench.cases.mhe import mhe_parameters, mhe_writer
 from solvers_bench.cases.recording import RecordingSolver, warmup_length

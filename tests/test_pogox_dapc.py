@@ -9,23 +9,28 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.closed_loop import (
+from problems.pogox.commands.run import diverse_cycles, fit_models, make_controller, parse_settings
+from problems.pogox.control.dapc import (
+    DapcConfig,
+    EstimatedState,
+    HybridMPCController,
+    ground_model,
+)
+from problems.pogox.control.loop import (
     RunResult,
     ground_force_prediction_rmse,
     predicted_force,
     run_closed_loop,
 )
-from problems.pogox.collect import CollectionConfig, collect
-from problems.pogox.dapc import DapcConfig, EstimatedState, HybridMPCController, ground_model
-from problems.pogox.dataset import PogoXDataset
-from problems.pogox.estimators import OracleEstimator
-from problems.pogox.mhe import SENSOR_NOISE, PogoXEstimator
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.plan_reference import SampledHop, recorded_hop
-from problems.pogox.run import diverse_cycles, fit_models, make_controller, parse_settings
-from problems.pogox.schedule import HopClock, SequenceType, contact_schedule, sequence_type
-from problems.pogox.terrains import make_terrain
+from problems.pogox.control.reference import SampledHop, recorded_hop
+from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
+from problems.pogox.data.collect import CollectionConfig, collect
+from problems.pogox.data.dataset import PogoXDataset
+from problems.pogox.estimation.mhe import SENSOR_NOISE, PogoXEstimator
+from problems.pogox.estimation.simple import OracleEstimator
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import make_terrain
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox import collect as collect_module
-from problems.pogox.collect import CollectionConfig, collect
-from problems.pogox.dataset import CSV_NAME, FIELDS, load_dataset, read_csv
-from problems.pogox.interaction import interaction_signals, interaction_trajectories
-from problems.pogox.params import PogoXError
-from problems.pogox.pd import Phase, height_schedule
-from problems.pogox.terrains import make_terrain
+from problems.pogox.control.pd import Phase, height_schedule
+from problems.pogox.data import collect as collect_module
+from problems.pogox.data.collect import CollectionConfig, collect
+from problems.pogox.data.dataset import CSV_NAME, FIELDS, load_dataset, read_csv
+from problems.pogox.data.interaction import interaction_signals, interaction_trajectories
+from problems.pogox.robot.params import PogoXError
+from problems.pogox.robot.terrains import make_terrain
 
 SMOKE = CollectionConfig(cycles=7)  # one cycle per level 1.0, 1.1, ..., 1.6 m
 

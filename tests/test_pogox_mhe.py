@@ -14,7 +14,7 @@ import scipy.integrate
 from hybrid_deepc.cli import main
 from hybrid_deepc.estimation import MovingHorizonEstimator
 from hybrid_deepc.plants.base import Measurement
-from problems.pogox.estimate import (
+from problems.pogox.checks.estimate import (
     BIAS_TOLERANCE,
     EstimationConfig,
     EstimationRun,
@@ -22,7 +22,7 @@ from problems.pogox.estimate import (
     rmse,
     run_estimation,
 )
-from problems.pogox.mhe import (
+from problems.pogox.estimation.mhe import (
     BIAS,
     FORCE,
     SENSOR_NOISE,
@@ -30,8 +30,8 @@ from problems.pogox.mhe import (
     PogoXEstimator,
     pogox_model,
 )
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.terrains import MattressTerrain
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import MattressTerrain
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 SHORT = EstimationConfig(cycles=3, heights=(1.1, 1.1))

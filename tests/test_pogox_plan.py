@@ -11,23 +11,23 @@ import pytest
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox import plan_reference
-from problems.pogox.bo import bayesian_search, exhaustive_search, parse_n2_range
-from problems.pogox.collect import CollectionConfig, collect
-from problems.pogox.damp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
-from problems.pogox.dataset import PogoXDataset, load_dataset
-from problems.pogox.ground_models import (
+from problems.pogox.control import reference as plan_reference
+from problems.pogox.control.reference import damp_reference
+from problems.pogox.data.collect import CollectionConfig, collect
+from problems.pogox.data.dataset import PogoXDataset, load_dataset
+from problems.pogox.data.interaction import interaction_trajectories
+from problems.pogox.ground.data_augmented import (
     DataAugmentedGround,
     SpringDamperGround,
     contact_support,
 )
-from problems.pogox.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
-from problems.pogox.interaction import interaction_trajectories
-from problems.pogox.params import PogoXError, RobotParams
-from problems.pogox.plan import hop_settings
-from problems.pogox.plan_reference import damp_reference
-from problems.pogox.spring_damper import SpringDamperModel
-from problems.pogox.terrains import make_terrain
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.planning.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
+from problems.pogox.planning.nlp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
+from problems.pogox.planning.pipeline import hop_settings
+from problems.pogox.planning.search import bayesian_search, exhaustive_search, parse_n2_range
+from problems.pogox.robot.params import PogoXError, RobotParams
+from problems.pogox.robot.terrains import make_terrain
 
 REPORT_KEYS = {
     "apex",

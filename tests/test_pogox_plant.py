@@ -8,9 +8,9 @@ import pytest
 import scipy.linalg
 
 from hybrid_deepc.plants.px4 import RangeContactModel
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.terrains import MattressTerrain, make_terrain
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import MattressTerrain, make_terrain
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 WEIGHT = ROBOT.mass * SIM.gravity

@@ -12,10 +12,10 @@ from hybrid_deepc.cli import main
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.collect import CollectionConfig, collect
-from problems.pogox.predict import nrmse, prediction_check, rolling_forecast
-from problems.pogox.spring_damper import SpringDamperModel
-from problems.pogox.terrains import make_terrain
+from problems.pogox.checks.predict import nrmse, prediction_check, rolling_forecast
+from problems.pogox.data.collect import CollectionConfig, collect
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.robot.terrains import make_terrain
 
 REPORT_KEYS = {
     "terrain",

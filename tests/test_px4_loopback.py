@@ -32,9 +32,9 @@ from hybrid_deepc.plants.px4 import (
 )
 from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import AUTO_LAND, OFFBOARD
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import RobotParams, SimulationParams
-from problems.pogox.terrains import RigidTerrain
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.terrains import RigidTerrain
 
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)

@@ -2,7 +2,7 @@
 
 Recording: the DAPC (thesis weights, ``t_ini = 30``, predictor fitted on 1000
 samples of the mattress dataset, collected first if missing) tracks the
-recorded PD hop at 1.3 m (:func:`problems.pogox.plan_reference.recorded_hop`,
+recorded PD hop at 1.3 m (:func:`problems.pogox.control.reference.recorded_hop`,
 no trajectory optimisation at benchmark time) on the MuJoCo mattress with the
 oracle estimator for a few hops; the controller's solver is wrapped by
 :class:`~solvers_bench.cases.recording.RecordingSolver`, so every step's
@@ -37,16 +37,16 @@ import numpy as np
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.data import FloatArray
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.closed_loop import run_closed_loop
-from problems.pogox.collect import ensure_dataset
-from problems.pogox.dapc import DapcConfig
-from problems.pogox.estimators import OracleEstimator
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import RobotParams, SimulationParams
-from problems.pogox.plan_reference import recorded_hop
-from problems.pogox.run import fit_models, make_controller
-from problems.pogox.schedule import FLIGHT, GROUND, SequenceType, sequence_type
-from problems.pogox.terrains import make_terrain
+from problems.pogox.commands.run import fit_models, make_controller
+from problems.pogox.control.dapc import DapcConfig
+from problems.pogox.control.loop import run_closed_loop
+from problems.pogox.control.reference import recorded_hop
+from problems.pogox.control.schedule import FLIGHT, GROUND, SequenceType, sequence_type
+from problems.pogox.data.collect import ensure_dataset
+from problems.pogox.estimation.simple import OracleEstimator
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.terrains import make_terrain
 from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.modelling import Modeller, Writer
 from solvers_bench.runner import Case, Step
@@ -103,7 +103,7 @@ def record(horizon: int, cycles: int, out: Path) -> Recording:
 
 
 def dapc_writer(predictor: DataTransitionMatrix, config: DapcConfig) -> Writer:
-    """The DAPC of :mod:`problems.pogox.dapc` written variable by variable."""
+    """The DAPC of :mod:`problems.pogox.control.dapc` written variable by variable."""
     robot, sim = RobotParams(), SimulationParams()
     N, dt, g = config.horizon, sim.dt, sim.gravity
     foot_load = robot.foot_mass / robot.mass
@@ -116,7 +116,7 @@ def dapc_writer(predictor: DataTransitionMatrix, config: DapcConfig) -> Writer:
         z_ref, zdot_ref = m.parameter("z_ref", N + 1), m.parameter("zdot_ref", N + 1)
         history = m.parameter("history", predictor.G_ini.shape[1])
         flight, ground = m.parameter("flight", N), m.parameter("ground", N)
-        # exact for an acceleration held over each step, as problems.pogox.dapc writes it
+        # exact for an acceleration held over each step, as problems.pogox.control.dapc writes it
         m.equal(
             z[1:]
             - z[:-1]

@@ -1,9 +1,9 @@
-"""The PogoX MHE case: the window QP of :mod:`problems.pogox.mhe`'s estimator.
+"""The PogoX MHE case: the window QP of :mod:`problems.pogox.estimation.mhe`'s estimator.
 
-Sequence: one run of the estimation check (:func:`problems.pogox.estimate.run_estimation`:
+Sequence: one run of the estimation check (:func:`problems.pogox.checks.estimate.run_estimation`:
 PD-driven hops on the mattress with the realistic sensors of
-:data:`~problems.pogox.mhe.SENSOR_NOISE`, lost readings included), replayed
-through a :class:`~problems.pogox.mhe.PogoXEstimator` whose window solver
+:data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`, lost readings included), replayed
+through a :class:`~problems.pogox.estimation.mhe.PogoXEstimator` whose window solver
 records every QP it is asked (:class:`~solvers_bench.cases.recording.RecordingSolver`
 in place of the generic estimator's solver). The window's mode schedule
 changes with the data: the contact-switch channel exists in flight only, and
@@ -27,9 +27,9 @@ import scipy.linalg
 
 from hybrid_deepc.data import FloatArray
 from hybrid_deepc.estimation.mhe import MovingHorizonEstimator
-from problems.pogox.estimate import EstimationConfig, replay, run_estimation
-from problems.pogox.mhe import PogoXEstimator
-from problems.pogox.terrains import MattressTerrain
+from problems.pogox.checks.estimate import EstimationConfig, replay, run_estimation
+from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.robot.terrains import MattressTerrain
 from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.modelling import Modeller, Writer
 from solvers_bench.runner import Case, Step

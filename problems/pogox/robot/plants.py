@@ -45,10 +45,10 @@ from hybrid_deepc.plants.px4 import (
     ThrustModel,
     loopback_plant,
 )
-from problems.pogox.closed_loop import ControlledPlant, MeasuredTruth, TruthSource
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.terrains import Terrain
+from problems.pogox.control.loop import ControlledPlant, MeasuredTruth, TruthSource
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import Terrain
 
 #: Plant kinds of :func:`open_plant`.
 PLANTS = ("mujoco", "px4-loopback", "px4")
@@ -184,7 +184,7 @@ class LinkReport:
 
 @dataclass(frozen=True)
 class PlantSession:
-    """A plant ready for :func:`~problems.pogox.closed_loop.run_closed_loop`.
+    """A plant ready for :func:`~problems.pogox.control.loop.run_closed_loop`.
 
     Attributes
     ----------

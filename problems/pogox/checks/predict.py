@@ -26,16 +26,16 @@ import numpy as np
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.predictors import DataTransitionMatrix, LinearPredictor
-from problems.pogox.collect import dataset_from_args, parse_heights
-from problems.pogox.dataset import PogoXDataset
-from problems.pogox.interaction import (
+from problems.pogox.data.collect import dataset_from_args, parse_heights
+from problems.pogox.data.dataset import PogoXDataset
+from problems.pogox.data.interaction import (
     cycles_at_levels,
     interaction_signals,
     interaction_trajectories,
 )
-from problems.pogox.params import PogoXError
-from problems.pogox.spring_damper import SpringDamperModel
-from problems.pogox.terrains import add_terrain_arguments
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.robot.params import PogoXError
+from problems.pogox.robot.terrains import add_terrain_arguments
 
 DEFAULT_LAMBDA_G = 1.0
 DEFAULT_LAMBDA_Y = 1e4

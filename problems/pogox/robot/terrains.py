@@ -20,7 +20,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
-from problems.pogox.params import PogoXError, SimulationParams
+from problems.pogox.robot.params import PogoXError, SimulationParams
 
 
 @dataclass(frozen=True)

@@ -25,11 +25,11 @@ from tqdm import tqdm
 from hybrid_deepc import __version__
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
-from problems.pogox.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.pd import ControlOutput, PDGains, PDHeightController, height_schedule
-from problems.pogox.terrains import (
+from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
+from problems.pogox.data.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import (
     DEFAULT_TERRAIN,
     Terrain,
     add_terrain_arguments,
@@ -77,7 +77,7 @@ def _record(
     level: float,
     target: float,
 ) -> tuple[float, ...]:
-    """One row of :data:`~problems.pogox.dataset.FIELDS`, in order."""
+    """One row of :data:`~problems.pogox.data.dataset.FIELDS`, in order."""
     return (
         meas.time,
         cycle,
@@ -142,7 +142,7 @@ def collect(
     config : CollectionConfig, optional
     out : str or pathlib.Path, optional
         Dataset folder; each finished cycle is written at once (see
-        :class:`~problems.pogox.dataset.DatasetWriter`). Without it the data
+        :class:`~problems.pogox.data.dataset.DatasetWriter`). Without it the data
         stays in memory.
     robot, sim, gains : optional
         Robot, simulation and controller parameters (defaults if omitted).
@@ -267,7 +267,7 @@ def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[
     Raises
     ------
     PogoXError
-        On a terrain mismatch; :func:`~problems.pogox.dataset.load_dataset`'s
+        On a terrain mismatch; :func:`~problems.pogox.data.dataset.load_dataset`'s
         error when ``--data`` holds no dataset.
     """
     if args.data is None:

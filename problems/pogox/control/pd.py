@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_deepc.plants.base import Measurement
-from problems.pogox.params import PogoXError
+from problems.pogox.robot.params import PogoXError
 
 
 class Phase(enum.IntEnum):

@@ -1,7 +1,7 @@
 """The estimation check: the PogoX MHE in the loop of a PD-driven hopping run.
 
 ``hybrid-deepc pogox estimate`` hops PogoX on a terrain (``mattress`` by
-default) with realistic sensors (:data:`~problems.pogox.mhe.SENSOR_NOISE`:
+default) with realistic sensors (:data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`:
 1 mm motion capture, a noisy and biased accelerometer, 1 % lost readings)
 under the data-collection PD height controller, which is fed the estimator's
 height and velocity (so the estimator is in the loop, as it is for DAPC).
@@ -34,12 +34,12 @@ from tqdm import tqdm
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
 from hybrid_deepc.timing import percentiles
-from problems.pogox.collect import parse_heights
-from problems.pogox.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.pd import PDGains, PDHeightController, height_schedule
-from problems.pogox.terrains import Terrain, add_terrain_arguments, terrain_from_args
+from problems.pogox.control.pd import PDGains, PDHeightController, height_schedule
+from problems.pogox.data.collect import parse_heights
+from problems.pogox.estimation.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import Terrain, add_terrain_arguments, terrain_from_args
 
 #: Largest bias error (m/s^2) allowed over the second half of a run: a sixth
 #: of the sensor's initial bias in :data:`SENSOR_NOISE`.

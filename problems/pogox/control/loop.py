@@ -1,7 +1,7 @@
 """Closed-loop runs of PogoX controllers on a plant, with a log written as the run goes.
 
 Every controller tracks the same periodic hop plan through the same
-:class:`~problems.pogox.schedule.HopClock` (event-synchronised plan time), so
+:class:`~problems.pogox.control.schedule.HopClock` (event-synchronised plan time), so
 their tracking errors are measured against the same reference:
 
 * ``height_rmse_m``, ``velocity_rmse_mps``: RMS of ``z - z_ref`` and
@@ -47,10 +47,10 @@ from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.timing import percentiles
-from problems.pogox.dapc import ControlStep, EstimatedState, TrackedHop
-from problems.pogox.params import PogoXError, RobotParams
-from problems.pogox.pd import PDHeightController
-from problems.pogox.schedule import HopClock, event_lag
+from problems.pogox.control.dapc import ControlStep, EstimatedState, TrackedHop
+from problems.pogox.control.pd import PDHeightController
+from problems.pogox.control.schedule import HopClock, event_lag
+from problems.pogox.robot.params import PogoXError, RobotParams
 
 #: How far ahead (steps) the logged ``force_predicted`` was predicted: the
 #: controller's prediction, made this many steps earlier, of the leg force at
@@ -177,7 +177,7 @@ def ground_force_prediction_rmse(
     ----------
     plans : sequence of numpy.ndarray or None, length K
         Per step ``k`` the predicted leg force of the steps ``k .. k + N - 1``
-        (:attr:`~problems.pogox.dapc.ControlStep.force_plan`: NaN where the
+        (:attr:`~problems.pogox.control.dapc.ControlStep.force_plan`: NaN where the
         prediction is in flight), or None.
     force : numpy.ndarray, shape (K,)
         True leg force on the body at each step (N); NaN where unknown.

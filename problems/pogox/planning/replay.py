@@ -1,7 +1,7 @@
 """Open-loop replay of a hop plan in MuJoCo: how physically consistent is the plan?
 
 The plan's thrust is turned into zero-order-hold commands at the control
-period (:meth:`~problems.pogox.hop_plan.HopPlan.thrust_schedule`: the mean
+period (:meth:`~problems.pogox.planning.hop_plan.HopPlan.thrust_schedule`: the mean
 of the piecewise-linear thrust over each period) and applied, without
 feedback, to the MuJoCo plant started at rest at the plan's apex. After one
 touchdown and one liftoff (measured by the foot contact switch) the first
@@ -18,11 +18,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from problems.pogox.damp import PlanError
-from problems.pogox.hop_plan import HopPlan
-from problems.pogox.mjcf import make_plant
-from problems.pogox.params import RobotParams, SimulationParams
-from problems.pogox.terrains import Terrain
+from problems.pogox.planning.hop_plan import HopPlan
+from problems.pogox.planning.nlp import PlanError
+from problems.pogox.robot.mjcf import make_plant
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.terrains import Terrain
 
 
 @dataclass(frozen=True)

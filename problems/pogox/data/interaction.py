@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from hybrid_deepc.data import Trajectory
-from problems.pogox.dataset import PogoXDataset
+from problems.pogox.data.dataset import PogoXDataset
 
 
 def interaction_signals(

@@ -22,7 +22,7 @@ The ground model is either the data transition matrix
 thesis 3.1; DAPC) or the static spring-damper ``Fg = -k zg - c zdotg`` fitted on
 the same data (``sd-mpc``, the conventional baseline). Everything else is
 identical. The four contact-sequence types are mode schedules of one compiled
-QP (:mod:`problems.pogox.schedule`).
+QP (:mod:`problems.pogox.control.schedule`).
 
 History windows: a ground-start schedule uses the last ``t_ini`` samples of the
 estimated ``(z - z_nom, zdot, F)``, gated to zero where the robot was in flight
@@ -45,8 +45,7 @@ import numpy as np
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.model import Affine, HybridMPC, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.schedule import (
+from problems.pogox.control.schedule import (
     GROUND,
     MODES,
     HopClock,
@@ -54,7 +53,8 @@ from problems.pogox.schedule import (
     contact_schedule,
     sequence_type,
 )
-from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
 
 #: Default backend settings of the hybrid MPC, under the caller's. OSQP: its
 #: default tolerances (1e-3) plan thrusts noticeably off on this problem

@@ -2,7 +2,7 @@
 
 For a fixed ground-phase length ``N2`` the hop is one NLP, solved with
 CasADi ``Opti`` and IPOPT. The mode sequence is fixed, descent -> ground
--> ascent, on the knots of :mod:`problems.pogox.hop_plan`:
+-> ascent, on the knots of :mod:`problems.pogox.planning.hop_plan`:
 
 * **descent**, knots ``0..N1``, step ``dt1`` (free in ``step_bounds``):
   thrust-only rigid-body flight ``M z'' = u - M g``. It starts at the apex
@@ -11,7 +11,7 @@ CasADi ``Opti`` and IPOPT. The mode sequence is fixed, descent -> ground
 * **ground**, knots ``N1+1..N1+N2``, step ``dt2`` (fixed to the data
   sampling period): ``m_b z'' = F + u - m_b g`` with the leg force on the
   body ``F = M_N2 vec([z_k - L_max, zdot_k], k = N1+1..N1+N2)`` from the
-  ground model (:mod:`problems.pogox.ground_models`). The touchdown knot
+  ground model (:mod:`problems.pogox.ground.data_augmented`). The touchdown knot
   is the last flight sample: the force there is zero, and for the data
   transition matrix it closes the all-zero history (flight before
   contact). The ground samples satisfy ``z <= L_max`` (the leg or the
@@ -44,9 +44,9 @@ from dataclasses import dataclass, field
 import casadi
 import numpy as np
 
-from problems.pogox.ground_models import GroundModel
-from problems.pogox.hop_plan import HopPlan, knot_phases
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.ground.data_augmented import GroundModel
+from problems.pogox.planning.hop_plan import HopPlan, knot_phases
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
 
 #: IPOPT options: quiet, tight tolerances (residuals well below 1e-6).
 IPOPT_OPTIONS = {

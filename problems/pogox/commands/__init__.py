@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox import collect, estimate, plan, predict, run
+from problems.pogox.checks import estimate, predict
+from problems.pogox.commands import run
+from problems.pogox.data import collect
+from problems.pogox.planning import pipeline as plan
 
 SUBCOMMANDS = (
     collect.register,

@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from problems.pogox.dataset import PogoXDataset, dataset_fingerprint
-from problems.pogox.hop_plan import HopPlan, load_plan
-from problems.pogox.params import PogoXError
-from problems.pogox.plan import SearchOptions, plan_hops, write_outputs
-from problems.pogox.schedule import check_hop_timing
+from problems.pogox.control.schedule import check_hop_timing
+from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
+from problems.pogox.planning.hop_plan import HopPlan, load_plan
+from problems.pogox.planning.pipeline import SearchOptions, plan_hops, write_outputs
+from problems.pogox.robot.params import PogoXError
 
 
 @dataclass(frozen=True)
@@ -107,7 +107,7 @@ def recorded_hop(dataset: PogoXDataset, apex: float) -> SampledHop:
 
 @dataclass(frozen=True)
 class PlannedHop:
-    """A DAMP :class:`~problems.pogox.hop_plan.HopPlan` as a reference to track."""
+    """A DAMP :class:`~problems.pogox.planning.hop_plan.HopPlan` as a reference to track."""
 
     plan: HopPlan
     source: str = "DAMP plan"

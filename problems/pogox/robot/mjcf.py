@@ -3,7 +3,7 @@
 Kinematic tree (world z up)::
 
     world
-    +-- terrain bodies (see problems.pogox.terrains)
+    +-- terrain bodies (see problems.pogox.robot.terrains)
     +-- pogo_body    slide joint body_z (the thrust motor acts on it), IMU site,
     |                downward range-sensor site beside the leg
         +-- pogo_foot    slide joint leg (+z = compression, spring k, stop at
@@ -21,8 +21,8 @@ MuJoCo rangefinder can see (not ``flex``).
 from __future__ import annotations
 
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoBindings, MujocoPlant
-from problems.pogox.params import RobotParams, SimulationParams
-from problems.pogox.terrains import Terrain, TerrainMjcf
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.terrains import Terrain, TerrainMjcf
 
 
 def pogox_mjcf(robot: RobotParams, terrain: Terrain, sim: SimulationParams) -> str:

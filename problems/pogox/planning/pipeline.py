@@ -1,16 +1,16 @@
 """``hybrid-deepc pogox plan``: DAMP, its spring-damper twin, and their open-loop replays.
 
-For one apex, each ground model (:mod:`problems.pogox.ground_models`)
+For one apex, each ground model (:mod:`problems.pogox.ground.data_augmented`)
 gets the same treatment: Bayesian optimisation of ``J(N2)``
-(:mod:`problems.pogox.bo`) over the hop NLP (:mod:`problems.pogox.damp`),
+(:mod:`problems.pogox.planning.search`) over the hop NLP (:mod:`problems.pogox.planning.nlp`),
 residuals of the best plan recomputed in numpy, and the best plan's thrust
 replayed open loop on the terrain the data came from
-(:mod:`problems.pogox.replay`). The data-augmented (DAMP) plan is the
+(:mod:`problems.pogox.planning.replay`). The data-augmented (DAMP) plan is the
 product; the spring-damper plan is the conventional comparison.
 
 The ``N2`` range is capped at the data's support, the longest ground phase
 that at least five contacts of the data last
-(:func:`~problems.pogox.ground_models.contact_support`), for both models
+(:func:`~problems.pogox.ground.data_augmented.contact_support`), for both models
 unless ``--extrapolate`` is given: beyond it the data transition matrix
 is asked for forces at horizon steps no data window supports, and the
 cheapest plans there are the ones that exploit that extrapolation (on the
@@ -18,7 +18,7 @@ default mattress data: N2 = 33 against a support of 30, open-loop
 apex error 0.14 m instead of 0.06 m).
 
 Outputs in the output folder: the DAMP plan (``plan.csv``, ``plan.json``,
-see :mod:`problems.pogox.hop_plan`), the spring-damper plan in
+see :mod:`problems.pogox.planning.hop_plan`), the spring-damper plan in
 ``spring_damper/``, ``summary.json`` (the ``--json`` report),
 ``trajectory.png`` (both plans and their replays) and ``cost_n2.png``
 (``J(N2)`` at the evaluated points).
@@ -35,19 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from problems.pogox.bo import SearchResult, bayesian_search, exhaustive_search, parse_n2_range
-from problems.pogox.collect import dataset_from_args
-from problems.pogox.damp import (
-    HopPlanner,
-    HopSettings,
-    PlanError,
-    PlanResiduals,
-    check_apex,
-    period_floor_message,
-    plan_residuals,
-)
-from problems.pogox.dataset import PogoXDataset, dataset_fingerprint
-from problems.pogox.ground_models import (
+from problems.pogox.data.collect import dataset_from_args
+from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
+from problems.pogox.ground.data_augmented import (
     DEFAULT_LAMBDA_G,
     DEFAULT_LAMBDA_Y,
     DEFAULT_T_INI,
@@ -56,10 +46,25 @@ from problems.pogox.ground_models import (
     SpringDamperGround,
     contact_support,
 )
-from problems.pogox.hop_plan import HopPlan, save_plan
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.replay import OpenLoopReplay, replay_open_loop
-from problems.pogox.terrains import (
+from problems.pogox.planning.hop_plan import HopPlan, save_plan
+from problems.pogox.planning.nlp import (
+    HopPlanner,
+    HopSettings,
+    PlanError,
+    PlanResiduals,
+    check_apex,
+    period_floor_message,
+    plan_residuals,
+)
+from problems.pogox.planning.replay import OpenLoopReplay, replay_open_loop
+from problems.pogox.planning.search import (
+    SearchResult,
+    bayesian_search,
+    exhaustive_search,
+    parse_n2_range,
+)
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.terrains import (
     TERRAINS,
     Terrain,
     add_terrain_arguments,

@@ -3,7 +3,7 @@
 Pipeline: the dataset (collected if missing) -> the data transition matrix
 and the spring-damper model fitted on the same data -> the DAMP hop plan
 (planned if missing) -> the controller(s) tracking the plan on the plant
-(``--plant``, see :mod:`problems.pogox.plants`).
+(``--plant``, see :mod:`problems.pogox.robot.plants`).
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.closed_loop import (
+from problems.pogox.control.dapc import DapcConfig, HybridMPCController, TrackedHop, ground_model
+from problems.pogox.control.loop import (
     PDTracker,
     RunResult,
     plan_apex,
@@ -25,18 +26,17 @@ from problems.pogox.closed_loop import (
     plot_tracking,
     run_closed_loop,
 )
-from problems.pogox.collect import dataset_from_args
-from problems.pogox.dapc import DapcConfig, HybridMPCController, TrackedHop, ground_model
-from problems.pogox.dataset import PogoXDataset
-from problems.pogox.estimators import ESTIMATORS, make_estimator
-from problems.pogox.interaction import interaction_trajectories
-from problems.pogox.mhe import SENSOR_NOISE
-from problems.pogox.params import PogoXError, RobotParams, SimulationParams
-from problems.pogox.pd import PDGains, PDHeightController
-from problems.pogox.plan_reference import damp_reference, recorded_hop
-from problems.pogox.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
-from problems.pogox.spring_damper import SpringDamperModel
-from problems.pogox.terrains import add_terrain_arguments, terrain_from_args
+from problems.pogox.control.pd import PDGains, PDHeightController
+from problems.pogox.control.reference import damp_reference, recorded_hop
+from problems.pogox.data.collect import dataset_from_args
+from problems.pogox.data.dataset import PogoXDataset
+from problems.pogox.data.interaction import interaction_trajectories
+from problems.pogox.estimation.mhe import SENSOR_NOISE
+from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
+from problems.pogox.robot.terrains import add_terrain_arguments, terrain_from_args
 
 CONTROLLERS = ("dapc", "sd-mpc", "pd")
 

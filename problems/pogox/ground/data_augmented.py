@@ -31,10 +31,10 @@ import numpy as np
 
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.dataset import PogoXDataset
-from problems.pogox.interaction import interaction_trajectories
-from problems.pogox.params import PogoXError
-from problems.pogox.spring_damper import SpringDamperModel
+from problems.pogox.data.dataset import PogoXDataset
+from problems.pogox.data.interaction import interaction_trajectories
+from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.robot.params import PogoXError
 
 DEFAULT_T_INI = 30
 DEFAULT_LAMBDA_G = 1.0
