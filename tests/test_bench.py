@@ -16,8 +16,9 @@ import pytest
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.control.dapc import DapcConfig, DataAugmentedGround, build_hybrid_mpc
+from problems.pogox.control.dapc import DapcConfig, build_hybrid_mpc
 from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.ground.data_augmented import DataAugmentedGround
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from solvers_bench.cases.dapc import dapc_parameters, dapc_writer
 from solvers_bench.cases.mhe import mhe_parameters, mhe_writer
@@ -81,9 +82,9 @@ def dapc_problem() -> tuple[object, DataTransitionMatrix, DapcConfig]:
     """The DAPC compiled with a predictor fitted on random PogoX-shaped data."""
     rng = np.random.default_rng(3)
     data = Trajectory(rng.standard_normal((400, 2)) * 0.02, rng.standard_normal((400, 1)))
-    predictor = DataTransitionMatrix.fit(data, 30, 20, lambda_g=1.0, lambda_y=1e4)
+    ground = DataAugmentedGround([data], t_ini=30, lambda_g=1.0, lambda_y=1e4)
     config = DapcConfig()
-    ground = DataAugmentedGround(predictor)
+    predictor = ground.predictor(config.horizon)
     mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), ground, config)
     return mpc.compile(), predictor, config
 

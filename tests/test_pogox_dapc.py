@@ -9,13 +9,9 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.commands.run import diverse_cycles, fit_models, make_controller, parse_settings
-from problems.pogox.control.dapc import (
-    DapcConfig,
-    EstimatedState,
-    HybridMPCController,
-    ground_model,
-)
+from problems.pogox.commands.run import parse_settings
+from problems.pogox.control.controllers import diverse_cycles, fit_models, make_controller
+from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.loop import (
     RunResult,
     ground_force_prediction_rmse,
@@ -29,8 +25,9 @@ from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.estimation.mhe import SENSOR_NOISE, PogoXEstimator
 from problems.pogox.estimation.simple import OracleEstimator
 from problems.pogox.robot.mjcf import make_plant
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import make_terrain
+from problems.pogox.types import EstimatedState, PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 
@@ -105,14 +102,14 @@ def test_failed_solves_apply_the_shifted_plan_then_hover(
     dataset: PogoXDataset, reference: SampledHop
 ) -> None:
     models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
-    ground = ground_model("dapc", models.predictor, models.spring_damper)
+    ground = models.ground("dapc")
     controller = HybridMPCController(ROBOT, SIM, reference, ground, DapcConfig())
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, SIM.dt)
     clock.reset(0.0, False)
     state = EstimatedState(0.0, reference.apex, 0.0, 0.0, False)
     good = controller.step(state, clock)
     assert not good.fallback and good.status == "solved"
-    plan = controller._plan.copy()
+    plan = controller.fallback.plan
     broken = HybridMPCController(
         ROBOT,
         SIM,
@@ -120,11 +117,11 @@ def test_failed_solves_apply_the_shifted_plan_then_hover(
         ground,
         DapcConfig(solver="osqp", solver_settings={"max_iter": 1, "warm_starting": False}),
     )
-    broken._plan, broken._plan_age = plan, 0
+    broken.fallback.accept(plan)
     thrusts = [broken.step(state, clock) for _ in range(25)]
     assert all(step.fallback for step in thrusts)
     assert broken.fallbacks == 25
-    assert [step.thrust for step in thrusts[:19]] == pytest.approx(plan[1:20].tolist())
+    assert [step.thrust for step in thrusts[:19]] == pytest.approx(plan[1:20, 0].tolist())
     hover = ROBOT.body_mass * SIM.gravity
     assert all(step.thrust == pytest.approx(hover) for step in thrusts[19:])
     assert set(broken.failures) == {"max_iterations"}

@@ -14,8 +14,8 @@ from problems.pogox.data import collect as collect_module
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import CSV_NAME, FIELDS, load_dataset, read_csv
 from problems.pogox.data.interaction import interaction_signals, interaction_trajectories
-from problems.pogox.robot.params import PogoXError
 from problems.pogox.robot.terrains import make_terrain
+from problems.pogox.types import PogoXError
 
 SMOKE = CollectionConfig(cycles=7)  # one cycle per level 1.0, 1.1, ..., 1.6 m
 

@@ -30,8 +30,9 @@ from problems.pogox.estimation.mhe import (
     PogoXEstimator,
     pogox_model,
 )
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import MattressTerrain
+from problems.pogox.types import PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 SHORT = EstimationConfig(cycles=3, heights=(1.1, 1.1))

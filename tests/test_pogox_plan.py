@@ -16,18 +16,16 @@ from problems.pogox.control.reference import damp_reference
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.data.interaction import interaction_trajectories
-from problems.pogox.ground.data_augmented import (
-    DataAugmentedGround,
-    SpringDamperGround,
-    contact_support,
-)
-from problems.pogox.ground.spring_damper import SpringDamperModel
+from problems.pogox.ground.data_augmented import DataAugmentedGround
+from problems.pogox.ground.spring_damper import SpringDamperGround, SpringDamperModel
+from problems.pogox.ground.support import contact_support
 from problems.pogox.planning.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
 from problems.pogox.planning.nlp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
 from problems.pogox.planning.pipeline import hop_settings
 from problems.pogox.planning.search import bayesian_search, exhaustive_search, parse_n2_range
-from problems.pogox.robot.params import PogoXError, RobotParams
+from problems.pogox.robot.params import RobotParams
 from problems.pogox.robot.terrains import make_terrain
+from problems.pogox.types import PogoXError
 
 REPORT_KEYS = {
     "apex",

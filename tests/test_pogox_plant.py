@@ -9,8 +9,9 @@ import scipy.linalg
 
 from hybrid_deepc.plants.px4 import RangeContactModel
 from problems.pogox.robot.mjcf import make_plant
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import MattressTerrain, make_terrain
+from problems.pogox.types import PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 WEIGHT = ROBOT.mass * SIM.gravity

@@ -19,16 +19,17 @@ import pytest
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.plants.base import GroundTruth
-from problems.pogox.commands.run import FittedModels, fit_models, make_controller
+from problems.pogox.control.controllers import FittedModels, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import RunResult, plan_apex, run_closed_loop
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.simple import NewtonEstimator
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import PlantSession, loopback_config, open_plant, px4_config
 from problems.pogox.robot.terrains import make_terrain
+from problems.pogox.types import PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 MATTRESS = make_terrain("mattress")

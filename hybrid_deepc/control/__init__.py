@@ -1,5 +1,6 @@
-"""Receding-horizon helpers: solving compiled problems with a backend."""
+"""Receding-horizon helpers: solving compiled problems with a backend, the fallback on failure."""
 
+from hybrid_deepc.control.fallback import ShiftedPlanFallback
 from hybrid_deepc.control.solver import MPCSolution, MPCSolver
 
-__all__ = ["MPCSolution", "MPCSolver"]
+__all__ = ["MPCSolution", "MPCSolver", "ShiftedPlanFallback"]

@@ -37,7 +37,7 @@ import numpy as np
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.data import FloatArray
 from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.commands.run import fit_models, make_controller
+from problems.pogox.control.controllers import fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import run_closed_loop
 from problems.pogox.control.reference import recorded_hop
@@ -95,7 +95,7 @@ def record(horizon: int, cycles: int, out: Path) -> Recording:
     return Recording(
         controller.compiled,
         recorder.steps,
-        models.predictor,
+        models.data_augmented.predictor(horizon),
         config,
         result.samples,
         getattr(reference, "source", type(reference).__name__),

@@ -38,8 +38,9 @@ from problems.pogox.control.pd import PDGains, PDHeightController, height_schedu
 from problems.pogox.data.collect import parse_heights
 from problems.pogox.estimation.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
 from problems.pogox.robot.mjcf import make_plant
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain, add_terrain_arguments, terrain_from_args
+from problems.pogox.types import PogoXError
 
 #: Largest bias error (m/s^2) allowed over the second half of a run: a sixth
 #: of the sensor's initial bias in :data:`SENSOR_NOISE`.

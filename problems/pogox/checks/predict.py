@@ -34,8 +34,8 @@ from problems.pogox.data.interaction import (
     interaction_trajectories,
 )
 from problems.pogox.ground.spring_damper import SpringDamperModel
-from problems.pogox.robot.params import PogoXError
 from problems.pogox.robot.terrains import add_terrain_arguments
+from problems.pogox.types import PogoXError
 
 DEFAULT_LAMBDA_G = 1.0
 DEFAULT_LAMBDA_Y = 1e4

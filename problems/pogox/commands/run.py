@@ -11,91 +11,30 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from hybrid_deepc.predictors import DataTransitionMatrix
-from problems.pogox.control.dapc import DapcConfig, HybridMPCController, TrackedHop, ground_model
+from problems.pogox.control.controllers import (
+    CONTROLLERS,
+    FittedModels,
+    fit_models,
+    make_controller,
+)
+from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import (
-    PDTracker,
     RunResult,
     plan_apex,
     plot_force_predictions,
     plot_tracking,
     run_closed_loop,
 )
-from problems.pogox.control.pd import PDGains, PDHeightController
 from problems.pogox.control.reference import damp_reference, recorded_hop
 from problems.pogox.data.collect import dataset_from_args
-from problems.pogox.data.dataset import PogoXDataset
-from problems.pogox.data.interaction import interaction_trajectories
 from problems.pogox.estimation.mhe import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
-from problems.pogox.ground.spring_damper import SpringDamperModel
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
 from problems.pogox.robot.terrains import add_terrain_arguments, terrain_from_args
-
-CONTROLLERS = ("dapc", "sd-mpc", "pd")
-
-
-def diverse_cycles(dataset: PogoXDataset, samples: int) -> set[int]:
-    """Cycles taken round-robin over the height levels until they hold ``samples`` samples."""
-    by_level: dict[float, list[int]] = {}
-    for cycle, level in sorted(dataset.cycle_levels.items()):
-        by_level.setdefault(level, []).append(cycle)
-    counts = np.bincount(dataset.samples["cycle"].astype(int))
-    chosen: set[int] = set()
-    total = 0
-    queues = [list(cycles) for _, cycles in sorted(by_level.items())]
-    while total < samples and any(queues):
-        for queue in queues:
-            if queue and total < samples:
-                cycle = queue.pop(0)
-                chosen.add(cycle)
-                total += int(counts[cycle])
-    return chosen
-
-
-@dataclass(frozen=True)
-class FittedModels:
-    """The ground models every controller uses, fitted on the same data."""
-
-    predictor: DataTransitionMatrix
-    spring_damper: SpringDamperModel
-    samples: int
-
-
-def fit_models(
-    dataset: PogoXDataset, config: DapcConfig, samples: int, lambda_g: float, lambda_y: float
-) -> FittedModels:
-    """Fit the data transition matrix and the spring-damper model on ``samples`` samples."""
-    trajectories = interaction_trajectories(dataset, diverse_cycles(dataset, samples))
-    predictor = DataTransitionMatrix.fit(
-        trajectories, config.t_ini, config.horizon, lambda_g=lambda_g, lambda_y=lambda_y
-    )
-    used = sum(len(trajectory) for trajectory in trajectories)
-    return FittedModels(predictor, SpringDamperModel.fit(trajectories), used)
-
-
-def make_controller(
-    name: str,
-    robot: RobotParams,
-    sim: SimulationParams,
-    reference: TrackedHop,
-    models: FittedModels,
-    config: DapcConfig,
-) -> HybridMPCController | PDTracker:
-    """The controller ``name`` (one of :data:`CONTROLLERS`) for the given plan."""
-    if name == "pd":
-        pd = PDHeightController(
-            PDGains(), robot.mass, sim.gravity, (robot.thrust_min, robot.thrust_max(sim.gravity))
-        )
-        return PDTracker(pd, reference)
-    ground = ground_model(name, models.predictor, models.spring_damper)
-    return HybridMPCController(robot, sim, reference, ground, config)
+from problems.pogox.types import PogoXError, TrackedHop
 
 
 def run_one(
@@ -375,6 +314,3 @@ def register_compare(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("compare", help="DAPC, sd-mpc and PD on the same plan")
     _add_common(parser)
     parser.set_defaults(handler=compare)
-
-
-__all__ = ["CONTROLLERS", "PogoXError", "compare", "fit_models", "make_controller", "run"]

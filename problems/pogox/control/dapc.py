@@ -17,10 +17,10 @@ fast hop by millimetres at 200 Hz).
 In flight the leg carries the foot, so ``F`` is the foot's inertial load: the
 flight dynamics are the thesis's ``m_total z'' = u - m_total g`` written on the
 body (the predictor's flight output stays zero, as in the data).
-The ground model is either the data transition matrix
-(``Fg = G_future [zg; zdotg] + G_ini history``, the data-augmented dynamics of
-thesis 3.1; DAPC) or the static spring-damper ``Fg = -k zg - c zdotg`` fitted on
-the same data (``sd-mpc``, the conventional baseline). Everything else is
+The ground model (:mod:`problems.pogox.ground`) is either the data transition
+matrix (``Fg = G_future [zg; zdotg] + G_ini history``, the data-augmented
+dynamics of thesis 3.1; DAPC) or the static spring-damper ``Fg = -k zg - c zdotg``
+fitted on the same data (``sd-mpc``, the conventional baseline). Everything else is
 identical. The four contact-sequence types are mode schedules of one compiled
 QP (:mod:`problems.pogox.control.schedule`).
 
@@ -28,39 +28,43 @@ History windows: a ground-start schedule uses the last ``t_ini`` samples of the
 estimated ``(z - z_nom, zdot, F)``, gated to zero where the robot was in flight
 (as in the training data); a flight-start schedule uses zero history.
 
-Fallback: when a solve fails, the controller applies the previous successful
-plan shifted by the steps since it was computed; when that plan is used up
-(more than ``N - 1`` consecutive failures), the hover thrust ``m g`` clipped to
-the bounds. Every fallback step is counted.
+Fallback (:class:`~hybrid_deepc.control.ShiftedPlanFallback`): when a solve
+fails, the controller applies the previous successful plan shifted by the
+steps since it was computed; when that plan is used up (more than ``N - 1``
+consecutive failures), the hover thrust ``m g`` clipped to the bounds. Every
+fallback step is counted.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
-from hybrid_deepc.control import MPCSolver
-from hybrid_deepc.model import Affine, HybridMPC, hstack
-from hybrid_deepc.predictors import DataTransitionMatrix
+from hybrid_deepc.control import MPCSolver, ShiftedPlanFallback
+from hybrid_deepc.model import HybridMPC, hstack
 from problems.pogox.control.schedule import (
     GROUND,
     MODES,
     HopClock,
-    SequenceType,
     contact_schedule,
     sequence_type,
 )
-from problems.pogox.ground.spring_damper import SpringDamperModel
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.ground.model import GroundModel
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.types import ControlStep, EstimatedState, PogoXError, TrackedHop
 
 #: Default backend settings of the hybrid MPC, under the caller's. OSQP: its
 #: default tolerances (1e-3) plan thrusts noticeably off on this problem
 #: (``pogox run --solver osqp``, 10 cycles: height RMSE 1.72 mm against 1.56 mm
 #: with DAQP or with these, at a p50 step of 0.39 against 0.62 ms).
 SOLVER_SETTINGS: dict[str, dict[str, Any]] = {"osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6}}
+
+
+#: The controller's name by its ground model's name.
+CONTROLLER_NAMES = {"data-augmented": "dapc", "spring-damper": "sd-mpc"}
 
 
 @dataclass(frozen=True)
@@ -93,61 +97,6 @@ class DapcConfig:
     solver_settings: dict[str, Any] = field(default_factory=dict)
 
 
-class TrackedHop(Protocol):
-    """A periodic hop plan, times in seconds from the apex."""
-
-    @property
-    def period(self) -> float: ...
-
-    @property
-    def touchdown_time(self) -> float: ...
-
-    @property
-    def liftoff_time(self) -> float: ...
-
-    def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Height (m) and velocity (m/s) at cycle times ``times`` (s), linearly interpolated."""
-        ...
-
-
-class GroundModel(Protocol):
-    """How the ground force ``Fg`` of the MPC depends on ``(zg, zdotg)``."""
-
-    name: str
-    uses_history: bool
-
-    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
-        """Add the ground-force constraints to the problem."""
-        ...
-
-
-@dataclass(frozen=True)
-class DataAugmentedGround:
-    """``Fg = G_future [zg; zdotg] + G_ini history``; history parameters ``ground.u_ini/y_ini``."""
-
-    predictor: DataTransitionMatrix
-    name: str = "dapc"
-    uses_history: bool = True
-
-    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
-        """Tie ``Fg`` to the predictor (always-active equality)."""
-        mpc.data_dynamics("ground", self.predictor, inputs=[zg, zdotg], output=Fg)
-
-
-@dataclass(frozen=True)
-class StaticGround:
-    """``Fg = -k zg - c zdotg``: the static spring-damper model."""
-
-    model: SpringDamperModel
-    name: str = "sd-mpc"
-    uses_history: bool = False
-
-    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
-        """The spring-damper force as an always-active equality."""
-        k, c = self.model.stiffness, self.model.damping
-        mpc.constrain(Fg == -k * zg - c * zdotg, name="spring_damper")
-
-
 def build_hybrid_mpc(
     robot: RobotParams, sim: SimulationParams, ground: GroundModel, config: DapcConfig
 ) -> HybridMPC:
@@ -174,63 +123,6 @@ def build_hybrid_mpc(
     mpc.minimize(hstack([z, zdot]) - x_ref, np.diag(config.Q), name="tracking")
     mpc.minimize(u, config.R, name="effort")
     return mpc
-
-
-@dataclass(frozen=True)
-class EstimatedState:
-    """The controller's view of the robot at one step.
-
-    Attributes
-    ----------
-    time : float
-        Time of the underlying measurement (s).
-    z, zdot : float
-        Height (m) and vertical velocity (m/s).
-    force : float
-        Leg force on the body (N), for the history window.
-    contact : bool
-        Measured foot contact.
-    """
-
-    time: float
-    z: float
-    zdot: float
-    force: float
-    contact: bool
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """One controller step.
-
-    Attributes
-    ----------
-    thrust : float
-        Applied thrust (N).
-    z_ref, zdot_ref : float
-        Reference at the current step (m, m/s).
-    sequence : SequenceType or None
-        Contact-sequence type of the horizon (None for controllers without one).
-    status : str
-        Solver status (``"solved"``, a failure status, or ``"n/a"``).
-    fallback : bool
-        True when the thrust came from the documented fallback.
-    solve_time : float
-        Wall time of the QP step (s): parameter update, solve, unpacking.
-    force_plan : numpy.ndarray or None
-        The leg force (N) the controller's ground model predicts for the steps
-        ``0 .. N-1`` of its horizon, shape ``(N,)``, NaN where its schedule is
-        in flight; None for controllers without a model and on fallback steps.
-    """
-
-    thrust: float
-    z_ref: float
-    zdot_ref: float
-    sequence: SequenceType | None
-    status: str
-    fallback: bool
-    solve_time: float
-    force_plan: np.ndarray | None = None
 
 
 class HybridMPCController:
@@ -260,15 +152,11 @@ class HybridMPCController:
             ground,
             config,
         )
-        self.name = ground.name
-        predictor = getattr(ground, "predictor", None)
-        if predictor is not None and (predictor.t_ini, predictor.horizon) != (
-            config.t_ini,
-            config.horizon,
-        ):
+        self.name = CONTROLLER_NAMES[ground.name]
+        if ground.history_length not in (0, config.t_ini):
             raise PogoXError(
-                f"predictor has t_ini={predictor.t_ini}, horizon={predictor.horizon}; the MPC "
-                f"needs t_ini={config.t_ini}, horizon={config.horizon}"
+                f"the {ground.name} ground model reads {ground.history_length} history samples; "
+                f"the MPC has t_ini={config.t_ini}"
             )
         self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
         settings = SOLVER_SETTINGS.get(config.solver, {}) | config.solver_settings
@@ -280,19 +168,26 @@ class HybridMPCController:
                 for switch in range(1, config.horizon + 1)
             ]
         )
-        self.fallbacks = 0
-        self.failures: dict[str, int] = {}
-        N, t_ini = config.horizon, config.t_ini
+        hover = robot.body_mass * sim.gravity
+        self.fallback = ShiftedPlanFallback(
+            config.horizon, [np.clip(hover, robot.thrust_min, robot.thrust_max(sim.gravity))]
+        )
+        t_ini = config.t_ini
         self._zero_u_ini = np.zeros((t_ini, 2))
         self._zero_y_ini = np.zeros((t_ini, 1))
         self._history: deque[tuple[float, float, float]] = deque(
             [(0.0, 0.0, 0.0)] * t_ini, maxlen=t_ini
         )
-        self._plan = np.zeros(N)
-        self._plan_age = N  # no usable plan yet
-        self._hover = float(
-            np.clip(robot.body_mass * sim.gravity, robot.thrust_min, robot.thrust_max(sim.gravity))
-        )
+
+    @property
+    def fallbacks(self) -> int:
+        """Steps that applied the fallback."""
+        return self.fallback.fallbacks
+
+    @property
+    def failures(self) -> dict[str, int]:
+        """Fallback steps per solver status."""
+        return self.fallback.failures
 
     def _history_windows(self) -> tuple[np.ndarray, np.ndarray]:
         window = np.array(self._history)
@@ -304,7 +199,7 @@ class HybridMPCController:
         codes = clock.schedule(N)
         z_ref, zdot_ref = self.reference.state_at(clock.horizon_times(N))
         values = {"x0": [state.z, state.zdot], "x_ref": np.column_stack([z_ref, zdot_ref])}
-        if self.ground.uses_history:
+        if self.ground.history_length:
             if codes[0] == 1:
                 values["ground.u_ini"], values["ground.y_ini"] = self._history_windows()
             else:
@@ -317,14 +212,10 @@ class HybridMPCController:
         fallback = not solution.found
         force_plan = None
         if fallback:
-            self.fallbacks += 1
-            self.failures[str(solution.status)] = self.failures.get(str(solution.status), 0) + 1
-            self._plan_age += 1
-            thrust = self._plan[self._plan_age] if self._plan_age < N else self._hover
+            thrust = float(self.fallback.fail(solution.status)[0])
         else:
-            self._plan = solution["u"][:, 0].copy()
-            self._plan_age = 0
-            thrust = float(self._plan[0])
+            self.fallback.accept(solution["u"])
+            thrust = float(solution["u"][0, 0])
             force_plan = np.where(codes == GROUND, solution["F"][:, 0], np.nan)
         gate = 1.0 if state.contact else 0.0
         self._history.append(
@@ -340,18 +231,3 @@ class HybridMPCController:
             solve_time=solution.total_time,
             force_plan=force_plan,
         )
-
-
-def ground_model(
-    name: str, predictor: DataTransitionMatrix | None, static: SpringDamperModel | None
-) -> GroundModel:
-    """The ground model of controller ``name`` (``"dapc"`` or ``"sd-mpc"``)."""
-    if name == "dapc":
-        if predictor is None:
-            raise PogoXError("DAPC needs a fitted data transition matrix")
-        return DataAugmentedGround(predictor)
-    if name == "sd-mpc":
-        if static is None:
-            raise PogoXError("sd-mpc needs a fitted spring-damper model")
-        return StaticGround(static)
-    raise PogoXError(f"unknown hybrid MPC controller '{name}'; choose 'dapc' or 'sd-mpc'")

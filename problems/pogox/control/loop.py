@@ -37,20 +37,28 @@ import csv
 import dataclasses
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.timing import percentiles
-from problems.pogox.control.dapc import ControlStep, EstimatedState, TrackedHop
 from problems.pogox.control.pd import PDHeightController
 from problems.pogox.control.schedule import HopClock, event_lag
-from problems.pogox.robot.params import PogoXError, RobotParams
+from problems.pogox.robot.params import RobotParams
+from problems.pogox.types import (
+    ControlledPlant,
+    Controller,
+    ControlStep,
+    EstimatedState,
+    PogoXError,
+    StateEstimator,
+    TrackedHop,
+    TruthSource,
+)
 
 #: How far ahead (steps) the logged ``force_predicted`` was predicted: the
 #: controller's prediction, made this many steps earlier, of the leg force at
@@ -74,43 +82,6 @@ LOG_FIELDS = (
     "fallback",
     "step_ms",
 )
-
-
-class Controller(Protocol):
-    """What the closed loop needs from a controller."""
-
-    name: str
-    fallbacks: int
-
-    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
-        """Thrust for the current state at the clock's plan time."""
-        ...
-
-
-class StateEstimator(Protocol):
-    """Turns measurements (and the applied thrust) into the controller's state."""
-
-    name: str
-
-    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
-        """Estimate after ``thrust`` (N) was applied and ``measurement`` arrived."""
-        ...
-
-
-class ControlledPlant(Protocol):
-    """What the closed loop drives: the stepping half of the Plant protocol."""
-
-    dt: float
-
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement: ...
-
-    def step(self, u: float) -> None: ...
-
-    def observe(self) -> Measurement: ...
-
-
-#: Where the run's ground truth comes from: called once per step, before the command.
-TruthSource = Callable[[], GroundTruth]
 
 
 @dataclass(frozen=True)

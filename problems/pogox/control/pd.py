@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_deepc.plants.base import Measurement
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 
 class Phase(enum.IntEnum):

@@ -23,7 +23,7 @@ from problems.pogox.control.schedule import check_hop_timing
 from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
 from problems.pogox.planning.hop_plan import HopPlan, load_plan
 from problems.pogox.planning.pipeline import SearchOptions, plan_hops, write_outputs
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 
 @dataclass(frozen=True)

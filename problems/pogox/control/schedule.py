@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 FLIGHT, GROUND = 0, 1
 MODES = ("flight", "ground")

@@ -28,7 +28,7 @@ from hybrid_deepc.plants.mujoco import MeasurementNoise
 from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
 from problems.pogox.data.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.robot.mjcf import make_plant
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import (
     DEFAULT_TERRAIN,
     Terrain,
@@ -36,6 +36,7 @@ from problems.pogox.robot.terrains import (
     terrain_from_args,
     terrain_parameters,
 )
+from problems.pogox.types import PogoXError
 
 
 @dataclass(frozen=True)

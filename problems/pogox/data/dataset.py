@@ -29,7 +29,7 @@ from typing import Any, Self
 
 import numpy as np
 
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 NPZ_NAME = "samples.npz"
 CSV_NAME = "samples.csv"

@@ -110,7 +110,8 @@ from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.estimation import LinearModel, MovingHorizonEstimator
 from hybrid_deepc.plants.base import Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.types import PogoXError
 
 #: Realistic sensors of a small flying-hopping robot: motion capture with 1 mm
 #: and 1 cm/s white noise, a MEMS accelerometer with 0.2 m/s^2 white noise

@@ -17,10 +17,9 @@ from dataclasses import dataclass
 from typing import Any
 
 from hybrid_deepc.plants.base import Measurement
-from problems.pogox.control.dapc import EstimatedState
-from problems.pogox.control.loop import StateEstimator
 from problems.pogox.estimation.mhe import PogoXEstimator
-from problems.pogox.robot.params import PogoXError, RobotParams
+from problems.pogox.robot.params import RobotParams
+from problems.pogox.types import EstimatedState, PogoXError, StateEstimator
 
 #: Estimator names accepted by :func:`make_estimator`.
 ESTIMATORS = ("mhe", "oracle", "newton")

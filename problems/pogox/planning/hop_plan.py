@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 CSV_NAME = "plan.csv"
 META_NAME = "plan.json"

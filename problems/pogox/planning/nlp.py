@@ -44,9 +44,10 @@ from dataclasses import dataclass, field
 import casadi
 import numpy as np
 
-from problems.pogox.ground.data_augmented import GroundModel
+from problems.pogox.ground.model import GroundModel
 from problems.pogox.planning.hop_plan import HopPlan, knot_phases
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.types import PogoXError
 
 #: IPOPT options: quiet, tight tolerances (residuals well below 1e-6).
 IPOPT_OPTIONS = {

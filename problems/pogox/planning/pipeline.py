@@ -42,10 +42,10 @@ from problems.pogox.ground.data_augmented import (
     DEFAULT_LAMBDA_Y,
     DEFAULT_T_INI,
     DataAugmentedGround,
-    GroundModel,
-    SpringDamperGround,
-    contact_support,
 )
+from problems.pogox.ground.model import GroundModel
+from problems.pogox.ground.spring_damper import SpringDamperGround
+from problems.pogox.ground.support import contact_support
 from problems.pogox.planning.hop_plan import HopPlan, save_plan
 from problems.pogox.planning.nlp import (
     HopPlanner,
@@ -63,12 +63,13 @@ from problems.pogox.planning.search import (
     exhaustive_search,
     parse_n2_range,
 )
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import (
     TERRAINS,
     Terrain,
     add_terrain_arguments,
 )
+from problems.pogox.types import PogoXError
 
 DEFAULT_APEX = 1.3
 DEFAULT_N2_RANGE = "10:80"

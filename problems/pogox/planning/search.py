@@ -34,7 +34,7 @@ import numpy as np
 from bayes_opt import BayesianOptimization, acquisition
 from tqdm import tqdm
 
-from problems.pogox.robot.params import PogoXError
+from problems.pogox.types import PogoXError
 
 
 @dataclass(frozen=True)

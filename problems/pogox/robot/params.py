@@ -15,12 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hybrid_deepc.errors import HybridDeepcError
-
-
-class PogoXError(HybridDeepcError, ValueError):
-    """Bad PogoX input: unknown terrain or parameter, malformed or incomplete dataset."""
-
 
 @dataclass(frozen=True)
 class RobotParams:

@@ -45,10 +45,11 @@ from hybrid_deepc.plants.px4 import (
     ThrustModel,
     loopback_plant,
 )
-from problems.pogox.control.loop import ControlledPlant, MeasuredTruth, TruthSource
+from problems.pogox.control.loop import MeasuredTruth
 from problems.pogox.robot.mjcf import make_plant
-from problems.pogox.robot.params import PogoXError, RobotParams, SimulationParams
+from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain
+from problems.pogox.types import ControlledPlant, PogoXError, TruthSource
 
 #: Plant kinds of :func:`open_plant`.
 PLANTS = ("mujoco", "px4-loopback", "px4")

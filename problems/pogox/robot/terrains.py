@@ -20,7 +20,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
 
-from problems.pogox.robot.params import PogoXError, SimulationParams
+from problems.pogox.robot.params import SimulationParams
+from problems.pogox.types import PogoXError
 
 
 @dataclass(frozen=True)
