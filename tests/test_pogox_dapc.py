@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
-from problems.pogox.commands.run import parse_settings
+from problems.pogox.commands.options import parse_settings
 from problems.pogox.control.controllers import diverse_cycles, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.loop import (

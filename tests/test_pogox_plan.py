@@ -20,8 +20,9 @@ from problems.pogox.ground.data_augmented import DataAugmentedGround
 from problems.pogox.ground.spring_damper import SpringDamperGround, SpringDamperModel
 from problems.pogox.ground.support import contact_support
 from problems.pogox.planning.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
-from problems.pogox.planning.nlp import HopNLP, HopPlanner, HopSettings, PlanError, plan_residuals
+from problems.pogox.planning.nlp import HopNLP, HopSettings, PlanError
 from problems.pogox.planning.pipeline import hop_settings
+from problems.pogox.planning.planner import HopPlanner, plan_residuals
 from problems.pogox.planning.search import bayesian_search, exhaustive_search, parse_n2_range
 from problems.pogox.robot.params import RobotParams
 from problems.pogox.robot.terrains import make_terrain

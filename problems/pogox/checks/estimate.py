@@ -1,6 +1,6 @@
 """The estimation check: the PogoX MHE in the loop of a PD-driven hopping run.
 
-``hybrid-deepc pogox estimate`` hops PogoX on a terrain (``mattress`` by
+The check (``hybrid-deepc pogox estimate``) hops PogoX on a terrain (``mattress`` by
 default) with realistic sensors (:data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`:
 1 mm motion capture, a noisy and biased accelerometer, 1 % lost readings)
 under the data-collection PD height controller, which is fed the estimator's
@@ -21,12 +21,9 @@ The run is a pure function of its configuration and seed (the timings aside).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import time
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -35,11 +32,10 @@ from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
 from hybrid_deepc.timing import percentiles
 from problems.pogox.control.pd import PDGains, PDHeightController, height_schedule
-from problems.pogox.data.collect import parse_heights
 from problems.pogox.estimation.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.robot.terrains import Terrain, add_terrain_arguments, terrain_from_args
+from problems.pogox.robot.terrains import Terrain
 from problems.pogox.types import PogoXError
 
 #: Largest bias error (m/s^2) allowed over the second half of a run: a sixth
@@ -339,136 +335,3 @@ def replay(
         estimator.update(thrust, measurement)
         seconds[index] = time.perf_counter() - start
     return seconds
-
-
-def plot_estimates(path: Path, run: EstimationRun) -> None:
-    """Save estimated against true force, height, velocity and bias (PNG).
-
-    Left: the whole run, stance shaded. Right: the second stance, from 50 ms
-    before touchdown to 150 ms after liftoff.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    est, truth, report = run.estimates, run.truth, run.report
-    t = truth.time
-    measured_z = np.array([m.z for m in run.measurements])
-    edges = np.flatnonzero(np.diff(est.contact.astype(int)))
-    starts, ends = edges[::2] + 1, edges[1::2] + 1
-    hop = 1 if ends.size > 1 else 0
-    zoom = (t >= t[starts[hop]] - 0.05) & (t <= t[ends[hop]] + 0.15) if ends.size else t >= 0
-    panels = (
-        ("leg force (N)", truth.leg_force, est.force, None),
-        ("height (m)", truth.z, est.z, measured_z),
-        ("velocity (m/s)", truth.zdot, est.zdot, None),
-        ("accelerometer bias (m/s^2)", truth.accel_bias, est.bias, None),
-    )
-    figure, axes = plt.subplots(
-        len(panels), 2, figsize=(14, 10), sharex="col", gridspec_kw={"width_ratios": (3, 1)}
-    )
-    for row, (label, true, estimate, measured) in zip(axes, panels, strict=True):
-        for axis, shown in zip(row, (slice(None), zoom), strict=True):
-            if measured is not None:
-                axis.plot(t[shown], measured[shown], ".", color="0.5", ms=2, label="measured")
-            axis.plot(t[shown], true[shown], color="tab:blue", lw=1.6, label="true")
-            axis.plot(t[shown], estimate[shown], "--", color="tab:red", lw=1.0, label="MHE")
-            axis.fill_between(
-                t[shown],
-                0,
-                1,
-                where=est.contact[shown],
-                color="0.88",
-                transform=axis.get_xaxis_transform(),
-            )
-        row[0].set_ylabel(label)
-        row[0].legend(loc="upper right", fontsize=8)
-    axes[0, 0].set_title(
-        f"{report.terrain}: force RMSE {report.force_rmse_n:.2f} N (peak "
-        f"{report.force_peak_n:.1f} N), height RMSE {1e3 * report.height_rmse_m:.2f} mm, "
-        f"velocity RMSE {100 * report.velocity_rmse_mps:.2f} cm/s; stance shaded"
-    )
-    axes[0, 1].set_title("one stance")
-    axes[-1, 0].set_xlabel("time (s)")
-    axes[-1, 1].set_xlabel("time (s)")
-    figure.tight_layout()
-    figure.savefig(path, dpi=110)
-    plt.close(figure)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc pogox estimate``: 0 when every goal holds, else 1."""
-    terrain = terrain_from_args(args)
-    noise = dataclasses.replace(SENSOR_NOISE, dropout=args.dropout)
-    config = EstimationConfig(
-        cycles=args.cycles,
-        heights=parse_heights(args.heights),
-        seed=args.seed,
-        noise=noise,
-        tuning=MHETuning(window=args.window),
-        solver=args.solver,
-    )
-    result = run_estimation(terrain, config, progress=not args.json)
-    report = result.report
-    out = Path(args.out) if args.out else Path("runs") / "pogox-estimate" / terrain.name
-    out.mkdir(parents=True, exist_ok=True)
-    plot = out / "estimates.png"
-    plot_estimates(plot, result)
-    missed = result.goals_missed()
-    details = asdict(report) | {
-        "bias_error_late": result.bias_error_late,
-        "force_rmse_stance_n": result.force_rmse_stance_n,
-        "rejected_readings": result.rejected_readings,
-        "failed_solves": result.failed_solves,
-        "samples": len(result.measurements),
-        "solver": config.solver,
-        "window": config.tuning.window,
-        "noise": asdict(noise),
-        "tuning": asdict(config.tuning),
-        "goals_missed": missed,
-    }
-    (out / "summary.json").write_text(json.dumps(details, indent=2))
-    print(
-        f"{report.terrain}, {len(result.measurements)} samples, seed {args.seed}, "
-        f"{config.solver}, window {config.tuning.window}:\n"
-        f"  force RMSE {report.force_rmse_n:.3f} N = "
-        f"{report.force_rmse_n / report.force_peak_n:.2%} of the {report.force_peak_n:.1f} N "
-        f"peak (goal <= {FORCE_GOAL:.0%}); in stance {result.force_rmse_stance_n:.3f} N\n"
-        f"  height RMSE {1e3 * report.height_rmse_m:.3f} mm (goal <= 2 mm), velocity RMSE "
-        f"{100 * report.velocity_rmse_mps:.2f} cm/s\n"
-        f"  bias error {report.bias_error:.4f} m/s^2 at the end, at most "
-        f"{result.bias_error_late:.4f} over the second half (tolerance {BIAS_TOLERANCE})\n"
-        f"  {report.skipped_measurements} lost readings skipped, {result.rejected_readings} "
-        f"leg-stop impacts rejected, {result.failed_solves} failed solves; update p50 "
-        f"{report.update_us['p50']:.0f} us, p95 "
-        f"{report.update_us['p95']:.0f} us\n"
-        f"  {'all goals met' if not missed else 'goals missed: ' + '; '.join(missed)}"
-    )
-    print(f"plot: {plot}  summary: {out / 'summary.json'}")
-    if args.json:
-        print(json.dumps(asdict(report)))
-    return 1 if missed else 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``pogox estimate`` subcommand."""
-    parser = subparsers.add_parser(
-        "estimate",
-        help="MHE of height, velocity, accelerometer bias and leg force on a noisy PD run",
-    )
-    add_terrain_arguments(parser)
-    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
-    parser.add_argument("--cycles", type=int, default=8, help="hop cycles (apex to apex)")
-    parser.add_argument("--heights", default="1.0:1.4", help="apex-target levels LOW:HIGH (m)")
-    parser.add_argument(
-        "--dropout",
-        type=float,
-        default=SENSOR_NOISE.dropout,
-        help="probability that each sensor reading (z, zdot, accel_z) is lost (NaN)",
-    )
-    parser.add_argument("--window", type=int, default=MHETuning.window, help="MHE window")
-    parser.add_argument("--solver", default="osqp", help="QP backend of the estimator")
-    parser.add_argument("--out", help="output folder (default runs/pogox-estimate/<terrain>)")
-    parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
-    parser.set_defaults(handler=run)

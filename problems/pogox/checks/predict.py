@@ -16,17 +16,13 @@ well conditioned for the Cholesky solve; see the README for the scan.
 
 from __future__ import annotations
 
-import argparse
-import json
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.predictors import DataTransitionMatrix, LinearPredictor
-from problems.pogox.data.collect import dataset_from_args, parse_heights
 from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.data.interaction import (
     cycles_at_levels,
@@ -34,7 +30,6 @@ from problems.pogox.data.interaction import (
     interaction_trajectories,
 )
 from problems.pogox.ground.spring_damper import SpringDamperModel
-from problems.pogox.robot.terrains import add_terrain_arguments
 from problems.pogox.types import PogoXError
 
 DEFAULT_LAMBDA_G = 1.0
@@ -219,109 +214,3 @@ def prediction_check(
         samples_test=len(test),
     )
     return PredictionResult(report, forecast, model, predictor, test, contact)
-
-
-def plot_forecast(path: Path, result: PredictionResult) -> None:
-    """Save predicted against actual force along the test data (PNG).
-
-    Top: the whole test data with every ``horizon``-th forecast. Bottom: the
-    first stance with every forecast that starts in it.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    report, forecast, test = result.report, result.forecast, result.test
-    horizon = report.horizon
-    time = np.arange(len(test)) * test.dt
-    force = test.y[:, 0]
-    spring = result.model.force(test.u)
-    contact = np.flatnonzero(result.contact)
-    gaps = np.flatnonzero(np.diff(contact) > 1)
-    first_stance = slice(contact[0] - 5, (contact[gaps[0]] if gaps.size else contact[-1]) + 5)
-    figure, axes = plt.subplots(2, 1, figsize=(10, 7))
-    for axis, window, every in ((axes[0], slice(None), horizon), (axes[1], first_stance, 1)):
-        span = np.arange(len(test))[window]
-        axis.plot(time[span], force[span], color="tab:blue", lw=1.8, label="actual F")
-        axis.plot(time[span], spring[span], "--", color="tab:green", lw=1, label="spring-damper")
-        starts = forecast.starts
-        shown = np.flatnonzero((starts >= span[0]) & (starts + horizon <= span[-1] + 1))[::every]
-        for count, w in enumerate(shown):
-            label = "data-augmented (DTM) forecasts" if count == 0 else None
-            steps = starts[w] + np.arange(horizon)
-            axis.plot(time[steps], forecast.predicted[w], color="tab:red", lw=0.8, label=label)
-        axis.set_ylabel("F (N)")
-        axis.legend(loc="upper right", fontsize=8)
-    axes[0].set_title(
-        f"{report.terrain}: {horizon}-step forecasts (t_ini {report.t_ini}) on held-out data; "
-        f"NRMSE DTM {report.dac_nrmse:.3f}, spring-damper {report.spring_damper_nrmse:.3f}"
-    )
-    axes[1].set_title("first stance of the test data, every forecast")
-    axes[1].set_xlabel("time in the test data (s)")
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc pogox predict``."""
-    dataset, folder = dataset_from_args(args, progress=not args.json)
-    result = prediction_check(
-        dataset,
-        t_ini=args.t_ini,
-        horizon=args.horizon,
-        train_levels=parse_heights(args.train),
-        test_levels=parse_heights(args.test),
-        lambda_g=args.lambda_g,
-        lambda_y=args.lambda_y,
-    )
-    report = result.report
-    out = Path(args.out) if args.out else Path("runs") / "pogox-predict" / report.terrain
-    out.mkdir(parents=True, exist_ok=True)
-    plot = out / "force_prediction.png"
-    plot_forecast(plot, result)
-    details = asdict(report) | {
-        "dataset": str(folder),
-        "lambda_g": args.lambda_g,
-        "lambda_y": args.lambda_y,
-        "spring_damper": asdict(result.model),
-        "fit_method": result.predictor.method,
-    }
-    (out / "summary.json").write_text(json.dumps(details, indent=2))
-    print(
-        f"{report.terrain}: NRMSE over contact samples, t_ini {report.t_ini}, horizon "
-        f"{report.horizon}: data-augmented (DTM) {report.dac_nrmse:.4f}, spring-damper "
-        f"{report.spring_damper_nrmse:.4f} (k = {result.model.stiffness:.1f} N/m, "
-        f"c = {result.model.damping:.2f} N s/m); {report.samples_train} training and "
-        f"{report.samples_test} test samples"
-    )
-    print(f"plot: {plot}  summary: {out / 'summary.json'}")
-    if args.json:
-        print(json.dumps(asdict(report)))
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``pogox predict`` subcommand."""
-    parser = subparsers.add_parser(
-        "predict",
-        help="fit the data transition matrix and the spring-damper model, compare forecasts",
-    )
-    add_terrain_arguments(parser, default=None)
-    parser.add_argument(
-        "--data",
-        help="dataset folder (default runs/pogox/<terrain>, collected with the default settings "
-        "and --terrain-param if missing)",
-    )
-    parser.add_argument("--t-ini", type=int, default=30, help="history length (samples)")
-    parser.add_argument("--horizon", type=int, default=10, help="prediction horizon (samples)")
-    parser.add_argument("--train", default="1.0:1.5", help="training levels LOW:HIGH (m)")
-    parser.add_argument("--test", default="1.6", help="test levels LOW:HIGH or one level (m)")
-    parser.add_argument("--lambda-g", type=float, default=DEFAULT_LAMBDA_G, help="weight of |g|^2")
-    parser.add_argument(
-        "--lambda-y", type=float, default=DEFAULT_LAMBDA_Y, help="weight of the y_ini slack"
-    )
-    parser.add_argument("--out", help="output folder (default runs/pogox-predict/<terrain>)")
-    parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
-    parser.set_defaults(handler=run)

@@ -9,10 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox.checks import estimate, predict
-from problems.pogox.commands import run
-from problems.pogox.data import collect
-from problems.pogox.planning import pipeline as plan
+from problems.pogox.commands import collect, estimate, plan, predict, run
 
 SUBCOMMANDS = (
     collect.register,

@@ -13,6 +13,12 @@ import dataclasses
 import json
 from pathlib import Path
 
+from problems.pogox.commands.options import (
+    add_terrain_arguments,
+    dataset_from_args,
+    parse_settings,
+    terrain_from_args,
+)
 from problems.pogox.control.controllers import (
     CONTROLLERS,
     FittedModels,
@@ -20,21 +26,14 @@ from problems.pogox.control.controllers import (
     make_controller,
 )
 from problems.pogox.control.dapc import DapcConfig
-from problems.pogox.control.loop import (
-    RunResult,
-    plan_apex,
-    plot_force_predictions,
-    plot_tracking,
-    run_closed_loop,
-)
+from problems.pogox.control.loop import RunResult, plan_apex, run_closed_loop
+from problems.pogox.control.plots import plot_force_predictions, plot_tracking
 from problems.pogox.control.reference import damp_reference, recorded_hop
-from problems.pogox.data.collect import dataset_from_args
 from problems.pogox.estimation.mhe import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
-from problems.pogox.robot.terrains import add_terrain_arguments, terrain_from_args
-from problems.pogox.types import PogoXError, TrackedHop
+from problems.pogox.types import TrackedHop
 
 
 def run_one(
@@ -89,20 +88,6 @@ def run_one(
         "noise": bool(args.noise),
     }
     return result
-
-
-def parse_settings(items: list[str]) -> dict[str, object]:
-    """``KEY=VALUE`` solver settings; values parsed as JSON when possible (numbers, booleans)."""
-    settings: dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise PogoXError(f"--solver-setting expects KEY=VALUE, got {item!r}")
-        try:
-            settings[key.strip()] = json.loads(value)
-        except json.JSONDecodeError:
-            settings[key.strip()] = value.strip()
-    return settings
 
 
 def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:

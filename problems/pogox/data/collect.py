@@ -8,11 +8,9 @@ cycle by cycle. The run is a pure function of its configuration and seed.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import platform
 import sys
-import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,13 +27,7 @@ from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController
 from problems.pogox.data.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.robot.terrains import (
-    DEFAULT_TERRAIN,
-    Terrain,
-    add_terrain_arguments,
-    terrain_from_args,
-    terrain_parameters,
-)
+from problems.pogox.robot.terrains import Terrain, terrain_parameters
 from problems.pogox.types import PogoXError
 
 
@@ -221,16 +213,6 @@ def collect(
     return PogoXDataset(samples, meta | {"complete": True})
 
 
-def parse_heights(text: str) -> tuple[float, float]:
-    """Parse ``LOW:HIGH`` (or a single height) in metres."""
-    low, _, high = text.partition(":")
-    try:
-        values = (float(low), float(high or low))
-    except ValueError as error:
-        raise PogoXError(f"--heights expects LOW:HIGH in metres, got {text!r}") from error
-    return values
-
-
 def default_folder(terrain: str) -> Path:
     """Default dataset folder of a terrain: ``runs/pogox/<terrain>``."""
     return Path("runs") / "pogox" / terrain
@@ -256,80 +238,3 @@ def ensure_dataset(
             f"the dataset in {folder} was collected on '{dataset.terrain}', not '{terrain.name}'"
         )
     return dataset
-
-
-def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[PogoXDataset, Path]:
-    """The dataset a command's ``--data`` / ``--terrain`` options name, and its folder.
-
-    Without ``--data`` the terrain's default folder is used and collected first
-    if missing (:func:`ensure_dataset`). With ``--data`` the folder must hold a
-    dataset; a ``--terrain`` given as well must match it.
-
-    Raises
-    ------
-    PogoXError
-        On a terrain mismatch; :func:`~problems.pogox.data.dataset.load_dataset`'s
-        error when ``--data`` holds no dataset.
-    """
-    if args.data is None:
-        folder = default_folder(args.terrain or DEFAULT_TERRAIN)
-        return ensure_dataset(terrain_from_args(args), folder, progress), folder
-    folder = Path(args.data)
-    dataset = load_dataset(folder)
-    if args.terrain is not None and args.terrain != dataset.terrain:
-        raise PogoXError(
-            f"--terrain {args.terrain} does not match the dataset in {folder} "
-            f"(collected on '{dataset.terrain}')"
-        )
-    return dataset, folder
-
-
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc pogox collect``."""
-    terrain = terrain_from_args(args)
-    config = CollectionConfig(
-        cycles=args.cycles,
-        heights=parse_heights(args.heights),
-        height_step=args.height_step,
-        jitter=args.jitter,
-        seed=args.seed,
-        noise=MeasurementNoise(args.noise_position, args.noise_velocity, args.noise_acceleration),
-    )
-    out = Path(args.out) if args.out else default_folder(terrain.name)
-    start = time.perf_counter()
-    try:
-        dataset = collect(terrain, config, out, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"interrupted: the finished cycles are kept in {out}", file=sys.stderr)
-        return 130
-    elapsed = time.perf_counter() - start
-    cycles = dataset.meta["cycles"]
-    errors = np.array([c["apex"] - c["target"] for c in cycles])
-    print(
-        f"{len(cycles)} cycles, {len(dataset)} samples at {1 / dataset.dt:.0f} Hz on "
-        f"'{terrain.name}' in {elapsed:.1f} s; apex error mean {errors.mean():+.3f} m, "
-        f"max |error| {np.abs(errors).max():.3f} m"
-    )
-    print(f"dataset: {out}/ (samples.npz, samples.csv, meta.json)")
-    return 0
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    """Add the ``pogox collect`` subcommand."""
-    parser = subparsers.add_parser(
-        "collect", help="hop PogoX under the PD height controller and record a dataset"
-    )
-    add_terrain_arguments(parser)
-    parser.add_argument("--cycles", type=int, default=50, help="hop cycles (apex to apex)")
-    parser.add_argument("--heights", default="1.0:1.6", help="desired-height levels LOW:HIGH (m)")
-    parser.add_argument("--height-step", type=float, default=0.1, help="level spacing (m)")
-    parser.add_argument("--jitter", type=float, default=0.02, help="per-cycle target jitter (m)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of jitter and noise")
-    parser.add_argument("--noise-position", type=float, default=0.0, help="z noise std (m)")
-    parser.add_argument("--noise-velocity", type=float, default=0.0, help="zdot noise std (m/s)")
-    parser.add_argument(
-        "--noise-acceleration", type=float, default=0.0, help="accelerometer noise std (m/s^2)"
-    )
-    parser.add_argument("--out", help="dataset folder (default runs/pogox/<terrain>)")
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.set_defaults(handler=run)

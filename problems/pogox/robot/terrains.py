@@ -15,7 +15,6 @@ nominal ground ``z = 0``.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
@@ -244,33 +243,3 @@ def make_terrain(name: str, overrides: dict[str, str] | None = None) -> Terrain:
 def terrain_parameters(terrain: Terrain) -> dict[str, float | int | str]:
     """The terrain's name and parameters as a JSON-ready dict."""
     return {"name": terrain.name, **dataclasses.asdict(terrain)}
-
-
-def add_terrain_arguments(
-    parser: argparse.ArgumentParser, default: str | None = DEFAULT_TERRAIN
-) -> None:
-    """Add ``--terrain NAME`` and repeatable ``--terrain-param KEY=VALUE`` to a parser."""
-    parser.add_argument(
-        "--terrain",
-        default=default,
-        choices=sorted(TERRAINS),
-        help=f"terrain to hop on (default {default or DEFAULT_TERRAIN})",
-    )
-    parser.add_argument(
-        "--terrain-param",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a terrain parameter (repeatable), e.g. stiffness=800",
-    )
-
-
-def terrain_from_args(args: argparse.Namespace) -> Terrain:
-    """The terrain selected by :func:`add_terrain_arguments` options (default if none named)."""
-    overrides = {}
-    for item in args.terrain_param:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise PogoXError(f"--terrain-param expects KEY=VALUE, got {item!r}")
-        overrides[key.strip()] = value.strip()
-    return make_terrain(args.terrain or DEFAULT_TERRAIN, overrides)

@@ -1,0 +1,96 @@
+"""Command-line options shared by the ``hybrid-deepc pogox`` subcommands, and their parsing.
+
+Every parse error is a :class:`~problems.pogox.types.PogoXError` naming the
+option and the text given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from problems.pogox.data.collect import default_folder, ensure_dataset
+from problems.pogox.data.dataset import PogoXDataset, load_dataset
+from problems.pogox.robot.terrains import DEFAULT_TERRAIN, TERRAINS, Terrain, make_terrain
+from problems.pogox.types import PogoXError
+
+
+def add_terrain_arguments(
+    parser: argparse.ArgumentParser, default: str | None = DEFAULT_TERRAIN
+) -> None:
+    """Add ``--terrain NAME`` and repeatable ``--terrain-param KEY=VALUE`` to a parser."""
+    parser.add_argument(
+        "--terrain",
+        default=default,
+        choices=sorted(TERRAINS),
+        help=f"terrain to hop on (default {default or DEFAULT_TERRAIN})",
+    )
+    parser.add_argument(
+        "--terrain-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a terrain parameter (repeatable), e.g. stiffness=800",
+    )
+
+
+def terrain_from_args(args: argparse.Namespace) -> Terrain:
+    """The terrain selected by :func:`add_terrain_arguments` options (default if none named)."""
+    overrides = {}
+    for item in args.terrain_param:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise PogoXError(f"--terrain-param expects KEY=VALUE, got {item!r}")
+        overrides[key.strip()] = value.strip()
+    return make_terrain(args.terrain or DEFAULT_TERRAIN, overrides)
+
+
+def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[PogoXDataset, Path]:
+    """The dataset a command's ``--data`` / ``--terrain`` options name, and its folder.
+
+    Without ``--data`` the terrain's default folder is used and collected first
+    if missing (:func:`ensure_dataset`). With ``--data`` the folder must hold a
+    dataset; a ``--terrain`` given as well must match it.
+
+    Raises
+    ------
+    PogoXError
+        On a terrain mismatch; :func:`~problems.pogox.data.dataset.load_dataset`'s
+        error when ``--data`` holds no dataset.
+    """
+    if args.data is None:
+        folder = default_folder(args.terrain or DEFAULT_TERRAIN)
+        return ensure_dataset(terrain_from_args(args), folder, progress), folder
+    folder = Path(args.data)
+    dataset = load_dataset(folder)
+    if args.terrain is not None and args.terrain != dataset.terrain:
+        raise PogoXError(
+            f"--terrain {args.terrain} does not match the dataset in {folder} "
+            f"(collected on '{dataset.terrain}')"
+        )
+    return dataset, folder
+
+
+def parse_heights(text: str) -> tuple[float, float]:
+    """Parse ``LOW:HIGH`` (or a single height) in metres."""
+    low, _, high = text.partition(":")
+    try:
+        values = (float(low), float(high or low))
+    except ValueError as error:
+        raise PogoXError(f"--heights expects LOW:HIGH in metres, got {text!r}") from error
+    return values
+
+
+def parse_settings(items: list[str]) -> dict[str, object]:
+    """``KEY=VALUE`` solver settings; values parsed as JSON when possible (numbers, booleans)."""
+    settings: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise PogoXError(f"--solver-setting expects KEY=VALUE, got {item!r}")
+        try:
+            settings[key.strip()] = json.loads(value)
+        except json.JSONDecodeError:
+            settings[key.strip()] = value.strip()
+    return settings

@@ -1,0 +1,101 @@
+"""Plots of closed-loop runs: tracking against the plan, ground-force predictions."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from problems.pogox.control.loop import FORCE_LOOKAHEAD, RunResult
+from problems.pogox.plotting import pyplot
+from problems.pogox.types import TrackedHop
+
+
+def plot_tracking(results: list[RunResult], reference: TrackedHop, path: Path) -> None:
+    """Height, velocity and contact sequence against the reference (thesis Figure 3.4)."""
+    plt = pyplot()
+    figure, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    first = results[0].samples
+    time_s = first["time"].astype(float)
+    axes[0].plot(time_s, first["z_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
+    axes[1].plot(time_s, first["zdot_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
+    planned = (first["cycle_time"].astype(float) >= reference.touchdown_time) & (
+        first["cycle_time"].astype(float) < reference.liftoff_time
+    )
+    axes[3].fill_between(
+        time_s, 0, planned.astype(float), step="post", color="0.85", label="planned ground phase"
+    )
+    for offset, result in enumerate(results):
+        s = result.samples
+        t = s["time"].astype(float)
+        axes[0].plot(t, s["z"].astype(float), lw=1, label=result.controller)
+        axes[1].plot(t, s["zdot"].astype(float), lw=1, label=result.controller)
+        axes[2].plot(
+            t,
+            1e3 * (s["z"].astype(float) - s["z_ref"].astype(float)),
+            lw=1,
+            label=result.controller,
+        )
+        axes[3].step(
+            t,
+            s["contact"].astype(float) * (1 - 0.1 * offset),
+            where="post",
+            lw=1,
+            label=f"{result.controller} contact",
+        )
+
+    axes[0].set_ylabel("height z (m)")
+    axes[1].set_ylabel("velocity (m/s)")
+    axes[2].set_ylabel("height error (mm)")
+    axes[3].set_ylabel("contact")
+    axes[3].set_xlabel("time (s)")
+    for axis in axes:
+        axis.legend(loc="upper right", fontsize=7)
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_force_predictions(results: list[RunResult], path: Path) -> bool:
+    """The leg force of one stance and its prediction :data:`FORCE_LOOKAHEAD` steps ahead.
+
+    One panel per model-based controller (those with a ``force_predicted``
+    column that is not all NaN), around the middle stance of its run: the true
+    leg force and what the controller's ground model had predicted for each
+    step ten steps (50 ms) before. Returns False, writing nothing, when no
+    result has a prediction (``pd`` alone).
+    """
+    plt = pyplot()
+    predicting = [
+        r for r in results if np.isfinite(r.samples["force_predicted"].astype(float)).any()
+    ]
+    if not predicting:
+        return False
+    figure, axes = plt.subplots(1, len(predicting), figsize=(5 * len(predicting), 3.6), sharey=True)
+    for axis, result in zip(np.atleast_1d(axes), predicting, strict=True):
+        s = result.samples
+        contact = s["contact"].astype(int)
+        touchdowns = np.flatnonzero(np.diff(contact) == 1) + 1
+        liftoffs = np.flatnonzero(np.diff(contact) == -1) + 1
+        first = touchdowns[len(touchdowns) // 2]
+        last = liftoffs[liftoffs > first][0] if (liftoffs > first).any() else contact.size
+        window = slice(max(first - 6, 0), min(last + 6, contact.size))
+        t = 1e3 * (s["time"][window].astype(float) - float(s["time"][first]))
+        axis.plot(t, s["force_true"][window].astype(float), "k-", lw=1.2, label="true")
+        axis.plot(
+            t,
+            s["force_predicted"][window].astype(float),
+            "o--",
+            ms=3,
+            lw=1,
+            label=f"predicted {FORCE_LOOKAHEAD} steps before",
+        )
+        rmse = result.metrics.get("ground_force_prediction_rmse_n", float("nan"))
+        axis.set_title(f"{result.controller}: horizon RMSE {rmse:.2f} N", fontsize=10)
+        axis.set_xlabel("time from touchdown (ms)")
+        axis.legend(fontsize=8)
+    np.atleast_1d(axes)[0].set_ylabel("leg force on the body (N)")
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+    return True
