@@ -44,7 +44,8 @@ from problems.pogox.checks.estimate import (
     update_percentiles,
 )
 from problems.pogox.checks.estimate import replay as replay_run
-from problems.pogox.estimation.mhe import SENSOR_NOISE, MHETuning, PogoXEstimator
+from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning
 from problems.pogox.robot.terrains import MattressTerrain
 
 GOAL_US = 300.0

@@ -147,9 +147,8 @@ def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
     """A window of the PogoX MHE with stance rows (no contact channel) and lost readings."""
     thrusts, measurements, _ = synthetic_hops(52, seed=6)
     measurements[45] = dataclasses.replace(measurements[45], z=np.nan, accel_z=np.nan)
-    estimator = PogoXEstimator(solver="clarabel", **CLARABEL_TIGHT)
-    window = estimator._mhe
-    window._solver = recorder = RecordingSolver(window._solver)
+    estimator = PogoXEstimator(solver="clarabel", solver_wrapper=RecordingSolver, **CLARABEL_TIGHT)
+    window, recorder = estimator.window, estimator.solver
     for thrust, measurement in zip(thrusts, measurements, strict=True):
         estimator.update(thrust, measurement)
     step = recorder.steps[-1]  # rows 42..51: stance with a lost reading, then flight

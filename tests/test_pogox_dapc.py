@@ -22,7 +22,8 @@ from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset
-from problems.pogox.estimation.mhe import SENSOR_NOISE, PogoXEstimator
+from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import OracleEstimator
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams

@@ -22,14 +22,8 @@ from problems.pogox.checks.estimate import (
     rmse,
     run_estimation,
 )
-from problems.pogox.estimation.mhe import (
-    BIAS,
-    FORCE,
-    SENSOR_NOISE,
-    MHETuning,
-    PogoXEstimator,
-    pogox_model,
-)
+from problems.pogox.estimation.mhe import BIAS, FORCE, PogoXEstimator
+from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning, pogox_model
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import MattressTerrain
 from problems.pogox.types import PogoXError

@@ -62,6 +62,7 @@ the measurement (NaN marks a missing channel) and of the input.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from itertools import combinations
 from typing import Any, Literal
@@ -169,6 +170,11 @@ class MovingHorizonEstimator:
         State bounds (``-inf``/``inf`` for none), e.g. a non-negative force.
     solver : str
         Backend name; ``**settings`` pass through to it.
+    solver_wrapper : callable, optional
+        Called once with the window QP's :class:`~hybrid_deepc.control.MPCSolver`;
+        the estimator then solves through what it returns (:attr:`solver`),
+        which must offer the solver's ``solve``, ``parameter_view`` and
+        ``compiled``: a wrapper that records or times every window QP, say.
     warmup_ratio : float
         The window starts solving once the lagging filter's predicted
         variances are within this factor of ``Pinf``'s (see the module docstring).
@@ -177,6 +183,8 @@ class MovingHorizonEstimator:
     ----------
     P_inf : numpy.ndarray, shape (n, n)
         Stationary predicted covariance, the arrival weight's inverse.
+    lower, upper : numpy.ndarray, shape (n,)
+        The state bounds (``-inf`` / ``inf`` where there is none).
     mode_channels : numpy.ndarray of bool, shape (n_modes, p)
         The channels each mode of the window QP measures (row ``k``: mode ``k``
         of ``solver.compiled.modes``; a window row's schedule code picks it).
@@ -196,6 +204,7 @@ class MovingHorizonEstimator:
         upper: ArrayLike | None = None,
         solver: str = "osqp",
         warmup_ratio: float = 100.0,
+        solver_wrapper: Callable[[MPCSolver], MPCSolver] | None = None,
         **settings: Any,
     ) -> None:
         if not isinstance(window, int) or window < 2:
@@ -225,6 +234,8 @@ class MovingHorizonEstimator:
         self._variances = np.diag(self.R).copy()
         self._variance_limit = warmup_ratio * np.diag(self.P_inf)
         self._solver = MPCSolver(self._declare(masks, lower, upper).compile(), solver, **settings)
+        if solver_wrapper is not None:
+            self._solver = solver_wrapper(self._solver)
         # the window lives in the solver's parameter vector; rows fill up, then slide
         self._y = self._solver.parameter_view("y")
         self._u = self._solver.parameter_view("u")
@@ -232,8 +243,8 @@ class MovingHorizonEstimator:
         self._measured = np.zeros((window, p), dtype=bool)
         self._schedule = np.zeros(window, dtype=np.int64)
         self._x_index = self._solver.compiled.variables["x"].indices
-        self._lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
-        self._upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
+        self.lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
+        self.upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
         self.reset(x0, P0)
 
     @property
@@ -406,7 +417,7 @@ class MovingHorizonEstimator:
                 self._filtered_newest(), solution.status, "kalman", skipped, solution.total_time
             )
         x_newest = np.clip(
-            solution.x[self._x_index][-model.n :] * self._scale, self._lower, self._upper
+            solution.x[self._x_index][-model.n :] * self._scale, self.lower, self.upper
         )
         return EstimateResult(x_newest, solution.status, "mhe", skipped, solution.total_time)
 
@@ -420,4 +431,4 @@ class MovingHorizonEstimator:
             x, P = self._kalman_update(x, P, self._y[index], self._measured[index])
             if index < self._count - 1:
                 x, P = self._predict(x, P, self._u[index])
-        return np.clip(x, self._lower, self._upper)
+        return np.clip(x, self.lower, self.upper)

@@ -5,7 +5,7 @@ PD-driven hops on the mattress with the realistic sensors of
 :data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`, lost readings included), replayed
 through a :class:`~problems.pogox.estimation.mhe.PogoXEstimator` whose window solver
 records every QP it is asked (:class:`~solvers_bench.cases.recording.RecordingSolver`
-in place of the generic estimator's solver). The window's mode schedule
+wrapping the generic estimator's solver). The window's mode schedule
 changes with the data: the contact-switch channel exists in flight only, and
 lost or impact-rejected readings switch their channel off.
 
@@ -52,8 +52,8 @@ def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
     arrival = scipy.linalg.cholesky(np.linalg.inv(estimator.P_inf))  # ||arrival d||^2 = d'P^-1 d
     L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(estimator.Q), np.eye(n), lower=True)
     std = np.sqrt(np.diag(estimator.R))
-    lower = np.tile(estimator._lower / scale, M)
-    upper = np.tile(estimator._upper / scale, M)
+    lower = np.tile(estimator.lower / scale, M)
+    upper = np.tile(estimator.upper / scale, M)
     bounded = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper))
 
     def write(modeller: Modeller) -> None:
@@ -108,10 +108,8 @@ def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], s
     """The ``mhe`` case: ``cycles`` PD hops to apex levels in ``heights`` (m); module docstring."""
     config = EstimationConfig(cycles=cycles, heights=heights, seed=seed)
     recorded = run_estimation(MattressTerrain(), config, progress=False)
-    estimator = PogoXEstimator(solver=RECORDING_SOLVER)
-    window = estimator._mhe
-    recorder = RecordingSolver(window._solver)
-    window._solver = recorder
+    estimator = PogoXEstimator(solver=RECORDING_SOLVER, solver_wrapper=RecordingSolver)
+    window, recorder = estimator.window, estimator.solver
     seconds = replay(estimator, recorded.thrusts, recorded.measurements)
     compiled = recorder.compiled
     steps = recorder.steps

@@ -32,7 +32,8 @@ from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise
 from hybrid_deepc.timing import percentiles
 from problems.pogox.control.pd import PDGains, PDHeightController, height_schedule
-from problems.pogox.estimation.mhe import SENSOR_NOISE, EstimateHistory, MHETuning, PogoXEstimator
+from problems.pogox.estimation.mhe import EstimateHistory, PogoXEstimator
+from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain

@@ -20,7 +20,7 @@ from problems.pogox.commands.options import (
     parse_heights,
     terrain_from_args,
 )
-from problems.pogox.estimation.mhe import SENSOR_NOISE, MHETuning
+from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning
 
 
 def run(args: argparse.Namespace) -> int:

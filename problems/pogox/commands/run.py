@@ -29,7 +29,7 @@ from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import RunResult, plan_apex, run_closed_loop
 from problems.pogox.control.plots import plot_force_predictions, plot_tracking
 from problems.pogox.control.reference import damp_reference, recorded_hop
-from problems.pogox.estimation.mhe import SENSOR_NOISE
+from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
