@@ -12,12 +12,8 @@ from hybrid_deepc.cli import main
 from problems.pogox.commands.options import parse_settings
 from problems.pogox.control.controllers import diverse_cycles, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
-from problems.pogox.control.loop import (
-    RunResult,
-    ground_force_prediction_rmse,
-    predicted_force,
-    run_closed_loop,
-)
+from problems.pogox.control.loop import RunResult, run_closed_loop
+from problems.pogox.control.metrics import ground_force_prediction_rmse, predicted_force
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.data.collect import CollectionConfig, collect

@@ -21,8 +21,9 @@ from hybrid_deepc.cli import main
 from hybrid_deepc.plants.base import GroundTruth
 from problems.pogox.control.controllers import FittedModels, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig
-from problems.pogox.control.loop import RunResult, plan_apex, run_closed_loop
+from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.reference import SampledHop, recorded_hop
+from problems.pogox.control.schedule import plan_apex
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.simple import NewtonEstimator

@@ -123,6 +123,16 @@ class TrueSignals:
     leg_force: np.ndarray
     accel_bias: np.ndarray
 
+    @classmethod
+    def of(cls, truths: list[GroundTruth]) -> TrueSignals:
+        """The signals of a run's ground truth, one :class:`GroundTruth` per measurement."""
+        return cls(
+            *(
+                np.array([getattr(t, name) for t in truths])
+                for name in ("time", "z", "zdot", "leg_force", "accel_bias")
+            )
+        )
+
 
 @dataclass(frozen=True)
 class EstimationRun:
@@ -267,17 +277,11 @@ def run_estimation(
             plant.step(output.thrust)
             thrust = output.thrust
             measurement = plant.observe()
-    truth = TrueSignals(
-        *(
-            np.array([getattr(t, name) for t in truths])
-            for name in ("time", "z", "zdot", "leg_force", "accel_bias")
-        )
-    )
     return _score(
         terrain.name,
         estimator,
         estimator.history(),
-        truth,
+        TrueSignals.of(truths),
         thrusts,
         measurements,
         np.array(seconds),

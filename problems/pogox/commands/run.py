@@ -26,9 +26,10 @@ from problems.pogox.control.controllers import (
     make_controller,
 )
 from problems.pogox.control.dapc import DapcConfig
-from problems.pogox.control.loop import RunResult, plan_apex, run_closed_loop
+from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.plots import plot_force_predictions, plot_tracking
 from problems.pogox.control.reference import damp_reference, recorded_hop
+from problems.pogox.control.schedule import plan_apex
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.robot.params import RobotParams, SimulationParams

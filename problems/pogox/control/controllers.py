@@ -14,8 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
-from problems.pogox.control.loop import PDTracker
-from problems.pogox.control.pd import PDGains, PDHeightController
+from problems.pogox.control.pd import PDGains, PDHeightController, PDTracker
 from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.data.interaction import interaction_trajectories
 from problems.pogox.ground.data_augmented import DataAugmentedGround

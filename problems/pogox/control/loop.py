@@ -4,19 +4,8 @@ Every controller tracks the same periodic hop plan through the same
 :class:`~problems.pogox.control.schedule.HopClock` (event-synchronised plan time), so
 their tracking errors are measured against the same reference:
 
-* ``height_rmse_m``, ``velocity_rmse_mps``: RMS of ``z - z_ref`` and
-  ``zdot - zdot_ref`` over every step of the run;
-* ``height_rmse_stance_m``, ``height_rmse_flight_m``: the height RMS over the
-  steps with and without measured contact;
-* ``ground_force_prediction_rmse_n``: how well the controller's ground model
-  predicted the leg force it met (:func:`ground_force_prediction_rmse`; NaN
-  for controllers without a model, and where the true force is unknown);
-* ``apex_error_m``: mean absolute difference between each measured apex
-  (highest point between a liftoff and the next touchdown) and the plan's apex;
-* ``touchdown_timing_error_s``: mean absolute difference between the plan time
-  at which each touchdown happened and the plan's touchdown time;
-* ``fallbacks``: controller steps that used the documented fallback;
-* ``solve_ms``: controller step time (p50, p95, max) in milliseconds.
+The metrics are those of :mod:`problems.pogox.control.metrics`; the log is
+written row by row (:mod:`problems.pogox.control.recorder`).
 
 A run stops early as ``fell`` when the robot stops hopping: no touchdown for
 three plan periods, or the body below the foot radius.
@@ -33,11 +22,8 @@ it is driven directly, the physics core's behind the loopback autopilot, or
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -45,9 +31,9 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
-from hybrid_deepc.timing import percentiles
-from problems.pogox.control.pd import PDHeightController
-from problems.pogox.control.schedule import HopClock, event_lag
+from problems.pogox.control.metrics import FORCE_LOOKAHEAD, HopEvents, predicted_force, score
+from problems.pogox.control.recorder import LogRow, RunRecorder
+from problems.pogox.control.schedule import HopClock, event_lag, plan_apex
 from problems.pogox.robot.params import RobotParams
 from problems.pogox.types import (
     ControlledPlant,
@@ -60,74 +46,6 @@ from problems.pogox.types import (
     TruthSource,
 )
 
-#: How far ahead (steps) the logged ``force_predicted`` was predicted: the
-#: controller's prediction, made this many steps earlier, of the leg force at
-#: the logged step (NaN where there is none, or it was a flight step).
-FORCE_LOOKAHEAD = 10
-
-LOG_FIELDS = (
-    "time",
-    "cycle_time",
-    "z",
-    "zdot",
-    "z_ref",
-    "zdot_ref",
-    "thrust",
-    "contact",
-    "force_true",
-    "force_estimate",
-    "force_predicted",
-    "sequence",
-    "status",
-    "fallback",
-    "step_ms",
-)
-
-
-@dataclass(frozen=True)
-class MeasuredTruth:
-    """The truth source of a plant without ground truth (a real vehicle).
-
-    Height and velocity are the plant's measurement; the forces and the
-    terrain deflection are unknown (NaN).
-    """
-
-    plant: ControlledPlant
-
-    def __call__(self) -> GroundTruth:
-        """The newest measurement as :class:`GroundTruth` (forces NaN)."""
-        m = self.plant.observe()
-        return GroundTruth(m.time, m.z, m.zdot, math.nan, math.nan, math.nan)
-
-
-@dataclass
-class PDTracker:
-    """The data-collection PD height controller aiming at the plan's apex.
-
-    It follows its own event-based arcs (thesis 2.4.2) towards the plan apex;
-    its tracking error is measured against the plan like every controller's.
-    """
-
-    controller: PDHeightController
-    reference: TrackedHop
-    name: str = "pd"
-    fallbacks: int = 0
-    _started: bool = False
-
-    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
-        """PD thrust from the estimated state; the reference reported is the plan's."""
-        measurement = Measurement(state.time, state.z, state.zdot, state.contact, 0.0, 0.0)
-        if not self._started:
-            self.controller.reset(measurement, plan_apex(self.reference))
-            self._started = True
-        start = time.perf_counter()
-        output = self.controller.update(measurement)
-        elapsed = time.perf_counter() - start
-        z_ref, zdot_ref = self.reference.state_at(np.array([clock.time]))
-        return ControlStep(
-            output.thrust, float(z_ref[0]), float(zdot_ref[0]), None, "n/a", False, elapsed
-        )
-
 
 @dataclass
 class RunResult:
@@ -137,62 +55,6 @@ class RunResult:
     metrics: dict[str, object]
     log_path: Path
     samples: dict[str, np.ndarray] = field(repr=False)
-
-
-def ground_force_prediction_rmse(
-    plans: Sequence[np.ndarray | None], force: np.ndarray, contact: np.ndarray
-) -> float:
-    """RMS error (N) of a controller's ground-force predictions against the forces that came.
-
-    Parameters
-    ----------
-    plans : sequence of numpy.ndarray or None, length K
-        Per step ``k`` the predicted leg force of the steps ``k .. k + N - 1``
-        (:attr:`~problems.pogox.control.dapc.ControlStep.force_plan`: NaN where the
-        prediction is in flight), or None.
-    force : numpy.ndarray, shape (K,)
-        True leg force on the body at each step (N); NaN where unknown.
-    contact : numpy.ndarray of bool, shape (K,)
-        Measured contact at each step.
-
-    Returns
-    -------
-    float
-        RMS over every pair (step ``k``, offset ``j``) where the prediction is a
-        ground step, the robot was in contact at step ``k + j`` and the force
-        there is known; NaN when there is no such pair.
-    """
-    errors = []
-    for k, plan in enumerate(plans):
-        if plan is None:
-            continue
-        offsets = np.arange(min(plan.size, force.size - k))
-        target = k + offsets
-        keep = np.isfinite(plan[offsets]) & contact[target] & np.isfinite(force[target])
-        errors.append(plan[offsets][keep] - force[target][keep])
-    return rms(np.concatenate(errors) if errors else np.empty(0))
-
-
-def predicted_force(plans: Sequence[np.ndarray | None], step: int, lookahead: int) -> float:
-    """The leg force (N) predicted for ``step`` by the plan made ``lookahead`` steps before it.
-
-    NaN when that step has no plan (``pd``, a fallback, the first steps), the
-    plan is shorter, or it put the step in flight.
-    """
-    made = step - lookahead
-    plan = plans[made] if made >= 0 else None
-    return float(plan[lookahead]) if plan is not None and lookahead < plan.size else float("nan")
-
-
-def rms(values: np.ndarray) -> float:
-    """Root mean square of ``values``; NaN when empty."""
-    return float(np.sqrt(np.mean(np.square(values)))) if values.size else float("nan")
-
-
-def plan_apex(reference: TrackedHop) -> float:
-    """The plan's apex height (m): its height at cycle time 0."""
-    z, _ = reference.state_at(np.array([0.0]))
-    return float(z[0])
 
 
 def run_closed_loop(
@@ -236,82 +98,45 @@ def run_closed_loop(
     PogoXError
         Without ``truth``, if the plant has no ``ground_truth``.
     """
-    if truth is None:
-        truth = getattr(plant, "ground_truth", None)
-        if truth is None:
-            raise PogoXError(
-                f"run_closed_loop: {type(plant).__name__} has no ground_truth(); "
-                "pass truth= (e.g. MeasuredTruth(plant))"
-            )
+    truth = truth if truth is not None else _simulator_truth(plant)
     dt = plant.dt
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
-    event_heights, _ = reference.state_at(
-        np.array([reference.touchdown_time, reference.liftoff_time])
-    )
-    touchdown_height, liftoff_height = (float(h) for h in event_heights)
+    guards, _ = reference.state_at(np.array([reference.touchdown_time, reference.liftoff_time]))
     measurement = plant.reset(z0=apex, seed=seed)
     start_time = measurement.time
     measurement = dataclasses.replace(measurement, time=0.0)
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)
-    rows: list[tuple] = []
     force_plans: list[np.ndarray | None] = []
-    apexes, touchdown_errors = [], []
-    highest, since_touchdown, fell = -np.inf, 0, False
+    events = HopEvents(reference.touchdown_time)
+    since_touchdown, fell = 0, False
     wall_start = time.perf_counter()
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    with log_path.open("w", newline="", buffering=1) as handle:
-        writer = csv.writer(handle)
-        writer.writerow(LOG_FIELDS)
-        bar = tqdm(
+    with (
+        RunRecorder(log_path) as recorder,
+        tqdm(
             total=steps,
             desc=f"{controller.name} closed loop",
             unit="step",
             disable=not progress,
             mininterval=0.5,
-        )
+        ) as bar,
+    ):
         for k in range(steps):
             out = controller.step(state, clock)
             force_plans.append(out.force_plan)
             actual = truth()
-            row = (
-                measurement.time,
-                clock.time,
-                actual.z,
-                actual.zdot,
-                out.z_ref,
-                out.zdot_ref,
-                out.thrust,
-                int(measurement.contact),
-                actual.leg_force,
-                state.force,
-                predicted_force(force_plans, k, FORCE_LOOKAHEAD),
-                out.sequence.value if out.sequence else "",
-                out.status,
-                int(out.fallback),
-                out.solve_time * 1e3,
-            )
-            writer.writerow(row)
-            rows.append(row)
-            highest = max(highest, actual.z)
+            predicted = predicted_force(force_plans, k, FORCE_LOOKAHEAD)
+            recorder.add(log_row(measurement, clock.time, actual, out, state, predicted))
+            events.height(actual.z)
             plant.step(out.thrust)
             raw = plant.observe()
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
-            height = touchdown_height if measurement.contact else liftoff_height
-            lag = event_lag(height, state.z, state.zdot, dt)  # the estimate: finite on dropouts
-            cycle_time_before = clock.time + dt - lag
-            event = clock.advance(measurement.contact, lag)
-            since_touchdown += 1
-            if event == "touchdown":
-                touchdown_errors.append(abs(cycle_time_before - reference.touchdown_time))
-                if clock.touchdowns > 1:
-                    apexes.append(highest)
-                since_touchdown = 0
-            if event == "liftoff":
-                highest = -np.inf
+            event, cycle_time_before = advance_clock(clock, measurement.contact, state, guards)
+            events.event(event, cycle_time_before, clock.touchdowns)
+            since_touchdown = 0 if event == "touchdown" else since_touchdown + 1
             bar.update()
             if bar.n % 100 == 0:
                 elapsed = time.perf_counter() - wall_start
@@ -319,30 +144,89 @@ def run_closed_loop(
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
                 fell = True
                 break
-        bar.close()
     wall = time.perf_counter() - wall_start
-    samples = {name: np.array([row[i] for row in rows]) for i, name in enumerate(LOG_FIELDS)}
-    step_ms = samples["step_ms"].astype(float)
-    height_error = samples["z"] - samples["z_ref"]
-    in_contact = samples["contact"].astype(bool)
-    metrics = {
-        "controller": controller.name,
-        "cycles": cycles,
-        "height_rmse_m": rms(height_error),
-        "height_rmse_stance_m": rms(height_error[in_contact]),
-        "height_rmse_flight_m": rms(height_error[~in_contact]),
-        "ground_force_prediction_rmse_n": ground_force_prediction_rmse(
-            force_plans, samples["force_true"].astype(float), in_contact
-        ),
-        "velocity_rmse_mps": rms(samples["zdot"] - samples["zdot_ref"]),
-        "apex_error_m": float(np.mean(np.abs(np.array(apexes) - apex))) if apexes else float("nan"),
-        "touchdown_timing_error_s": (
-            float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")
-        ),
-        "fallbacks": int(controller.fallbacks),
-        "solve_ms": percentiles(step_ms),
-        "touchdowns": clock.touchdowns,
-        "fell": fell,
-        "real_time_factor": float(samples["time"][-1] / wall) if wall > 0 else float("nan"),
-    }
+    samples = recorder.samples()
+    metrics = (
+        {"controller": controller.name, "cycles": cycles}
+        | score(samples, force_plans, events, apex)
+        | {
+            "fallbacks": int(controller.fallbacks),
+            "touchdowns": clock.touchdowns,
+            "fell": fell,
+            "real_time_factor": float(samples["time"][-1] / wall) if wall > 0 else float("nan"),
+        }
+    )
     return RunResult(controller.name, metrics, log_path, samples)
+
+
+def advance_clock(
+    clock: HopClock, contact: bool, state: EstimatedState, guards: np.ndarray
+) -> tuple[str | None, float]:
+    """Advance the hop clock one step on the measured contact and the estimated state.
+
+    Parameters
+    ----------
+    clock : HopClock
+    contact : bool
+        The newest measured contact.
+    state : EstimatedState
+        The newest estimate (finite on dropouts, unlike the measurement).
+    guards : numpy.ndarray, shape (2,)
+        The plan's touchdown and liftoff heights (m).
+
+    Returns
+    -------
+    event : str or None
+        ``"touchdown"``, ``"liftoff"`` or None.
+    cycle_time_before : float
+        The plan time at which the event happened (s).
+    """
+    height = float(guards[0] if contact else guards[1])
+    lag = event_lag(height, state.z, state.zdot, clock.dt)
+    cycle_time_before = clock.time + clock.dt - lag
+    return clock.advance(contact, lag), cycle_time_before
+
+
+def _simulator_truth(plant: ControlledPlant) -> TruthSource:
+    """A simulated plant's ``ground_truth`` method.
+
+    Raises
+    ------
+    PogoXError
+        If the plant has none.
+    """
+    truth = getattr(plant, "ground_truth", None)
+    if truth is None:
+        raise PogoXError(
+            f"run_closed_loop: {type(plant).__name__} has no ground_truth(); "
+            "pass truth= (e.g. MeasuredTruth(plant))"
+        )
+    return truth
+
+
+def log_row(
+    measurement: Measurement,
+    cycle_time: float,
+    actual: GroundTruth,
+    out: ControlStep,
+    state: EstimatedState,
+    predicted: float,
+) -> LogRow:
+    """The log row of one step: what was measured, true, estimated, commanded and predicted."""
+    return LogRow(
+        time=measurement.time,
+        cycle_time=cycle_time,
+        z=actual.z,
+        zdot=actual.zdot,
+        z_ref=out.z_ref,
+        zdot_ref=out.zdot_ref,
+        thrust=out.thrust,
+        contact=int(measurement.contact),
+        force_true=actual.leg_force,
+        force_estimate=state.force,
+        force_predicted=predicted,
+        sequence=out.sequence.value if out.sequence else "",
+        status=out.status,
+        fallback=int(out.fallback),
+        step_ms=out.solve_time * 1e3,
+    )

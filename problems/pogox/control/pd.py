@@ -23,12 +23,14 @@ ways: the controller can brake (down to ``thrust_min``) as well as push.
 from __future__ import annotations
 
 import enum
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from hybrid_deepc.plants.base import Measurement
-from problems.pogox.types import PogoXError
+from problems.pogox.control.schedule import HopClock, plan_apex
+from problems.pogox.types import ControlStep, EstimatedState, PogoXError, TrackedHop
 
 
 class Phase(enum.IntEnum):
@@ -223,3 +225,32 @@ def height_schedule(
             raise PogoXError("a random generator is needed for a jittered height schedule")
         noise = rng.uniform(-jitter, jitter, cycles)
     return levels, levels + noise
+
+
+@dataclass
+class PDTracker:
+    """The data-collection PD height controller aiming at the plan's apex.
+
+    It follows its own event-based arcs (thesis 2.4.2) towards the plan apex;
+    its tracking error is measured against the plan like every controller's.
+    """
+
+    controller: PDHeightController
+    reference: TrackedHop
+    name: str = "pd"
+    fallbacks: int = 0
+    _started: bool = False
+
+    def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
+        """PD thrust from the estimated state; the reference reported is the plan's."""
+        measurement = Measurement(state.time, state.z, state.zdot, state.contact, 0.0, 0.0)
+        if not self._started:
+            self.controller.reset(measurement, plan_apex(self.reference))
+            self._started = True
+        start = time.perf_counter()
+        output = self.controller.update(measurement)
+        elapsed = time.perf_counter() - start
+        z_ref, zdot_ref = self.reference.state_at(np.array([clock.time]))
+        return ControlStep(
+            output.thrust, float(z_ref[0]), float(zdot_ref[0]), None, "n/a", False, elapsed
+        )

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from problems.pogox.control.loop import FORCE_LOOKAHEAD, RunResult
+from problems.pogox.control.loop import RunResult
+from problems.pogox.control.metrics import FORCE_LOOKAHEAD
 from problems.pogox.plotting import pyplot
 from problems.pogox.types import TrackedHop
 

@@ -17,10 +17,14 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from problems.pogox.types import PogoXError
+
+if TYPE_CHECKING:
+    from problems.pogox.types import TrackedHop
 
 FLIGHT, GROUND = 0, 1
 MODES = ("flight", "ground")
@@ -73,6 +77,12 @@ def check_hop_timing(touchdown_time: float, liftoff_time: float, period: float) 
             "hop plan timing must satisfy 0 < touchdown < liftoff < period, got "
             f"{touchdown_time}, {liftoff_time}, {period}"
         )
+
+
+def plan_apex(reference: TrackedHop) -> float:
+    """The plan's apex height (m): its height at cycle time 0."""
+    z, _ = reference.state_at(np.array([0.0]))
+    return float(z[0])
 
 
 def event_lag(event_height: float, z: float, zdot: float, dt: float) -> float:

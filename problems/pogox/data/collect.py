@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from hybrid_deepc import __version__
 from hybrid_deepc.plants.base import GroundTruth, Measurement
-from hybrid_deepc.plants.mujoco import MeasurementNoise
+from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoPlant
 from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
 from problems.pogox.data.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.robot.mjcf import make_plant
@@ -118,6 +118,41 @@ def collection_meta(
     }
 
 
+def _hop_cycle(
+    plant: MujocoPlant,
+    controller: PDHeightController,
+    meas: Measurement,
+    output: ControlOutput,
+    cycle: tuple[int, float, float],
+    max_cycle_time: float,
+) -> tuple[list[tuple[float, ...]], Measurement, ControlOutput]:
+    """Record one cycle, apex to apex, from ``meas`` and the ``output`` computed for it.
+
+    ``cycle`` is ``(index, level, target)``. Returns the rows and the last
+    measurement and output (those of the apex, the start of the next cycle).
+
+    Raises
+    ------
+    PogoXError
+        If the apex does not come within ``max_cycle_time`` (s).
+    """
+    index, level, target = cycle
+    max_steps = round(max_cycle_time / plant.dt)
+    rows = []
+    while True:
+        rows.append(_record(meas, plant.ground_truth(), output, index, level, target))
+        if len(rows) > max_steps:
+            raise PogoXError(
+                f"cycle {index} (target {target:.3f} m) did not reach its apex "
+                f"within {max_cycle_time} s"
+            )
+        plant.step(output.thrust)
+        meas = plant.observe()
+        output = controller.update(meas)
+        if output.apex:
+            return rows, meas, output
+
+
 def collect(
     terrain: Terrain,
     config: CollectionConfig | None = None,
@@ -166,7 +201,6 @@ def collect(
     )
     parts: list[dict[str, np.ndarray]] = []
     summaries: list[dict[str, Any]] = []
-    max_steps = round(config.max_cycle_time / sim.dt)
     bar = tqdm(
         total=config.cycles, desc=f"pogox {terrain.name}", unit="cycle", disable=not progress
     )
@@ -175,23 +209,14 @@ def collect(
         controller.reset(meas, float(targets[0]))
         output = controller.update(meas)
         for cycle in range(config.cycles):
-            rows = []
-            while True:
-                rows.append(
-                    _record(
-                        meas, plant.ground_truth(), output, cycle, levels[cycle], targets[cycle]
-                    )
-                )
-                if len(rows) > max_steps:
-                    raise PogoXError(
-                        f"cycle {cycle} (target {targets[cycle]:.3f} m) did not reach its apex "
-                        f"within {config.max_cycle_time} s"
-                    )
-                plant.step(output.thrust)
-                meas = plant.observe()
-                output = controller.update(meas)
-                if output.apex:
-                    break
+            rows, meas, output = _hop_cycle(
+                plant,
+                controller,
+                meas,
+                output,
+                (cycle, levels[cycle], targets[cycle]),
+                config.max_cycle_time,
+            )
             table = dict(zip(FIELDS, np.array(rows).T, strict=True))
             summary = {
                 "cycle": cycle,

@@ -27,6 +27,7 @@ that depends on the phase between the two real-time loops.
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -45,7 +46,6 @@ from hybrid_deepc.plants.px4 import (
     ThrustModel,
     loopback_plant,
 )
-from problems.pogox.control.loop import MeasuredTruth
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain
@@ -60,6 +60,22 @@ DEFAULT_CONNECTION = "udpin:0.0.0.0:14540"
 #: Contact as soon as the range reads below the touchdown range. Exact without noise, since
 #: ``RobotParams.touchdown_range`` lies midway between two centimetre readings.
 CONTACT_THRESHOLD_M = 0.0
+
+
+@dataclass(frozen=True)
+class MeasuredTruth:
+    """The truth source of a plant without ground truth (a real vehicle).
+
+    Height and velocity are the plant's measurement; the forces and the
+    terrain deflection are unknown (NaN).
+    """
+
+    plant: ControlledPlant
+
+    def __call__(self) -> GroundTruth:
+        """The newest measurement as :class:`GroundTruth` (forces NaN)."""
+        m = self.plant.observe()
+        return GroundTruth(m.time, m.z, m.zdot, math.nan, math.nan, math.nan)
 
 
 def thrust_model(robot: RobotParams, sim: SimulationParams) -> ThrustModel:
