@@ -1,6 +1,13 @@
-"""Shared test fixtures: hypothesis profile and exact LTI reference systems."""
+"""Shared test fixtures: hypothesis profile, exact LTI reference systems, PogoX datasets.
+
+The PogoX datasets are collected once per session, into folders of
+``tmp_path_factory``; tests read them and must not write into them (a test
+that needs to change a dataset collects its own under ``tmp_path``).
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -54,3 +61,24 @@ class LTISystem:
 def lti() -> LTISystem:
     """n=4, m=2, p=2 random LTI system."""
     return LTISystem(4, 2, 2, seed=7)
+
+
+def _mattress_folder(factory: pytest.TempPathFactory, cycles: int) -> Path:
+    from problems.pogox.data.collect import CollectionConfig, collect
+    from problems.pogox.robot.terrains import make_terrain
+
+    folder = factory.mktemp(f"mattress-{cycles}")
+    collect(make_terrain("mattress"), CollectionConfig(cycles=cycles), out=folder, progress=False)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def mattress_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 7-cycle PD dataset on the mattress (one cycle per level 1.0 ... 1.6 m), on disk."""
+    return _mattress_folder(tmp_path_factory, 7)
+
+
+@pytest.fixture(scope="session")
+def mattress_folder_14(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 14-cycle PD dataset on the mattress (two cycles per level), on disk."""
+    return _mattress_folder(tmp_path_factory, 14)

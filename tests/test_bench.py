@@ -40,10 +40,13 @@ KEYS = {
 }
 
 
-def test_quick_run_writes_the_json_table_and_plot(tmp_path: Path, capsys) -> None:
+def test_quick_run_writes_the_json_table_and_plot(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The whole ``--quick`` run, CI's smoke test of every case it runs."""
     from hybrid_deepc.cli import main
 
+    monkeypatch.chdir(tmp_path)  # the DAPC case collects its dataset in runs/pogox/
     assert main(["bench", "--quick", "--json", "--out", str(tmp_path)]) == 0
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     saved = json.loads((tmp_path / "bench.json").read_text())

@@ -16,8 +16,7 @@ from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.metrics import ground_force_prediction_rmse, predicted_force
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
-from problems.pogox.data.collect import CollectionConfig, collect
-from problems.pogox.data.dataset import PogoXDataset
+from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.mhe import PogoXEstimator
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import OracleEstimator
@@ -30,8 +29,8 @@ ROBOT, SIM = RobotParams(), SimulationParams()
 
 
 @pytest.fixture(scope="module")
-def dataset() -> PogoXDataset:
-    return collect(make_terrain("mattress"), CollectionConfig(cycles=14), progress=False)
+def dataset(mattress_folder_14: Path) -> PogoXDataset:
+    return load_dataset(mattress_folder_14)
 
 
 @pytest.fixture(scope="module")
@@ -202,10 +201,8 @@ def test_solver_settings_parse_numbers_and_words() -> None:
 
 
 def test_run_command_prints_the_issue_json(
-    dataset: PogoXDataset, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    data = tmp_path / "data"
-    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False)
     status = main(
         [
             "pogox",
@@ -216,7 +213,9 @@ def test_run_command_prints_the_issue_json(
             "2",
             "--json",
             "--data",
-            str(data),
+            str(mattress_folder),
+            "--plan",
+            str(tmp_path / "plan"),
             "--out",
             str(tmp_path / "out"),
         ]

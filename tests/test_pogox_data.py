@@ -20,14 +20,6 @@ from problems.pogox.types import PogoXError
 SMOKE = CollectionConfig(cycles=7)  # one cycle per level 1.0, 1.1, ..., 1.6 m
 
 
-@pytest.fixture(scope="module")
-def mattress_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A smoke collection on the mattress, written to disk."""
-    folder = tmp_path_factory.mktemp("mattress")
-    collect(make_terrain("mattress"), SMOKE, out=folder, progress=False)
-    return folder
-
-
 def test_pd_controller_reaches_its_apex_targets_on_rigid_ground() -> None:
     config = CollectionConfig(cycles=7, jitter=0.0)
     dataset = collect(make_terrain("rigid"), config, progress=False)

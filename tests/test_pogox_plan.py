@@ -44,16 +44,8 @@ REPORT_KEYS = {
 
 
 @pytest.fixture(scope="module")
-def data_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 7-cycle mattress dataset (one cycle per level 1.0 ... 1.6 m)."""
-    folder = tmp_path_factory.mktemp("mattress")
-    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=folder, progress=False)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def dataset(data_folder: Path) -> PogoXDataset:
-    return load_dataset(data_folder)
+def dataset(mattress_folder: Path) -> PogoXDataset:
+    return load_dataset(mattress_folder)
 
 
 @pytest.fixture(scope="module")
@@ -221,13 +213,13 @@ def test_infeasible_requests_name_their_cause(
     ],
 )
 def test_plan_command_reports_infeasible_requests_in_one_line(
-    data_folder: Path,
+    mattress_folder: Path,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
     arguments: list[str],
     cause: str,
 ) -> None:
-    command = ["pogox", "plan", "--data", str(data_folder), "--out", str(tmp_path)]
+    command = ["pogox", "plan", "--data", str(mattress_folder), "--out", str(tmp_path)]
     assert main([*command, "--no-progress", *arguments]) == 2
     error = capsys.readouterr().err.strip()
     assert cause in error and "Traceback" not in error and len(error.splitlines()) == 1
@@ -260,14 +252,14 @@ def test_plan_csv_round_trip(
 
 
 def test_plan_command_damp_is_more_trackable_than_spring_damper(
-    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     status = main(
         [
             "pogox",
             "plan",
             "--data",
-            str(data_folder),
+            str(mattress_folder),
             "--apex",
             "1.3",
             "--n2-range",

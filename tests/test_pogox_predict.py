@@ -54,11 +54,12 @@ def test_rolling_forecast_windows_line_up_with_the_data() -> None:
     assert nrmse(forecast.predicted, forecast.actual, forecast.contact, np.ptp(y)) < 1e-8
 
 
-def test_predict_command_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    data = tmp_path / "data"
-    collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False)
+def test_predict_command_short_run(
+    mattress_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     capsys.readouterr()
-    status = main(["pogox", "predict", "--data", str(data), "--out", str(tmp_path), "--json"])
+    command = ["pogox", "predict", "--data", str(mattress_folder), "--out", str(tmp_path)]
+    status = main([*command, "--json"])
     assert status == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(report) == REPORT_KEYS

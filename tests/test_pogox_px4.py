@@ -24,7 +24,6 @@ from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import plan_apex
-from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.simple import NewtonEstimator
 from problems.pogox.robot.params import RobotParams, SimulationParams
@@ -47,15 +46,8 @@ def no_leftover_threads() -> Iterator[None]:
 
 
 @pytest.fixture(scope="module")
-def data_folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("mattress")
-    collect(MATTRESS, CollectionConfig(cycles=14), out=folder, progress=False)
-    return folder
-
-
-@pytest.fixture(scope="module")
-def dataset(data_folder: Path) -> PogoXDataset:
-    return load_dataset(data_folder)
+def dataset(mattress_folder_14: Path) -> PogoXDataset:
+    return load_dataset(mattress_folder_14)
 
 
 @pytest.fixture(scope="module")
@@ -173,20 +165,23 @@ def free_udp_port() -> int:
 
 
 def test_run_command_over_px4_fails_clearly_when_nothing_answers(
-    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder_14: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     silent = f"udpout:127.0.0.1:{free_udp_port()}"
     args = ["pogox", "run", "--plant", "px4", "--connection", silent, "--connect-timeout", "0.3"]
-    status = main([*args, "--controller", "pd", "--data", str(data_folder), "--out", str(tmp_path)])
+    status = main(
+        [*args, "--controller", "pd", "--data", str(mattress_folder_14), "--out", str(tmp_path)]
+    )
     assert status == 2
     assert "no PX4 HEARTBEAT from the autopilot within 0.30 s" in capsys.readouterr().err
 
 
 def test_run_command_over_the_loopback_reports_the_link(
-    data_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder_14: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args = ["pogox", "run", "--plant", "px4-loopback", "--controller", "sd-mpc", "--cycles", "1"]
-    status = main([*args, "--json", "--data", str(data_folder), "--out", str(tmp_path)])
+    options = ["--data", str(mattress_folder_14), "--plan", str(tmp_path / "plan")]
+    status = main([*args, "--json", *options, "--out", str(tmp_path)])
     assert status == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert (report["plant"], report["estimator"], report["fell"]) == (
