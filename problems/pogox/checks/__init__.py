@@ -1,0 +1,1 @@
+"""Checks against ground truth: force prediction (``predict``), estimation (``estimate``)."""

@@ -1,0 +1,1 @@
+"""PogoX data: storage (``dataset``), collection (``collect``), interaction signals."""

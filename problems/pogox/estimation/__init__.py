@@ -1,0 +1,1 @@
+"""State estimation of PogoX: the MHE (``model``, ``mhe``) and simple estimators (``simple``)."""
