@@ -123,6 +123,18 @@ def test_failed_solves_apply_the_shifted_plan_then_hover(
     assert set(broken.failures) == {"max_iterations"}
 
 
+def test_the_mpc_refuses_a_ground_model_of_another_history_length(
+    dataset: PogoXDataset, reference: SampledHop
+) -> None:
+    models = fit_models(dataset, DapcConfig(t_ini=10), 1000, 1.0, 1e4)
+    assert models.ground("dapc").history_length == 10
+    assert models.ground("sd-mpc").history_length == 0
+    with pytest.raises(PogoXError, match="reads 10 history samples; the MPC has t_ini=30"):
+        HybridMPCController(ROBOT, SIM, reference, models.ground("dapc"), DapcConfig())
+    with pytest.raises(PogoXError, match="unknown hybrid MPC controller 'mpc'"):
+        models.ground("mpc")
+
+
 def short_run(name: str, dataset: PogoXDataset, reference: SampledHop, log: Path) -> RunResult:
     """Three plan periods of controller ``name`` on the mattress with the oracle estimator."""
     models = fit_models(dataset, DapcConfig(), 1000, 1.0, 1e4)
