@@ -113,16 +113,7 @@ def run_closed_loop(
     events = HopEvents(reference.touchdown_time)
     since_touchdown, fell = 0, False
     wall_start = time.perf_counter()
-    with (
-        RunRecorder(log_path) as recorder,
-        tqdm(
-            total=steps,
-            desc=f"{controller.name} closed loop",
-            unit="step",
-            disable=not progress,
-            mininterval=0.5,
-        ) as bar,
-    ):
+    with RunRecorder(log_path) as recorder, _progress_bar(steps, controller.name, progress) as bar:
         for k in range(steps):
             out = controller.step(state, clock)
             force_plans.append(out.force_plan)
@@ -137,10 +128,7 @@ def run_closed_loop(
             event, cycle_time_before = advance_clock(clock, measurement.contact, state, guards)
             events.event(event, cycle_time_before, clock.touchdowns)
             since_touchdown = 0 if event == "touchdown" else since_touchdown + 1
-            bar.update()
-            if bar.n % 100 == 0:
-                elapsed = time.perf_counter() - wall_start
-                bar.set_postfix(rtf=f"{measurement.time / max(elapsed, 1e-9):.2f}", refresh=False)
+            _show_progress(bar, measurement.time, wall_start)
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
                 fell = True
                 break
@@ -157,6 +145,21 @@ def run_closed_loop(
         }
     )
     return RunResult(controller.name, metrics, log_path, samples)
+
+
+def _progress_bar(steps: int, name: str, progress: bool) -> tqdm:
+    """The run's progress bar (disabled without ``progress``)."""
+    return tqdm(
+        total=steps, desc=f"{name} closed loop", unit="step", disable=not progress, mininterval=0.5
+    )
+
+
+def _show_progress(bar: tqdm, plant_time: float, wall_start: float) -> None:
+    """One step more on ``bar``; every 100 steps the real-time factor (plant over wall time)."""
+    bar.update()
+    if bar.n % 100 == 0:
+        elapsed = time.perf_counter() - wall_start
+        bar.set_postfix(rtf=f"{plant_time / max(elapsed, 1e-9):.2f}", refresh=False)
 
 
 def advance_clock(
