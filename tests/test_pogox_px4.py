@@ -169,9 +169,8 @@ def test_run_command_over_px4_fails_clearly_when_nothing_answers(
 ) -> None:
     silent = f"udpout:127.0.0.1:{free_udp_port()}"
     args = ["pogox", "run", "--plant", "px4", "--connection", silent, "--connect-timeout", "0.3"]
-    status = main(
-        [*args, "--controller", "pd", "--data", str(mattress_folder_14), "--out", str(tmp_path)]
-    )
+    options = ["--data", str(mattress_folder_14), "--plan", str(tmp_path / "plan")]
+    status = main([*args, "--controller", "pd", *options, "--out", str(tmp_path)])
     assert status == 2
     assert "no PX4 HEARTBEAT from the autopilot within 0.30 s" in capsys.readouterr().err
 
