@@ -22,7 +22,7 @@ from hybrid_deepc.plants.base import GroundTruth
 from problems.pogox.control.controllers import FittedModels, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import RunResult, run_closed_loop
-from problems.pogox.control.reference import SampledHop, recorded_hop
+from problems.pogox.control.reference import SampledHop, damp_reference, recorded_hop
 from problems.pogox.control.schedule import plan_apex
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.simple import NewtonEstimator
@@ -48,6 +48,15 @@ def no_leftover_threads() -> Iterator[None]:
 @pytest.fixture(scope="module")
 def dataset(mattress_folder_14: Path) -> PogoXDataset:
     return load_dataset(mattress_folder_14)
+
+
+@pytest.fixture(scope="module")
+def plan_folder(tmp_path_factory: pytest.TempPathFactory, mattress_folder_14: Path) -> Path:
+    """The DAMP plan of the dataset at 1.3 m, planned once for the run commands."""
+    folder = tmp_path_factory.mktemp("plan")
+    dataset = load_dataset(mattress_folder_14)
+    damp_reference(dataset, mattress_folder_14, 1.3, folder, progress=False)
+    return folder
 
 
 @pytest.fixture(scope="module")
@@ -165,21 +174,21 @@ def free_udp_port() -> int:
 
 
 def test_run_command_over_px4_fails_clearly_when_nothing_answers(
-    mattress_folder_14: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder_14: Path, plan_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     silent = f"udpout:127.0.0.1:{free_udp_port()}"
     args = ["pogox", "run", "--plant", "px4", "--connection", silent, "--connect-timeout", "0.3"]
-    options = ["--data", str(mattress_folder_14), "--plan", str(tmp_path / "plan")]
+    options = ["--data", str(mattress_folder_14), "--plan", str(plan_folder)]
     status = main([*args, "--controller", "pd", *options, "--out", str(tmp_path)])
     assert status == 2
     assert "no PX4 HEARTBEAT from the autopilot within 0.30 s" in capsys.readouterr().err
 
 
 def test_run_command_over_the_loopback_reports_the_link(
-    mattress_folder_14: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    mattress_folder_14: Path, plan_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     args = ["pogox", "run", "--plant", "px4-loopback", "--controller", "sd-mpc", "--cycles", "1"]
-    options = ["--data", str(mattress_folder_14), "--plan", str(tmp_path / "plan")]
+    options = ["--data", str(mattress_folder_14), "--plan", str(plan_folder)]
     status = main([*args, "--json", *options, "--out", str(tmp_path)])
     assert status == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
