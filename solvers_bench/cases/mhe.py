@@ -2,7 +2,7 @@
 
 Sequence: one run of the estimation check (:func:`problems.pogox.checks.estimate.run_estimation`:
 PD-driven hops on the mattress with the realistic sensors of
-:data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`, lost readings included), replayed
+:data:`~problems.pogox.estimation.model.SENSOR_NOISE`, lost readings included), replayed
 through a :class:`~problems.pogox.estimation.mhe.PogoXEstimator` whose window solver
 records every QP it is asked (:class:`~solvers_bench.cases.recording.RecordingSolver`
 wrapping the generic estimator's solver). The window's mode schedule

@@ -1,7 +1,7 @@
 """The estimation check: the PogoX MHE in the loop of a PD-driven hopping run.
 
 The check (``hybrid-deepc pogox estimate``) hops PogoX on a terrain (``mattress`` by
-default) with realistic sensors (:data:`~problems.pogox.estimation.mhe.SENSOR_NOISE`:
+default) with realistic sensors (:data:`~problems.pogox.estimation.model.SENSOR_NOISE`:
 1 mm motion capture, a noisy and biased accelerometer, 1 % lost readings)
 under the data-collection PD height controller, which is fed the estimator's
 height and velocity (so the estimator is in the loop, as it is for DAPC).

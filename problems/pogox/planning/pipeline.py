@@ -10,7 +10,7 @@ product; the spring-damper plan is the conventional comparison.
 
 The ``N2`` range is capped at the data's support, the longest ground phase
 that at least five contacts of the data last
-(:func:`~problems.pogox.ground.data_augmented.contact_support`), for both models
+(:func:`~problems.pogox.ground.support.contact_support`), for both models
 unless ``--extrapolate`` is given: beyond it the data transition matrix
 is asked for forces at horizon steps no data window supports, and the
 cheapest plans there are the ones that exploit that extrapolation (on the
