@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hybrid_deepc.compile import CompiledQP, ParameterError
 from hybrid_deepc.compile.condensed import condense
 from hybrid_deepc.model import HybridMPC, ModelError
-from tests.hybrid_problems import RandomHybrid
+from tests.core.hybrid_problems import RandomHybrid
 
 schedules = st.lists(st.sampled_from(["free", "coupled"]), min_size=6, max_size=6)
 

@@ -15,8 +15,8 @@ from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile import ParameterError
 from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
-from tests.hybrid_problems import RandomHybrid
-from tests.test_backends import TIGHT
+from tests.core.hybrid_problems import RandomHybrid
+from tests.core.test_backends import TIGHT
 
 SOLVERS = [
     ("osqp", "sparse"),

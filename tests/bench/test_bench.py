@@ -26,7 +26,7 @@ from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.metrics import Scorer, Tier, shifted_geometric_mean
 from solvers_bench.modelling import CasadiModeller, CvxpyModeller
 from solvers_bench.reference import CLARABEL_TIGHT
-from tests.test_pogox_mhe import synthetic_hops
+from tests.pogox.test_mhe import synthetic_hops
 
 KEYS = {
     "case": str,
