@@ -38,3 +38,17 @@ class NotPersistentlyExcitingError(DataError):
 
 class PredictorError(HybridDeepcError, ValueError):
     """A predictor was used with arguments that do not match its fit."""
+
+
+class CacheError(HybridDeepcError, OSError):
+    """A cached or stored file is missing, unreadable, of another schema or fails its checksum.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The file at fault.
+    """
+
+    def __init__(self, message: str, path: object) -> None:
+        super().__init__(message)
+        self.path = path

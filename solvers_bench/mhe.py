@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_deepc.io import atomic_write
 from problems.pogox.checks.estimate import (
     EstimationConfig,
     EstimationRun,
@@ -165,7 +166,7 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"{title}\n{report(rows)}")
     plot(rows, out / "mhe_update.png", title)
-    (out / "mhe.json").write_text(json.dumps(rows, indent=2))
+    atomic_write(out / "mhe.json", json.dumps(rows, indent=2))
     print(f"plot: {out / 'mhe_update.png'}  json: {out / 'mhe.json'}")
     if args.json:
         print(json.dumps(rows))

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_deepc.io import atomic_write
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.lti.system import DiscreteLTI
 from solvers_bench.timing import TimingSummary, time_calls
@@ -102,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(report(rows))
     plot(rows, out / "predictor_fit_scaling.png")
-    (out / "predictors.json").write_text(json.dumps(rows, indent=2))
+    atomic_write(out / "predictors.json", json.dumps(rows, indent=2))
     print(f"plot: {out / 'predictor_fit_scaling.png'}  json: {out / 'predictors.json'}")
     if args.json:
         print(json.dumps(rows))

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_deepc.io import atomic_write
 from hybrid_deepc.timing import percentiles
 from solvers_bench.metrics import shifted_geometric_mean
 from solvers_bench.runner import Case
@@ -314,7 +315,7 @@ def write_outputs(
     entries = summarise(rows, cases)
     text = markdown(cases, entries, header)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "bench.json").write_text(json.dumps(entries, indent=2))
-    (out / "bench.md").write_text(text + "\n")
+    atomic_write(out / "bench.json", json.dumps(entries, indent=2))
+    atomic_write(out / "bench.md", text + "\n")
     plot(cases, rows, out / "bench.png")
     return entries, text

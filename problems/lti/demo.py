@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_deepc.io import atomic_write
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor, LinearPredictor
 from problems.lti.system import DiscreteLTI
 
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     figure.tight_layout()
     figure.savefig(out / "lti_predictions.png", dpi=120)
     plt.close(figure)
-    (out / "lti_summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write(out / "lti_summary.json", json.dumps(summary, indent=2))
     print(f"plot: {out / 'lti_predictions.png'}  summary: {out / 'lti_summary.json'}")
     if args.json:
         print(json.dumps(summary))

@@ -119,11 +119,12 @@ def test_interaction_signals_are_zero_in_flight(mattress_folder: Path) -> None:
     assert len(interaction_trajectories(dataset, {0, 1, 5})) == 2
 
 
-def test_collect_command_on_the_flex_terrain_writes_the_three_files(tmp_path: Path) -> None:
+def test_collect_command_on_the_flex_terrain_writes_the_dataset_files(tmp_path: Path) -> None:
     args = "pogox collect --terrain flex --terrain-param young=3000 --cycles 4 --heights 1.0:1.3"
     status = main([*args.split(), "--seed", "2", "--no-progress", "--out", str(tmp_path)])
     assert status == 0
-    assert {p.name for p in tmp_path.iterdir()} == {"samples.npz", "samples.csv", "meta.json"}
+    names = {"samples.npz", "samples.csv", "meta.json", "manifest.json"}
+    assert {p.name for p in tmp_path.iterdir()} == names
     meta = json.loads((tmp_path / "meta.json").read_text())
     assert meta["terrain"]["name"] == "flex" and meta["terrain"]["young"] == 3000.0
     assert meta["collection"]["seed"] == 2 and meta["cycles_completed"] == 4

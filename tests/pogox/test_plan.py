@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from hybrid_deepc.cli import main
+from hybrid_deepc.errors import CacheError
+from hybrid_deepc.io import commit_files
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.control import reference as plan_reference
 from problems.pogox.control.reference import damp_reference
@@ -19,7 +21,15 @@ from problems.pogox.data.interaction import interaction_trajectories
 from problems.pogox.ground.data_augmented import DataAugmentedGround
 from problems.pogox.ground.spring_damper import SpringDamperGround, SpringDamperModel
 from problems.pogox.ground.support import contact_support
-from problems.pogox.planning.hop_plan import CSV_NAME, HopPhase, HopPlan, load_plan, save_plan
+from problems.pogox.planning.hop_plan import (
+    CSV_NAME,
+    META_NAME,
+    HopPhase,
+    HopPlan,
+    load_plan,
+    save_plan,
+)
+from problems.pogox.planning.hop_plan import SCHEMA_VERSION as PLAN_SCHEMA
 from problems.pogox.planning.nlp import HopNLP, HopSettings, PlanError
 from problems.pogox.planning.pipeline import hop_settings
 from problems.pogox.planning.planner import HopPlanner, plan_residuals
@@ -245,6 +255,10 @@ def test_plan_csv_round_trip(
         mean = np.trapezoid(loaded.reference_at(fine).u, fine) / 0.005
         assert schedule[k] == pytest.approx(mean, abs=1e-4)
     (tmp_path / CSV_NAME).write_text("time,z\n0,1\n")
+    with pytest.raises(CacheError, match=r"plan\.csv does not match its SHA-256"):
+        load_plan(tmp_path)
+    meta = (tmp_path / META_NAME).read_bytes()
+    commit_files(tmp_path, {CSV_NAME: b"time,z\n0,1\n", META_NAME: meta}, PLAN_SCHEMA)
     with pytest.raises(PogoXError, match="does not have the plan columns"):
         load_plan(tmp_path)
     with pytest.raises(PogoXError, match="no hop plan"):

@@ -1,4 +1,8 @@
-"""``hybrid-deepc pogox collect``: hop PogoX under the PD height controller and record a dataset."""
+"""``hybrid-deepc pogox collect``: hop PogoX under the PD height controller and record a dataset.
+
+An interrupted collection (Ctrl-C, SIGKILL) keeps every finished cycle; the
+same command run again resumes from there (``--restart`` starts over).
+"""
 
 from __future__ import annotations
 
@@ -32,7 +36,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else default_folder(terrain.name)
     start = time.perf_counter()
     try:
-        dataset = collect(terrain, config, out, progress=not args.no_progress)
+        dataset = collect(
+            terrain, config, out, progress=not args.no_progress, resume=not args.restart
+        )
     except KeyboardInterrupt:
         print(f"interrupted: the finished cycles are kept in {out}", file=sys.stderr)
         return 130
@@ -44,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
         f"'{terrain.name}' in {elapsed:.1f} s; apex error mean {errors.mean():+.3f} m, "
         f"max |error| {np.abs(errors).max():.3f} m"
     )
-    print(f"dataset: {out}/ (samples.npz, samples.csv, meta.json)")
+    print(f"dataset: {out}/ (samples.npz, samples.csv, meta.json, manifest.json)")
     return 0
 
 
@@ -65,5 +71,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--noise-acceleration", type=float, default=0.0, help="accelerometer noise std (m/s^2)"
     )
     parser.add_argument("--out", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument(
+        "--restart",
+        action="store_true",
+        help="replace the dataset in --out instead of resuming it from its last finished cycle",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     parser.set_defaults(handler=run)

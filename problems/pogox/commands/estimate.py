@@ -8,6 +8,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from hybrid_deepc.io import atomic_write
 from problems.pogox.checks.estimate import (
     BIAS_TOLERANCE,
     FORCE_GOAL,
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         "tuning": asdict(config.tuning),
         "goals_missed": missed,
     }
-    (out / "summary.json").write_text(json.dumps(details, indent=2))
+    atomic_write(out / "summary.json", json.dumps(details, indent=2))
     print(
         f"{report.terrain}, {len(result.measurements)} samples, seed {args.seed}, "
         f"{config.solver}, window {config.tuning.window}:\n"

@@ -7,6 +7,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from hybrid_deepc.io import atomic_write
 from problems.pogox.checks.plots import plot_forecast
 from problems.pogox.checks.predict import DEFAULT_LAMBDA_G, DEFAULT_LAMBDA_Y, prediction_check
 from problems.pogox.commands.options import (
@@ -40,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         "spring_damper": asdict(result.model),
         "fit_method": result.predictor.method,
     }
-    (out / "summary.json").write_text(json.dumps(details, indent=2))
+    atomic_write(out / "summary.json", json.dumps(details, indent=2))
     print(
         f"{report.terrain}: NRMSE over contact samples, t_ini {report.t_ini}, horizon "
         f"{report.horizon}: data-augmented (DTM) {report.dac_nrmse:.4f}, spring-damper "

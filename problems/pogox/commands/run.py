@@ -13,6 +13,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from hybrid_deepc.io import atomic_write
 from problems.pogox.commands.options import (
     add_terrain_arguments,
     dataset_from_args,
@@ -206,7 +207,7 @@ def compare(args: argparse.Namespace) -> int:
     plot_tracking(results, reference, out / "compare_tracking.png")
     plot_force_predictions(results, out / "force_prediction.png")
     objects = [summary(result) for result in results]
-    (out / "summary.json").write_text(json.dumps(objects, indent=2))
+    atomic_write(out / "summary.json", json.dumps(objects, indent=2))
     if args.json:
         print(json.dumps(objects))
     else:

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_deepc.errors import CacheError
+from hybrid_deepc.io import warn_recompute
 from problems.pogox.control.schedule import check_hop_timing
 from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
 from problems.pogox.planning.hop_plan import HopPlan, load_plan
@@ -151,6 +153,9 @@ def damp_reference(
     when it was made for the same apex from the same data (the dataset folder
     and the fingerprint of its samples, :func:`dataset_fingerprint`); otherwise
     ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
+    A damaged plan (:class:`~hybrid_deepc.errors.CacheError`: a file cut,
+    emptied or altered, a manifest missing or of another schema) gives one
+    warning naming the file and is planned anew.
     """
     folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
     try:
@@ -160,6 +165,8 @@ def damp_reference(
         ) == dataset_fingerprint(dataset_folder)
         if abs(plan.apex - apex) < 1e-9 and same_data:
             return PlannedHop(plan, f"DAMP plan ({folder})")
+    except CacheError as error:
+        warn_recompute(error, "planning anew")
     except PogoXError:
         pass
     result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))

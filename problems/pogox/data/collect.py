@@ -9,6 +9,7 @@ cycle by cycle. The run is a pure function of its configuration and seed.
 from __future__ import annotations
 
 import dataclasses
+import json
 import platform
 import sys
 from contextlib import nullcontext
@@ -21,10 +22,12 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc import __version__
+from hybrid_deepc.errors import CacheError
+from hybrid_deepc.io import warn_recompute
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoPlant
 from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
-from problems.pogox.data.dataset import FIELDS, NPZ_NAME, DatasetWriter, PogoXDataset, load_dataset
+from problems.pogox.data.dataset import FIELDS, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain, terrain_parameters
@@ -161,8 +164,18 @@ def collect(
     sim: SimulationParams | None = None,
     gains: PDGains | None = None,
     progress: bool = True,
+    resume: bool = True,
 ) -> PogoXDataset:
     """Hop through the height schedule and record every control period.
+
+    With ``resume``, a dataset already in ``out`` made with the same settings
+    is continued from its last committed cycle (returned as it is when
+    complete): the run is a pure function of its settings, so the committed
+    cycles are re-simulated, checked bit for bit against the stored ones and
+    not written again, and recording goes on from the next cycle. A dataset
+    that cannot be read (:class:`~hybrid_deepc.errors.CacheError`, one
+    warning) or was made with other settings is replaced by a new collection;
+    one that does not replay exactly raises.
 
     Parameters
     ----------
@@ -176,6 +189,8 @@ def collect(
         Robot, simulation and controller parameters (defaults if omitted).
     progress : bool
         Show a progress bar over the cycles.
+    resume : bool
+        Continue the dataset in ``out`` (see above) instead of replacing it.
 
     Returns
     -------
@@ -184,7 +199,8 @@ def collect(
     Raises
     ------
     PogoXError
-        On a bad schedule, or when a cycle does not reach its apex in time.
+        On a bad schedule, when a cycle does not reach its apex in time, or
+        when a resumed cycle does not replay exactly.
     SimulationDiverged
         If the simulation becomes unstable.
     """
@@ -195,14 +211,22 @@ def collect(
         config.cycles, *config.heights, config.height_step, config.jitter, rng
     )
     meta = collection_meta(terrain, config, robot, sim, gains)
-    writer = DatasetWriter(out, meta) if out is not None else None
+    committed = _resumable(Path(out), meta) if out is not None and resume else None
+    if committed is not None and committed.meta["complete"]:
+        return committed
+    done = committed.meta["cycles_completed"] if committed is not None else 0
+    writer = DatasetWriter(out, meta, committed) if out is not None else None
     controller = PDHeightController(
         gains, robot.mass, sim.gravity, (robot.thrust_min, robot.thrust_max(sim.gravity))
     )
     parts: list[dict[str, np.ndarray]] = []
     summaries: list[dict[str, Any]] = []
     bar = tqdm(
-        total=config.cycles, desc=f"pogox {terrain.name}", unit="cycle", disable=not progress
+        total=config.cycles,
+        initial=done,
+        desc=f"pogox {terrain.name}",
+        unit="cycle",
+        disable=not progress,
     )
     with make_plant(robot, terrain, sim, config.noise) as plant, writer or nullcontext(), bar:
         meas = plant.reset(z0=float(targets[0]), seed=int(rng.integers(2**63)))
@@ -229,6 +253,13 @@ def collect(
                 controller.set_target(float(targets[cycle + 1]))
             parts.append(table)
             summaries.append(summary)
+            if cycle < done:
+                if not _replays(committed, cycle, table, summary):
+                    raise PogoXError(
+                        f"cycle {cycle} of the dataset in {out} does not replay exactly "
+                        "(other library versions?): collect it again with --restart"
+                    )
+                continue
             if writer is not None:
                 writer.append(table, summary)
             bar.update()
@@ -238,15 +269,53 @@ def collect(
     return PogoXDataset(samples, meta | {"complete": True})
 
 
+def _resumable(out: Path, meta: dict[str, Any]) -> PogoXDataset | None:
+    """The dataset in ``out`` if it was made with the settings in ``meta`` (versions aside)."""
+    try:
+        stored = load_dataset(out, allow_empty=True)
+    except CacheError as error:
+        warn_recompute(error, "collecting anew")
+        return None
+    except PogoXError:
+        return None
+    settings = json.loads(json.dumps({k: v for k, v in meta.items() if k != "versions"}))
+    if {k: stored.meta.get(k) for k in settings} != settings:
+        message = f"the dataset in {out} was made with other settings: collecting anew"
+        print(message, file=sys.stderr)
+        return None
+    return stored
+
+
+def _replays(
+    committed: PogoXDataset | None, cycle: int, table: dict[str, np.ndarray], summary: dict
+) -> bool:
+    """Whether the re-simulated ``cycle`` equals the committed one, bit for bit."""
+    if committed is None:
+        return False
+    stored = committed.samples
+    rows = stored["cycle"] == cycle
+    return summary == committed.meta["cycles"][cycle] and all(
+        np.array_equal(stored[name][rows], np.asarray(table[name]).astype(stored[name].dtype))
+        for name in FIELDS
+    )
+
+
 def default_folder(terrain: str) -> Path:
     """Default dataset folder of a terrain: ``runs/pogox/<terrain>``."""
     return Path("runs") / "pogox" / terrain
 
 
 def ensure_dataset(
-    terrain: Terrain, folder: Path | None = None, progress: bool = True
+    terrain: Terrain,
+    folder: Path | None = None,
+    progress: bool = True,
+    config: CollectionConfig | None = None,
 ) -> PogoXDataset:
     """The dataset in ``folder`` (default :func:`default_folder`), collected first if missing.
+
+    A damaged dataset (:class:`~hybrid_deepc.errors.CacheError`) gives one
+    warning naming the file and is collected anew (with ``config``, default
+    :class:`CollectionConfig`).
 
     Raises
     ------
@@ -254,10 +323,15 @@ def ensure_dataset(
         If the folder holds a dataset of another terrain.
     """
     folder = default_folder(terrain.name) if folder is None else folder
-    if not (folder / NPZ_NAME).is_file():
-        print(f"no dataset in {folder}: collecting one (50 cycles)", file=sys.stderr)
-        collect(terrain, out=folder, progress=progress)
-    dataset = load_dataset(folder)
+    config = config or CollectionConfig()
+    try:
+        dataset = load_dataset(folder)
+    except CacheError as error:
+        warn_recompute(error, f"collecting the dataset anew ({config.cycles} cycles)")
+        dataset = collect(terrain, config, folder, progress=progress, resume=False)
+    except PogoXError:
+        print(f"no dataset in {folder}: collecting one ({config.cycles} cycles)", file=sys.stderr)
+        dataset = collect(terrain, config, folder, progress=progress)
     if dataset.terrain != terrain.name:
         raise PogoXError(
             f"the dataset in {folder} was collected on '{dataset.terrain}', not '{terrain.name}'"

@@ -7,21 +7,27 @@ A dataset folder holds
   floats written with 17 significant digits (exact round trip);
 * ``meta.json``: how the data was made (terrain and robot parameters, ``dt``,
   heights, seed, noise, versions), field units, per-cycle summaries,
-  ``cycles_completed`` and ``complete``.
+  ``cycles_completed`` and ``complete``;
+* ``manifest.json``: the commit point (:mod:`hybrid_deepc.io`): schema
+  version (:data:`SCHEMA_VERSION`), number of cycles, sample count,
+  ``complete``, and the SHA-256 and size of each of the three files.
 
 Samples are at the control period ``dt``; sample ``k`` holds the state at
 ``time[k]`` and the thrust held over ``[time[k], time[k] + dt)``. A cycle runs
-from one detected apex to the next. :class:`DatasetWriter` persists every
-finished cycle at once (``samples.npz`` and ``meta.json`` are replaced
-atomically, the CSV is appended), so an interrupted collection keeps all the
-cycles it finished. Loading reads ``samples.npz``.
+from one detected apex to the next. :class:`DatasetWriter` commits every
+finished cycle (the three files under temporary names, fsynced, then the
+manifest, then the renames), so a collection interrupted at any moment, by
+SIGINT or SIGKILL, leaves a consistent dataset of the cycles it finished.
+:func:`load_dataset` verifies the manifest and every checksum and raises
+:class:`~hybrid_deepc.errors.CacheError` naming the file at fault, so a
+damaged dataset is re-collected rather than half read.
 """
 
 from __future__ import annotations
 
-import hashlib
+import io
 import json
-import os
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -29,11 +35,16 @@ from typing import Any, Self
 
 import numpy as np
 
+from hybrid_deepc.errors import CacheError
+from hybrid_deepc.io import MANIFEST_NAME, commit_files, open_commit, sha256_file
 from problems.pogox.types import PogoXError
 
 NPZ_NAME = "samples.npz"
 CSV_NAME = "samples.csv"
 META_NAME = "meta.json"
+
+#: Version of the dataset layout recorded in (and checked against) the manifest.
+SCHEMA_VERSION = 2
 
 #: Per-sample fields, in column order, with unit and meaning.
 FIELDS: dict[str, str] = {
@@ -156,17 +167,18 @@ class PogoXDataset:
         ]
 
 
-def write_csv_header(path: Path) -> None:
-    """Start a CSV file with the header row of :data:`FIELDS`."""
-    path.write_text(",".join(FIELDS) + "\n")
+def csv_header() -> bytes:
+    """The header row of :data:`FIELDS` (with its newline)."""
+    return (",".join(FIELDS) + "\n").encode()
 
 
-def append_csv(path: Path, samples: dict[str, np.ndarray]) -> None:
-    """Append samples as CSV rows (integers as integers, floats with 17 digits)."""
+def csv_rows(samples: dict[str, np.ndarray]) -> bytes:
+    """Samples as CSV rows (integers as integers, floats with 17 digits)."""
     table = check_samples(samples)
     formats = ["%d" if name in INTEGER_FIELDS else "%.17g" for name in FIELDS]
-    with path.open("a") as handle:
-        np.savetxt(handle, np.column_stack(list(table.values())), fmt=formats, delimiter=",")
+    buffer = io.BytesIO()
+    np.savetxt(buffer, np.column_stack(list(table.values())), fmt=formats, delimiter=",")
+    return buffer.getvalue()
 
 
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
@@ -182,55 +194,57 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     if header != list(FIELDS):
         raise PogoXError(f"{path} does not have the PogoX sample columns (header {header})")
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if data.size == 0:
+        data = np.empty((0, len(FIELDS)))
     return check_samples({name: data[:, i] for i, name in enumerate(header)})
 
 
-def _replace_atomically(path: Path, write: Any) -> None:
-    temporary = path.with_name(path.name + ".tmp")
-    with temporary.open("wb") as handle:
-        write(handle)
-    os.replace(temporary, path)
-
-
-def write_meta(path: Path, meta: dict[str, Any]) -> None:
-    """Write the metadata JSON atomically."""
-    _replace_atomically(path, lambda handle: handle.write(json.dumps(meta, indent=2).encode()))
-
-
-def write_npz(path: Path, samples: dict[str, np.ndarray]) -> None:
-    """Write the samples ``.npz`` atomically."""
-    table = check_samples(samples)
-    _replace_atomically(path, lambda handle: np.savez(handle, **table))
+def npz_bytes(samples: dict[str, np.ndarray]) -> bytes:
+    """The ``samples.npz`` content of a table of samples."""
+    buffer = io.BytesIO()
+    np.savez(buffer, **check_samples(samples))
+    return buffer.getvalue()
 
 
 class DatasetWriter:
-    """Write a dataset folder one finished cycle at a time.
+    """Write a dataset folder one finished cycle at a time, each cycle one commit.
 
     Parameters
     ----------
     folder : str or pathlib.Path
-        Output folder (created; an existing dataset in it is replaced).
+        Output folder (created).
     meta : dict
         Metadata; the writer adds ``fields``, ``cycles``, ``cycles_completed``
         and ``complete``.
+    committed : PogoXDataset, optional
+        The dataset already in ``folder`` to extend (a resumed collection);
+        without it an existing dataset there is replaced by an empty one.
 
-    Use as a context manager: on a clean exit the metadata is marked
+    Every :meth:`append` commits ``samples.npz``, ``samples.csv`` and
+    ``meta.json`` together (:func:`hybrid_deepc.io.commit_files`), so an
+    interruption at any moment, SIGKILL included, leaves the last finished
+    cycle. Use as a context manager: on a clean exit the dataset is marked
     ``complete``; on an exception (including ``KeyboardInterrupt``) the cycles
-    written so far stay valid and ``complete`` stays false.
+    committed so far stay and ``complete`` stays false.
     """
 
-    def __init__(self, folder: str | Path, meta: dict[str, Any]) -> None:
+    def __init__(
+        self, folder: str | Path, meta: dict[str, Any], committed: PogoXDataset | None = None
+    ) -> None:
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
-        self.meta = {**meta, "fields": FIELDS, "cycles": [], "cycles_completed": 0}
+        if committed is None:
+            self.meta = {**meta, "fields": FIELDS, "cycles": [], "cycles_completed": 0}
+            self._parts: list[dict[str, np.ndarray]] = []
+            self._csv = bytearray(csv_header())
+        else:
+            self.meta = {**committed.meta, "versions": meta["versions"]}
+            self._parts = [committed.samples]
+            self._csv = bytearray(csv_header() + csv_rows(committed.samples))
         self.meta["complete"] = False
-        self._parts: list[dict[str, np.ndarray]] = []
-        write_npz(self.folder / NPZ_NAME, {name: np.empty(0) for name in FIELDS})
-        write_csv_header(self.folder / CSV_NAME)
-        write_meta(self.folder / META_NAME, self.meta)
+        self._commit()
 
     def append(self, samples: dict[str, np.ndarray], summary: dict[str, Any]) -> None:
-        """Persist one finished cycle.
+        """Commit one finished cycle.
 
         Parameters
         ----------
@@ -241,11 +255,27 @@ class DatasetWriter:
         """
         table = check_samples(samples)
         self._parts.append(table)
-        write_npz(self.folder / NPZ_NAME, self.samples())
-        append_csv(self.folder / CSV_NAME, table)
+        self._csv += csv_rows(table)
         self.meta["cycles"].append(summary)
-        self.meta["cycles_completed"] = len(self._parts)
-        write_meta(self.folder / META_NAME, self.meta)
+        self.meta["cycles_completed"] = len(self.meta["cycles"])
+        self._commit()
+
+    def _commit(self) -> None:
+        samples = self.samples()
+        commit_files(
+            self.folder,
+            {
+                NPZ_NAME: npz_bytes(samples),
+                CSV_NAME: bytes(self._csv),
+                META_NAME: json.dumps(self.meta, indent=2).encode(),
+            },
+            SCHEMA_VERSION,
+            {
+                "cycles": self.meta["cycles_completed"],
+                "samples": int(samples["time"].size),
+                "complete": self.meta["complete"],
+            },
+        )
 
     def samples(self) -> dict[str, np.ndarray]:
         """All samples written so far."""
@@ -267,7 +297,7 @@ class DatasetWriter:
     ) -> None:
         if exc_type is None:
             self.meta["complete"] = True
-            write_meta(self.folder / META_NAME, self.meta)
+            self._commit()
 
 
 def dataset_fingerprint(folder: str | Path) -> str:
@@ -281,30 +311,54 @@ def dataset_fingerprint(folder: str | Path) -> str:
     npz = Path(folder) / NPZ_NAME
     if not npz.is_file():
         raise PogoXError(f"no PogoX dataset in {folder} (need {NPZ_NAME})")
-    return hashlib.sha256(npz.read_bytes()).hexdigest()
+    return sha256_file(npz)
 
 
-def load_dataset(folder: str | Path) -> PogoXDataset:
-    """Load a dataset folder written by :class:`DatasetWriter`.
+def load_dataset(folder: str | Path, allow_empty: bool = False) -> PogoXDataset:
+    """Load a dataset folder written by :class:`DatasetWriter`, verified against its manifest.
 
     The samples come from ``samples.npz``; an interrupted collection loads
-    with the cycles it finished.
+    with the cycles it committed.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+    allow_empty : bool
+        Accept a dataset without a finished cycle (to resume its collection).
 
     Raises
     ------
     PogoXError
-        If the folder has no dataset, or the data is malformed or empty.
+        If the folder has no dataset at all, or (without ``allow_empty``) no finished cycle.
+    CacheError
+        If the manifest is missing, unreadable or of another schema, a file
+        fails its checksum or cannot be read, or the files disagree with the
+        manifest's counts (:func:`hybrid_deepc.io.open_commit`).
     """
     folder = Path(folder)
     npz, meta_path = folder / NPZ_NAME, folder / META_NAME
-    if not npz.is_file() or not meta_path.is_file():
+    if not (folder / MANIFEST_NAME).is_file() and not npz.is_file():
         raise PogoXError(
-            f"no PogoX dataset in {folder} (need {NPZ_NAME} and {META_NAME}); "
+            f"no PogoX dataset in {folder} (need {MANIFEST_NAME}, {NPZ_NAME} and {META_NAME}); "
             f"create one with: hybrid-deepc pogox collect --out {folder}"
         )
-    with np.load(npz) as archive:
-        samples = {name: archive[name] for name in archive.files}
-    dataset = PogoXDataset(samples, json.loads(meta_path.read_text()))
-    if len(dataset) == 0:
+    manifest = open_commit(folder, SCHEMA_VERSION)
+    try:
+        with np.load(npz) as archive:
+            samples = {name: archive[name] for name in archive.files}
+        meta = json.loads(meta_path.read_text())
+        dataset = PogoXDataset(samples, meta)
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as error:
+        raise CacheError(f"the dataset in {folder} cannot be read ({error})", npz) from error
+    if len(dataset) != manifest.get("samples") or meta.get("cycles_completed") != manifest.get(
+        "cycles"
+    ):
+        raise CacheError(
+            f"the dataset in {folder} has {len(dataset)} samples and "
+            f"{meta.get('cycles_completed')} cycles, its manifest says "
+            f"{manifest.get('samples')} and {manifest.get('cycles')}",
+            folder / MANIFEST_NAME,
+        )
+    if len(dataset) == 0 and not allow_empty:
         raise PogoXError(f"the dataset in {folder} has no finished cycle")
     return dataset

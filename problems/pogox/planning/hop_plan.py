@@ -14,7 +14,9 @@ the liftoff knot the last ground sample. Between knots, the interval
 A plan folder holds ``plan.csv`` (columns ``t, phase, z, zdot, u, F``, one
 row per knot, phase names, floats with 17 significant digits) and
 ``plan.json`` (everything else: phase sizes and steps, masses, cost, the
-ground model and how the plan was made).
+ground model and how the plan was made), committed together with a
+``manifest.json`` (schema version, SHA-256 of each file; :mod:`hybrid_deepc.io`)
+so that a cut, emptied or altered file is detected when it is loaded.
 """
 
 from __future__ import annotations
@@ -27,10 +29,13 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_deepc.io import MANIFEST_NAME, commit_files, open_commit
 from problems.pogox.types import PogoXError
 
 CSV_NAME = "plan.csv"
 META_NAME = "plan.json"
+#: Version of the plan folder layout, recorded in its manifest.
+SCHEMA_VERSION = 1
 COLUMNS = ("t", "phase", "z", "zdot", "u", "F")
 
 
@@ -297,16 +302,22 @@ _META_FIELDS = (
 
 
 def save_plan(plan: HopPlan, folder: str | Path) -> Path:
-    """Write ``plan.csv`` and ``plan.json`` into ``folder`` (created); returns the folder."""
+    """Commit ``plan.csv`` and ``plan.json`` into ``folder`` (created); returns the folder.
+
+    The two files and their manifest (schema :data:`SCHEMA_VERSION`, a
+    SHA-256 per file) are written together by :func:`hybrid_deepc.io.commit_files`.
+    """
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     lines = [",".join(COLUMNS)]
     for k in range(plan.t.size):
         values = [plan.t[k], plan.z[k], plan.zdot[k], plan.u[k], plan.F[k]]
         number = [f"{v:.17g}" for v in values]
         lines.append(",".join([number[0], HopPhase(plan.phase[k]).label, *number[1:]]))
-    (folder / CSV_NAME).write_text("\n".join(lines) + "\n")
-    (folder / META_NAME).write_text(json.dumps(plan.meta(), indent=2))
+    contents = {
+        CSV_NAME: ("\n".join(lines) + "\n").encode(),
+        META_NAME: json.dumps(plan.meta(), indent=2).encode(),
+    }
+    commit_files(folder, contents, SCHEMA_VERSION, {"knots": int(plan.t.size)})
     return folder
 
 
@@ -316,18 +327,22 @@ def load_plan(folder: str | Path) -> HopPlan:
     Raises
     ------
     PogoXError
-        If a file is missing, the CSV header or a phase name is wrong, or
-        the arrays do not fit the phase sizes.
+        If there is no plan in ``folder``, the CSV header or a phase name is
+        wrong, or the arrays do not fit the phase sizes.
+    CacheError
+        If the manifest is missing, unreadable or of another schema, or a file
+        is missing or fails its checksum (:func:`hybrid_deepc.io.open_commit`).
     """
     folder = Path(folder)
     csv, meta_path = folder / CSV_NAME, folder / META_NAME
-    if not csv.is_file() or not meta_path.is_file():
+    if not (folder / MANIFEST_NAME).is_file() and not csv.is_file():
         raise PogoXError(
-            f"no hop plan in {folder} (need {CSV_NAME} and {META_NAME}); "
+            f"no hop plan in {folder} (need {CSV_NAME}, {META_NAME} and {MANIFEST_NAME}); "
             f"make one with: hybrid-deepc pogox plan --out {folder}"
         )
+    open_commit(folder, SCHEMA_VERSION)
     rows = csv.read_text().split()
-    if rows[0].split(",") != list(COLUMNS):
+    if not rows or rows[0].split(",") != list(COLUMNS):
         raise PogoXError(f"{csv} does not have the plan columns {','.join(COLUMNS)}")
     codes = {p.label: int(p) for p in HopPhase}
     table: dict[str, list[float]] = {name: [] for name in COLUMNS}
@@ -337,7 +352,10 @@ def load_plan(folder: str | Path) -> HopPlan:
             raise PogoXError(f"{csv} line {number} is not a plan row: {row!r}")
         for name, cell in zip(COLUMNS, cells, strict=True):
             table[name].append(codes[cell] if name == "phase" else float(cell))
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as error:
+        raise PogoXError(f"{meta_path} is not JSON ({error})") from error
     missing = [name for name in _META_FIELDS if name not in meta]
     if missing:
         raise PogoXError(f"{meta_path} lacks {', '.join(missing)}")

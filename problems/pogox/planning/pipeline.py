@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hybrid_deepc.io import atomic_write
 from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
 from problems.pogox.ground.data_augmented import (
     DEFAULT_LAMBDA_G,
@@ -352,7 +353,7 @@ def write_outputs(result: PlanningResult, out: Path, dataset_folder: Path) -> di
         }
         save_plan(dataclasses.replace(variant.plan, info=info), folder)
     report = result.report()
-    (out / "summary.json").write_text(json.dumps(report, indent=2))
+    atomic_write(out / "summary.json", json.dumps(report, indent=2))
     plot_trajectories(out / "trajectory.png", result)
     plot_costs(out / "cost_n2.png", result)
     return report
