@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import gc
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from hybrid_deepc.cli import main
 from problems.pogox.commands.options import parse_settings
 from problems.pogox.control.controllers import diverse_cycles, fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.loop import RunResult, run_closed_loop
-from problems.pogox.control.metrics import ground_force_prediction_rmse, predicted_force
+from problems.pogox.control.metrics import ForcePredictions
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
@@ -157,7 +160,18 @@ def test_short_closed_loop_keeps_hopping(
     assert metrics["height_rmse_m"] < 0.02
     assert metrics["apex_error_m"] < 0.02
     logged = np.genfromtxt(tmp_path / "log.csv", delimiter=",", names=True, dtype=None)
-    assert logged.size == result.samples["time"].size
+    assert logged.size == result.samples["time"].size == metrics["steps"]
+    # the running accumulators agree with the whole log read back after the run
+    error = logged["z"] - logged["z_ref"]
+    assert metrics["height_rmse_m"] == pytest.approx(np.sqrt(np.mean(error**2)), rel=1e-12)
+    stance = logged["contact"] == 1
+    assert metrics["height_rmse_stance_m"] == pytest.approx(np.sqrt(np.mean(error[stance] ** 2)))
+    np.testing.assert_array_equal(result.step_ms, logged["step_ms"])
+    assert metrics["solve_ms"]["p99.9"] == pytest.approx(np.percentile(logged["step_ms"], 99.9))
+    assert metrics["steps_over_period"] == np.count_nonzero(logged["step_ms"] > 5.0)
+    # the collector ran at the apexes only, and is back on after the run
+    assert metrics["gc"]["collections"] >= metrics["touchdowns"] - 1
+    assert gc.isenabled()
 
 
 def test_dapc_tracks_better_than_sd_mpc(
@@ -173,6 +187,28 @@ def test_dapc_tracks_better_than_sd_mpc(
     assert 0 < force_error["dapc"] < 0.5 * force_error["sd-mpc"]
 
 
+def batch_prediction_rmse(
+    plans: list[np.ndarray | None], force: np.ndarray, contact: np.ndarray
+) -> float:
+    """Reference: every (plan made at k, step k + j) pair of a whole run, at once."""
+    errors = [
+        plan[j] - force[k + j]
+        for k, plan in enumerate(plans)
+        if plan is not None
+        for j in range(min(plan.size, force.size - k))
+        if np.isfinite(plan[j]) and contact[k + j] and np.isfinite(force[k + j])
+    ]
+    return float(np.sqrt(np.mean(np.square(errors)))) if errors else float("nan")
+
+
+def streamed(
+    plans: list[np.ndarray | None], force: np.ndarray, contact: np.ndarray, lookahead: int
+) -> tuple[ForcePredictions, list[float]]:
+    scorer = ForcePredictions(lookahead)
+    predicted = [scorer.step(p, f, bool(c)) for p, f, c in zip(plans, force, contact, strict=True)]
+    return scorer, predicted
+
+
 def test_ground_force_prediction_rmse_pairs_predictions_with_later_contact_steps() -> None:
     force = np.array([0.0, 10.0, 20.0, 30.0, np.nan])
     contact = np.array([False, True, True, True, True])
@@ -184,14 +220,37 @@ def test_ground_force_prediction_rmse_pairs_predictions_with_later_contact_steps
         np.array([np.nan]),
     ]
     expected = np.sqrt(np.mean(np.square([1.0, 2.0, 0.0, -3.0, 0.0])))
-    assert ground_force_prediction_rmse(plans, force, contact) == pytest.approx(expected)
+    assert streamed(plans, force, contact, 2)[0].error.value == pytest.approx(expected)
     # the logged prediction: made `lookahead` steps before, NaN without one
-    assert predicted_force(plans, 2, 2) == 22.0 and predicted_force(plans, 3, 1) == 27.0
-    assert np.isnan(predicted_force(plans, 1, 2))  # before the first step
-    assert np.isnan(predicted_force(plans, 2, 1))  # step 1 made no prediction
-    assert np.isnan(predicted_force(plans, 4, 4))  # plan 0 is 3 steps long
-    assert np.isnan(ground_force_prediction_rmse([None] * 5, force, contact))
-    assert np.isnan(ground_force_prediction_rmse(plans, force, np.zeros(5, dtype=bool)))
+    assert streamed(plans, force, contact, 2)[1][2] == 22.0
+    assert streamed(plans, force, contact, 1)[1][3] == 27.0
+    assert np.isnan(streamed(plans, force, contact, 2)[1][1])  # before the first step
+    assert np.isnan(streamed(plans, force, contact, 1)[1][2])  # step 1 made no prediction
+    assert np.isnan(streamed(plans, force, contact, 4)[1][4])  # plan 0 is 3 steps long
+    assert np.isnan(streamed([None] * 5, force, contact, 1)[0].error.value)
+    assert np.isnan(streamed(plans, force, np.zeros(5, dtype=bool), 1)[0].error.value)
+
+
+@given(st.data())
+def test_streamed_force_prediction_score_matches_the_whole_run_at_once(data: st.DataObject) -> None:
+    steps = data.draw(st.integers(1, 30), label="steps")
+    value = st.one_of(st.floats(-50, 50), st.just(np.nan))
+    plan = st.lists(value, min_size=1, max_size=8).map(np.array)
+    plans = data.draw(st.lists(st.one_of(st.none(), plan), min_size=steps, max_size=steps))
+    force = np.array(data.draw(st.lists(value, min_size=steps, max_size=steps)))
+    contact = np.array(data.draw(st.lists(st.booleans(), min_size=steps, max_size=steps)))
+    lookahead = data.draw(st.integers(0, 8), label="lookahead")
+    scorer, predicted = streamed(plans, force, contact, lookahead)
+    expected = batch_prediction_rmse(plans, force, contact)
+    if np.isnan(expected):
+        assert np.isnan(scorer.error.value)
+    else:
+        assert scorer.error.value == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    for k in range(steps):
+        made = k - lookahead
+        plan_k = plans[made] if made >= 0 else None
+        want = plan_k[lookahead] if plan_k is not None and lookahead < plan_k.size else np.nan
+        np.testing.assert_equal(predicted[k], want)
 
 
 def test_diverse_cycles_spread_over_the_levels(dataset: PogoXDataset) -> None:
@@ -247,7 +306,7 @@ def test_run_command_prints_the_issue_json(
         "solve_ms",
     }
     assert report["controller"] == "sd-mpc" and report["fallbacks"] == 0
-    assert set(report["solve_ms"]) == {"p50", "p95", "max"}
+    assert set(report["solve_ms"]) == {"p50", "p95", "p99", "p99.9", "max"}
     assert (tmp_path / "out" / "sd-mpc_log.csv").is_file()
     assert (tmp_path / "out" / "sd-mpc_tracking.png").stat().st_size > 0
     assert (tmp_path / "out" / "sd-mpc_force_prediction.png").stat().st_size > 0

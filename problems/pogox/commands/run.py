@@ -28,7 +28,7 @@ from problems.pogox.control.controllers import (
 )
 from problems.pogox.control.dapc import DapcConfig
 from problems.pogox.control.loop import RunResult, run_closed_loop
-from problems.pogox.control.plots import plot_force_predictions, plot_tracking
+from problems.pogox.control.plots import plot_force_predictions, plot_step_times, plot_tracking
 from problems.pogox.control.reference import damp_reference, recorded_hop
 from problems.pogox.control.schedule import plan_apex
 from problems.pogox.estimation.model import SENSOR_NOISE
@@ -136,6 +136,13 @@ EXTRA_KEYS = (
     "thrust_clamped",
     "max_setpoint_gap_s",
     "physics_skipped_ticks",
+    "steps",
+    "steps_over_period",
+    "step_ms_first_tenth",
+    "step_ms_last_tenth",
+    "nonfinite_steps",
+    "rss_mb",
+    "gc",
 )
 
 
@@ -186,8 +193,9 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
     reference, models, out = _prepare(args)
     result = run_one(args.controller, args, reference, models, out)
-    plots = [out / f"{args.controller}_tracking.png"]
+    plots = [out / f"{args.controller}_tracking.png", out / f"{args.controller}_step_times.png"]
     plot_tracking([result], reference, plots[0])
+    plot_step_times([result], SimulationParams().dt * 1e3, plots[1])
     if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
         plots.append(out / f"{args.controller}_force_prediction.png")
     if args.json:
@@ -205,6 +213,7 @@ def compare(args: argparse.Namespace) -> int:
     reference, models, out = _prepare(args)
     results = [run_one(name, args, reference, models, out) for name in CONTROLLERS]
     plot_tracking(results, reference, out / "compare_tracking.png")
+    plot_step_times(results, SimulationParams().dt * 1e3, out / "compare_step_times.png")
     plot_force_predictions(results, out / "force_prediction.png")
     objects = [summary(result) for result in results]
     atomic_write(out / "summary.json", json.dumps(objects, indent=2))

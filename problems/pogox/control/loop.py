@@ -4,8 +4,17 @@ Every controller tracks the same periodic hop plan through the same
 :class:`~problems.pogox.control.schedule.HopClock` (event-synchronised plan time), so
 their tracking errors are measured against the same reference:
 
-The metrics are those of :mod:`problems.pogox.control.metrics`; the log is
-written row by row (:mod:`problems.pogox.control.recorder`).
+The metrics are those of :mod:`problems.pogox.control.metrics`, accumulated
+as the run goes; the log is written row by row
+(:mod:`problems.pogox.control.recorder`) and read back only when asked
+(:attr:`RunResult.samples`), so the loop's memory does not grow with the run
+(but for 8 bytes a step of step times).
+
+Real-time hygiene: the garbage collector is frozen after setup and off during
+the loop, collecting once a hop at the apex
+(:class:`~hybrid_deepc.realtime.CollectorAtSafePoints`); the metrics carry
+the resident memory at the start and end of the loop (``rss_mb``) and the
+collections made (``gc``).
 
 A run stops early as ``fell`` when the robot stops hopping: no touchdown for
 three plan periods, or the body below the foot radius.
@@ -23,6 +32,7 @@ it is driven directly, the physics core's behind the loopback autopilot, or
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,8 +41,9 @@ import numpy as np
 from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
-from problems.pogox.control.metrics import FORCE_LOOKAHEAD, HopEvents, predicted_force, score
-from problems.pogox.control.recorder import LogRow, RunRecorder
+from hybrid_deepc.realtime import CollectorAtSafePoints, resident_mb
+from problems.pogox.control.metrics import RunScore
+from problems.pogox.control.recorder import LogRow, RunRecorder, read_log
 from problems.pogox.control.schedule import HopClock, event_lag, plan_apex
 from problems.pogox.robot.params import RobotParams
 from problems.pogox.types import (
@@ -49,12 +60,26 @@ from problems.pogox.types import (
 
 @dataclass
 class RunResult:
-    """Metrics and where the log went."""
+    """Metrics, the controller's step times and where the log went.
+
+    Attributes
+    ----------
+    controller : str
+    metrics : dict
+    log_path : pathlib.Path
+    step_ms : numpy.ndarray, shape (steps,)
+        Controller step time of each step (ms).
+    """
 
     controller: str
     metrics: dict[str, object]
     log_path: Path
-    samples: dict[str, np.ndarray] = field(repr=False)
+    step_ms: np.ndarray = field(repr=False)
+
+    @functools.cached_property
+    def samples(self) -> dict[str, np.ndarray]:
+        """The log's columns, read back from :attr:`log_path` (:func:`read_log`)."""
+        return read_log(self.log_path)
 
 
 def run_closed_loop(
@@ -109,42 +134,50 @@ def run_closed_loop(
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)
-    force_plans: list[np.ndarray | None] = []
-    events = HopEvents(reference.touchdown_time)
-    since_touchdown, fell = 0, False
+    score = RunScore(steps, reference.touchdown_time)
+    since_touchdown, fell, rising = 0, False, False
+    rss_start = resident_mb()
     wall_start = time.perf_counter()
-    with RunRecorder(log_path) as recorder, _progress_bar(steps, controller.name, progress) as bar:
-        for k in range(steps):
+    with (
+        RunRecorder(log_path) as recorder,
+        _progress_bar(steps, controller.name, progress) as bar,
+        CollectorAtSafePoints() as collector,
+    ):
+        for _ in range(steps):
             out = controller.step(state, clock)
-            force_plans.append(out.force_plan)
             actual = truth()
-            predicted = predicted_force(force_plans, k, FORCE_LOOKAHEAD)
-            recorder.add(log_row(measurement, clock.time, actual, out, state, predicted))
-            events.height(actual.z)
+            predicted = score.forces.step(out.force_plan, actual.leg_force, measurement.contact)
+            row = log_row(measurement, clock.time, actual, out, state, predicted)
+            recorder.add(row)
+            score.add(row)
             plant.step(out.thrust)
             raw = plant.observe()
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
             event, cycle_time_before = advance_clock(clock, measurement.contact, state, guards)
-            events.event(event, cycle_time_before, clock.touchdowns)
+            score.events.event(event, cycle_time_before, clock.touchdowns)
             since_touchdown = 0 if event == "touchdown" else since_touchdown + 1
             _show_progress(bar, measurement.time, wall_start)
+            if rising and state.zdot <= 0.0 and not measurement.contact:
+                collector.collect()  # the apex: the most slack of the hop
+            rising = state.zdot > 0.0 and not measurement.contact
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
                 fell = True
                 break
     wall = time.perf_counter() - wall_start
-    samples = recorder.samples()
     metrics = (
         {"controller": controller.name, "cycles": cycles}
-        | score(samples, force_plans, events, apex)
+        | score.metrics(apex, dt * 1e3)
         | {
             "fallbacks": int(controller.fallbacks),
             "touchdowns": clock.touchdowns,
             "fell": fell,
-            "real_time_factor": float(samples["time"][-1] / wall) if wall > 0 else float("nan"),
+            "real_time_factor": float(measurement.time / wall) if wall > 0 else float("nan"),
+            "rss_mb": {"start": rss_start, "end": resident_mb()},
+            "gc": {"collections": collector.collections, "longest_ms": collector.longest_ms},
         }
     )
-    return RunResult(controller.name, metrics, log_path, samples)
+    return RunResult(controller.name, metrics, log_path, score.step_ms.copy())
 
 
 def _progress_bar(steps: int, name: str, progress: bool) -> tqdm:

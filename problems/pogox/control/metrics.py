@@ -12,17 +12,26 @@
 * ``touchdown_timing_error_s``: mean absolute difference between the plan time
   at which each touchdown happened and the plan's touchdown time;
 * ``fallbacks``: controller steps that used the documented fallback;
-* ``solve_ms``: controller step time (p50, p95, max) in milliseconds.
+* ``solve_ms``: controller step time (p50, p95, p99, p99.9, max) in
+  milliseconds; ``step_ms_first_tenth`` and ``step_ms_last_tenth`` the same
+  over the first and last tenth of the steps (a slowdown over a long run);
+  ``steps_over_period`` the steps longer than the control period;
+* ``steps``, ``nonfinite_steps``: steps made, and those with a non-finite
+  thrust, true state or force estimate.
+
+:class:`RunScore` accumulates all of them step by step (running sums, the
+force plans only while they still predict a coming step), so a run's memory
+does not grow with its length but for its step times (8 bytes a step).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from hybrid_deepc.timing import percentiles
+from hybrid_deepc.timing import tail_percentiles
+from problems.pogox.control.recorder import LogRow
 
 #: How far ahead (steps) the logged ``force_predicted`` was predicted: the
 #: controller's prediction, made this many steps earlier, of the leg force at
@@ -35,49 +44,72 @@ def rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(values)))) if values.size else float("nan")
 
 
-def ground_force_prediction_rmse(
-    plans: Sequence[np.ndarray | None], force: np.ndarray, contact: np.ndarray
-) -> float:
-    """RMS error (N) of a controller's ground-force predictions against the forces that came.
+@dataclass
+class RunningRms:
+    """Root mean square of a stream of values, in constant memory."""
+
+    total: float = 0.0
+    count: int = 0
+
+    def add(self, value: float) -> None:
+        """Take one value."""
+        self.total += value * value
+        self.count += 1
+
+    @property
+    def value(self) -> float:
+        """The RMS so far; NaN before the first value."""
+        return float(np.sqrt(self.total / self.count)) if self.count else float("nan")
+
+
+class ForcePredictions:
+    """The controller's ground-force predictions, scored against the forces that come, as they come.
+
+    Each step's force plan (:attr:`~problems.pogox.types.ControlStep.force_plan`:
+    the predicted leg force of the steps ``k .. k + N - 1``, NaN where the
+    prediction is in flight, or None) is kept until its last predicted step
+    has passed, so memory is bounded by the horizon, not the run.
 
     Parameters
     ----------
-    plans : sequence of numpy.ndarray or None, length K
-        Per step ``k`` the predicted leg force of the steps ``k .. k + N - 1``
-        (:attr:`~problems.pogox.types.ControlStep.force_plan`: NaN where the
-        prediction is in flight), or None.
-    force : numpy.ndarray, shape (K,)
-        True leg force on the body at each step (N); NaN where unknown.
-    contact : numpy.ndarray of bool, shape (K,)
-        Measured contact at each step.
-
-    Returns
-    -------
-    float
-        RMS over every pair (step ``k``, offset ``j``) where the prediction is a
-        ground step, the robot was in contact at step ``k + j`` and the force
-        there is known; NaN when there is no such pair.
+    lookahead : int
+        The offset of the prediction :meth:`step` returns (:data:`FORCE_LOOKAHEAD`).
     """
-    errors = []
-    for k, plan in enumerate(plans):
-        if plan is None:
-            continue
-        offsets = np.arange(min(plan.size, force.size - k))
-        target = k + offsets
-        keep = np.isfinite(plan[offsets]) & contact[target] & np.isfinite(force[target])
-        errors.append(plan[offsets][keep] - force[target][keep])
-    return rms(np.concatenate(errors) if errors else np.empty(0))
 
+    def __init__(self, lookahead: int = FORCE_LOOKAHEAD) -> None:
+        self.lookahead = lookahead
+        self.error = RunningRms()
+        self._plans: list[tuple[int, np.ndarray]] = []
+        self._step = 0
 
-def predicted_force(plans: Sequence[np.ndarray | None], step: int, lookahead: int) -> float:
-    """The leg force (N) predicted for ``step`` by the plan made ``lookahead`` steps before it.
+    def step(self, plan: np.ndarray | None, force: float, contact: bool) -> float:
+        """Take one step: its force plan, its true leg force (N; NaN if unknown) and contact.
 
-    NaN when that step has no plan (``pd``, a fallback, the first steps), the
-    plan is shorter, or it put the step in flight.
-    """
-    made = step - lookahead
-    plan = plans[made] if made >= 0 else None
-    return float(plan[lookahead]) if plan is not None and lookahead < plan.size else float("nan")
+        Every pair (plan made at step ``m``, this step ``k = m + j``) where the
+        plan predicts a ground step, the robot is in contact and the force is
+        known adds ``plan[j] - force`` to :attr:`error`.
+
+        Returns
+        -------
+        float
+            The force predicted for this step by the plan made ``lookahead``
+            steps before it (N); NaN when that step made none, it is shorter,
+            or it put this step in flight.
+        """
+        k = self._step
+        if plan is not None and plan.size:
+            self._plans.append((k, plan))
+        predicted = float("nan")
+        for made, values in self._plans:
+            offset = k - made
+            value = float(values[offset])
+            if offset == self.lookahead:
+                predicted = value
+            if contact and np.isfinite(value) and np.isfinite(force):
+                self.error.add(value - force)
+        self._plans = [(made, values) for made, values in self._plans if made + values.size > k + 1]
+        self._step += 1
+        return predicted
 
 
 @dataclass
@@ -121,39 +153,77 @@ class HopEvents:
             self._highest = -np.inf
 
 
-def score(
-    samples: dict[str, np.ndarray],
-    force_plans: Sequence[np.ndarray | None],
-    events: HopEvents,
-    apex: float,
-) -> dict[str, object]:
-    """The tracking metrics of the module docstring (``fallbacks`` aside) from a run's log.
+class RunScore:
+    """The metrics of a run, accumulated step by step in memory that does not grow with it.
+
+    Only the step times are kept, in an array preallocated for ``steps`` (8
+    bytes a step) for exact percentiles.
 
     Parameters
     ----------
-    samples : dict of str to numpy.ndarray
-        The log's columns (:meth:`~problems.pogox.control.recorder.RunRecorder.samples`).
-    force_plans : sequence of numpy.ndarray or None
-        The controller's force plan of each step.
-    events : HopEvents
-    apex : float
-        The plan's apex height (m).
+    steps : int
+        The steps the run plans to make.
+    touchdown_time : float
+        The plan's touchdown time (s).
     """
-    step_ms = samples["step_ms"].astype(float)
-    height_error = samples["z"] - samples["z_ref"]
-    in_contact = samples["contact"].astype(bool)
-    apexes, touchdown_errors = events.apexes, events.touchdown_errors
-    return {
-        "height_rmse_m": rms(height_error),
-        "height_rmse_stance_m": rms(height_error[in_contact]),
-        "height_rmse_flight_m": rms(height_error[~in_contact]),
-        "ground_force_prediction_rmse_n": ground_force_prediction_rmse(
-            force_plans, samples["force_true"].astype(float), in_contact
-        ),
-        "velocity_rmse_mps": rms(samples["zdot"] - samples["zdot_ref"]),
-        "apex_error_m": float(np.mean(np.abs(np.array(apexes) - apex))) if apexes else float("nan"),
-        "touchdown_timing_error_s": (
-            float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")
-        ),
-        "solve_ms": percentiles(step_ms),
-    }
+
+    def __init__(self, steps: int, touchdown_time: float) -> None:
+        self.height = RunningRms()
+        self.height_stance = RunningRms()
+        self.height_flight = RunningRms()
+        self.velocity = RunningRms()
+        self.forces = ForcePredictions(FORCE_LOOKAHEAD)
+        self.events = HopEvents(touchdown_time)
+        self._step_ms = np.empty(steps)
+        self.steps = 0
+        self.nonfinite = 0
+
+    def add(self, row: LogRow) -> None:
+        """Take the log row of one step."""
+        error = row.z - row.z_ref
+        self.height.add(error)
+        (self.height_stance if row.contact else self.height_flight).add(error)
+        self.velocity.add(row.zdot - row.zdot_ref)
+        self.events.height(row.z)
+        if not all(np.isfinite((row.thrust, row.z, row.zdot, row.force_estimate))):
+            self.nonfinite += 1
+        self._step_ms[self.steps] = row.step_ms
+        self.steps += 1
+
+    @property
+    def step_ms(self) -> np.ndarray:
+        """The controller step times so far (ms), shape ``(steps,)``."""
+        return self._step_ms[: self.steps]
+
+    def metrics(self, apex: float, period_ms: float) -> dict[str, object]:
+        """The metrics of the module docstring (``fallbacks`` aside) and the step-time record.
+
+        Parameters
+        ----------
+        apex : float
+            The plan's apex height (m).
+        period_ms : float
+            The control period (ms): steps longer than it are counted.
+        """
+        apexes, touchdown_errors = self.events.apexes, self.events.touchdown_errors
+        step_ms = self.step_ms
+        tenth = max(1, step_ms.size // 10)
+        return {
+            "height_rmse_m": self.height.value,
+            "height_rmse_stance_m": self.height_stance.value,
+            "height_rmse_flight_m": self.height_flight.value,
+            "ground_force_prediction_rmse_n": self.forces.error.value,
+            "velocity_rmse_mps": self.velocity.value,
+            "apex_error_m": (
+                float(np.mean(np.abs(np.array(apexes) - apex))) if apexes else float("nan")
+            ),
+            "touchdown_timing_error_s": (
+                float(np.mean(touchdown_errors)) if touchdown_errors else float("nan")
+            ),
+            "solve_ms": tail_percentiles(step_ms),
+            "steps": int(step_ms.size),
+            "steps_over_period": int(np.count_nonzero(step_ms > period_ms)),
+            "step_ms_first_tenth": tail_percentiles(step_ms[:tenth]),
+            "step_ms_last_tenth": tail_percentiles(step_ms[-tenth:]),
+            "nonfinite_steps": self.nonfinite,
+        }

@@ -100,3 +100,19 @@ def plot_force_predictions(results: list[RunResult], path: Path) -> bool:
     figure.savefig(path, dpi=120)
     plt.close(figure)
     return True
+
+
+def plot_step_times(results: list[RunResult], period_ms: float, path: Path) -> None:
+    """Histogram of the controller step times of each run, with the control period marked."""
+    plt = pyplot()
+    figure, axis = plt.subplots(figsize=(8, 4))
+    longest = max(float(result.step_ms.max()) for result in results)
+    edges = np.geomspace(1e-3, max(longest, period_ms) * 1.1, 120)
+    for result in results:
+        axis.hist(result.step_ms, bins=edges, histtype="step", label=result.controller)
+    axis.axvline(period_ms, color="k", ls="--", lw=1, label=f"control period {period_ms:g} ms")
+    axis.set(xscale="log", yscale="log", xlabel="step time (ms)", ylabel="steps")
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)

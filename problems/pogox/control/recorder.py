@@ -2,7 +2,9 @@
 
 The CSV has one column per :class:`LogRow` field (:data:`LOG_FIELDS`, in that
 order), a header line first, and is flushed line by line, so a run that stops
-early (a fall, a lost link, an interrupt) leaves every step it made.
+early (a fall, a lost link, an interrupt) leaves every step it made. The
+recorder keeps no row in memory (a run's memory does not grow with its
+length); :func:`read_log` reads the columns back after the run.
 """
 
 from __future__ import annotations
@@ -73,8 +75,34 @@ class LogRow:
 LOG_FIELDS = tuple(field.name for field in dataclasses.fields(LogRow))
 
 
+#: The type of each column of the log.
+LOG_TYPES: dict[str, type] = {
+    field.name: {"float": float, "int": int, "str": str}[str(field.type)]
+    for field in dataclasses.fields(LogRow)
+}
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a log written by :class:`RunRecorder`, one array of shape ``(steps,)`` each.
+
+    Floats and integers come back as ``float64`` and ``int64`` arrays, the
+    text columns as string arrays.
+    """
+    with path.open(newline="") as handle:
+        reader = csv.reader(handle)
+        header = next(reader)
+        columns: list[list[str]] = [[] for _ in header]
+        for row in reader:
+            for column, cell in zip(columns, row, strict=True):
+                column.append(cell)
+    return {
+        name: np.array(column, dtype=LOG_TYPES[name]) if column else np.empty(0, LOG_TYPES[name])
+        for name, column in zip(header, columns, strict=True)
+    }
+
+
 class RunRecorder:
-    """Writes the rows of a run to a CSV file and keeps them for scoring.
+    """Writes the rows of a run to a CSV file, one line as each step ends.
 
     Use as a context manager: the file is open inside the ``with`` block.
 
@@ -86,7 +114,6 @@ class RunRecorder:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.rows: list[LogRow] = []
 
     def __enter__(self) -> Self:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,10 +131,5 @@ class RunRecorder:
         self._handle.close()
 
     def add(self, row: LogRow) -> None:
-        """Write ``row`` and keep it."""
+        """Write ``row``."""
         self._writer.writerow(dataclasses.astuple(row))
-        self.rows.append(row)
-
-    def samples(self) -> dict[str, np.ndarray]:
-        """The rows as columns, one array of shape ``(steps,)`` per field of :class:`LogRow`."""
-        return {name: np.array([getattr(row, name) for row in self.rows]) for name in LOG_FIELDS}

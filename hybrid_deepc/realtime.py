@@ -1,0 +1,68 @@
+"""Real-time hygiene of a control loop: no garbage-collector pause inside a step, memory readings.
+
+:class:`CollectorAtSafePoints` freezes the objects made during setup
+(``gc.freeze``: the collector never traverses them again) and disables the
+automatic collector for the loop; the loop calls :meth:`~CollectorAtSafePoints.collect`
+where a pause costs nothing (for a hopping robot: at the apex, in flight), so
+the cyclic garbage made by the loop is still reclaimed. There is no
+``gc.collect()`` before the freeze: on a large heap (a test session) it can
+take 100 ms, a pause a real-time link would notice.
+"""
+
+from __future__ import annotations
+
+import gc
+import resource
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+
+def resident_mb() -> float:
+    """Resident memory of this process now (MB; the peak where ``/proc`` is missing)."""
+    statm = Path("/proc/self/statm")
+    if statm.is_file():
+        pages = int(statm.read_text().split()[1])
+        return pages * resource.getpagesize() / 1e6
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
+
+
+class CollectorAtSafePoints:
+    """Context manager: the garbage collector frozen and off, collecting only when asked.
+
+    Attributes
+    ----------
+    collections : int
+        Collections made at safe points.
+    longest_ms : float
+        The longest of them (ms).
+    """
+
+    def __init__(self) -> None:
+        self.collections = 0
+        self.longest_ms = 0.0
+        self._was_enabled = False
+
+    def __enter__(self) -> Self:
+        self._was_enabled = gc.isenabled()
+        gc.freeze()
+        gc.disable()
+        return self
+
+    def collect(self) -> None:
+        """Collect the garbage made since the freeze (call at a safe point of the loop)."""
+        start = time.perf_counter()
+        gc.collect()
+        self.longest_ms = max(self.longest_ms, (time.perf_counter() - start) * 1e3)
+        self.collections += 1
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        gc.unfreeze()
+        if self._was_enabled:
+            gc.enable()
