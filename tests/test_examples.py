@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,6 +25,28 @@ def run_example(name: str, tmp_path: Path) -> str:
     )
     assert result.returncode == 0, result.stderr
     return result.stdout
+
+
+@pytest.fixture(scope="module")
+def soft_wall_output(tmp_path_factory: pytest.TempPathFactory) -> str:
+    return run_example("soft_wall_press.py", tmp_path_factory.mktemp("soft_wall"))
+
+
+NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?")
+
+
+def quoted_output(rst: str) -> list[str]:
+    """The lines of the literal blocks (a paragraph ending in ``::``) of a page."""
+    lines, quoted, inside = rst.splitlines(), [], False
+    for index, line in enumerate(lines):
+        if inside:
+            if line.strip() and not line.startswith(" "):
+                inside = False
+            elif line.strip():
+                quoted.append(line.strip())
+        if line.rstrip().endswith("::") and not line.lstrip().startswith(".."):
+            inside = index + 1 < len(lines) and not lines[index + 1].strip()
+    return quoted
 
 
 def test_every_example_is_covered() -> None:
@@ -56,8 +79,8 @@ def test_deepc_reaches_the_set_point(tmp_path: Path) -> None:
     assert error < 1e-3
 
 
-def test_soft_wall_press_holds_the_target_force(tmp_path: Path) -> None:
-    out = run_example("soft_wall_press.py", tmp_path)
+def test_soft_wall_press_holds_the_target_force(soft_wall_output: str) -> None:
+    out = soft_wall_output
     assert "pad model: largest 20-step prediction error" in out
     mean, deviation = re.search(
         r"force ([0-9.]+) N \(target 3.0 N, largest deviation ([0-9.]+) N\)", out
@@ -71,3 +94,20 @@ def test_soft_wall_press_holds_the_target_force(tmp_path: Path) -> None:
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda path: path.name)
 def test_example_has_a_docstring_saying_how_to_run_it(path: Path) -> None:
     assert f"python examples/{path.name}" in path.read_text()
+
+
+def test_tutorial_quotes_what_the_script_prints(soft_wall_output: str) -> None:
+    printed = [line.strip() for line in soft_wall_output.splitlines()]
+    quoted = quoted_output((ROOT / "docs" / "tutorial.rst").read_text())
+    assert len(quoted) >= 8
+    for line in quoted:
+        words = NUMBER.sub("#", line).split()
+        same_words = [out for out in printed if NUMBER.sub("#", out).split() == words]
+        assert same_words, f"the tutorial quotes a line the script does not print: {line}"
+        numbers = [float(value) for value in NUMBER.findall(line)]
+        assert any(
+            np.allclose([float(v) for v in NUMBER.findall(out)], numbers, rtol=0.1, atol=0.0)
+            for out in same_words
+        ), f"the tutorial quotes {line!r}, the script prints {same_words}"
+    qp_line = next(line for line in printed if line.startswith("QP:"))
+    assert f"``{qp_line}``" in (ROOT / "docs" / "tutorial.rst").read_text()

@@ -52,6 +52,7 @@ def test_local_links_point_at_files() -> None:
     for target in re.findall(r"\]\(([^)#]+)\)", README):
         assert "://" not in target, f"link outside the repository: {target}"
         assert (ROOT / target).exists(), target
+    assert "DESIGN" not in README
 
 
 PYTHON_BLOCKS = [code for language, code in code_blocks(README) if language == "python"]
