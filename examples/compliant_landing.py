@@ -13,10 +13,11 @@ Run it with ``python examples/compliant_landing.py``.
 import numpy as np
 
 from hybrid_deepc import MPCSolver
+from hybrid_deepc.compile import compile_problem
 from problems.compliant.landing import build_landing_mpc
 
 N, T_INI = 25, 10
-compiled = build_landing_mpc(N, T_INI).compile()
+compiled = compile_problem(build_landing_mpc(N, T_INI))
 values = {
     "x0": [0.05, -0.8],  # 5 cm above the surface, falling at 0.8 m/s
     "z_ref": np.full(N + 1, -0.01),  # rest 1 cm deep in the surface

@@ -12,6 +12,7 @@ Run it with ``python examples/deepc_tracking.py``.
 import numpy as np
 
 from hybrid_deepc import HybridMPC, MPCSolver
+from hybrid_deepc.compile import compile_problem
 from problems.lti.system import DiscreteLTI
 
 T_INI, N, STEPS, TARGET = 4, 15, 60, 1.0
@@ -26,7 +27,7 @@ mpc.deepc("deepc", data, T_INI, inputs=u, outputs=y, lambda_g=1e-4, lambda_y=1e4
 y_ref = mpc.parameter("y_ref")
 mpc.minimize(y - y_ref, 10.0)
 mpc.minimize(u, 0.01)
-solver = MPCSolver(mpc.compile(), "osqp", eps_abs=1e-7, eps_rel=1e-7)
+solver = MPCSolver(compile_problem(mpc), "osqp", eps_abs=1e-7, eps_rel=1e-7)
 
 x = np.zeros(system.n)
 u_log, y_log = [np.zeros(1)] * T_INI, [np.zeros(1)] * T_INI

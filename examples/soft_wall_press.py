@@ -28,7 +28,7 @@ from hybrid_deepc import (
     hstack,
     persistency_of_excitation,
 )
-from hybrid_deepc.compile import CompiledQP
+from hybrid_deepc.compile import CompiledQP, compile_problem
 
 DT = 0.01  # control period (s)
 MASS = 0.5  # cart mass (kg)
@@ -206,7 +206,7 @@ def main() -> dict:
     t_ini, horizon = 10, 20
     pad = FoamPad()
     pad_model = fit_pad_model(pad, t_ini, horizon)
-    compiled = build_press_mpc(pad_model).compile()
+    compiled = compile_problem(build_press_mpc(pad_model))
     print(f"QP: {compiled.n} variables, {compiled.m} rows, {compiled.n_theta} parameters")
     compare_backends(compiled, t_ini, ["free"] * 14 + ["contact"] * (horizon - 14))
     solver = MPCSolver(compiled, "daqp")  # dense active set on the condensed QP
