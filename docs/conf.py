@@ -16,7 +16,6 @@ version = __version__
 extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
-    "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
 ]
 
@@ -38,7 +37,12 @@ autodoc_default_options = {"show-inheritance": True}
 
 html_theme = "alabaster"
 html_title = f"hybrid-deepc {release}"
-html_theme_options = {"description": "hybrid data-driven predictive control", "fixed_sidebar": True}
+html_theme_options = {
+    "description": "hybrid data-driven predictive control",
+    "fixed_sidebar": True,
+    "show_powered_by": False,
+}
+html_show_sphinx = False
 
 # The Python domain splits an attribute's type ("numpy.ndarray, shape (n, m)")
 # into words and looks each up; a shape letter that several classes use as an
