@@ -21,12 +21,30 @@ PACKAGE = "hybrid_deepc"
 
 
 def all_modules() -> list[ModuleType]:
-    """The package and every module below it, imported, in name order."""
+    """The package and every public module below it, imported, in name order.
+
+    Raises
+    ------
+    ImportError
+        When a module needs a package that is not installed (the reference
+        documents every module: install the extras, as ``make docs`` does).
+    """
     root = importlib.import_module(PACKAGE)
     names = [PACKAGE] + [
-        info.name for info in pkgutil.walk_packages(root.__path__, prefix=f"{PACKAGE}.")
+        info.name
+        for info in pkgutil.walk_packages(root.__path__, prefix=f"{PACKAGE}.")
+        if not any(part.startswith("_") for part in info.name.split("."))
     ]
-    return [importlib.import_module(name) for name in sorted(names)]
+    modules = []
+    for name in sorted(names):
+        try:
+            modules.append(importlib.import_module(name))
+        except ImportError as error:
+            raise ImportError(
+                f"the API reference imports {name}, which needs {error.name or error}: "
+                "install every extra first (pip install -e '.[all]'; make docs does)"
+            ) from error
+    return modules
 
 
 def is_package(module: ModuleType) -> bool:
