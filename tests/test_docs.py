@@ -6,12 +6,15 @@ The Sphinx build itself (``make docs``, warnings as errors) runs in CI after
 
 from __future__ import annotations
 
+import argparse
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from hybrid_deepc.cli import build_parser
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -73,3 +76,25 @@ def test_page_links_stay_in_the_repository(page: Path) -> None:
     text = page.read_text()
     assert "://" not in text, f"{page.name} links outside the repository"
     assert "DESIGN" not in text
+
+
+def subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The sub-parsers of ``parser`` by name."""
+    found: dict[str, argparse.ArgumentParser] = {}
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            found.update(action.choices)
+    return found
+
+
+def test_pogox_guide_documents_every_command_and_option() -> None:
+    pogox = subcommands(build_parser())["pogox"]
+    guide = (DOCS / "pogox.rst").read_text()
+    commands = subcommands(pogox)
+    assert {"collect", "predict", "plan", "estimate", "run", "compare"} <= set(commands)
+    for name, command in commands.items():
+        assert f"hybrid-deepc pogox {name}" in guide, name
+        for action in command._actions:
+            for option in action.option_strings:
+                if option.startswith("--") and option != "--help":
+                    assert option in guide, f"pogox {name} {option}"
