@@ -24,8 +24,9 @@ from problems.pogox.checks.estimate import (
 )
 from problems.pogox.estimation.mhe import BIAS, FORCE, PogoXEstimator
 from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning, pogox_model
+from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.robot.terrains import MattressTerrain
+from problems.pogox.robot.terrains import MattressTerrain, make_terrain
 from problems.pogox.types import PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
@@ -315,3 +316,18 @@ def test_benchmark_replays_the_same_run_on_each_backend(tmp_path: Path) -> None:
     assert rows[0]["force_rmse_n"] == pytest.approx(rows[1]["force_rmse_n"], rel=1e-2)
     assert rows[0]["setups"] == 1  # OSQP only updates vectors, whatever the lost readings
     assert (tmp_path / "mhe_update.png").stat().st_size > 0
+
+
+def test_an_estimator_without_history_estimates_the_same() -> None:
+    kept, bare = PogoXEstimator(), PogoXEstimator(keep_history=False)
+    with make_plant(RobotParams(), make_terrain("rigid"), SimulationParams()) as plant:
+        measurement = plant.reset(z0=1.2, seed=0)
+        states = [(kept.update(None, measurement), bare.update(None, measurement))]
+        for _ in range(60):
+            plant.step(3.0)
+            measurement = plant.observe()
+            states.append((kept.update(3.0, measurement), bare.update(3.0, measurement)))
+    assert all(a == b for a, b in states)
+    assert len(kept.history().time) == len(states)
+    with pytest.raises(PogoXError, match="keeps no history"):
+        bare.history()

@@ -153,6 +153,9 @@ class PogoXEstimator:
     solver_wrapper : callable, optional
         Wraps the window QP's solver (see
         :class:`~hybrid_deepc.estimation.MovingHorizonEstimator`).
+    keep_history : bool
+        Keep every estimate for :meth:`history` (about 300 bytes an update);
+        a closed loop passes False so its memory does not grow with the run.
     **settings
         Backend settings, on top of :data:`SOLVER_SETTINGS` for that backend.
 
@@ -188,8 +191,10 @@ class PogoXEstimator:
         tuning: MHETuning | None = None,
         solver: str = "osqp",
         solver_wrapper: Callable[[MPCSolver], MPCSolver] | None = None,
+        keep_history: bool = True,
         **settings: Any,
     ) -> None:
+        self.keep_history = keep_history
         self.robot = robot or RobotParams()
         self.sim = sim or SimulationParams()
         self.tuning = tuning or MHETuning()
@@ -286,8 +291,9 @@ class PogoXEstimator:
             periods = round((measurement.time - self._time) / self.sim.dt)
             if periods < 1:
                 self.repeated_measurements += 1
-                self._rows.append(self._rows[-1])
-                self._sources.append(self._sources[-1])
+                if self.keep_history:
+                    self._rows.append(self._rows[-1])
+                    self._sources.append(self._sources[-1])
                 return self._state
             self._step_missed_periods(applied, periods - 1)
         self._time = measurement.time
@@ -299,19 +305,20 @@ class PogoXEstimator:
         self.failed_solves += int(result.source == "kalman" and result.status != SolveStatus.SOLVED)
         self._bias = float(result.x[BIAS])
         state = self._state_of(result.x, applied, measurement, result.source)
-        self._rows.append(
-            (
-                state.time,
-                state.z,
-                state.zdot,
-                state.force,
-                state.bias,
-                state.interaction_force,
-                stance,
-                result.solve_time,
+        if self.keep_history:
+            self._rows.append(
+                (
+                    state.time,
+                    state.z,
+                    state.zdot,
+                    state.force,
+                    state.bias,
+                    state.interaction_force,
+                    stance,
+                    result.solve_time,
+                )
             )
-        )
-        self._sources.append(result.source)
+            self._sources.append(result.source)
         self._state = state
         return state
 
@@ -369,7 +376,15 @@ class PogoXEstimator:
         )
 
     def history(self) -> EstimateHistory:
-        """Every estimate since the last reset, as arrays (one row per update)."""
+        """Every estimate since the last reset, as arrays (one row per update).
+
+        Raises
+        ------
+        PogoXError
+            If the estimator was made with ``keep_history=False``.
+        """
+        if not self.keep_history:
+            raise PogoXError("this PogoXEstimator keeps no history (keep_history=False)")
         table = np.array(self._rows, dtype=float).reshape(-1, 8).T
         return EstimateHistory(
             time=table[0],

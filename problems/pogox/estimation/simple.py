@@ -93,5 +93,5 @@ def make_estimator(name: str, robot: RobotParams, simulator: Any | None) -> Stat
     if name == "newton":
         return NewtonEstimator(robot.body_mass)
     if name == "mhe":
-        return PogoXEstimator(robot)
+        return PogoXEstimator(robot, keep_history=False)  # a closed loop's memory stays flat
     raise PogoXError(f"unknown estimator '{name}'; choose one of {', '.join(ESTIMATORS)}")
