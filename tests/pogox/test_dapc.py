@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 from pathlib import Path
@@ -17,6 +18,7 @@ from problems.pogox.control.controllers import diverse_cycles, fit_models, make_
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.metrics import ForcePredictions
+from problems.pogox.control.recorder import LOG_FIELDS, LogRow, RunRecorder, read_log
 from problems.pogox.control.reference import SampledHop, recorded_hop
 from problems.pogox.control.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
@@ -335,3 +337,57 @@ def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(
     assert not metrics["fell"] and metrics["touchdowns"] >= 3
     assert metrics["fallbacks"] == 0
     assert np.isfinite(metrics["height_rmse_m"]) and metrics["height_rmse_m"] < 0.02
+
+
+NAN = float("nan")
+
+
+def test_a_log_reads_back_as_it_was_written(tmp_path: Path) -> None:
+    rows = [
+        LogRow(
+            0.0,
+            0.0,
+            1.3,
+            -0.1,
+            1.3,
+            0.0,
+            2.5,
+            0,
+            float("nan"),
+            0.0,
+            float("nan"),
+            "",
+            "solved",
+            0,
+            0.2,
+        ),
+        LogRow(
+            0.005,
+            0.005,
+            1.2,
+            0.3,
+            1.25,
+            1e-300,
+            -3.0,
+            1,
+            12.5,
+            11.0,
+            12.0,
+            "ground",
+            "max_iter",
+            1,
+            7.5,
+        ),
+    ]
+    with RunRecorder(tmp_path / "log.csv"):
+        pass
+    assert all(column.size == 0 for column in read_log(tmp_path / "log.csv").values())
+    with RunRecorder(tmp_path / "log.csv") as recorder:
+        for row in rows:
+            recorder.add(row)
+    columns = read_log(tmp_path / "log.csv")
+    assert list(columns) == list(LOG_FIELDS)
+    for k, row in enumerate(rows):
+        for name, value in zip(LOG_FIELDS, dataclasses.astuple(row), strict=True):
+            np.testing.assert_equal(columns[name][k], value)
+    assert columns["contact"].dtype == np.int64 and columns["status"].dtype.kind == "U"

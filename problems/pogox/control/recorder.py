@@ -86,18 +86,30 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
     """The columns of a log written by :class:`RunRecorder`, one array of shape ``(steps,)`` each.
 
     Floats and integers come back as ``float64`` and ``int64`` arrays, the
-    text columns as string arrays.
+    text columns as string arrays. The numbers are parsed by ``numpy.loadtxt``
+    straight into arrays (a long run's log costs its arrays, not a Python
+    object per cell).
     """
     with path.open(newline="") as handle:
-        reader = csv.reader(handle)
-        header = next(reader)
-        columns: list[list[str]] = [[] for _ in header]
-        for row in reader:
-            for column, cell in zip(columns, row, strict=True):
-                column.append(cell)
+        header = next(csv.reader(handle))
+        texts = [i for i, name in enumerate(header) if LOG_TYPES[name] is str]
+        text_columns: list[list[str]] = [[] for _ in texts]
+        steps = 0
+        for row in csv.reader(handle):
+            steps += 1
+            for column, i in zip(text_columns, texts, strict=True):
+                column.append(row[i])
+    numbers = [i for i in range(len(header)) if i not in texts]
+    table = (
+        np.loadtxt(path, delimiter=",", skiprows=1, usecols=numbers, ndmin=2)
+        if steps
+        else np.empty((0, len(numbers)))
+    )
+    columns = {header[i]: table[:, j] for j, i in enumerate(numbers)}
+    columns |= {header[i]: np.array(c, dtype=str) for i, c in zip(texts, text_columns, strict=True)}
     return {
-        name: np.array(column, dtype=LOG_TYPES[name]) if column else np.empty(0, LOG_TYPES[name])
-        for name, column in zip(header, columns, strict=True)
+        name: columns[name].astype(LOG_TYPES[name]) if LOG_TYPES[name] is not str else columns[name]
+        for name in header
     }
 
 
