@@ -32,9 +32,9 @@ from problems.pogox.terrains import make_terrain
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 MATTRESS = make_terrain("mattress")
-#: PX4's 1 s OFFBOARD rule and 1.5 s pre-stream shortened, to keep the tests quick.
+#: PX4's 1.5 s pre-stream and 2 s auto-disarm after landing shortened, to keep the tests quick.
 QUICK_PX4 = {"offboard_prestream_s": 0.4}
-QUICK_LOOPBACK = {"offboard_min_duration_s": 0.3}
+QUICK_LOOPBACK = {"disarm_after_landing_s": 0.2}
 
 
 @pytest.fixture(autouse=True)

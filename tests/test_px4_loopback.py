@@ -38,8 +38,8 @@ from problems.pogox.terrains import RigidTerrain
 
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
-#: Shorter than PX4's 1 s offboard rule, to keep tests quick; the handshake test uses 1 s.
-QUICK_STREAM_RULE = {"offboard_min_duration_s": 0.3}
+#: Auto-disarm 0.2 s after landing instead of PX4's 2 s, to keep tests quick.
+QUICK_STREAM_RULE = {"disarm_after_landing_s": 0.2}
 QUICK_PRESTREAM = {"offboard_prestream_s": 0.4}
 
 Factory = Callable[..., LoopbackAutopilot]
@@ -148,8 +148,8 @@ def test_missing_autopilot_times_out_naming_the_heartbeat() -> None:
     assert time.monotonic() - started < 2.0
 
 
-def test_offboard_is_refused_without_a_prior_stream(autopilot: Factory) -> None:
-    pilot = autopilot()
+def test_a_refused_offboard_switch_raises_command_rejected(autopilot: Factory) -> None:
+    pilot = autopilot(offboard_loss_timeout_s=0.0)  # no setpoint is ever recent enough
     config = adapter_config(f"udpout:127.0.0.1:{pilot.port}", offboard_prestream_s=0.0)
     with Px4Plant(config) as px4, pytest.raises(CommandRejected) as refused:
         px4.reset()
@@ -170,7 +170,7 @@ def test_link_loss_is_detected_within_the_threshold_and_stops_the_stream(
         fly(px4, 0.5)
         silenced = time.monotonic()
         pilot.set_transmitting(False)
-        with pytest.raises(LinkLost, match=r"LOCAL_POSITION_NED|ATTITUDE|HIGHRES_IMU") as lost:
+        with pytest.raises(LinkLost, match="no valid message from the autopilot") as lost:
             fly(px4, 5.0)
         detected = time.monotonic()
         latency = detected - silenced

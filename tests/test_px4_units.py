@@ -220,7 +220,7 @@ def test_connection_strings() -> None:
     ("field", "value", "match"),
     [
         ("setpoint_rate_hz", 2.0, "2.0 Hz"),
-        ("heartbeat_timeout_s", 0.5, "heartbeat period"),
+        ("heartbeat_timeout_s", 2.9, "three missed beats"),
         ("link_timeout_s", 0.0, "link_timeout_s"),
         ("position_source", "GPS_RAW_INT", "position_source"),
         ("on_exit", "hover", "on_exit"),

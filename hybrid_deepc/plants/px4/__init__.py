@@ -9,7 +9,12 @@ and :mod:`.streamer` (the two link threads), :mod:`.telemetry` (messages ->
 :mod:`.loopback` (the simulated autopilot).
 """
 
-from hybrid_deepc.plants.px4.errors import CommandRejected, MessageTimeout, Px4Error
+from hybrid_deepc.plants.px4.errors import (
+    AmbiguousAutopilot,
+    CommandRejected,
+    MessageTimeout,
+    Px4Error,
+)
 from hybrid_deepc.plants.px4.loopback import (
     LoopbackAutopilot,
     LoopbackConfig,
@@ -23,6 +28,7 @@ from hybrid_deepc.plants.px4.telemetry import RangeContactModel
 from hybrid_deepc.plants.px4.thrust import ThrustLimits, ThrustModel, thrust_command
 
 __all__ = [
+    "AmbiguousAutopilot",
     "AutoSubMode",
     "CommandRejected",
     "LoopbackAutopilot",

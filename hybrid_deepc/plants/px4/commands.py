@@ -1,4 +1,12 @@
-"""COMMAND_LONG with acknowledgement: send, wait for the COMMAND_ACK, retry, judge the result."""
+"""COMMAND_LONG with acknowledgement: send, wait for the COMMAND_ACK, retry, judge the result.
+
+An unanswered command is resent (MAVLink's command protocol: the same command
+with ``confirmation`` counting the resends) with a bounded backoff: the first
+attempt waits ``timeout`` for its COMMAND_ACK, each further one twice as long
+as the one before, at most :data:`MAX_BACKOFF` times ``timeout``. On a lossy
+link a command and its acknowledgement are both lost now and then; the
+resends make a command fail only when ``retries + 1`` attempts in a row are.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +19,9 @@ from hybrid_deepc.plants.px4.errors import CommandRejected, MessageTimeout
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
 
 logger = logging.getLogger(__name__)
+
+#: The longest wait of one attempt, in units of the first attempt's.
+MAX_BACKOFF = 4.0
 
 
 def command_name(command: int) -> str:
@@ -36,7 +47,8 @@ class CommandClient:
     link : MavlinkLink
         Where to send.
     timeout : float
-        Time to wait for the acknowledgement of one attempt (s).
+        Time to wait for the acknowledgement of the first attempt (s); later
+        attempts wait longer (see the module docstring).
     retries : int
         Resends (with increasing ``confirmation``) after a silent attempt.
     """
@@ -62,7 +74,7 @@ class CommandClient:
     def run(self, command: int, *params: float) -> None:
         """Send ``command`` with up to seven ``params`` and wait until it is accepted.
 
-        ``MAV_RESULT_IN_PROGRESS`` extends the wait by one more timeout.
+        ``MAV_RESULT_IN_PROGRESS`` extends the wait of the attempt by its timeout.
 
         Raises
         ------
@@ -74,7 +86,10 @@ class CommandClient:
         name = command_name(command)
         padded = [float(p) for p in params] + [0.0] * (7 - len(params))
         system, component = self._target
+        waited = 0.0
         for confirmation in range(self._retries + 1):
+            timeout = self._timeout * min(2.0**confirmation, MAX_BACKOFF)
+            waited += timeout
             with self._ready:
                 self._acks.pop(command, None)
             self._link.send(
@@ -82,7 +97,7 @@ class CommandClient:
                     system, component, command, confirmation, *padded
                 )
             )
-            ack = self._wait(command, self._timeout)
+            ack = self._wait(command, timeout)
             if ack is None:
                 logger.debug("%s: no COMMAND_ACK (attempt %d)", name, confirmation + 1)
                 continue
@@ -90,11 +105,7 @@ class CommandClient:
                 logger.debug("%s accepted", name)
                 return
             raise CommandRejected(name, ack.result, result_name(ack.result))
-        raise MessageTimeout(
-            f"COMMAND_ACK for {name}",
-            self._timeout * (self._retries + 1),
-            f"{self._retries + 1} attempts",
-        )
+        raise MessageTimeout(f"COMMAND_ACK for {name}", waited, f"{self._retries + 1} attempts")
 
     def _wait(self, command: int, timeout: float) -> Any | None:
         deadline = time.monotonic() + timeout

@@ -46,3 +46,20 @@ class CommandRejected(Px4Error):
         self.command = command
         self.result = result
         self.result_name = result_name
+
+
+class AmbiguousAutopilot(Px4Error):
+    """More than one PX4 autopilot answered and none was named (``Px4Config.target_system``).
+
+    Attributes
+    ----------
+    candidates : tuple of str
+        The autopilots heard, e.g. ``system 2 component 1 (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4)``.
+    """
+
+    def __init__(self, candidates: tuple[str, ...]) -> None:
+        super().__init__(
+            f"{len(candidates)} PX4 autopilots on the link: {'; '.join(candidates)}; "
+            "name the one to fly with Px4Config.target_system"
+        )
+        self.candidates = candidates

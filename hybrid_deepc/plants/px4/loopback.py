@@ -1,20 +1,49 @@
 """A PX4-like MAVLink autopilot over UDP on loopback, with any plant as its physics core.
 
 For tests and demos of :class:`~hybrid_deepc.plants.px4.Px4Plant` without a
-vehicle: it speaks real MAVLink 2 (pymavlink, ``common`` dialect) as system 1
-component 1, MAV_AUTOPILOT_PX4 and MAV_TYPE_QUADROTOR, and behaves like PX4
-where the adapter can tell:
+vehicle, and for other MAVLink stacks (MAVSDK accepts it as PX4): it speaks
+real MAVLink 2 (pymavlink, ``common`` dialect) as system 1 component 1,
+MAV_AUTOPILOT_PX4 and MAV_TYPE_QUADROTOR, and behaves like PX4 where a
+client can tell:
 
 - HEARTBEAT at 1 Hz with PX4's ``custom_mode`` and ``base_mode`` flags;
-- a COMMAND_ACK for every COMMAND_LONG addressed to it: SET_MESSAGE_INTERVAL
-  (LOCAL_POSITION_NED, ODOMETRY, ATTITUDE, HIGHRES_IMU, DISTANCE_SENSOR; no
-  telemetry until requested), DO_SET_MODE, COMPONENT_ARM_DISARM, NAV_LAND;
-- OFFBOARD (and arming in OFFBOARD) is refused with
-  MAV_RESULT_TEMPORARILY_REJECTED unless SET_ATTITUDE_TARGET has been arriving
-  faster than ``offboard_min_rate_hz`` for at least ``offboard_min_duration_s``;
-- in OFFBOARD, no setpoint for ``offboard_loss_timeout_s`` (PX4's
-  ``COM_OF_LOSS_T``) switches to AUTO.LAND; in AUTO.LAND it disarms as soon as
-  the core reports contact (PX4's land detector).
+- PX4's default stream set and rates without being asked
+  (:data:`~hybrid_deepc.plants.px4.loopback_streams.PX4_ONBOARD_STREAMS`, or
+  the ground-station set): LOCAL_POSITION_NED, ODOMETRY, ATTITUDE,
+  ATTITUDE_QUATERNION, HIGHRES_IMU, DISTANCE_SENSOR, GLOBAL_POSITION_INT,
+  EXTENDED_SYS_STATE (landed state), SYS_STATUS (battery, sensor health,
+  pre-arm check), BATTERY_STATUS, HOME_POSITION, PING requests;
+- a COMMAND_ACK for every COMMAND_LONG and COMMAND_INT addressed to it or to
+  every system (target 0): SET_MESSAGE_INTERVAL (-1 stops a stream, 0 restores
+  its default rate), REQUEST_MESSAGE (any message above and AUTOPILOT_VERSION),
+  REQUEST_AUTOPILOT_CAPABILITIES, DO_SET_MODE, COMPONENT_ARM_DISARM, NAV_LAND;
+  MAV_RESULT_UNSUPPORTED for the rest;
+- PING requests (target 0) are answered;
+- OFFBOARD, and arming in OFFBOARD, are accepted as PX4's offboard check does:
+  only with a SET_ATTITUDE_TARGET younger than ``offboard_loss_timeout_s``
+  (PX4's ``COM_OF_LOSS_T``), else MAV_RESULT_TEMPORARILY_REJECTED;
+- in OFFBOARD, no setpoint for ``offboard_loss_timeout_s`` switches to AUTO.LAND;
+- a land detector: landed once the core has reported contact for
+  ``land_detector_s``, in the air as soon as it does not; disarming while not
+  landed is refused (MAV_RESULT_TEMPORARILY_REJECTED) unless forced (param2
+  21196); armed and landed for ``disarm_after_landing_s`` after having been in
+  the air disarms by itself (PX4's ``COM_DISARM_LAND``).
+
+What it does not emulate (a client relying on these sees the difference):
+
+- no position, velocity, hold or landing controller: outside OFFBOARD (and
+  disarmed) the core gets ``idle_thrust_n``; AUTO.LOITER and AUTO.LAND only
+  change the mode; NAV_TAKEOFF, missions, RTL, goto are unsupported;
+- the commanded attitude and body rates are not applied (the cores are 1-D:
+  only the thrust acts); offboard position, velocity, acceleration and
+  actuator setpoints are ignored and do not count for the offboard check;
+- no parameters (PARAM_*), missions, FTP, component metadata, TIMESYNC, log
+  streaming, events, STATUSTEXT, SYSTEM_TIME, GPS_RAW_INT, VFR_HUD, RC;
+- no pre-flight checks or pre-flight auto-disarm (``COM_DISARM_PRFLT``): it is
+  always ready to arm; no failsafe other than the offboard loss;
+- battery, home and sensor health are constants; no noise beyond the core's;
+- one link: it answers the address the newest datagram came from
+  (pymavlink's ``udpin``), no MAVLink routing or forwarding, no signing.
 
 Physics runs in real time (wall clock), not lock-step: the core is stepped
 every ``core.dt`` seconds with the newest received thrust held in between
@@ -23,19 +52,16 @@ physics tick that produced it, stamped with that tick's boot time, every
 ``round(interval / core.dt)`` ticks (every tick at most: a requested rate above
 the physics rate gets the physics rate). In OFFBOARD and armed the thrust is
 the received normalised thrust through ``thrust_model``; in every other mode
-the core gets ``idle_thrust_n``: there is no position or landing controller,
-and the commanded attitude is not applied (the cores are 1-D). With
-``hold_until_offboard`` the core is not stepped at all until it is first armed
-in OFFBOARD: it hangs at its initial state, as if held by hand, so a vehicle
-that cannot hover by itself (PogoX at the apex of its hop) survives the
-adapter's pre-stream and mode switch.
+the core gets ``idle_thrust_n``. With ``hold_until_offboard`` the core is not
+stepped at all until it is first armed in OFFBOARD: it hangs at its initial
+state, as if held by hand, so a vehicle that cannot hover by itself (PogoX at
+the apex of its hop) survives the adapter's pre-stream and mode switch.
 
 The physics core is any object with the :class:`~hybrid_deepc.plants.Plant`
 methods ``reset(z0)``, ``step(u)``, ``observe()`` and attribute ``dt``, e.g.
 :class:`~hybrid_deepc.plants.point_mass.VerticalPointMass` or the PogoX
-MuJoCo plant. Its measurement is published as LOCAL_POSITION_NED and
-ODOMETRY (NED, origin at the nominal ground), ATTITUDE, HIGHRES_IMU (specific
-force in the body frame) and DISTANCE_SENSOR (its ``range_m``, when not None).
+MuJoCo plant. Its measurement is published in the messages above (NED, origin
+at the nominal ground; DISTANCE_SENSOR only when its ``range_m`` is not None).
 """
 
 from __future__ import annotations
@@ -44,35 +70,31 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import Any, Protocol, Self
 
 from hybrid_deepc.plants.base import Measurement, PlantError
-from hybrid_deepc.plants.px4.frames import (
-    conjugate,
-    quaternion_to_euler,
-    quaternion_zup_to_ned,
-    rotate,
-    zup_to_ned,
-)
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
+from hybrid_deepc.plants.px4.loopback_streams import (
+    PUBLISHABLE,
+    PX4_ONBOARD_STREAMS,
+    StreamEncoder,
+    VehicleInfo,
+)
 from hybrid_deepc.plants.px4.modes import AUTO_LAND, AUTO_LOITER, OFFBOARD, MainMode, Px4Mode
 from hybrid_deepc.plants.px4.plant import Px4Config, Px4Plant
 from hybrid_deepc.plants.px4.thrust import ThrustModel
 
 logger = logging.getLogger(__name__)
 
-#: Telemetry the loopback can publish.
-PUBLISHABLE = {
-    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
-    mavlink2.MAVLINK_MSG_ID_ODOMETRY: "ODOMETRY",
-    mavlink2.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
-    mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: "HIGHRES_IMU",
-    mavlink2.MAVLINK_MSG_ID_DISTANCE_SENSOR: "DISTANCE_SENSOR",
-}
+#: COMPONENT_ARM_DISARM param2 that forces arming or disarming (PX4 skips its checks).
+FORCE_MAGIC = 21196
+
+#: Message ids by name, for the streams.
+MESSAGE_IDS = {name: message_id for message_id, name in PUBLISHABLE.items()}
 
 #: A physics tick later than this many periods is not caught up but skipped (counted).
 MAX_LAG_TICKS = 5
@@ -107,14 +129,20 @@ class LoopbackConfig:
         Its MAVLink ids.
     heartbeat_rate_hz : float
         HEARTBEAT rate (Hz).
+    default_streams : mapping of str to float
+        Messages streamed from the start, with their rates (Hz): PX4's
+        onboard-link defaults unless given
+        (:mod:`~hybrid_deepc.plants.px4.loopback_streams`).
     default_rate_hz : float
-        Rate of a message requested with interval 0 ("default rate", Hz).
-    offboard_min_rate_hz : float
-        Setpoints must come faster than this (Hz) to count as a stream.
-    offboard_min_duration_s : float
-        ... for at least this long (s) before OFFBOARD is allowed.
+        Rate of a message requested with interval 0 that has no default rate (Hz).
     offboard_loss_timeout_s : float
-        No setpoint for this long (s) in OFFBOARD switches to AUTO.LAND.
+        PX4's ``COM_OF_LOSS_T`` (s): OFFBOARD needs a setpoint younger than
+        this, and no setpoint for this long in OFFBOARD switches to AUTO.LAND.
+    land_detector_s : float
+        Contact for this long (s) means landed.
+    disarm_after_landing_s : float or None
+        Armed and landed for this long (s) after having flown disarms (PX4's
+        ``COM_DISARM_LAND``); None never disarms by itself.
     idle_thrust_n : float
         Thrust on the core outside OFFBOARD or disarmed (N).
     initial_height_m : float or None
@@ -126,6 +154,8 @@ class LoopbackConfig:
         measurement.
     range_limits_m : tuple of float
         DISTANCE_SENSOR ``(min_distance, max_distance)`` (m).
+    info : VehicleInfo
+        Home position, battery and firmware version it reports.
     """
 
     thrust_model: ThrustModel
@@ -133,14 +163,24 @@ class LoopbackConfig:
     system_id: int = 1
     component_id: int = mavlink2.MAV_COMP_ID_AUTOPILOT1
     heartbeat_rate_hz: float = 1.0
+    default_streams: Mapping[str, float] = field(default_factory=lambda: dict(PX4_ONBOARD_STREAMS))
     default_rate_hz: float = 10.0
-    offboard_min_rate_hz: float = 2.0
-    offboard_min_duration_s: float = 1.0
     offboard_loss_timeout_s: float = 1.0
+    land_detector_s: float = 0.3
+    disarm_after_landing_s: float | None = 2.0
     idle_thrust_n: float = 0.0
     initial_height_m: float | None = None
     hold_until_offboard: bool = False
     range_limits_m: tuple[float, float] = (0.0, 10.0)
+    info: VehicleInfo = field(default_factory=VehicleInfo)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.default_streams) - set(MESSAGE_IDS))
+        if unknown:
+            raise PlantError(
+                f"LoopbackConfig.default_streams: cannot publish {unknown}; "
+                f"known: {sorted(MESSAGE_IDS)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -156,7 +196,7 @@ class LoopbackStats:
     max_setpoint_gap_s : float
         Longest time between two consecutive setpoints so far (s).
     commands : int
-        COMMAND_LONG messages answered.
+        COMMAND_LONG and COMMAND_INT messages answered.
     published : int
         Telemetry messages sent (HEARTBEAT excluded).
     physics_steps, skipped_ticks : int
@@ -207,10 +247,13 @@ class LoopbackAutopilot:
         self._boot = time.monotonic()
         self._measurement: Measurement | None = None
         self._thrust = 0.0
+        self._encoder: StreamEncoder | None = None
         self._ticks_between: dict[int, int] = {}
         self._ticks_left: dict[int, int] = {}
-        self._stream_since: float | None = None
         self._last_setpoint: float | None = None
+        self._contact_since: float | None = None
+        self._landed_since: float | None = None
+        self._flown_since_arming = False
         self._max_gap = 0.0
         self._setpoints = self._commands = self._published = 0
         self._physics_steps = self._skipped = 0
@@ -226,6 +269,11 @@ class LoopbackAutopilot:
     def armed(self) -> bool:
         """Whether it is armed."""
         return self._armed
+
+    @property
+    def landed(self) -> bool:
+        """What its land detector says (see the module docstring)."""
+        return self._landed_since is not None
 
     @property
     def held(self) -> bool:
@@ -275,6 +323,9 @@ class LoopbackAutopilot:
         self._measurement = self.core.reset(z0=self.config.initial_height_m)
         config = self.config
         self._link = MavlinkLink(config.connection, config.system_id, config.component_id)
+        self._encoder = StreamEncoder(self._link.mav, config.info, config.range_limits_m)
+        for name, rate_hz in config.default_streams.items():
+            self._set_interval(MESSAGE_IDS[name], 1e6 / rate_hz)
         self._boot = time.monotonic()
         self._thread.start()
         logger.info("loopback autopilot on %s (port %s)", config.connection, self._link.local_port)
@@ -335,27 +386,48 @@ class LoopbackAutopilot:
                 next_heartbeat = max(next_heartbeat + 1.0 / self.config.heartbeat_rate_hz, now)
 
     def _tick(self, now: float) -> None:
-        if self._mode == OFFBOARD and (
-            self._last_setpoint is None
-            or now - self._last_setpoint > self.config.offboard_loss_timeout_s
-        ):
+        if self._mode == OFFBOARD and not self._offboard_available(now):
             logger.warning("loopback: offboard setpoints lost, switching to AUTO.LAND")
             self._mode = AUTO_LAND
         engaged = self._armed and self._mode == OFFBOARD
-        if self._held:
-            if not engaged:
-                return
+        if self._held and engaged:
             logger.info("loopback: armed in OFFBOARD, releasing the held core")
             self._held = False
-        if engaged:
-            self.core.step(self.config.thrust_model.newtons(self._thrust))
-        else:
-            self.core.step(self.config.idle_thrust_n)
-        self._physics_steps += 1
-        self._measurement = self.core.observe()
-        if self._mode == AUTO_LAND and self._armed and self._measurement.contact:
+        if not self._held:
+            thrust = self.config.thrust_model.newtons(self._thrust) if engaged else None
+            self.core.step(self.config.idle_thrust_n if thrust is None else thrust)
+            self._physics_steps += 1
+            self._measurement = self.core.observe()
+        self._detect_landing(now)
+
+    def _detect_landing(self, now: float) -> None:
+        assert self._measurement is not None
+        config = self.config
+        if not self._measurement.contact:
+            self._contact_since = self._landed_since = None
+            self._flown_since_arming |= self._armed
+            return
+        if self._contact_since is None:
+            self._contact_since = now
+        if self._landed_since is None and now - self._contact_since >= config.land_detector_s:
+            self._landed_since = now
+        if (
+            self._armed
+            and self._flown_since_arming
+            and self._landed_since is not None
+            and config.disarm_after_landing_s is not None
+            and now - self._landed_since >= config.disarm_after_landing_s
+        ):
             logger.info("loopback: landed, disarming")
             self._armed = False
+
+    @property
+    def _landed_state(self) -> int:
+        if self.landed:
+            return mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if self._mode == AUTO_LAND:
+            return mavlink2.MAV_LANDED_STATE_LANDING
+        return mavlink2.MAV_LANDED_STATE_IN_AIR
 
     # ------------------------------------------------------------- receiving
 
@@ -363,9 +435,9 @@ class LoopbackAutopilot:
         kind = message.get_type()
         if kind == "SET_ATTITUDE_TARGET" and self._addressed(message):
             self._on_setpoint(message, now)
-        elif kind == "COMMAND_LONG" and self._addressed(message):
+        elif kind in ("COMMAND_LONG", "COMMAND_INT") and self._addressed(message):
             self._commands += 1
-            result = self._on_command(message, now)
+            result = self._on_command(message.command, command_params(message), now)
             self._send(
                 self._link.mav.command_ack_encode(
                     message.command,
@@ -376,72 +448,106 @@ class LoopbackAutopilot:
                     message.get_srcComponent(),
                 )
             )
+            self._send_requested(message.command, command_params(message), result)
+        elif kind == "PING" and message.target_system == 0:  # a request: answer it
+            self._send(
+                self._link.mav.ping_encode(
+                    message.time_usec,
+                    message.seq,
+                    message.get_srcSystem(),
+                    message.get_srcComponent(),
+                )
+            )
 
     def _addressed(self, message: Any) -> bool:
-        return (message.target_system, message.target_component) in (
-            (self.config.system_id, self.config.component_id),
-            (self.config.system_id, 0),
+        return message.target_system in (0, self.config.system_id) and (
+            message.target_component in (0, self.config.component_id)
         )
 
     def _on_setpoint(self, message: Any, now: float) -> None:
         self._setpoints += 1
-        gap = math.inf if self._last_setpoint is None else now - self._last_setpoint
-        if gap > 1.0 / self.config.offboard_min_rate_hz:
-            self._stream_since = now
-        if math.isfinite(gap):
-            self._max_gap = max(self._max_gap, gap)
+        if self._last_setpoint is not None:
+            self._max_gap = max(self._max_gap, now - self._last_setpoint)
         self._last_setpoint = now
         if not message.type_mask & mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
             thrust = message.thrust
             self._thrust = min(max(thrust, 0.0), 1.0) if math.isfinite(thrust) else 0.0
 
-    def _stream_healthy(self, now: float) -> bool:
-        config = self.config
+    def _offboard_available(self, now: float) -> bool:
+        """PX4's offboard check: a setpoint younger than ``COM_OF_LOSS_T``."""
         return (
             self._last_setpoint is not None
-            and self._stream_since is not None
-            and now - self._last_setpoint <= 1.0 / config.offboard_min_rate_hz
-            and now - self._stream_since >= config.offboard_min_duration_s
+            and now - self._last_setpoint <= self.config.offboard_loss_timeout_s
         )
 
-    def _on_command(self, message: Any, now: float) -> int:
-        command = message.command
+    def _on_command(self, command: int, params: tuple[float, ...], now: float) -> int:
         if command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(message.param1), message.param2)
-        if command == mavlink2.MAV_CMD_DO_SET_MODE:
-            if not int(message.param1) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return mavlink2.MAV_RESULT_UNSUPPORTED
-            return self._set_mode(Px4Mode(int(message.param2), int(message.param3)), now)
-        if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            if message.param1 == 0.0:
-                self._armed = False
-                return mavlink2.MAV_RESULT_ACCEPTED
-            if self._mode == OFFBOARD and not self._stream_healthy(now):
-                return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-            self._armed = True
+            return self._set_interval(int(params[0]), params[1])
+        if command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            return (
+                mavlink2.MAV_RESULT_ACCEPTED
+                if int(params[0]) in PUBLISHABLE
+                else mavlink2.MAV_RESULT_UNSUPPORTED
+            )
+        if command == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return mavlink2.MAV_RESULT_ACCEPTED
+        if command == mavlink2.MAV_CMD_DO_SET_MODE:
+            if not int(params[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mavlink2.MAV_RESULT_UNSUPPORTED
+            return self._set_mode(Px4Mode(int(params[1]), int(params[2])), now)
+        if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            return self._arm_disarm(round(params[0]), round(params[1]) == FORCE_MAGIC, now)
         if command == mavlink2.MAV_CMD_NAV_LAND:
             self._mode = AUTO_LAND
             return mavlink2.MAV_RESULT_ACCEPTED
         return mavlink2.MAV_RESULT_UNSUPPORTED
 
+    def _arm_disarm(self, action: int, forced: bool, now: float) -> int:
+        if action == 1:
+            if self._mode == OFFBOARD and not self._offboard_available(now) and not forced:
+                return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+            if not self._armed:
+                self._flown_since_arming = False
+            self._armed = True
+            return mavlink2.MAV_RESULT_ACCEPTED
+        if action == 0:
+            if self._armed and not self.landed and not forced:
+                logger.info("loopback: disarming refused, not landed")
+                return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+            self._armed = False
+            return mavlink2.MAV_RESULT_ACCEPTED
+        return mavlink2.MAV_RESULT_UNSUPPORTED
+
+    def _send_requested(self, command: int, params: tuple[float, ...], result: int) -> None:
+        """After the ACK: the message a REQUEST_MESSAGE or capabilities request asked for."""
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            return
+        if command == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._publish("AUTOPILOT_VERSION", time.monotonic())
+        elif command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            self._publish(PUBLISHABLE[int(params[0])], time.monotonic())
+
     def _set_interval(self, message_id: int, interval_us: float) -> int:
-        if message_id not in PUBLISHABLE:
+        name = PUBLISHABLE.get(message_id)
+        if name is None or name == "AUTOPILOT_VERSION":
             return mavlink2.MAV_RESULT_UNSUPPORTED
         if interval_us < 0.0:
             self._ticks_between.pop(message_id, None)
             self._ticks_left.pop(message_id, None)
+            return mavlink2.MAV_RESULT_ACCEPTED
+        if interval_us > 0.0:
+            period = interval_us * 1e-6
         else:
-            period = interval_us * 1e-6 if interval_us > 0.0 else 1.0 / self.config.default_rate_hz
-            self._ticks_between[message_id] = max(1, round(period / self.core.dt))
-            self._ticks_left[message_id] = 1
+            period = 1.0 / self.config.default_streams.get(name, self.config.default_rate_hz)
+        self._ticks_between[message_id] = max(1, round(period / self.core.dt))
+        self._ticks_left[message_id] = 1
         return mavlink2.MAV_RESULT_ACCEPTED
 
     def _set_mode(self, mode: Px4Mode, now: float) -> int:
         if mode.main not in tuple(MainMode):
             return mavlink2.MAV_RESULT_DENIED
-        if mode == OFFBOARD and not self._stream_healthy(now):
-            logger.info("loopback: OFFBOARD refused, no setpoint stream for long enough")
+        if mode == OFFBOARD and not self._offboard_available(now):
+            logger.info("loopback: OFFBOARD refused, no recent setpoint")
             return mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
         self._mode = mode
         return mavlink2.MAV_RESULT_ACCEPTED
@@ -471,58 +577,39 @@ class LoopbackAutopilot:
                 self._ticks_left[message_id] = left - 1
                 continue
             self._ticks_left[message_id] = self._ticks_between[message_id]
-            message = self._telemetry(message_id, now)
-            if message is not None:
-                self._send(message)
-                self._published += 1
+            self._publish(PUBLISHABLE[message_id], now)
 
-    def _telemetry(self, message_id: int, now: float) -> Any | None:
-        m, mav = self._measurement, self._link.mav
-        assert m is not None
-        boot_ms = int((now - self._boot) * 1e3) & 0xFFFFFFFF
-        boot_us = int((now - self._boot) * 1e6)
-        q_ned = quaternion_zup_to_ned(m.attitude)
-        velocity_ned = zup_to_ned((0.0, 0.0, m.zdot))
-        name = PUBLISHABLE[message_id]
-        if name == "LOCAL_POSITION_NED":
-            return mav.local_position_ned_encode(boot_ms, 0.0, 0.0, -m.z, *velocity_ned)
-        if name == "ODOMETRY":
-            nan21 = [math.nan] * 21
-            return mav.odometry_encode(
-                boot_us,
-                mavlink2.MAV_FRAME_LOCAL_NED,
-                mavlink2.MAV_FRAME_BODY_FRD,
-                0.0,
-                0.0,
-                -m.z,
-                list(q_ned),
-                *rotate(conjugate(q_ned), velocity_ned),
-                0.0,
-                0.0,
-                0.0,
-                nan21,
-                nan21,
-            )
-        if name == "ATTITUDE":
-            return mav.attitude_encode(boot_ms, *quaternion_to_euler(q_ned), 0.0, 0.0, 0.0)
-        if name == "HIGHRES_IMU":
-            force_body = rotate(conjugate(q_ned), zup_to_ned((0.0, 0.0, m.accel_z)))
-            return mav.highres_imu_encode(
-                boot_us, *force_body, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 20.0, 0b111
-            )
-        if m.range_m is None:
-            return None
-        low, high = self.config.range_limits_m
-        return mav.distance_sensor_encode(
-            boot_ms,
-            round(low * 100),
-            round(high * 100),
-            round(min(max(m.range_m, 0.0), 655.35) * 100),
-            mavlink2.MAV_DISTANCE_SENSOR_LASER,
-            0,
-            mavlink2.MAV_SENSOR_ROTATION_PITCH_270,
-            0,
+    def _publish(self, name: str, now: float) -> None:
+        assert self._encoder is not None and self._measurement is not None
+        message = self._encoder.encode(
+            name, self._measurement, now - self._boot, self._landed_state
         )
+        if message is not None:
+            self._send(message)
+            self._published += 1
+
+
+def command_params(message: Any) -> tuple[float, ...]:
+    """The seven parameters of a COMMAND_LONG, or of a COMMAND_INT (x, y, z as params 5-7)."""
+    if message.get_type() == "COMMAND_INT":
+        return (
+            message.param1,
+            message.param2,
+            message.param3,
+            message.param4,
+            float(message.x),
+            float(message.y),
+            message.z,
+        )
+    return (
+        message.param1,
+        message.param2,
+        message.param3,
+        message.param4,
+        message.param5,
+        message.param6,
+        message.param7,
+    )
 
 
 @contextmanager

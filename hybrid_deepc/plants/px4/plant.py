@@ -31,7 +31,7 @@ from typing import Literal, Self
 
 from hybrid_deepc.plants.base import LinkLost, Measurement, PlantError
 from hybrid_deepc.plants.px4.commands import CommandClient
-from hybrid_deepc.plants.px4.errors import MessageTimeout, Px4Error
+from hybrid_deepc.plants.px4.errors import AmbiguousAutopilot, MessageTimeout, Px4Error
 from hybrid_deepc.plants.px4.frames import Quaternion, quaternion_zup_to_ned
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
 from hybrid_deepc.plants.px4.modes import OFFBOARD, MainMode, Px4Mode
@@ -48,6 +48,9 @@ PX4_MIN_SETPOINT_RATE_HZ = 2.0
 
 #: :meth:`Px4Plant.reset` warns when the vehicle is farther than this from the ``z0`` asked (m).
 RESET_HEIGHT_TOLERANCE_M = 0.05
+
+#: The shortest ``heartbeat_timeout_s`` allowed (s): three missed beats of PX4's 1 Hz HEARTBEAT.
+MIN_HEARTBEAT_TIMEOUT_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -72,14 +75,25 @@ class Px4Config:
     telemetry_rate_hz : float
         Rate requested for every telemetry message (Hz).
     link_timeout_s : float
-        Telemetry older than this (s) means the link is lost.
+        The link is lost when nothing valid from the autopilot has arrived for
+        this long (s), and a monitored telemetry message older than this means
+        its data is stale: the flight ends too.
     heartbeat_timeout_s : float
-        Autopilot HEARTBEAT older than this (s) means the link is lost. PX4
-        sends its heartbeat at 1 Hz, so this must exceed 1 s.
+        An autopilot HEARTBEAT older than this (s) means the link is lost even
+        while telemetry arrives. PX4 beats at 1 Hz; at least
+        :data:`MIN_HEARTBEAT_TIMEOUT_S` (three missed beats), default 3.5 s
+        (as ground stations judge it), so that one or two lost heartbeats
+        never end a flight.
     connect_timeout_s : float
         Wait for the first autopilot HEARTBEAT and the first telemetry (s).
+    discovery_window_s : float
+        With ``target_system`` None, how long after the first PX4 HEARTBEAT
+        :meth:`Px4Plant.open` listens for other PX4 autopilots (s; a second
+        one is an error). Longer than PX4's 1 s heartbeat period by default.
     command_timeout_s : float
-        Wait for one COMMAND_ACK (s).
+        Wait for the COMMAND_ACK of the first attempt of a command (s); each
+        resend waits twice as long as the one before, at most 4 times this
+        (:mod:`~hybrid_deepc.plants.px4.commands`).
     command_retries : int
         Resends of an unanswered command.
     offboard_prestream_s : float
@@ -108,7 +122,10 @@ class Px4Config:
     source_component : int
         MAVLink component id of the adapter (MAV_COMP_ID_ONBOARD_COMPUTER).
     target_system : int or None
-        Autopilot system id; None takes the first PX4 HEARTBEAT's.
+        Autopilot system id. None: the one PX4 autopilot on the link (component
+        ``target_component``, MAV_AUTOPILOT_PX4, a vehicle MAV_TYPE); several is
+        an :class:`AmbiguousAutopilot` error. Every other system is ignored and
+        counted (``stats.receive.foreign``).
     target_component : int
         Autopilot component id (MAV_COMP_ID_AUTOPILOT1).
     """
@@ -120,10 +137,11 @@ class Px4Config:
     send_on_update: bool = True
     telemetry_rate_hz: float = 100.0
     link_timeout_s: float = 0.5
-    heartbeat_timeout_s: float = 1.5
+    heartbeat_timeout_s: float = 3.5
     connect_timeout_s: float = 5.0
+    discovery_window_s: float = 1.1
     command_timeout_s: float = 0.5
-    command_retries: int = 3
+    command_retries: int = 5
     offboard_prestream_s: float = 1.5
     initial_thrust_n: float = 0.0
     thrust_limits: ThrustLimits = field(default_factory=ThrustLimits)
@@ -153,13 +171,21 @@ class Px4Config:
                 f"Px4Config.setpoint_rate_hz must exceed PX4's {PX4_MIN_SETPOINT_RATE_HZ} Hz, "
                 f"got {self.setpoint_rate_hz!r}"
             )
-        if not self.heartbeat_timeout_s > 1.0:
+        if not self.heartbeat_timeout_s >= MIN_HEARTBEAT_TIMEOUT_S:
             raise Px4Error(
-                "Px4Config.heartbeat_timeout_s must exceed PX4's 1 s heartbeat period, "
+                f"Px4Config.heartbeat_timeout_s must be at least {MIN_HEARTBEAT_TIMEOUT_S} s "
+                f"(three missed beats of PX4's 1 s heartbeat period), "
                 f"got {self.heartbeat_timeout_s!r}"
             )
-        if self.offboard_prestream_s < 0.0 or self.command_retries < 0:
-            raise Px4Error("Px4Config.offboard_prestream_s and command_retries must be >= 0")
+        if (
+            self.offboard_prestream_s < 0.0
+            or self.command_retries < 0
+            or not self.discovery_window_s >= 0.0
+        ):
+            raise Px4Error(
+                "Px4Config.offboard_prestream_s, command_retries and discovery_window_s "
+                "must be >= 0"
+            )
         if self.position_source not in POSITION_SOURCES:
             raise Px4Error(
                 f"Px4Config.position_source must be one of {POSITION_SOURCES}, "
@@ -224,7 +250,8 @@ class Px4Plant:
             {
                 "HEARTBEAT": config.heartbeat_timeout_s,
                 **dict.fromkeys(config.telemetry, config.link_timeout_s),
-            }
+            },
+            link_timeout=config.link_timeout_s,
         )
         self._receiver: TelemetryReceiver | None = None
         self._streamer: SetpointStreamer | None = None
@@ -277,12 +304,19 @@ class Px4Plant:
     def open(self) -> None:
         """Connect: start both threads, find the PX4 HEARTBEAT, request and await telemetry.
 
+        With ``target_system`` None it also listens ``discovery_window_s``
+        after the first PX4 HEARTBEAT for other PX4 autopilots.
+        MAV_CMD_SET_MESSAGE_INTERVAL is resent with backoff while unanswered
+        (``command_retries``).
+
         Raises
         ------
         Px4Error
             The connection cannot be opened.
+        AmbiguousAutopilot
+            More than one PX4 autopilot answered and none was named.
         MessageTimeout
-            No PX4 HEARTBEAT (the message names any non-PX4 autopilot that
+            No PX4 HEARTBEAT (the message names any other autopilot that
             answered), or not every telemetry message, within ``connect_timeout_s``.
         CommandRejected
             PX4 refused a MAV_CMD_SET_MESSAGE_INTERVAL.
@@ -297,6 +331,7 @@ class Px4Plant:
             self._start_threads()
             self._find_autopilot()
             self._request_telemetry()
+            self._refuse_several_autopilots()
         except BaseException:
             self.close()
             raise
@@ -323,8 +358,8 @@ class Px4Plant:
         receiver, timeout = self._receiver, self.config.connect_timeout_s
         assert receiver is not None and self._commands is not None and self._streamer is not None
         if not receiver.wait_until(lambda: receiver.target is not None, timeout):
-            others = ", ".join(f"system {s} component {c}" for s, c in receiver.other_autopilots)
-            detail = f"only non-PX4 or unwanted autopilots answered ({others})" if others else ""
+            others = "; ".join(receiver.other_autopilots.values())
+            detail = f"only non-PX4 or unwanted autopilots answered: {others}" if others else ""
             raise MessageTimeout("PX4 HEARTBEAT", timeout, detail)
         assert receiver.target is not None
         self._commands.set_target(*receiver.target)
@@ -341,6 +376,15 @@ class Px4Plant:
             missing = ", ".join(self._monitor.missing())
             raise MessageTimeout(missing, config.connect_timeout_s, "requested telemetry")
         self._monitor.activate()
+
+    def _refuse_several_autopilots(self) -> None:
+        receiver = self._receiver
+        assert receiver is not None and receiver.first_candidate_at is not None
+        if self.config.target_system is None:
+            until = receiver.first_candidate_at + self.config.discovery_window_s
+            receiver.wait_until(lambda: len(receiver.candidates) > 1, until - time.monotonic())
+        if len(receiver.candidates) > 1:
+            raise AmbiguousAutopilot(tuple(receiver.candidates.values()))
 
     def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
         """Connect if needed, then pre-stream setpoints, switch to OFFBOARD and arm.
@@ -415,8 +459,10 @@ class Px4Plant:
         Raises
         ------
         LinkLost
-            Autopilot HEARTBEAT or telemetry older than its threshold; the
-            setpoint stream has stopped.
+            Nothing valid from the autopilot for ``link_timeout_s``, a
+            monitored telemetry message older than ``link_timeout_s`` or its
+            HEARTBEAT older than ``heartbeat_timeout_s``; the setpoint stream
+            has stopped.
         PlantError
             ``u`` is not finite, the plant is not engaged (call :meth:`reset`),
             or a link thread failed.

@@ -5,13 +5,27 @@ Every message is either
 - *bad data*: bytes that are not MAVLink (``BAD_DATA``) or an id the common
   dialect does not know (``UNKNOWN_<id>``);
 - *foreign*: a valid message from another system or component than the
-  autopilot (a ground station, a spoofer, our own echo);
+  autopilot (a ground station, a second vehicle, a spoofer, our own echo);
 - *invalid*: telemetry from the autopilot with NaN/inf in a field we use;
-- *unexpected*: a valid message from the autopilot we have no use for;
+- *stale*: telemetry from the autopilot whose own timestamp (``time_boot_ms``
+  or ``time_usec``) is not newer than the newest sample of its type already
+  kept: a duplicate or a sample that arrived out of order;
+- *unexpected*: a valid message from the autopilot we have no use for, or
+  any valid message before an autopilot was chosen;
 - used: the autopilot's HEARTBEAT, COMMAND_ACK and monitored telemetry.
 
-Nothing that arrives can make the thread raise; all but the used messages are
-only counted.
+Every valid message from the autopilot (stale and unexpected ones included)
+tells the link monitor that the link is alive; only used ones refresh their
+message's age. Nothing that arrives can make the thread raise; all but the
+used messages are only counted.
+
+Choosing the autopilot: a *candidate* is a HEARTBEAT from component
+``target_component`` with ``autopilot`` MAV_AUTOPILOT_PX4 and a vehicle
+``type`` (not a ground station, companion, gimbal, camera, ...), from system
+``target_system`` when one is named. The first candidate becomes the target at
+once (so that commands can go out); every candidate and every other autopilot
+seen is remembered, so that the adapter can refuse a link with several
+(:attr:`TelemetryReceiver.candidates`).
 """
 
 from __future__ import annotations
@@ -27,12 +41,51 @@ from hybrid_deepc.plants.px4.commands import CommandClient
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
 from hybrid_deepc.plants.px4.modes import Px4Mode
 from hybrid_deepc.plants.px4.monitor import LinkMonitor
-from hybrid_deepc.plants.px4.telemetry import USED_FIELDS, usable
+from hybrid_deepc.plants.px4.telemetry import USED_FIELDS, sample_stamp, usable
 
 logger = logging.getLogger(__name__)
 
 #: How long one receive waits for data (s); bounds how fast the thread notices stop().
 POLL_S = 0.02
+
+#: MAV_TYPEs that are not vehicles: their HEARTBEAT never makes a candidate autopilot.
+NOT_VEHICLES = frozenset(
+    getattr(mavlink2, name)
+    for name in (
+        "MAV_TYPE_GCS",
+        "MAV_TYPE_ONBOARD_CONTROLLER",
+        "MAV_TYPE_GIMBAL",
+        "MAV_TYPE_CAMERA",
+        "MAV_TYPE_ADSB",
+        "MAV_TYPE_ANTENNA_TRACKER",
+        "MAV_TYPE_CHARGING_STATION",
+        "MAV_TYPE_FLARM",
+        "MAV_TYPE_SERVO",
+        "MAV_TYPE_ODID",
+        "MAV_TYPE_BATTERY",
+        "MAV_TYPE_PARACHUTE",
+        "MAV_TYPE_LOG",
+        "MAV_TYPE_OSD",
+        "MAV_TYPE_IMU",
+        "MAV_TYPE_GPS",
+        "MAV_TYPE_WINCH",
+        "MAV_TYPE_GENERIC",
+    )
+    if hasattr(mavlink2, name)
+)
+
+
+def describe_heartbeat(source: tuple[int, int], heartbeat: Any) -> str:
+    """``system S component C (MAV_TYPE_..., MAV_AUTOPILOT_...)`` for error messages."""
+
+    def name(enum: str, value: int) -> str:
+        entry = mavlink2.enums[enum].get(value)
+        return entry.name if entry is not None else f"{enum}({value})"
+
+    return (
+        f"system {source[0]} component {source[1]} "
+        f"({name('MAV_TYPE', heartbeat.type)}, {name('MAV_AUTOPILOT', heartbeat.autopilot)})"
+    )
 
 
 @dataclass(frozen=True)
@@ -44,6 +97,7 @@ class ReceiveCounts:
     foreign: int
     invalid: int
     unexpected: int
+    stale: int = 0
 
 
 class TelemetryReceiver:
@@ -60,7 +114,7 @@ class TelemetryReceiver:
     own_ids : tuple of int
         ``(system, component)`` this end sends with (its echo counts as foreign).
     target_system : int or None
-        The autopilot's system id; None takes the first PX4 HEARTBEAT's.
+        The autopilot's system id; None: any system (see the module docstring).
     target_component : int
         The autopilot's component id.
     """
@@ -82,8 +136,15 @@ class TelemetryReceiver:
         self._target_component = target_component
         self.target: tuple[int, int] | None = None
         self.latest: dict[str, Any] = {}
-        self.other_autopilots: set[tuple[int, int]] = set()
+        #: Candidate autopilots (see the module docstring) by (system, component): description.
+        self.candidates: dict[tuple[int, int], str] = {}
+        #: Every other autopilot heard, by (system, component): description.
+        self.other_autopilots: dict[tuple[int, int], str] = {}
+        #: Monotonic time (s) the first candidate was heard, None before.
+        self.first_candidate_at: float | None = None
+        self._newest_stamp: dict[str, int] = {}
         self._received = self._bad = self._foreign = self._invalid = self._unexpected = 0
+        self._stale = 0
         self._stopping = False
         self._changed = threading.Condition()
         self._thread = threading.Thread(target=self._run, name="px4-receive", daemon=True)
@@ -93,7 +154,7 @@ class TelemetryReceiver:
     def counts(self) -> ReceiveCounts:
         """A snapshot of the counters."""
         return ReceiveCounts(
-            self._received, self._bad, self._foreign, self._invalid, self._unexpected
+            self._received, self._bad, self._foreign, self._invalid, self._unexpected, self._stale
         )
 
     @property
@@ -152,37 +213,64 @@ class TelemetryReceiver:
             self._bad += 1
             return
         source = (message.get_srcSystem(), message.get_srcComponent())
-        if self.target is None and kind == "HEARTBEAT":
-            self._consider_heartbeat(message, source)
+        if kind == "HEARTBEAT" and source != self._own_ids:
+            self._consider_heartbeat(message, source, now)
+        if self.target is None:
+            self._unexpected += 1  # nobody chosen yet: PX4 streams before its first HEARTBEAT
+            return
         if source != self.target or source == self._own_ids:
             self._foreign += 1
-        elif kind == "HEARTBEAT":
+            return
+        if kind == "HEARTBEAT":
             self._note_mode_change(message)
             self.latest[kind] = message
             self._monitor.mark(kind, now)
-        elif kind == "COMMAND_ACK":
+            return
+        self._monitor.mark_alive(now)
+        if kind == "COMMAND_ACK":
             if message.target_system in (0, self._own_ids[0]):
                 self._commands.deliver(message)
             else:
                 self._foreign += 1
         elif kind in USED_FIELDS:
-            if usable(message):
-                self.latest[kind] = message
-                self._monitor.mark(kind, now)
-            else:
-                self._invalid += 1
+            self._keep_sample(kind, message, now)
         else:
             self._unexpected += 1
 
-    def _consider_heartbeat(self, heartbeat: Any, source: tuple[int, int]) -> None:
+    def _keep_sample(self, kind: str, message: Any, now: float) -> None:
+        if not usable(message):
+            self._invalid += 1
+            return
+        stamp = sample_stamp(message)
+        if stamp <= self._newest_stamp.get(kind, -1):
+            self._stale += 1
+            return
+        self._newest_stamp[kind] = stamp
+        self.latest[kind] = message
+        self._monitor.mark(kind, now)
+
+    def _consider_heartbeat(self, heartbeat: Any, source: tuple[int, int], now: float) -> None:
         if heartbeat.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
-            return  # ground stations, companions, our own echo
-        wanted = self._wanted_system in (None, source[0]) and source[1] == self._target_component
-        if wanted and heartbeat.autopilot == mavlink2.MAV_AUTOPILOT_PX4:
+            return  # ground stations, companions
+        if source in self.candidates or source in self.other_autopilots:
+            return
+        description = describe_heartbeat(source, heartbeat)
+        wanted = (
+            self._wanted_system in (None, source[0])
+            and source[1] == self._target_component
+            and heartbeat.autopilot == mavlink2.MAV_AUTOPILOT_PX4
+            and heartbeat.type not in NOT_VEHICLES
+        )
+        if not wanted:
+            self.other_autopilots[source] = description
+            return
+        self.candidates[source] = description
+        if self.target is None:
             self.target = source
-            logger.info("PX4 autopilot found: system %d component %d", *source)
+            self.first_candidate_at = now
+            logger.info("PX4 autopilot found: %s", description)
         else:
-            self.other_autopilots.add(source)
+            logger.warning("another PX4 autopilot on the link: %s", description)
 
     def _note_mode_change(self, heartbeat: Any) -> None:
         previous = self.latest.get("HEARTBEAT")

@@ -34,6 +34,21 @@ USED_FIELDS = {
 }
 
 
+#: The field that stamps each telemetry message (autopilot boot time, ms or us).
+TIMESTAMP_FIELDS = {
+    "LOCAL_POSITION_NED": "time_boot_ms",
+    "ODOMETRY": "time_usec",
+    "ATTITUDE": "time_boot_ms",
+    "HIGHRES_IMU": "time_usec",
+    "DISTANCE_SENSOR": "time_boot_ms",
+}
+
+
+def sample_stamp(message: Any) -> int:
+    """The message's own timestamp in its own unit (ms or us since the autopilot booted)."""
+    return int(getattr(message, TIMESTAMP_FIELDS[message.get_type()]))
+
+
 def usable(message: Any) -> bool:
     """Whether every field of ``message`` named in :data:`USED_FIELDS` is finite.
 
