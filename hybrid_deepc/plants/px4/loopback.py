@@ -482,21 +482,21 @@ class LoopbackAutopilot:
 
     def _on_command(self, command: int, params: tuple[float, ...], now: float) -> int:
         if command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(params[0]), params[1])
+            return self._set_interval(whole(params[0]), params[1])
         if command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             return (
                 mavlink2.MAV_RESULT_ACCEPTED
-                if int(params[0]) in PUBLISHABLE
+                if whole(params[0]) in PUBLISHABLE
                 else mavlink2.MAV_RESULT_UNSUPPORTED
             )
         if command == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return mavlink2.MAV_RESULT_ACCEPTED
         if command == mavlink2.MAV_CMD_DO_SET_MODE:
-            if not int(params[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if not whole(params[0], 0) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink2.MAV_RESULT_UNSUPPORTED
-            return self._set_mode(Px4Mode(int(params[1]), int(params[2])), now)
+            return self._set_mode(Px4Mode(whole(params[1]), whole(params[2], 0)), now)
         if command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm_disarm(round(params[0]), round(params[1]) == FORCE_MAGIC, now)
+            return self._arm_disarm(whole(params[0]), whole(params[1]) == FORCE_MAGIC, now)
         if command == mavlink2.MAV_CMD_NAV_LAND:
             self._mode = AUTO_LAND
             return mavlink2.MAV_RESULT_ACCEPTED
@@ -525,12 +525,14 @@ class LoopbackAutopilot:
         if command == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._publish("AUTOPILOT_VERSION", time.monotonic())
         elif command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-            self._publish(PUBLISHABLE[int(params[0])], time.monotonic())
+            self._publish(PUBLISHABLE[whole(params[0])], time.monotonic())
 
     def _set_interval(self, message_id: int, interval_us: float) -> int:
         name = PUBLISHABLE.get(message_id)
         if name is None or name == "AUTOPILOT_VERSION":
             return mavlink2.MAV_RESULT_UNSUPPORTED
+        if not math.isfinite(interval_us):
+            return mavlink2.MAV_RESULT_DENIED
         if interval_us < 0.0:
             self._ticks_between.pop(message_id, None)
             self._ticks_left.pop(message_id, None)
@@ -587,6 +589,11 @@ class LoopbackAutopilot:
         if message is not None:
             self._send(message)
             self._published += 1
+
+
+def whole(param: float, default: int = -1) -> int:
+    """A command parameter that encodes an integer, rounded; ``default`` when NaN or infinite."""
+    return round(param) if math.isfinite(param) else default
 
 
 def command_params(message: Any) -> tuple[float, ...]:
