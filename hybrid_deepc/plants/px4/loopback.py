@@ -6,7 +6,8 @@ real MAVLink 2 (pymavlink, ``common`` dialect) as system 1 component 1,
 MAV_AUTOPILOT_PX4 and MAV_TYPE_QUADROTOR, and behaves like PX4 where a
 client can tell:
 
-- HEARTBEAT at 1 Hz with PX4's ``custom_mode`` and ``base_mode`` flags;
+- HEARTBEAT at 1 Hz with PX4's ``custom_mode`` and ``base_mode`` flags (the
+  first one to a ``udpin`` client as soon as it is first heard);
 - PX4's default stream set and rates without being asked
   (:data:`~hybrid_deepc.plants.px4.loopback_streams.PX4_ONBOARD_STREAMS`, or
   the ground-station set): LOCAL_POSITION_NED, ODOMETRY, ATTITUDE,
@@ -365,10 +366,13 @@ class LoopbackAutopilot:
         dt = self.core.dt
         next_tick = time.monotonic() + dt
         next_heartbeat = time.monotonic()
+        heard = False
         while not self._stopping:
             wake = min(next_tick, next_heartbeat)
             messages = link.receive(max(0.0, wake - time.monotonic()))
             now = time.monotonic()
+            if messages and not heard:  # the first client: beat now (PX4's phase is arbitrary)
+                heard, next_heartbeat = True, now
             for message in messages:
                 self._handle(message, now)
             if now >= next_tick:

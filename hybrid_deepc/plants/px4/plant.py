@@ -304,8 +304,9 @@ class Px4Plant:
     def open(self) -> None:
         """Connect: start both threads, find the PX4 HEARTBEAT, request and await telemetry.
 
-        With ``target_system`` None it also listens ``discovery_window_s``
-        after the first PX4 HEARTBEAT for other PX4 autopilots.
+        With ``target_system`` None it first listens ``discovery_window_s``
+        after the first PX4 HEARTBEAT for other PX4 autopilots (and commands
+        none of them before).
         MAV_CMD_SET_MESSAGE_INTERVAL is resent with backoff while unanswered
         (``command_retries``).
 
@@ -330,8 +331,8 @@ class Px4Plant:
         try:
             self._start_threads()
             self._find_autopilot()
-            self._request_telemetry()
             self._refuse_several_autopilots()
+            self._request_telemetry()
         except BaseException:
             self.close()
             raise
@@ -382,7 +383,7 @@ class Px4Plant:
         assert receiver is not None and receiver.first_candidate_at is not None
         if self.config.target_system is None:
             until = receiver.first_candidate_at + self.config.discovery_window_s
-            receiver.wait_until(lambda: len(receiver.candidates) > 1, until - time.monotonic())
+            receiver.wait_until(lambda: False, until - time.monotonic())  # hear every one
         if len(receiver.candidates) > 1:
             raise AmbiguousAutopilot(tuple(receiver.candidates.values()))
 

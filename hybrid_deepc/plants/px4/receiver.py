@@ -6,7 +6,11 @@ Every message is either
   dialect does not know (``UNKNOWN_<id>``);
 - *foreign*: a valid message from another system or component than the
   autopilot (a ground station, a second vehicle, a spoofer, our own echo);
-- *invalid*: telemetry from the autopilot with NaN/inf in a field we use;
+- *invalid*: telemetry from the autopilot with NaN/inf in a field we use,
+  or stamped implausibly far ahead: its timestamp ran ahead of the time since
+  the newest kept sample of its type arrived by more than
+  :data:`MAX_CLOCK_LEAD_S` (a corrupted packet that passed the checksum would
+  otherwise make every later sample look stale);
 - *stale*: telemetry from the autopilot whose own timestamp (``time_boot_ms``
   or ``time_usec``) is not newer than the newest sample of its type already
   kept: a duplicate or a sample that arrived out of order;
@@ -47,6 +51,9 @@ logger = logging.getLogger(__name__)
 
 #: How long one receive waits for data (s); bounds how fast the thread notices stop().
 POLL_S = 0.02
+
+#: How far a sample's timestamp may run ahead of the local clock since the previous one (s).
+MAX_CLOCK_LEAD_S = 1.0
 
 #: MAV_TYPEs that are not vehicles: their HEARTBEAT never makes a candidate autopilot.
 NOT_VEHICLES = frozenset(
@@ -142,7 +149,7 @@ class TelemetryReceiver:
         self.other_autopilots: dict[tuple[int, int], str] = {}
         #: Monotonic time (s) the first candidate was heard, None before.
         self.first_candidate_at: float | None = None
-        self._newest_stamp: dict[str, int] = {}
+        self._newest: dict[str, tuple[float, float]] = {}  # kind: (stamp, arrival) (s)
         self._received = self._bad = self._foreign = self._invalid = self._unexpected = 0
         self._stale = 0
         self._stopping = False
@@ -242,10 +249,15 @@ class TelemetryReceiver:
             self._invalid += 1
             return
         stamp = sample_stamp(message)
-        if stamp <= self._newest_stamp.get(kind, -1):
-            self._stale += 1
-            return
-        self._newest_stamp[kind] = stamp
+        newest = self._newest.get(kind)
+        if newest is not None:
+            if stamp <= newest[0]:
+                self._stale += 1
+                return
+            if stamp - newest[0] > now - newest[1] + MAX_CLOCK_LEAD_S:
+                self._invalid += 1
+                return
+        self._newest[kind] = (stamp, now)
         self.latest[kind] = message
         self._monitor.mark(kind, now)
 

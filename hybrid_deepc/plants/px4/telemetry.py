@@ -44,9 +44,10 @@ TIMESTAMP_FIELDS = {
 }
 
 
-def sample_stamp(message: Any) -> int:
-    """The message's own timestamp in its own unit (ms or us since the autopilot booted)."""
-    return int(getattr(message, TIMESTAMP_FIELDS[message.get_type()]))
+def sample_stamp(message: Any) -> float:
+    """The message's own timestamp: seconds since the autopilot booted."""
+    field = TIMESTAMP_FIELDS[message.get_type()]
+    return getattr(message, field) * (1e-3 if field == "time_boot_ms" else 1e-6)
 
 
 def usable(message: Any) -> bool:
