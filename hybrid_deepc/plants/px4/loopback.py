@@ -328,6 +328,8 @@ class LoopbackAutopilot:
         for name, rate_hz in config.default_streams.items():
             self._set_interval(MESSAGE_IDS[name], 1e6 / rate_hz)
         self._boot = time.monotonic()
+        if self._measurement.contact:  # PX4 boots landed when it stands on the ground
+            self._contact_since = self._landed_since = self._boot
         self._thread.start()
         logger.info("loopback autopilot on %s (port %s)", config.connection, self._link.local_port)
         return self
