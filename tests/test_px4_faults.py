@@ -7,7 +7,8 @@ Every case asserts its documented outcome:
 ==========================================  ==========================================
 faults (seeded, the same every run)         outcome
 ==========================================  ==========================================
-loss 1 %, 10 %, 30 % both ways from open()  keeps flying (commands resent)
+loss 1 %, 10 %, 30 % (slow) both ways,      keeps flying (commands resent)
+from open()
 delay 20 ms both ways                       keeps flying
 jitter 0-40 ms downlink, 500 steps          keeps flying, ``observe().time`` never
                                             goes backwards, out-of-order samples
@@ -15,7 +16,7 @@ jitter 0-40 ms downlink, 500 steps          keeps flying, ``observe().time`` nev
 duplicates 20 % both ways                   keeps flying, duplicates counted stale
 reordered pairs 20 % both ways              keeps flying
 corruption 5 % both ways                    keeps flying, corrupt packets counted
-one, two lost autopilot HEARTBEATs          keeps flying
+one (slow), two lost autopilot HEARTBEATs   keeps flying
 HEARTBEAT gone, telemetry flowing           ``LinkLost`` naming the HEARTBEAT after
                                             ``heartbeat_timeout_s``
 cut 0.3 s                                   keeps flying
@@ -28,7 +29,9 @@ garbage datagrams                           keeps flying, counted as bad data
 ==========================================  ==========================================
 
 and every case ends disarmed (the adapter asks to land, the loopback's land
-detector disarms). Waits are bounded and end on their condition.
+detector disarms). Waits are bounded and end on their condition. The two
+slow cases (``-m slow``) are covered by faster ones in the default run: 10 %
+loss, two lost heartbeats.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ from hybrid_deepc.plants.px4 import (
     ThrustModel,
     thrust_command,
 )
+from hybrid_deepc.plants.px4.commands import CommandClient
 from hybrid_deepc.plants.px4.frames import (
     euler_to_quaternion,
     ned_to_zup,
@@ -32,6 +33,7 @@ from hybrid_deepc.plants.px4.frames import (
 )
 from hybrid_deepc.plants.px4.link import mavlink2, parse_connection
 from hybrid_deepc.plants.px4.monitor import LinkMonitor
+from hybrid_deepc.plants.px4.receiver import TelemetryReceiver
 from hybrid_deepc.plants.px4.streamer import SetpointStreamer
 from hybrid_deepc.plants.px4.telemetry import measurement, usable
 
@@ -312,3 +314,92 @@ def test_streamer_stops_setpoints_once_the_link_is_lost() -> None:
     assert link.sent.count("HEARTBEAT") <= elapsed + 1
     assert "SET_ATTITUDE_TARGET" not in link.sent
     assert monitor.lost is not None and "HEARTBEAT" in monitor.lost
+
+
+# -------------------------------------------------- link monitor, receiver
+
+
+def test_a_missing_heartbeat_alone_is_lost_only_after_its_own_timeout() -> None:
+    monitor = LinkMonitor({"HEARTBEAT": 3.5, "ATTITUDE": 0.5}, link_timeout=0.5)
+    monitor.mark("HEARTBEAT", 0.0)
+    monitor.activate()
+    for now in (0.25, 1.0, 2.0, 3.0, 3.45):  # telemetry keeps the link alive
+        monitor.mark("ATTITUDE", now)
+        assert monitor.check(now + 0.01) is None
+    monitor.mark("ATTITUDE", 3.5)
+    lost = monitor.check(3.52)
+    assert lost is not None and "no HEARTBEAT" in lost and "threshold 3.500 s" in lost
+
+
+def test_silence_is_link_lost_after_the_link_timeout_even_with_a_fresh_heartbeat() -> None:
+    monitor = LinkMonitor({"HEARTBEAT": 3.5}, link_timeout=0.5)
+    monitor.mark("HEARTBEAT", 0.0)
+    monitor.activate()
+    monitor.mark_alive(0.3)  # e.g. a stale sample or an unexpected message
+    assert monitor.check(0.79) is None
+    lost = monitor.check(0.81)
+    assert lost is not None and "no valid message from the autopilot" in lost
+    monitor.mark_alive(0.9)
+    assert monitor.check(0.91) == lost  # latched
+
+
+def receiver(target_system: int | None = 1) -> TelemetryReceiver:
+    link = FakeLink()
+    return TelemetryReceiver(
+        link, LinkMonitor({}), CommandClient(link, 0.1, 0), (1, 191), target_system, 1
+    )
+
+
+def from_system(message, system: int, component: int = 1):
+    """``message`` packed and parsed again as if sent by ``(system, component)``."""
+    sender = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    return mavlink2.MAVLink(None).parse_char(message.pack(sender))
+
+
+def heartbeat(autopilot: int = mavlink2.MAV_AUTOPILOT_PX4, kind: int = 2):
+    return mavlink2.MAVLink_heartbeat_message(kind, autopilot, 0, 0, 0, 3)
+
+
+@given(st.lists(st.integers(0, 50), min_size=1, max_size=30))
+def test_telemetry_is_kept_in_its_own_timestamp_order(stamps: list[int]) -> None:
+    rx = receiver()
+    rx._sort(from_system(heartbeat(), 1), 0.0)
+    kept = []
+    for stamp in stamps:
+        rx._sort(
+            from_system(mavlink2.MAVLink_attitude_message(stamp, 0, 0, 0, 0, 0, 0), 1), 0.01
+        )
+        kept.append(rx.latest["ATTITUDE"].time_boot_ms)
+    assert kept == [max(stamps[: k + 1]) for k in range(len(stamps))]  # never backwards
+    newer = sum(1 for k, s in enumerate(stamps) if s > max(stamps[:k], default=-1))
+    assert rx.counts.stale == len(stamps) - newer
+
+
+def test_an_implausibly_far_ahead_timestamp_is_invalid() -> None:
+    rx = receiver()
+    rx._sort(from_system(heartbeat(), 1), 0.0)
+    for stamp_ms, now in ((1000, 0.0), (1010, 0.01), (900_000, 0.02), (1030, 0.03)):
+        attitude = mavlink2.MAVLink_attitude_message(stamp_ms, 0, 0, 0, 0, 0, 0)
+        rx._sort(from_system(attitude, 1), now)
+    assert rx.latest["ATTITUDE"].time_boot_ms == 1030
+    assert rx.counts.invalid == 1 and rx.counts.stale == 0
+
+
+def test_candidate_autopilots_are_px4_vehicles_of_the_wanted_system_only() -> None:
+    rx = receiver(target_system=None)
+    rx._sort(from_system(heartbeat(mavlink2.MAV_AUTOPILOT_INVALID, 6), 255, 190), 0.0)  # a GCS
+    rx._sort(from_system(heartbeat(mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA), 3), 0.0)
+    rx._sort(from_system(heartbeat(kind=mavlink2.MAV_TYPE_GIMBAL), 4), 0.0)
+    rx._sort(from_system(heartbeat(), 7, 100), 0.0)  # a PX4 on another component
+    assert rx.target is None and not rx.candidates
+    assert set(rx.other_autopilots) == {(3, 1), (4, 1), (7, 100)}
+    rx._sort(from_system(heartbeat(), 2), 0.1)
+    rx._sort(from_system(heartbeat(), 1), 0.2)
+    assert rx.target == (2, 1) and set(rx.candidates) == {(2, 1), (1, 1)}
+    assert "system 1 component 1 (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4)" in rx.candidates[(1, 1)]
+    named = receiver(target_system=1)
+    named._sort(from_system(heartbeat(), 2), 0.1)
+    named._sort(from_system(heartbeat(), 1), 0.2)
+    assert named.target == (1, 1) and set(named.candidates) == {(1, 1)}
+    named._sort(from_system(mavlink2.MAVLink_attitude_message(5, 0, 0, 0, 0, 0, 0), 2), 0.3)
+    assert named.counts.foreign == 2 and "ATTITUDE" not in named.latest

@@ -15,7 +15,7 @@ Every message is either
   or ``time_usec``) is not newer than the newest sample of its type already
   kept: a duplicate or a sample that arrived out of order;
 - *unexpected*: a valid message from the autopilot we have no use for, or
-  any valid message before an autopilot was chosen;
+  one from a possible autopilot before an autopilot was chosen;
 - used: the autopilot's HEARTBEAT, COMMAND_ACK and monitored telemetry.
 
 Every valid message from the autopilot (stale and unexpected ones included)
@@ -223,7 +223,10 @@ class TelemetryReceiver:
         if kind == "HEARTBEAT" and source != self._own_ids:
             self._consider_heartbeat(message, source, now)
         if self.target is None:
-            self._unexpected += 1  # nobody chosen yet: PX4 streams before its first HEARTBEAT
+            if self._wanted_system not in (None, source[0]):
+                self._foreign += 1
+            else:  # nobody chosen yet: PX4 streams before its first HEARTBEAT arrives
+                self._unexpected += 1
             return
         if source != self.target or source == self._own_ids:
             self._foreign += 1
