@@ -15,6 +15,7 @@ from hybrid_deepc.plants.point_mass import VerticalPointMass
 from hybrid_deepc.plants.px4 import (
     AutoSubMode,
     MainMode,
+    MessageTimeout,
     Px4Config,
     Px4Error,
     Px4Mode,
@@ -403,3 +404,16 @@ def test_candidate_autopilots_are_px4_vehicles_of_the_wanted_system_only() -> No
     assert named.target == (1, 1) and set(named.candidates) == {(1, 1)}
     named._sort(from_system(mavlink2.MAVLink_attitude_message(5, 0, 0, 0, 0, 0, 0), 2), 0.3)
     assert named.counts.foreign == 2 and "ATTITUDE" not in named.latest
+
+
+def test_unanswered_commands_are_resent_with_a_bounded_backoff() -> None:
+    link = FakeLink()
+    sent = []
+    link.send = lambda message: sent.append(message)  # type: ignore[method-assign]
+    client = CommandClient(link, timeout=0.01, retries=4)
+    with pytest.raises(MessageTimeout, match="5 attempts") as silent:
+        client.run(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, 31, 1e4)
+    # waits 1, 2, 4, 4, 4 times the first attempt's timeout (doubling, at most 4x)
+    assert silent.value.timeout == pytest.approx(0.01 * (1 + 2 + 4 + 4 + 4))
+    assert [m.confirmation for m in sent] == [0, 1, 2, 3, 4]
+    assert {(m.command, m.param1, m.param2) for m in sent} == {(511, 31.0, 1e4)}

@@ -5,8 +5,9 @@ Modules, one job each: :mod:`.thrust` (newtons <-> normalised thrust),
 :mod:`.link` (the shared pymavlink connection), :mod:`.monitor` (link
 health), :mod:`.commands` (COMMAND_LONG / COMMAND_ACK), :mod:`.receiver`
 and :mod:`.streamer` (the two link threads), :mod:`.telemetry` (messages ->
-:class:`~hybrid_deepc.plants.Measurement`), :mod:`.plant` (the adapter) and
-:mod:`.loopback` (the simulated autopilot).
+:class:`~hybrid_deepc.plants.Measurement`), :mod:`.plant` (the adapter),
+:mod:`.loopback` (the simulated autopilot) and :mod:`.loopback_streams` (what
+it publishes).
 """
 
 from hybrid_deepc.plants.px4.errors import (
