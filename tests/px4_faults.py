@@ -39,6 +39,10 @@ LOOPBACK = "127.0.0.1"
 #: Message id of MAVLink's HEARTBEAT.
 HEARTBEAT_ID = 0
 
+#: ``LinkLost`` of a silent link, as a regex: no message at all, or a telemetry stream gone
+#: stale first (the newest message before the silence may be of another type).
+SILENCE = r"no (valid message|LOCAL_POSITION_NED|ATTITUDE|HIGHRES_IMU) from the autopilot"
+
 
 @dataclass(frozen=True)
 class Faults:

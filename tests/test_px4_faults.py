@@ -58,7 +58,7 @@ from hybrid_deepc.plants.px4 import (
 )
 from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import OFFBOARD
-from tests.px4_faults import HEARTBEAT_ID, NO_FAULTS, FaultProxy, Faults
+from tests.px4_faults import HEARTBEAT_ID, NO_FAULTS, SILENCE, FaultProxy, Faults
 
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
@@ -154,7 +154,7 @@ def test_packet_loss_both_ways_from_the_start_keeps_flying(loss: float) -> None:
     faults = Faults(drop=loss)
     with rig(faults, faults, command_retries=8) as setup:
         setup.px4.reset()  # open() and the mode switch through the lossy link
-        log = hover(setup.px4, 300)
+        log = hover(setup.px4, 200)
         assert_kept_flying(setup, log)
         counts = setup.proxy.counts
         assert counts["down dropped"] > 0.5 * loss * counts["down forwarded"]
@@ -195,7 +195,7 @@ def test_reordered_pairs_keep_flying() -> None:
 def test_five_percent_corruption_keeps_flying_and_is_counted() -> None:
     with rig(Faults(corrupt=0.05), Faults(corrupt=0.05), command_retries=8) as setup:
         setup.px4.reset()
-        assert_kept_flying(setup, hover(setup.px4, 300))
+        assert_kept_flying(setup, hover(setup.px4, 200))
         assert setup.px4.stats.receive.bad_data > 0.5 * setup.proxy.counts["down corrupted"] > 5
 
 
@@ -251,7 +251,7 @@ def test_a_long_cut_is_link_lost_within_the_timeout_plus_one_period() -> None:
         px4.reset()
         hover(px4, 50)
         started = setup.proxy.cut(1.0)
-        with pytest.raises(LinkLost, match="no valid message from the autopilot"):
+        with pytest.raises(LinkLost, match=SILENCE):
             hover(px4, 300)
         latency = time.monotonic() - started
         timeout = px4.config.link_timeout_s

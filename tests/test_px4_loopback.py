@@ -35,6 +35,7 @@ from hybrid_deepc.plants.px4.modes import AUTO_LAND, OFFBOARD
 from problems.pogox.mjcf import make_plant
 from problems.pogox.params import RobotParams, SimulationParams
 from problems.pogox.terrains import RigidTerrain
+from tests.px4_faults import SILENCE
 
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
@@ -170,7 +171,7 @@ def test_link_loss_is_detected_within_the_threshold_and_stops_the_stream(
         fly(px4, 0.5)
         silenced = time.monotonic()
         pilot.set_transmitting(False)
-        with pytest.raises(LinkLost, match="no valid message from the autopilot") as lost:
+        with pytest.raises(LinkLost, match=SILENCE) as lost:
             fly(px4, 5.0)
         detected = time.monotonic()
         latency = detected - silenced
