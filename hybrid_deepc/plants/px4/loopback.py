@@ -49,7 +49,9 @@ What it does not emulate (a client relying on these sees the difference):
 Physics runs in real time (wall clock), not lock-step: the core is stepped
 every ``core.dt`` seconds with the newest received thrust held in between
 (zero-order hold), as a vehicle would. Telemetry goes out right after the
-physics tick that produced it, stamped with that tick's boot time, every
+physics tick that produced it, stamped with that tick's scheduled boot time
+(ticks are ``core.dt`` apart, as sensor samples are, even when the thread
+runs late and catches up), every
 ``round(interval / core.dt)`` ticks (every tick at most: a requested rate above
 the physics rate gets the physics rate). In OFFBOARD and armed the thrust is
 the received normalised thrust through ``thrust_model``; in every other mode
@@ -247,6 +249,7 @@ class LoopbackAutopilot:
         self._stopping = False
         self._boot = time.monotonic()
         self._measurement: Measurement | None = None
+        self._sample_time = self._boot  # scheduled time of the newest physics tick (s)
         self._thrust = 0.0
         self._encoder: StreamEncoder | None = None
         self._ticks_between: dict[int, int] = {}
@@ -327,7 +330,7 @@ class LoopbackAutopilot:
         self._encoder = StreamEncoder(self._link.mav, config.info, config.range_limits_m)
         for name, rate_hz in config.default_streams.items():
             self._set_interval(MESSAGE_IDS[name], 1e6 / rate_hz)
-        self._boot = time.monotonic()
+        self._boot = self._sample_time = time.monotonic()
         if self._measurement.contact:  # PX4 boots landed when it stands on the ground
             self._contact_since = self._landed_since = self._boot
         self._thread.start()
@@ -379,9 +382,10 @@ class LoopbackAutopilot:
                 self._handle(message, now)
             if now >= next_tick:
                 self._tick(now)
+                self._sample_time = next_tick  # its schedule, dt apart, as sensors stamp
                 if self._on_tick is not None:
-                    self._on_tick(now - self._boot)
-                self._publish_due(now)
+                    self._on_tick(next_tick - self._boot)
+                self._publish_due()
                 next_tick += dt
                 if now - next_tick > MAX_LAG_TICKS * dt:
                     skipped = int((now - next_tick) / dt)
@@ -529,9 +533,9 @@ class LoopbackAutopilot:
         if result != mavlink2.MAV_RESULT_ACCEPTED:
             return
         if command == mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._publish("AUTOPILOT_VERSION", time.monotonic())
+            self._publish("AUTOPILOT_VERSION")
         elif command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
-            self._publish(PUBLISHABLE[whole(params[0])], time.monotonic())
+            self._publish(PUBLISHABLE[whole(params[0])])
 
     def _set_interval(self, message_id: int, interval_us: float) -> int:
         name = PUBLISHABLE.get(message_id)
@@ -578,19 +582,20 @@ class LoopbackAutopilot:
             mavlink2.MAV_STATE_ACTIVE if self._armed else mavlink2.MAV_STATE_STANDBY,
         )
 
-    def _publish_due(self, now: float) -> None:
-        """Send the telemetry due at this physics tick (``now``: its time)."""
+    def _publish_due(self) -> None:
+        """Send the telemetry due at this physics tick."""
         for message_id, left in list(self._ticks_left.items()):
             if left > 1:
                 self._ticks_left[message_id] = left - 1
                 continue
             self._ticks_left[message_id] = self._ticks_between[message_id]
-            self._publish(PUBLISHABLE[message_id], now)
+            self._publish(PUBLISHABLE[message_id])
 
-    def _publish(self, name: str, now: float) -> None:
+    def _publish(self, name: str) -> None:
+        """Send ``name`` for the newest tick, stamped with its time."""
         assert self._encoder is not None and self._measurement is not None
         message = self._encoder.encode(
-            name, self._measurement, now - self._boot, self._landed_state
+            name, self._measurement, self._sample_time - self._boot, self._landed_state
         )
         if message is not None:
             self._send(message)

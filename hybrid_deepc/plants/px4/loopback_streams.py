@@ -126,6 +126,11 @@ class VehicleInfo:
     firmware_version: tuple[int, int, int] = (1, 15, 0)
 
 
+def int16(value: int) -> int:
+    """``value`` clamped to the int16 range of a MAVLink field."""
+    return min(max(value, -0x8000), 0x7FFF)
+
+
 class StreamEncoder:
     """Encodes the loopback's telemetry with a pymavlink protocol object.
 
@@ -191,7 +196,7 @@ class StreamEncoder:
                 round(lon * 1e7),
                 round((alt + m.z) * 1e3),
                 round(m.z * 1e3),
-                *(round(v * 100) for v in velocity_ned),
+                *(int16(round(v * 100)) for v in velocity_ned),
                 UINT16_UNKNOWN,
             )
         if name == "EXTENDED_SYS_STATE":
