@@ -1,0 +1,302 @@
+"""``hybrid-deepc pogox run`` and ``pogox compare``: PogoX closed loops in MuJoCo or over PX4.
+
+Pipeline: the dataset (collected if missing) -> the data transition matrix
+and the spring-damper model fitted on the same data -> the DAMP hop plan
+(planned if missing) -> the controller(s) tracking the plan on the plant
+(``--plant``, see :mod:`problems.pogox.robot.plants`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+from problems.pogox.commands.options import (
+    add_terrain_arguments,
+    dataset_from_args,
+    parse_settings,
+    terrain_from_args,
+)
+from problems.pogox.control.controllers import (
+    CONTROLLERS,
+    FittedModels,
+    fit_models,
+    make_controller,
+)
+from problems.pogox.control.dapc import DapcConfig
+from problems.pogox.control.loop import RunResult, run_closed_loop
+from problems.pogox.control.plots import plot_force_predictions, plot_tracking
+from problems.pogox.control.reference import damp_reference, recorded_hop
+from problems.pogox.control.schedule import plan_apex
+from problems.pogox.estimation.model import SENSOR_NOISE
+from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
+from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
+from problems.pogox.types import TrackedHop
+
+
+def run_one(
+    name: str,
+    args: argparse.Namespace,
+    reference: TrackedHop,
+    models: FittedModels,
+    out: Path,
+) -> RunResult:
+    """One closed loop of controller ``name`` as configured by the command-line ``args``."""
+    robot, sim = RobotParams(), SimulationParams()
+    config = DapcConfig(
+        horizon=args.horizon,
+        t_ini=args.t_ini,
+        solver=args.solver,
+        solver_settings=parse_settings(args.solver_setting),
+    )
+    controller = make_controller(name, robot, sim, reference, models, config)
+    true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
+    estimator_name = args.estimator or ("mhe" if args.plant == "mujoco" else "newton")
+    px4 = px4_config(
+        robot,
+        sim,
+        args.connection,
+        connect_timeout_s=args.connect_timeout,
+        origin_height_m=args.origin_height,
+    )
+    terrain = terrain_from_args(args)
+    noise = SENSOR_NOISE if args.noise else None
+    with open_plant(
+        args.plant, robot, true_robot, terrain, sim, plan_apex(reference), px4, noise=noise
+    ) as session:
+        result = run_closed_loop(
+            controller,
+            session.plant,
+            make_estimator(estimator_name, robot, session.simulator),
+            reference,
+            robot,
+            args.cycles,
+            out / f"{name}_log.csv",
+            progress=not args.json,
+            truth=session.truth,
+            seed=args.seed,
+        )
+        result.metrics |= session.report()
+    result.metrics |= {
+        "terrain": args.terrain,
+        "solver": args.solver if name != "pd" else "n/a",
+        "mass_error": args.mass_error,
+        "plant": args.plant,
+        "estimator": estimator_name,
+        "noise": bool(args.noise),
+    }
+    return result
+
+
+def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
+    dataset, folder = dataset_from_args(args, progress=not args.json)
+    config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
+    models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
+    if args.reference == "damp":
+        plan_folder = Path(args.plan) if args.plan else None
+        reference = damp_reference(dataset, folder, args.apex, plan_folder, not args.json)
+    else:
+        reference = recorded_hop(dataset, args.apex)
+    out = Path(args.out) if args.out else Path("runs") / "pogox-run" / dataset.terrain
+    out.mkdir(parents=True, exist_ok=True)
+    return reference, models, out
+
+
+JSON_KEYS = (
+    "controller",
+    "terrain",
+    "solver",
+    "cycles",
+    "height_rmse_m",
+    "velocity_rmse_mps",
+    "apex_error_m",
+    "touchdown_timing_error_s",
+    "fallbacks",
+    "solve_ms",
+)
+
+
+#: Keys added to the JSON object of a run, when the run has them (the link's only over PX4).
+EXTRA_KEYS = (
+    "height_rmse_stance_m",
+    "height_rmse_flight_m",
+    "ground_force_prediction_rmse_n",
+    "fell",
+    "mass_error",
+    "plant",
+    "estimator",
+    "noise",
+    "setpoint_rate_hz",
+    "missed_deadlines",
+    "overruns",
+    "thrust_clamped",
+    "max_setpoint_gap_s",
+    "physics_skipped_ticks",
+)
+
+
+def summary(result: RunResult) -> dict[str, object]:
+    """The issue's JSON object for one run, plus :data:`EXTRA_KEYS` where present."""
+    metrics = result.metrics
+    return {key: metrics[key] for key in JSON_KEYS} | {
+        key: metrics[key] for key in EXTRA_KEYS if key in metrics
+    }
+
+
+def table(results: list[RunResult]) -> str:
+    """Markdown table of the metrics."""
+    lines = [
+        "| controller | height RMSE (mm) | stance / flight (mm) | velocity RMSE (m/s) "
+        "| apex error (mm) | touchdown timing (ms) | ground force prediction RMSE (N) "
+        "| fallbacks | step p50 / p95 / max (ms) | fell |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for result in results:
+        m = result.metrics
+        solve = m["solve_ms"]
+        lines.append(
+            f"| {m['controller']} | {1e3 * m['height_rmse_m']:.2f} "
+            f"| {1e3 * m['height_rmse_stance_m']:.2f} / {1e3 * m['height_rmse_flight_m']:.2f} "
+            f"| {m['velocity_rmse_mps']:.3f} "
+            f"| {1e3 * m['apex_error_m']:.1f} | {1e3 * m['touchdown_timing_error_s']:.1f} "
+            f"| {m['ground_force_prediction_rmse_n']:.2f} "
+            f"| {m['fallbacks']} | {solve['p50']:.2f} / {solve['p95']:.2f} / {solve['max']:.2f} "
+            f"| {m['fell']} |"
+        )
+    return "\n".join(lines)
+
+
+def link_line(result: RunResult) -> str | None:
+    """One line on the real-time link of a run over PX4 (None for MuJoCo)."""
+    m = result.metrics
+    if "setpoint_rate_hz" not in m:
+        return None
+    return (
+        f"{m['controller']} over {m['plant']}: setpoints {m['setpoint_rate_hz']:.1f} Hz, "
+        f"missed deadlines {m['missed_deadlines']}, overruns {m['overruns']}, "
+        f"thrust clamped {m['thrust_clamped']}, estimator {m['estimator']}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``pogox run``."""
+    reference, models, out = _prepare(args)
+    result = run_one(args.controller, args, reference, models, out)
+    plots = [out / f"{args.controller}_tracking.png"]
+    plot_tracking([result], reference, plots[0])
+    if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
+        plots.append(out / f"{args.controller}_force_prediction.png")
+    if args.json:
+        print(json.dumps(summary(result)))
+    else:
+        print(table([result]))
+        if (line := link_line(result)) is not None:
+            print(line)
+        print(f"log: {result.log_path}  plots: {', '.join(map(str, plots))}")
+    return 0
+
+
+def compare(args: argparse.Namespace) -> int:
+    """Handler of ``pogox compare``: every controller on the same terrain and plan."""
+    reference, models, out = _prepare(args)
+    results = [run_one(name, args, reference, models, out) for name in CONTROLLERS]
+    plot_tracking(results, reference, out / "compare_tracking.png")
+    plot_force_predictions(results, out / "force_prediction.png")
+    objects = [summary(result) for result in results]
+    (out / "summary.json").write_text(json.dumps(objects, indent=2))
+    if args.json:
+        print(json.dumps(objects))
+    else:
+        print(table(results))
+        for line in filter(None, map(link_line, results)):
+            print(line)
+        print(
+            f"plots: {out / 'compare_tracking.png'}, {out / 'force_prediction.png'}  "
+            f"summary: {out / 'summary.json'}"
+        )
+    return 0
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    add_terrain_arguments(parser)
+    parser.add_argument("--solver", default="daqp", help="QP backend of the MPC controllers")
+    parser.add_argument(
+        "--solver-setting",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="backend setting, repeatable (e.g. eps_abs=1e-6 for osqp)",
+    )
+    parser.add_argument("--cycles", type=int, default=10, help="plan periods to run")
+    parser.add_argument("--horizon", type=int, default=20, help="MPC horizon (steps)")
+    parser.add_argument("--t-ini", type=int, default=30, help="predictor history (steps)")
+    parser.add_argument(
+        "--samples", type=int, default=1000, help="data samples for the ground models"
+    )
+    parser.add_argument("--lambda-g", type=float, default=1.0, help="DTM lambda_g")
+    parser.add_argument("--lambda-y", type=float, default=1e4, help="DTM lambda_y")
+    parser.add_argument(
+        "--mass-error", type=float, default=0.0, help="relative body-mass error of the plant"
+    )
+    parser.add_argument(
+        "--plant",
+        choices=PLANTS,
+        default="mujoco",
+        help="mujoco (direct), px4-loopback (MuJoCo behind a loopback PX4 autopilot, real "
+        "MAVLink, real time) or px4 (a vehicle or SITL at --connection)",
+    )
+    parser.add_argument(
+        "--connection",
+        default=DEFAULT_CONNECTION,
+        help=f"MAVLink connection of --plant px4 (default {DEFAULT_CONNECTION})",
+    )
+    parser.add_argument(
+        "--connect-timeout", type=float, default=5.0, help="wait for PX4 to answer (s)"
+    )
+    parser.add_argument(
+        "--origin-height",
+        type=float,
+        default=0.0,
+        help="height of PX4's local origin above the ground (m, --plant px4)",
+    )
+    parser.add_argument(
+        "--estimator",
+        choices=ESTIMATORS,
+        help="state and force source: the MHE (default on mujoco), Newton's law on the IMU "
+        "(newton, default over PX4) or the simulator's leg force (oracle, simulation only)",
+    )
+    parser.add_argument(
+        "--noise", action="store_true", help="realistic sensor noise, bias and dropouts"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
+    parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument(
+        "--reference",
+        choices=("damp", "recorded"),
+        default="damp",
+        help="hop to track: the DAMP plan (planned if not cached) or a recorded PD hop",
+    )
+    parser.add_argument("--apex", type=float, default=1.3, help="apex height of the hop (m)")
+    parser.add_argument("--plan", help="DAMP plan folder (default runs/pogox-plan/<terrain>)")
+    parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def register_run(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pogox run``."""
+    parser = subparsers.add_parser(
+        "run", help="closed loop of one controller in MuJoCo or over PX4"
+    )
+    parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
+    _add_common(parser)
+    parser.set_defaults(handler=run)
+
+
+def register_compare(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``pogox compare``."""
+    parser = subparsers.add_parser("compare", help="DAPC, sd-mpc and PD on the same plan")
+    _add_common(parser)
+    parser.set_defaults(handler=compare)

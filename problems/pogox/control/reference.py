@@ -1,0 +1,167 @@
+"""Hop references for the closed loop: periodic ``z(t)``, ``zdot(t)`` with contact timing.
+
+:class:`SampledHop` holds one hop cycle sampled in time (apex at ``t = 0``,
+touchdown, liftoff, back to the apex at ``t = period``) and interpolates it
+linearly by the time within the cycle, as the thesis's DAPC does with the
+logged DAMP plan. Two sources:
+
+* the DAMP plan (thesis 3.2), the default (:class:`PlannedHop`, interpolated
+  by the plan's own rule: linear velocity, its integral for the height);
+* a *recorded* hop: one cycle of the PD-collected dataset whose target apex is
+  closest to the requested one (physically consistent with the terrain by
+  construction; useful to test controllers without running an optimisation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from problems.pogox.control.schedule import check_hop_timing
+from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
+from problems.pogox.planning.hop_plan import HopPlan, load_plan
+from problems.pogox.planning.pipeline import SearchOptions, plan_hops, write_outputs
+from problems.pogox.types import PogoXError
+
+
+@dataclass(frozen=True)
+class SampledHop:
+    """One periodic hop cycle, sampled.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, shape (K,)
+        Cycle times (s), increasing from 0 (the apex).
+    z, zdot : numpy.ndarray, shape (K,)
+        Height (m) and velocity (m/s).
+    period : float
+        Cycle period (s); the cycle repeats after it.
+    touchdown_time, liftoff_time : float
+        Cycle times of the contact events (s).
+    source : str
+        Where the hop came from.
+    """
+
+    t: np.ndarray
+    z: np.ndarray
+    zdot: np.ndarray
+    period: float
+    touchdown_time: float
+    liftoff_time: float
+    source: str
+
+    def __post_init__(self) -> None:
+        if not (self.t.ndim == 1 and self.t.shape == self.z.shape == self.zdot.shape):
+            raise PogoXError("a sampled hop needs t, z, zdot of the same 1-D shape")
+        if not np.all(np.diff(self.t) > 0) or self.t[0] != 0.0 or self.t[-1] > self.period:
+            raise PogoXError("a sampled hop needs increasing times from 0 within the period")
+        check_hop_timing(self.touchdown_time, self.liftoff_time, self.period)
+
+    def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height (m) and velocity (m/s) at cycle times ``times`` (s), periodic interpolation."""
+        wrapped = np.mod(times, self.period)
+        t = np.append(self.t, self.period)
+        return (
+            np.interp(wrapped, t, np.append(self.z, self.z[0])),
+            np.interp(wrapped, t, np.append(self.zdot, self.zdot[0])),
+        )
+
+    @property
+    def apex(self) -> float:
+        """Height at the start of the cycle (m)."""
+        return float(self.z[0])
+
+
+def recorded_hop(dataset: PogoXDataset, apex: float) -> SampledHop:
+    """The dataset cycle whose target apex is closest to ``apex`` (m), apex to apex.
+
+    A dataset cycle starts at an apex (or the initial drop) and ends at the
+    next apex; its first touchdown and liftoff give the contact timing.
+    """
+    samples = dataset.samples
+    apexes = {int(c["cycle"]): float(c["apex"]) for c in dataset.meta.get("cycles", [])}
+    # cycle k runs from the apex ending cycle k-1 to its own apex; cycle 0 starts from rest
+    candidates = [c for c in sorted(apexes) if c - 1 in apexes]
+    if not candidates:
+        raise PogoXError("the dataset has no complete apex-to-apex hop cycle")
+    best = min(candidates, key=lambda c: abs(apexes[c - 1] - apex) + abs(apexes[c] - apex))
+    mask = samples["cycle"].astype(int) == best
+    t = samples["time"][mask] - samples["time"][mask][0]
+    contact = samples["contact"][mask].astype(bool)
+    if not contact.any() or contact[0] or contact[-1]:
+        raise PogoXError(f"dataset cycle {best} is not an apex-to-apex hop")
+    touchdown = int(np.argmax(contact))
+    liftoff = touchdown + int(np.argmax(~contact[touchdown:]))
+    return SampledHop(
+        t=t,
+        z=samples["z"][mask],
+        zdot=samples["zdot"][mask],
+        period=float(t[-1] + dataset.dt),
+        touchdown_time=float(t[touchdown]),
+        liftoff_time=float(t[liftoff]),
+        source=f"recorded PD hop (dataset cycle {best})",
+    )
+
+
+@dataclass(frozen=True)
+class PlannedHop:
+    """A DAMP :class:`~problems.pogox.planning.hop_plan.HopPlan` as a reference to track."""
+
+    plan: HopPlan
+    source: str = "DAMP plan"
+
+    @property
+    def period(self) -> float:
+        """Plan period (s)."""
+        return self.plan.period
+
+    @property
+    def touchdown_time(self) -> float:
+        """Cycle time of touchdown (s)."""
+        return self.plan.touchdown_time
+
+    @property
+    def liftoff_time(self) -> float:
+        """Cycle time of liftoff (s)."""
+        return self.plan.liftoff_time
+
+    def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height (m) and velocity (m/s) at cycle times ``times`` (s)."""
+        reference = self.plan.reference_at(times)
+        return np.asarray(reference.z, dtype=float), np.asarray(reference.zdot, dtype=float)
+
+
+def default_plan_folder(terrain: str) -> Path:
+    """Where ``pogox plan`` writes its plan by default: ``runs/pogox-plan/<terrain>``."""
+    return Path("runs") / "pogox-plan" / terrain
+
+
+def damp_reference(
+    dataset: PogoXDataset,
+    dataset_folder: Path,
+    apex: float,
+    plan_folder: Path | None = None,
+    progress: bool = True,
+) -> PlannedHop:
+    """The DAMP plan for ``apex`` (m) made from this dataset, planned first if not cached.
+
+    A plan in ``plan_folder`` (default :func:`default_plan_folder`) is reused
+    when it was made for the same apex from the same data (the dataset folder
+    and the fingerprint of its samples, :func:`dataset_fingerprint`); otherwise
+    ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
+    """
+    folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
+    try:
+        plan = load_plan(folder)
+        same_data = plan.info.get("dataset") == str(dataset_folder) and plan.info.get(
+            "dataset_sha256"
+        ) == dataset_fingerprint(dataset_folder)
+        if abs(plan.apex - apex) < 1e-9 and same_data:
+            return PlannedHop(plan, f"DAMP plan ({folder})")
+    except PogoXError:
+        pass
+    result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
+    write_outputs(result, folder, dataset_folder)
+    return PlannedHop(load_plan(folder), f"DAMP plan ({folder}, planned now)")
