@@ -79,11 +79,15 @@ def make_backend(name: str, **settings: Any) -> QPBackend:
         return _load(*_NATIVE[name])(**settings)
     family, _, solver = name.partition(":")
     if family == "cvxpy":
-        return _load("cvxpy_", "CvxpyBackend")(solver or "CLARABEL", **settings)
-    if family == "qpsolvers" and solver:
-        return _load("qpsolvers_", "QpsolversBackend")(solver, **settings)
+        from hybrid_deepc.backends.cvxpy_ import CvxpyBackend
+
+        return CvxpyBackend(solver or "CLARABEL", **settings)
     import qpsolvers
 
+    from hybrid_deepc.backends.qpsolvers_ import QpsolversBackend
+
+    if family == "qpsolvers" and solver:
+        return QpsolversBackend(solver, **settings)
     if name in qpsolvers.available_solvers:
-        return _load("qpsolvers_", "QpsolversBackend")(name, **settings)
+        return QpsolversBackend(name, **settings)
     raise BackendError(f"unknown backend '{name}'; available: {', '.join(available_backends())}")

@@ -428,6 +428,7 @@ class QPBackend(ABC):
 
     name: str = ""
     form: Literal["sparse", "dense"] = "sparse"
+    _P_product: sp.spmatrix | FloatArray  # P in the faster form for products (set by setup)
 
     def __init__(self, **settings: Any) -> None:
         self.settings = dict(settings)
@@ -435,7 +436,6 @@ class QPBackend(ABC):
         self.n = 0
         self.m = 0
         self.P: sp.csc_matrix | None = None
-        self._P_product: sp.csc_matrix | FloatArray | None = None
         self._q = np.empty(0)
         self._call_s = 0.0
 
@@ -596,11 +596,11 @@ class PatternCachedBackend(QPBackend, Generic[Entry]):
     """
 
     merge_inequalities: ClassVar[bool] = False
+    _current: Entry  # the instance of the latest update's pattern (set by setup)
 
     def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
         super().__init__(**settings)
         self._cache: PatternCache[Entry] = PatternCache(max_patterns)
-        self._current: Entry | None = None
 
     @property
     def patterns_cached(self) -> int:

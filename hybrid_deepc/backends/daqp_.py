@@ -78,10 +78,10 @@ class DaqpBackend(QPBackend):
 
     name = "daqp"
     form = "dense"
+    _model: daqp.Model  # set by setup
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**{"eq_reduction": 1, **settings})
-        self._model: daqp.Model | None = None
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray

@@ -60,10 +60,10 @@ class OsqpBackend(QPBackend):
 
     name = "osqp"
     form = "sparse"
+    _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**{"verbose": False, **settings})
-        self._solver = None  # the extension's OSQPSolver, set by setup
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray

@@ -317,7 +317,9 @@ class CompiledQP:
 
     # -- schedules ---------------------------------------------------------------------
 
-    def encode_schedule(self, schedule: Sequence[str] | Sequence[int] | str | None) -> IntArray:
+    def encode_schedule(
+        self, schedule: Sequence[str] | Sequence[int] | str | IntArray | None
+    ) -> IntArray:
         """Mode indices, shape ``(horizon,)``, of a schedule given by names or indices.
 
         ``None`` means the first mode everywhere; a single mode name applies it

@@ -204,6 +204,7 @@ class MovingHorizonEstimator:
             raise DataError(f"warmup_ratio must be at least 1, got {warmup_ratio!r}")
         n, p = model.n, model.p
         self.model = model
+        self._offset = np.asarray(model.d, dtype=float)  # (n,): LinearModel fills in zeros
         self.window = window
         self.Q = self._covariance("Q", Q, n)
         self.R = self._covariance("R", R, p)
@@ -342,7 +343,7 @@ class MovingHorizonEstimator:
         self, x: FloatArray, P: FloatArray, u: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         model = self.model
-        return model.A @ x + model.B @ u + model.d, model.A @ P @ model.A.T + self.Q
+        return model.A @ x + model.B @ u + self._offset, model.A @ P @ model.A.T + self.Q
 
     def update(self, u_previous: ArrayLike | None, y: ArrayLike) -> EstimateResult:
         """Take the input applied since the last update and the newest measurement.
@@ -366,9 +367,9 @@ class MovingHorizonEstimator:
         if measurement.shape != (model.p,):
             raise DataError(f"measurement 'y' must be shaped ({model.p},), got {np.shape(y)}")
         measured = np.isfinite(measurement)
-        if self._count and u_previous is None:
-            raise DataError("u_previous is required after the first measurement")
         if self._count:
+            if u_previous is None:
+                raise DataError("u_previous is required after the first measurement")
             u_new = np.asarray(u_previous, dtype=float).ravel()
             if u_new.shape != (model.m,) or not np.isfinite(u_new).all():
                 u_new = self._vector("u_previous", u_previous, model.m)  # raises
@@ -401,7 +402,7 @@ class MovingHorizonEstimator:
             )
         self._x_bar[:] = self._x_pred
         solution = self._solver.solve(schedule=self._schedule)
-        if not solution.found:
+        if not solution.found or solution.x is None:
             return EstimateResult(
                 self._filtered_newest(), solution.status, "kalman", skipped, solution.total_time
             )

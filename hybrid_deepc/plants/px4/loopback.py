@@ -245,6 +245,13 @@ class LoopbackAutopilot:
         return self._link.local_port
 
     @property
+    def _mav(self) -> mavlink2.MAVLink:
+        """The started link's message encoder."""
+        if self._link is None:
+            raise PlantError("LoopbackAutopilot: not started")
+        return self._link.mav
+
+    @property
     def measurement(self) -> Measurement:
         """The core's newest measurement (ground truth of the simulated vehicle)."""
         if self._measurement is None:
@@ -367,7 +374,7 @@ class LoopbackAutopilot:
             self._commands += 1
             result = self._on_command(message, now)
             self._send(
-                self._link.mav.command_ack_encode(
+                self._mav.command_ack_encode(
                     message.command,
                     result,
                     0,
@@ -456,7 +463,7 @@ class LoopbackAutopilot:
         base_mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self._armed:
             base_mode |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        return self._link.mav.heartbeat_encode(
+        return self._mav.heartbeat_encode(
             mavlink2.MAV_TYPE_QUADROTOR,
             mavlink2.MAV_AUTOPILOT_PX4,
             base_mode,
@@ -477,7 +484,7 @@ class LoopbackAutopilot:
                 self._published += 1
 
     def _telemetry(self, message_id: int, now: float) -> Any | None:
-        m, mav = self._measurement, self._link.mav
+        m, mav = self._measurement, self._mav
         assert m is not None
         boot_ms = int((now - self._boot) * 1e3) & 0xFFFFFFFF
         boot_us = int((now - self._boot) * 1e6)
