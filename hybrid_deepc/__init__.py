@@ -4,6 +4,7 @@ Layers (data flows down): ``data`` -> ``predictors`` -> ``model`` -> ``compile``
 -> ``backends`` -> ``control``; ``plants`` adapt simulators and hardware.
 """
 
+from hybrid_deepc.compile import CompiledQP, compile_problem
 from hybrid_deepc.control import MPCSolution, MPCSolver
 from hybrid_deepc.data import (
     ExcitationReport,
@@ -24,6 +25,7 @@ from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor
 __version__ = "0.1.0"
 
 __all__ = [
+    "CompiledQP",
     "DataError",
     "DataTransitionMatrix",
     "ExcitationReport",
@@ -37,6 +39,7 @@ __all__ = [
     "PredictorError",
     "Trajectory",
     "__version__",
+    "compile_problem",
     "hankel",
     "hankel_mosaic",
     "hstack",

@@ -13,11 +13,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import DataError, NotPersistentlyExcitingError
-
-FloatArray = NDArray[np.float64]
 
 
 def as_signal(name: str, values: ArrayLike, channels: int | None = None) -> FloatArray:

@@ -11,9 +11,8 @@ import math
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from hybrid_deepc.arrays import FloatArray
 
 #: Matrices with at most this many entries are kept dense for the per-step
 #: products (a dense matrix-vector product of this size is faster than scipy's

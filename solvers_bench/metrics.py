@@ -44,8 +44,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.linalg
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.compile.sparse import CompiledQP
-from hybrid_deepc.data import FloatArray
 
 if TYPE_CHECKING:
     from solvers_bench.runner import Step

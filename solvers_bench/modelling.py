@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_deepc.data import FloatArray
+from hybrid_deepc.arrays import FloatArray
 
 
 @dataclass

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray
-from hybrid_deepc.data import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.compile.sparse import CompiledQP
 from solvers_bench.metrics import Tier, score_steps
 from solvers_bench.modelling import Writer
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
@@ -85,7 +86,7 @@ def dapc_problem() -> tuple[object, DataTransitionMatrix, DapcConfig]:
     config = DapcConfig()
     ground = DataAugmentedGround(predictor)
     mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), ground, config)
-    return mpc.compile(), predictor, config
+    return compile_problem(mpc), predictor, config
 
 
 def _step(compiled: object, codes: list[int]) -> object:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hybrid_deepc import HybridMPC, MPCSolver, Trajectory
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.errors import NotPersistentlyExcitingError
 from tests.conftest import LTISystem
 
@@ -69,7 +70,7 @@ def test_deepc_block_equals_direct_cvxpy_deepc(lti: LTISystem, solver: str, sett
     mpc.minimize(y - reference, 1.0)
     mpc.minimize(u, 0.1)
     assert block.g.shape == (1, len(data) - T_INI - HORIZON + 1)
-    mpc_solver = MPCSolver(mpc.compile(), solver, **settings)
+    mpc_solver = MPCSolver(compile_problem(mpc), solver, **settings)
     solution = mpc_solver.solve(
         parameters={"y_ref": y_ref, "deepc.u_ini": u_ini, "deepc.y_ini": y_ini}
     )

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hybrid_deepc.compile import CompiledQP, ParameterError
+from hybrid_deepc.compile import CompiledQP, ParameterError, compile_problem
 from hybrid_deepc.compile.condensed import condense
 from hybrid_deepc.model import HybridMPC, ModelError
 from tests.hybrid_problems import RandomHybrid
@@ -35,7 +35,7 @@ def solve_compiled(
 @given(seed=st.integers(0, 2**31), schedule=schedules)
 def test_compiled_qp_equals_direct_cvxpy_model(seed: int, schedule: list[str]) -> None:
     case = RandomHybrid.draw(seed)
-    qp = case.declare().compile()
+    qp = compile_problem(case.declare())
     theta = qp.pack_parameters(case.values)
     objective, x = solve_compiled(qp, theta, qp.encode_schedule(schedule))
     reference_objective, reference_u = case.reference(schedule)
@@ -46,7 +46,7 @@ def test_compiled_qp_equals_direct_cvxpy_model(seed: int, schedule: list[str]) -
 @given(seed=st.integers(0, 2**31), schedule=schedules)
 def test_condensed_qp_has_the_same_optimum(seed: int, schedule: list[str]) -> None:
     case = RandomHybrid.draw(seed)
-    qp = case.declare().compile()
+    qp = compile_problem(case.declare())
     theta = qp.pack_parameters(case.values)
     codes = qp.encode_schedule(schedule)
     condensed = condense(qp, codes)
@@ -71,7 +71,7 @@ def test_condensed_qp_has_the_same_optimum(seed: int, schedule: list[str]) -> No
 
 def test_sparsity_is_identical_for_every_schedule() -> None:
     case = RandomHybrid.draw(3)
-    qp = case.declare().compile()
+    qp = compile_problem(case.declare())
     theta = qp.pack_parameters(case.values)
     horizon = case.horizon
     patterns = set()
@@ -88,7 +88,7 @@ def test_sparsity_is_identical_for_every_schedule() -> None:
 
 def test_mode_conditional_rows_switch_off_with_infinite_bounds() -> None:
     case = RandomHybrid.draw(4)
-    qp = case.declare().compile()
+    qp = compile_problem(case.declare())
     theta = qp.pack_parameters(case.values)
     rows = qp.constraints["coupled_force"].indices
     _, l_free, u_free = qp.vectors(theta, qp.encode_schedule("free"))
@@ -100,7 +100,7 @@ def test_mode_conditional_rows_switch_off_with_infinite_bounds() -> None:
 
 def test_parameters_enter_bounds_linearly() -> None:
     case = RandomHybrid.draw(5)
-    qp = case.declare().compile()
+    qp = compile_problem(case.declare())
     codes = qp.encode_schedule("coupled")
     theta_a = qp.pack_parameters(case.values)
     theta_b = qp.pack_parameters({k: 2 * v for k, v in case.values.items()})
@@ -149,7 +149,7 @@ def test_parameter_errors_name_the_parameter() -> None:
     x0 = mpc.parameter("x0", dim=2)
     mpc.constrain(x[:1] == x0)
     mpc.minimize(x)
-    qp = mpc.compile()
+    qp = compile_problem(mpc)
     with pytest.raises(ParameterError, match=r"parameter 'x0' must be shaped \(1, 2\)"):
         qp.pack_parameters({"x0": [1.0, 2.0, 3.0]})
     with pytest.raises(

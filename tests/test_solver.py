@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
-from hybrid_deepc.compile import ParameterError
+from hybrid_deepc.compile import ParameterError, compile_problem
 from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
 from tests.hybrid_problems import RandomHybrid
@@ -38,7 +38,7 @@ def test_every_backend_matches_the_direct_cvxpy_model(
     solver: str, form: str, seed: int, schedule: list[str]
 ) -> None:
     case = RandomHybrid.draw(seed)
-    mpc_solver = MPCSolver(case.declare().compile(), solver, form=form, **SETTINGS[solver])
+    mpc_solver = MPCSolver(compile_problem(case.declare()), solver, form=form, **SETTINGS[solver])
     mpc_solver.set(case.values)
     solution = mpc_solver.solve(schedule=schedule)
     reference_objective, reference_u = case.reference(schedule)
@@ -58,7 +58,7 @@ def test_switching_schedules_does_not_set_the_solver_up_again(
     solver: str, expected_setups: int
 ) -> None:
     case = RandomHybrid.draw(11)
-    mpc_solver = MPCSolver(case.declare().compile(), solver, **SETTINGS[solver])
+    mpc_solver = MPCSolver(compile_problem(case.declare()), solver, **SETTINGS[solver])
     mpc_solver.set(case.values)
     switches = [0, 3, 6, 1, 5, 2, 4]  # 7 distinct schedules, then revisited
     for switch in switches + switches[::-1]:
@@ -72,7 +72,7 @@ def test_switching_schedules_does_not_set_the_solver_up_again(
 
 def test_condensed_form_sets_up_once_per_distinct_schedule() -> None:
     case = RandomHybrid.draw(12)
-    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp")
     assert mpc_solver.form == "condensed"
     mpc_solver.set(case.values)
     for switch in [0, 3, 6, 3, 0, 6, 3]:
@@ -81,7 +81,7 @@ def test_condensed_form_sets_up_once_per_distinct_schedule() -> None:
 
 
 def test_warm_start_reduces_osqp_iterations_on_a_shifted_reference() -> None:
-    compiled = build_landing_mpc(20, 10).compile()
+    compiled = compile_problem(build_landing_mpc(20, 10))
 
     def iterations(warm: bool) -> int:
         solver = MPCSolver(compiled, "osqp", warm_starting=warm, eps_abs=1e-6, eps_rel=1e-6)
@@ -99,7 +99,7 @@ def test_warm_start_reduces_osqp_iterations_on_a_shifted_reference() -> None:
 
 @pytest.mark.parametrize(("solver", "form"), [("osqp", "sparse"), ("daqp", "condensed")])
 def test_cold_solves_start_from_zero_and_give_the_same_answer(solver: str, form: str) -> None:
-    compiled = build_landing_mpc(20, 10).compile()
+    compiled = compile_problem(build_landing_mpc(20, 10))
     mpc_solver = MPCSolver(compiled, solver, form=form, **SETTINGS[solver])
     mpc_solver.set({"surface.u_ini": np.zeros((10, 1)), "surface.y_ini": np.zeros((10, 1))})
     schedule = ["air"] * 5 + ["contact"] * 15
@@ -129,7 +129,7 @@ def _infeasible_problem() -> HybridMPC:
 
 @pytest.mark.parametrize(("solver", "form"), SOLVERS)
 def test_infeasible_problem_reports_infeasible(solver: str, form: str) -> None:
-    mpc_solver = MPCSolver(_infeasible_problem().compile(), solver, form=form)
+    mpc_solver = MPCSolver(compile_problem(_infeasible_problem()), solver, form=form)
     solution = mpc_solver.solve(parameters={"x0": 0.0})
     assert not solution.found
     assert solution.x is None
@@ -142,7 +142,7 @@ def test_infeasible_problem_reports_infeasible(solver: str, form: str) -> None:
 
 def test_parameter_never_set_raises_at_solve() -> None:
     case = RandomHybrid.draw(13)
-    mpc_solver = MPCSolver(case.declare().compile(), "osqp")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "osqp")
     values = dict(case.values)
     values.pop("w.y_ini")
     mpc_solver.set(values)
@@ -154,8 +154,8 @@ def test_parameter_never_set_raises_at_solve() -> None:
 
 def test_parameter_view_writes_are_what_the_next_solve_uses() -> None:
     case = RandomHybrid.draw(17)
-    by_set = MPCSolver(case.declare().compile(), "clarabel", **SETTINGS["clarabel"])
-    by_view = MPCSolver(case.declare().compile(), "clarabel", **SETTINGS["clarabel"])
+    by_set = MPCSolver(compile_problem(case.declare()), "clarabel", **SETTINGS["clarabel"])
+    by_view = MPCSolver(compile_problem(case.declare()), "clarabel", **SETTINGS["clarabel"])
     by_set.set(case.values)
     for name, value in case.values.items():
         view = by_view.parameter_view(name)
@@ -176,7 +176,7 @@ def test_parameter_view_writes_are_what_the_next_solve_uses() -> None:
 @pytest.mark.filterwarnings("ignore:overflow encountered in matmul")  # the 1e200 products
 def test_non_finite_values_never_reach_the_solver(solver: str, form: str) -> None:
     case = RandomHybrid.draw(18)
-    mpc_solver = MPCSolver(case.declare().compile(), solver, form=form)
+    mpc_solver = MPCSolver(compile_problem(case.declare()), solver, form=form)
     mpc_solver.set(case.values)
     assert mpc_solver.solve(schedule="coupled").found
     x0 = mpc_solver.parameter_view("x0")
@@ -193,7 +193,7 @@ def test_non_finite_values_never_reach_the_solver(solver: str, form: str) -> Non
 
 def test_an_encoded_schedule_of_any_integer_type_is_one_schedule() -> None:
     case = RandomHybrid.draw(19)
-    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp")
     mpc_solver.set(case.values)
     codes = mpc_solver.compiled.encode_schedule(["free"] * 2 + ["coupled"] * (case.horizon - 2))
     for dtype in (np.int64, np.int32, np.uint8, np.int64):
@@ -213,7 +213,7 @@ def test_landing_example_runs() -> None:
 
 def test_prepare_does_the_setup_work_before_the_loop() -> None:
     case = RandomHybrid.draw(14)
-    mpc_solver = MPCSolver(case.declare().compile(), "daqp")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp")
     schedules = [["free"] * k + ["coupled"] * (case.horizon - k) for k in range(case.horizon + 1)]
     mpc_solver.prepare(schedules)
     assert mpc_solver.setup_calls == case.horizon + 1
@@ -227,7 +227,7 @@ def test_prepare_does_the_setup_work_before_the_loop() -> None:
 
 def test_a_backend_instance_serves_one_condensed_schedule_only() -> None:
     case = RandomHybrid.draw(15)
-    mpc_solver = MPCSolver(case.declare().compile(), make_backend("daqp"), form="condensed")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), make_backend("daqp"), form="condensed")
     mpc_solver.set(case.values)
     assert mpc_solver.solve(schedule="free").found
     with pytest.raises(BackendError, match="pass the solver name 'daqp'"):
@@ -251,7 +251,8 @@ def test_problem_without_equality_rows_and_a_nan_in_an_unused_parameter(
     solver: str, form: str, dense_max_entries: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr("hybrid_deepc.numerics.DENSE_MAX_ENTRIES", dense_max_entries)
-    mpc_solver = MPCSolver(_rate_limited_tracking().compile(), solver, form=form, **TIGHT[solver])
+    compiled = compile_problem(_rate_limited_tracking())
+    mpc_solver = MPCSolver(compiled, solver, form=form, **TIGHT[solver])
     mpc_solver.set(ref=[[2.0], [0.0], [-3.0], [0.2]], unused=[0.0])
     solution = mpc_solver.solve()
     # clipped to the bounds, then the rate limit holds the last step at u_3 + 0.5
@@ -264,7 +265,7 @@ def test_problem_without_equality_rows_and_a_nan_in_an_unused_parameter(
 
 def test_call_time_is_this_solves_own_after_preparing_schedules() -> None:
     case = RandomHybrid.draw(21)
-    mpc_solver = MPCSolver(case.declare().compile(), "clarabel")
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "clarabel")
     mpc_solver.set(case.values)
     mpc_solver.prepare(
         [["free"] * k + ["coupled"] * (case.horizon - k) for k in range(case.horizon + 1)]
@@ -284,7 +285,8 @@ def test_a_failed_first_setup_leaves_the_solver_usable() -> None:
             super()._setup(*args)
 
     case = RandomHybrid.draw(22)
-    mpc_solver = MPCSolver(case.declare().compile(), FailsOnce(**TIGHT["osqp"]), form="sparse")
+    compiled = compile_problem(case.declare())
+    mpc_solver = MPCSolver(compiled, FailsOnce(**TIGHT["osqp"]), form="sparse")
     mpc_solver.set(case.values)
     with pytest.raises(BackendError, match="rejected the problem once"):
         mpc_solver.solve(schedule="coupled")

@@ -35,10 +35,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
-FloatArray = NDArray[np.float64]
 Result = TypeVar("Result")
 
 

@@ -35,9 +35,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import (
     BackendError,
-    FloatArray,
     PatternCachedBackend,
     QPSolution,
     SolveStatus,

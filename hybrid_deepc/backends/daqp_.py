@@ -41,9 +41,9 @@ import daqp
 import numpy as np
 import scipy.sparse as sp
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import (
     BackendError,
-    FloatArray,
     QPBackend,
     QPSolution,
     RowType,

@@ -21,13 +21,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    QPBackend,
-    QPSolution,
-    SolveStatus,
-)
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.backends.base import BackendError, QPBackend, QPSolution, SolveStatus
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: SolveStatus.SOLVED,

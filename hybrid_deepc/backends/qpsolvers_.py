@@ -34,9 +34,9 @@ import qpsolvers
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import (
     BackendError,
-    FloatArray,
     PatternCachedBackend,
     QPSolution,
     SolveStatus,

@@ -32,8 +32,8 @@ from typing import Literal
 import numpy as np
 import scipy.linalg
 
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray, VectorMap, compact_map
-from hybrid_deepc.model.expressions import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.compile.sparse import CompiledQP, VectorMap, compact_map
 
 #: Reciprocal condition number of ``E_B`` below which the null-space method is used.
 ELIMINATION_MIN_RCOND = 1e-10

@@ -26,12 +26,11 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
+from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.errors import HybridDeepcError
-from hybrid_deepc.model.expressions import FloatArray, ModelError, pad_columns
+from hybrid_deepc.model.expressions import ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
 from hybrid_deepc.numerics import all_finite, evaluation_copy
-
-IntArray = NDArray[np.int64]
 
 
 class ParameterError(HybridDeepcError, ValueError):

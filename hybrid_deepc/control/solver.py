@@ -1,6 +1,6 @@
 """Solve a compiled hybrid MPC with any backend: parameters in, named signals out.
 
->>> solver = MPCSolver(mpc.compile(), "osqp", eps_abs=1e-6)
+>>> solver = MPCSolver(compile_problem(mpc), "osqp", eps_abs=1e-6)
 >>> solver.set(z0=[1.2, 0.0], z_ref=reference)
 >>> solution = solver.solve(schedule=["flight"] * 5 + ["ground"] * 15)
 >>> solution.status, solution["u"]          # SolveStatus, array (horizon, 1)
@@ -41,11 +41,11 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
+from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.base import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, condense
-from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError, VectorMap
-from hybrid_deepc.model.expressions import FloatArray
+from hybrid_deepc.compile.sparse import CompiledQP, ParameterError, VectorMap
 
 Form = Literal["auto", "sparse", "condensed"]
 
@@ -136,7 +136,7 @@ class MPCSolver:
     Parameters
     ----------
     compiled : CompiledQP
-        From :meth:`HybridMPC.compile`.
+        From :func:`~hybrid_deepc.compile.compile_problem`.
     solver : str or QPBackend
         Backend name (see :func:`hybrid_deepc.backends.available_backends`) or instance.
     form : {"auto", "sparse", "condensed"}

@@ -70,9 +70,10 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends import SolveStatus
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control.solver import MPCSolver
-from hybrid_deepc.data import FloatArray
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.model import HybridMPC
 
@@ -225,7 +226,8 @@ class MovingHorizonEstimator:
         self._scale = np.sqrt(np.diag(self.P_inf))
         self._variances = np.diag(self.R).copy()
         self._variance_limit = warmup_ratio * np.diag(self.P_inf)
-        self._solver = MPCSolver(self._declare(masks, lower, upper).compile(), solver, **settings)
+        compiled = compile_problem(self._declare(masks, lower, upper))
+        self._solver = MPCSolver(compiled, solver, **settings)
         # the window lives in the solver's parameter vector; rows fill up, then slide
         self._y = self._solver.parameter_view("y")
         self._u = self._solver.parameter_view("u")

@@ -22,14 +22,14 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import scipy.sparse as sp
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import HybridDeepcError
 
 if TYPE_CHECKING:
     from hybrid_deepc.model.problem import HybridMPC
 
-FloatArray = NDArray[np.float64]
 
 
 class ModelError(HybridDeepcError, ValueError):

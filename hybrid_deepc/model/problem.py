@@ -2,8 +2,8 @@
 
 A :class:`HybridMPC` collects signals over a horizon, parameters, constraints
 (always on, or only in some modes of a per-step mode schedule), quadratic costs
-and data-augmented blocks. :meth:`HybridMPC.compile` turns it into one sparse QP
-with a fixed sparsity pattern (:mod:`hybrid_deepc.compile`).
+and data-augmented blocks. :func:`hybrid_deepc.compile.compile_problem` turns it
+into one sparse QP with a fixed sparsity pattern.
 
 Mode schedule convention: a schedule assigns one mode to each step
 ``k = 0 .. horizon-1``. A constraint row that refers to step ``k`` is active
@@ -26,25 +26,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.data import Trajectory, hankel_mosaic, persistency_of_excitation
-from hybrid_deepc.model.expressions import (
-    Affine,
-    Constraint,
-    FloatArray,
-    ModelError,
-    Parameter,
-    Signal,
-    hstack,
-)
+from hybrid_deepc.model.expressions import Affine, Constraint, ModelError, Parameter, Signal, hstack
 from hybrid_deepc.predictors.linear import LinearPredictor
-
-if TYPE_CHECKING:
-    from hybrid_deepc.compile.sparse import CompiledQP
 
 
 @dataclass
@@ -481,11 +470,3 @@ class HybridMPC:
         block = DeePCBlock(name, g, sigma, u_ini, y_ini)
         self.deepc_blocks.append(block)
         return block
-
-    # -- compilation -------------------------------------------------------------------
-
-    def compile(self) -> CompiledQP:
-        """Compile to a sparse QP with fixed sparsity (:mod:`hybrid_deepc.compile`)."""
-        from hybrid_deepc.compile.sparse import compile_problem  # compile imports model
-
-        return compile_problem(self)

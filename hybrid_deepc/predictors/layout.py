@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from hybrid_deepc.data import FloatArray, as_signal, hankel_columns
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.data import as_signal, hankel_columns
 from hybrid_deepc.errors import DataError, PredictorError
 
 

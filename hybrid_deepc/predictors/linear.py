@@ -33,12 +33,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from hybrid_deepc.data import (
-    FloatArray,
-    Trajectory,
-    excitation_report,
-    persistency_of_excitation,
-)
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.data import Trajectory, excitation_report, persistency_of_excitation
 from hybrid_deepc.errors import DataError, PredictorError
 from hybrid_deepc.predictors.layout import PredictorLayout
 

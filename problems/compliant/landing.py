@@ -3,6 +3,7 @@
 import numpy as np
 
 from hybrid_deepc import DataTransitionMatrix, HybridMPC, MPCSolver, hstack
+from hybrid_deepc.compile import compile_problem
 from problems.compliant.surface import StandardLinearSolid
 
 
@@ -31,7 +32,8 @@ def build_landing_mpc(
 
 if __name__ == "__main__":
     N, t_ini = 25, 10
-    solver = MPCSolver(build_landing_mpc(N, t_ini).compile(), "osqp")  # or "daqp", "piqp", ...
+    # or "daqp", "piqp", ...
+    solver = MPCSolver(compile_problem(build_landing_mpc(N, t_ini)), "osqp")
     solver.set(x0=[0.05, -0.8], z_ref=np.full(N + 1, -0.01))
     solver.set({"surface.u_ini": np.zeros((t_ini, 1)), "surface.y_ini": np.zeros((t_ini, 1))})
     solution = solver.solve(schedule=["air"] * 6 + ["contact"] * (N - 6))

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
-from hybrid_deepc.data import FloatArray, Trajectory
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.data import Trajectory
 
 
 @dataclass(frozen=True)

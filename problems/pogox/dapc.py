@@ -42,6 +42,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.model import Affine, HybridMPC, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix
@@ -270,7 +271,7 @@ class HybridMPCController:
                 f"predictor has t_ini={predictor.t_ini}, horizon={predictor.horizon}; the MPC "
                 f"needs t_ini={config.t_ini}, horizon={config.horizon}"
             )
-        self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
+        self.compiled = compile_problem(build_hybrid_mpc(robot, sim, ground, config))
         settings = SOLVER_SETTINGS.get(config.solver, {}) | config.solver_settings
         self.solver = MPCSolver(self.compiled, config.solver, **settings)
         self.solver.prepare(

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.compile.sparse import CompiledQP
-from hybrid_deepc.data import FloatArray
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.closed_loop import run_closed_loop
 from problems.pogox.collect import ensure_dataset

@@ -34,9 +34,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.control import MPCSolver
-from hybrid_deepc.data import FloatArray, Trajectory
+from hybrid_deepc.data import Trajectory
 from hybrid_deepc.model import HybridMPC
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.lti.system import DiscreteLTI
@@ -177,7 +179,7 @@ def deepc_case(contenders: list[str], samples: int, steps: int, seed: int) -> Ca
     def ground(mpc: HybridMPC, u: object, y: object) -> None:
         mpc.deepc("deepc", data, T_INI, u, y, lambda_g=LAMBDA_G, lambda_y=LAMBDA_Y)
 
-    compiled = tracking_mpc(ground).compile()
+    compiled = compile_problem(tracking_mpc(ground))
     sequence = record_loop(compiled, "deepc", steps, seed)
     return Case(
         name="deepc",
@@ -209,7 +211,7 @@ def data_case(samples: int, contenders: list[str], steps: int, seed: int) -> Cas
     def ground(mpc: HybridMPC, u: object, y: object) -> None:
         mpc.data_dynamics("plant", predictor, inputs=u, output=y)
 
-    compiled = tracking_mpc(ground).compile()
+    compiled = compile_problem(tracking_mpc(ground))
     sequence = record_loop(compiled, "plant", steps, seed)
     return Case(
         name=f"data-{samples}",

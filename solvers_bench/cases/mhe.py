@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 import scipy.linalg
 
-from hybrid_deepc.data import FloatArray
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.estimation.mhe import MovingHorizonEstimator
 from problems.pogox.estimate import EstimationConfig, replay, run_estimation
 from problems.pogox.mhe import PogoXEstimator

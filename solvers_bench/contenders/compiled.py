@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.control import MPCSolver
-from hybrid_deepc.data import FloatArray
 from solvers_bench.runner import Case, Contender, Outcome, Step
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from hybrid_deepc.data import FloatArray
+from hybrid_deepc.arrays import FloatArray
 from solvers_bench.modelling import CasadiModeller, CvxpyModeller, Modeller
 from solvers_bench.runner import Case, Contender, Outcome, Step
 
