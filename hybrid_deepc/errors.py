@@ -38,3 +38,27 @@ class NotPersistentlyExcitingError(DataError):
 
 class PredictorError(HybridDeepcError, ValueError):
     """A predictor was used with arguments that do not match its fit."""
+
+
+class MissingExtraError(HybridDeepcError, ModuleNotFoundError):
+    """An optional package is not installed; the message names the extra that installs it.
+
+    Raised by :func:`hybrid_deepc.extras.requires_extra`. Being a
+    :class:`ModuleNotFoundError`, it is caught where a missing module is.
+
+    Attributes
+    ----------
+    extra : str
+        The extra to install, as in ``pip install 'hybrid-deepc[extra]'``.
+    name : str
+        The top-level module that could not be imported.
+    """
+
+    def __init__(self, extra: str, module: str, feature: str | None = None) -> None:
+        what = (
+            f"{feature} needs the optional package '{module}'"
+            if feature
+            else f"the optional package '{module}' is not installed"
+        )
+        super().__init__(f"{what}: pip install 'hybrid-deepc[{extra}]'", name=module)
+        self.extra = extra

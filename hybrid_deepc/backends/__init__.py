@@ -20,6 +20,7 @@ import importlib
 from typing import Any
 
 from hybrid_deepc.backends.base import BackendError, QPBackend, QPSolution, SolveStatus
+from hybrid_deepc.errors import MissingExtraError
 
 __all__ = [
     "BackendError",
@@ -43,16 +44,22 @@ def _load(module: str, name: str) -> type[QPBackend]:
 
 
 def available_backends() -> list[str]:
-    """Every name :func:`make_backend` accepts with the solvers installed here."""
+    """Every name :func:`make_backend` accepts with the solvers installed here.
+
+    The CVXPY names only with the ``cvxpy`` extra installed.
+    """
     import qpsolvers
 
-    from hybrid_deepc.backends.cvxpy_ import qp_solvers
-
+    try:
+        from hybrid_deepc.backends.cvxpy_ import qp_solvers
+    except MissingExtraError:
+        cvxpy_names = []
+    else:
+        cvxpy_names = ["cvxpy", *(f"cvxpy:{solver}" for solver in qp_solvers())]
     qpsolvers_names = sorted(qpsolvers.available_solvers)
     return [
         *_NATIVE,
-        "cvxpy",
-        *(f"cvxpy:{solver}" for solver in qp_solvers()),
+        *cvxpy_names,
         *(f"qpsolvers:{solver}" for solver in qpsolvers_names),
         *(solver for solver in qpsolvers_names if solver not in _NATIVE),
     ]
@@ -74,6 +81,8 @@ def make_backend(name: str, **settings: Any) -> QPBackend:
     ------
     BackendError
         For an unknown name (the message lists the available ones).
+    MissingExtraError
+        For ``"cvxpy"`` names without the ``cvxpy`` extra.
     """
     if name in _NATIVE:
         return _load(*_NATIVE[name])(**settings)

@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
@@ -40,6 +39,10 @@ from hybrid_deepc.backends.base import (
     StackedRows,
     collected_warnings,
 )
+from hybrid_deepc.extras import requires_extra
+
+with requires_extra("cvxpy", "the CVXPY backend"):
+    import cvxpy as cp
 
 _STATUS = {
     cp.OPTIMAL: SolveStatus.SOLVED,

@@ -39,9 +39,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from hybrid_deepc.extras import requires_extra
 from hybrid_deepc.plants.base import (
     ClosedOnExit,
     GroundTruth,
@@ -49,6 +49,9 @@ from hybrid_deepc.plants.base import (
     PlantError,
     SimulationDiverged,
 )
+
+with requires_extra("mujoco", "MujocoPlant"):
+    import mujoco
 
 #: MuJoCo warnings that mean the simulation can no longer be trusted.
 DIVERGENCE_WARNINGS = (

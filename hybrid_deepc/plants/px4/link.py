@@ -22,14 +22,16 @@ import os
 import select
 import threading
 
+from hybrid_deepc.extras import requires_extra
 from hybrid_deepc.plants.px4.errors import Px4Error
 
 os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 # imported after MAVLINK20 is set, so that pymavlink starts in MAVLINK 2
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink2
+with requires_extra("px4", "the PX4 adapter"):
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as mavlink2
 
 __all__ = ["MavlinkLink", "mavlink2", "parse_connection"]
 
@@ -88,17 +90,14 @@ class MavlinkLink:
     def __init__(self, connection: str, source_system: int, source_component: int) -> None:
         device, baud = parse_connection(connection)
         try:
-            self._conn = mavutil.mavlink_connection(
-                device,
-                baud=baud,
-                source_system=source_system,
-                source_component=source_component,
-                dialect="common",
-            )
-        except ImportError as error:
-            raise Px4Error(
-                f"connection {connection!r} needs pyserial: pip install 'hybrid-deepc[px4-serial]'"
-            ) from error
+            with requires_extra("px4-serial", f"connection {connection!r}"):
+                self._conn = mavutil.mavlink_connection(
+                    device,
+                    baud=baud,
+                    source_system=source_system,
+                    source_component=source_component,
+                    dialect="common",
+                )
         except (OSError, ValueError) as error:
             raise Px4Error(f"cannot open MAVLink connection {connection!r}: {error}") from error
         if not isinstance(self._conn.mav, mavlink2.MAVLink):
