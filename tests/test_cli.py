@@ -10,6 +10,7 @@ import pytest
 from hybrid_deepc.cli import main
 
 
+@pytest.mark.core
 def test_help_lists_subcommands(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as exit_info:
         main(["--help"])
@@ -34,6 +35,7 @@ def test_library_errors_become_one_line_messages(
     assert "not persistently exciting" in capsys.readouterr().err
 
 
+@pytest.mark.core
 def test_percentiles_summarise_durations_in_their_own_unit() -> None:
     import numpy as np
     import pytest

@@ -15,6 +15,8 @@ from hybrid_deepc import (
     persistency_of_excitation,
 )
 
+pytestmark = pytest.mark.core  # needs only the core install
+
 
 def reference_hankel(w: np.ndarray, depth: int) -> np.ndarray:
     """Definition-by-loop of the time-major block-Hankel matrix."""

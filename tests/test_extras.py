@@ -124,10 +124,14 @@ def test_commands_without_their_extra_fail_with_one_line(
         [hidden], f"from hybrid_deepc.cli import main\nsys.exit(main({arguments!r}))\n"
     )
     assert result.returncode == 2, result.stderr
-    assert result.stderr.strip() == (
-        f"hybrid-deepc: error: hybrid-deepc {arguments[0]} needs the optional package "
-        f"'{hidden}': pip install 'hybrid-deepc[{extra}]'"
+    message = re.fullmatch(
+        rf"hybrid-deepc: error: hybrid-deepc {arguments[0]} needs the optional package "
+        rf"'(\w+)': pip install 'hybrid-deepc\[{extra}\]'",
+        result.stderr.strip(),
     )
+    assert message, result.stderr
+    # the hidden module, or one the extra installs that is missing here before it
+    assert message[1] in EXTRA_MODULES[extra]
 
 
 @pytest.mark.core

@@ -9,6 +9,8 @@ import scipy.linalg
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.estimation import LinearModel, MovingHorizonEstimator
 
+pytestmark = pytest.mark.core  # needs only the core install
+
 DT = 0.01
 # height, velocity, accelerometer bias; measured: height and (acceleration-free) velocity + bias
 MODEL = LinearModel(
