@@ -22,7 +22,7 @@ from hybrid_deepc.errors import (
 from hybrid_deepc.model import HybridMPC, ModelError, hstack
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor
 
-__version__ = "0.1.0"
+__version__ = "0.1.0"  # the package version (pyproject.toml reads it from here)
 
 __all__ = [
     "CompiledQP",

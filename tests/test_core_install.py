@@ -45,9 +45,7 @@ def braking_mpc(horizon: int) -> HybridMPC:
     return mpc
 
 
-def condensed_reference(
-    x0: np.ndarray, ref: np.ndarray, braked_from: int
-) -> np.ndarray:
+def condensed_reference(x0: np.ndarray, ref: np.ndarray, braked_from: int) -> np.ndarray:
     """The optimal inputs, shape (horizon,), by bounded least squares on the condensed problem."""
     horizon = ref.size - 1
     A = np.array([[1.0, DT], [0.0, 1.0]])

@@ -174,6 +174,4 @@ def test_extra_modules_match_the_extras_of_pyproject() -> None:
         required = _requirement_names(extra, extras)
         # each module comes from a listed distribution, each listed distribution gives a module
         assert all(providers[module] & required for module in modules), extra
-        assert all(any(dist in providers[module] for module in modules) for dist in required), (
-            extra
-        )
+        assert all(any(dist in providers[module] for module in modules) for dist in required), extra
