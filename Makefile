@@ -1,11 +1,13 @@
-# Two entry points: `make run` (the main job) and `make test` (lint + tests).
-# Both create the virtual environment .venv on first use.
+# Two entry points: `make run` (the main job) and `make test` (lint, types,
+# layering, tests: the CI command). Both create the virtual environment .venv
+# on first use, with every extra and the dev tools (`.[all,dev]`).
+# `make test-fast` runs the tests that are neither slow nor integration runs.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench clean
+.PHONY: run test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -21,6 +23,9 @@ test: $(STAMP)
 	$(BIN)/python -m mypy hybrid_deepc
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow and not integration" --hypothesis-profile fast
 
 bench: $(STAMP)
 	$(BIN)/hybrid-deepc bench --out runs/bench

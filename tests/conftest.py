@@ -18,6 +18,8 @@ settings.register_profile(
     database=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
+# `make test-fast` (--hypothesis-profile fast): the same cases, fewer of them
+settings.register_profile("fast", parent=settings.get_profile("default"), max_examples=10)
 settings.load_profile("default")
 
 

@@ -28,6 +28,8 @@ from solvers_bench.modelling import CasadiModeller, CvxpyModeller
 from solvers_bench.reference import CLARABEL_TIGHT
 from tests.test_pogox_mhe import synthetic_hops
 
+pytestmark = pytest.mark.integration
+
 KEYS = {
     "case": str,
     "contender": str,

@@ -25,7 +25,12 @@ NATIVE = ("osqp", "clarabel", "piqp", "daqp")
 TIGHT = {  # the objective can be 0 at the optimum: absolute tolerances far below 1e-5 squared
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polishing": True, "max_iter": 100_000},
     "clarabel": {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-10},
-    "piqp": {"eps_abs": 1e-12, "eps_rel": 1e-12},
+    "piqp": {
+        "eps_abs": 1e-12,
+        "eps_rel": 1e-12,
+        "eps_duality_gap_abs": 1e-12,
+        "eps_duality_gap_rel": 1e-12,
+    },
     "daqp": {},
 }
 

@@ -106,6 +106,7 @@ def test_the_core_imports_and_lists_backends_without_cvxpy() -> None:
     assert not any(name.startswith("cvxpy") for name in names)
 
 
+@pytest.mark.integration
 @pytest.mark.core
 @pytest.mark.parametrize(
     ("arguments", "hidden", "extra"),
@@ -134,6 +135,7 @@ def test_commands_without_their_extra_fail_with_one_line(
     assert message[1] in EXTRA_MODULES[extra]
 
 
+@pytest.mark.integration
 @pytest.mark.core
 def test_commands_without_their_extra_stay_listed() -> None:
     result = run_without(

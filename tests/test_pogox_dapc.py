@@ -27,6 +27,8 @@ from problems.pogox.run import diverse_cycles, fit_models, make_controller, pars
 from problems.pogox.schedule import HopClock, SequenceType, contact_schedule, sequence_type
 from problems.pogox.terrains import make_terrain
 
+pytestmark = pytest.mark.integration
+
 ROBOT, SIM = RobotParams(), SimulationParams()
 
 

@@ -258,6 +258,7 @@ def test_a_leg_stop_impact_in_flight_is_rejected_not_absorbed_by_the_bias(
     assert np.abs(ungated.history().bias - baseline.history().bias).max() > 10 * drift
 
 
+@pytest.mark.integration
 def test_estimate_command_prints_the_figures(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -307,6 +308,7 @@ def test_update_arguments_are_checked() -> None:
         MHETuning(accel_std=0.0)
 
 
+@pytest.mark.integration
 def test_benchmark_replays_the_same_run_on_each_backend(tmp_path: Path) -> None:
     from solvers_bench import mhe as bench
 

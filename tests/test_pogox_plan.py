@@ -29,6 +29,8 @@ from problems.pogox.plan_reference import damp_reference
 from problems.pogox.spring_damper import SpringDamperModel
 from problems.pogox.terrains import make_terrain
 
+pytestmark = pytest.mark.integration
+
 REPORT_KEYS = {
     "apex",
     "n2",

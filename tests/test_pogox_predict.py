@@ -54,6 +54,7 @@ def test_rolling_forecast_windows_line_up_with_the_data() -> None:
     assert nrmse(forecast.predicted, forecast.actual, forecast.contact, np.ptp(y)) < 1e-8
 
 
+@pytest.mark.integration
 def test_predict_command_short_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     data = tmp_path / "data"
     collect(make_terrain("mattress"), CollectionConfig(cycles=7), out=data, progress=False)

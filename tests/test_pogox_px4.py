@@ -30,6 +30,8 @@ from problems.pogox.plants import PlantSession, loopback_config, open_plant, px4
 from problems.pogox.run import FittedModels, fit_models, make_controller
 from problems.pogox.terrains import make_terrain
 
+pytestmark = pytest.mark.integration
+
 ROBOT, SIM = RobotParams(), SimulationParams()
 MATTRESS = make_terrain("mattress")
 #: PX4's 1 s OFFBOARD rule and 1.5 s pre-stream shortened, to keep the tests quick.

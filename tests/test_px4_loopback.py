@@ -36,6 +36,8 @@ from problems.pogox.mjcf import make_plant
 from problems.pogox.params import RobotParams, SimulationParams
 from problems.pogox.terrains import RigidTerrain
 
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
 #: Shorter than PX4's 1 s offboard rule, to keep tests quick; the handshake test uses 1 s.
