@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
         known = set(subparsers.choices)
         register(subparsers)
         for added in set(subparsers.choices) - known:
-            subparsers.choices[added].set_defaults(guard=partial(command.guard, added))
+            subparsers.choices[added].set_defaults(extra_guard=partial(command.guard, added))
     return parser
 
 
@@ -123,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        with getattr(args, "guard", nullcontext)():
+        with getattr(args, "extra_guard", nullcontext)():
             return int(handler(args))
     except HybridDeepcError as error:
         print(f"hybrid-deepc: error: {error}", file=sys.stderr)
