@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast bench clean
+.PHONY: run test test-fast bench docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -30,5 +30,10 @@ test-fast: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/hybrid-deepc bench --out runs/bench
 
+# The documentation, warnings as errors (needs the docs extra: Sphinx).
+docs: $(STAMP)
+	$(BIN)/python -c 'import sphinx' 2>/dev/null || $(BIN)/python -m pip install --quiet -e '.[docs]'
+	$(BIN)/sphinx-build -W --keep-going -b html docs docs/_build/html
+
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache docs/_build docs/api/generated

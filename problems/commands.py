@@ -7,4 +7,4 @@ extra it needs beyond the core (see :class:`hybrid_deepc.cli.Command`).
 from hybrid_deepc.cli import Command
 
 LTI_DEMO = Command("problems.lti.demo", extra="plot")
-POGOX = Command("problems.pogox.cli", extra="pogox")
+POGOX = Command("problems.pogox.commands", extra="pogox")
