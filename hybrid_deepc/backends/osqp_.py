@@ -21,13 +21,8 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    QPBackend,
-    QPSolution,
-    SolveStatus,
-)
+from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.backends.base import BackendError, QPBackend, QPSolution, SolveStatus
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: SolveStatus.SOLVED,
@@ -60,10 +55,10 @@ class OsqpBackend(QPBackend):
 
     name = "osqp"
     form = "sparse"
+    _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**{"verbose": False, **settings})
-        self._solver = None  # the extension's OSQPSolver, set by setup
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray

@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.compile.sparse import CompiledQP
-from hybrid_deepc.data import FloatArray
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.control.controllers import fit_models, make_controller
 from problems.pogox.control.dapc import DapcConfig

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.predictors import DataTransitionMatrix
@@ -27,6 +28,8 @@ from solvers_bench.metrics import Scorer, Tier, shifted_geometric_mean
 from solvers_bench.modelling import CasadiModeller, CvxpyModeller
 from solvers_bench.reference import CLARABEL_TIGHT
 from tests.pogox.test_mhe import synthetic_hops
+
+pytestmark = pytest.mark.integration
 
 KEYS = {
     "case": str,
@@ -89,7 +92,7 @@ def dapc_problem() -> tuple[object, DataTransitionMatrix, DapcConfig]:
     config = DapcConfig()
     predictor = ground.predictor(config.horizon)
     mpc = build_hybrid_mpc(RobotParams(), SimulationParams(), ground, config)
-    return mpc.compile(), predictor, config
+    return compile_problem(mpc), predictor, config
 
 
 def _step(compiled: object, codes: list[int]) -> object:

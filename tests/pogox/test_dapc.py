@@ -25,6 +25,8 @@ from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import make_terrain
 from problems.pogox.types import EstimatedState, PogoXError
 
+pytestmark = pytest.mark.integration
+
 ROBOT, SIM = RobotParams(), SimulationParams()
 
 

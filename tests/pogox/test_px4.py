@@ -31,6 +31,8 @@ from problems.pogox.robot.plants import PlantSession, loopback_config, open_plan
 from problems.pogox.robot.terrains import make_terrain
 from problems.pogox.types import PogoXError
 
+pytestmark = pytest.mark.integration
+
 ROBOT, SIM = RobotParams(), SimulationParams()
 MATTRESS = make_terrain("mattress")
 #: PX4's 1.5 s pre-stream and 2 s auto-disarm after landing shortened, to keep the tests quick.

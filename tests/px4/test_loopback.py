@@ -37,6 +37,8 @@ from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import RigidTerrain
 from tests.px4.faults import SILENCE
 
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
 #: Auto-disarm 0.2 s after landing instead of PX4's 2 s, to keep tests quick.

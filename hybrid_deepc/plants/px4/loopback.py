@@ -297,6 +297,13 @@ class LoopbackAutopilot:
         return self._link.local_port
 
     @property
+    def _mav(self) -> mavlink2.MAVLink:
+        """The started link's message encoder."""
+        if self._link is None:
+            raise PlantError("LoopbackAutopilot: not started")
+        return self._link.mav
+
+    @property
     def measurement(self) -> Measurement:
         """The core's newest measurement (ground truth of the simulated vehicle)."""
         if self._measurement is None:
@@ -449,7 +456,7 @@ class LoopbackAutopilot:
             self._commands += 1
             result = self._on_command(message.command, command_params(message), now)
             self._send(
-                self._link.mav.command_ack_encode(
+                self._mav.command_ack_encode(
                     message.command,
                     result,
                     0,
@@ -461,7 +468,7 @@ class LoopbackAutopilot:
             self._send_requested(message.command, command_params(message), result)
         elif kind == "PING" and message.target_system == 0:  # a request: answer it
             self._send(
-                self._link.mav.ping_encode(
+                self._mav.ping_encode(
                     message.time_usec,
                     message.seq,
                     message.get_srcSystem(),
@@ -574,7 +581,7 @@ class LoopbackAutopilot:
         base_mode = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
         if self._armed:
             base_mode |= mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-        return self._link.mav.heartbeat_encode(
+        return self._mav.heartbeat_encode(
             mavlink2.MAV_TYPE_QUADROTOR,
             mavlink2.MAV_AUTOPILOT_PX4,
             base_mode,
