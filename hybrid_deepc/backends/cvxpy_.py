@@ -26,20 +26,23 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import (
     BackendError,
-    FloatArray,
     PatternCachedBackend,
     QPSolution,
     SolveStatus,
     StackedRows,
     collected_warnings,
 )
+from hybrid_deepc.extras import requires_extra
+
+with requires_extra("cvxpy", "the CVXPY backend"):
+    import cvxpy as cp
 
 _STATUS = {
     cp.OPTIMAL: SolveStatus.SOLVED,

@@ -11,6 +11,8 @@ from hypothesis.extra.numpy import arrays
 from hybrid_deepc.compile.sparse import ParameterError
 from hybrid_deepc.control import ShiftedPlanFallback
 
+pytestmark = pytest.mark.core  # needs only the core install
+
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 
 

@@ -38,6 +38,8 @@ from problems.pogox.robot.params import RobotParams
 from problems.pogox.robot.terrains import make_terrain
 from problems.pogox.types import PogoXError
 
+pytestmark = pytest.mark.integration
+
 REPORT_KEYS = {
     "apex",
     "n2",

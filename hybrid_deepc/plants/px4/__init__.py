@@ -5,11 +5,17 @@ Modules, one job each: :mod:`.thrust` (newtons <-> normalised thrust),
 :mod:`.link` (the shared pymavlink connection), :mod:`.monitor` (link
 health), :mod:`.commands` (COMMAND_LONG / COMMAND_ACK), :mod:`.receiver`
 and :mod:`.streamer` (the two link threads), :mod:`.telemetry` (messages ->
-:class:`~hybrid_deepc.plants.Measurement`), :mod:`.plant` (the adapter) and
-:mod:`.loopback` (the simulated autopilot).
+:class:`~hybrid_deepc.plants.Measurement`), :mod:`.plant` (the adapter),
+:mod:`.loopback` (the simulated autopilot) and :mod:`.loopback_streams` (what
+it publishes).
 """
 
-from hybrid_deepc.plants.px4.errors import CommandRejected, MessageTimeout, Px4Error
+from hybrid_deepc.plants.px4.errors import (
+    AmbiguousAutopilot,
+    CommandRejected,
+    MessageTimeout,
+    Px4Error,
+)
 from hybrid_deepc.plants.px4.loopback import (
     LoopbackAutopilot,
     LoopbackConfig,
@@ -23,6 +29,7 @@ from hybrid_deepc.plants.px4.telemetry import RangeContactModel
 from hybrid_deepc.plants.px4.thrust import ThrustLimits, ThrustModel, thrust_command
 
 __all__ = [
+    "AmbiguousAutopilot",
     "AutoSubMode",
     "CommandRejected",
     "LoopbackAutopilot",

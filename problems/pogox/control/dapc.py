@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver, ShiftedPlanFallback
 from hybrid_deepc.model import HybridMPC, hstack
 from problems.pogox.control.schedule import (
@@ -158,7 +159,7 @@ class HybridMPCController:
                 f"the {ground.name} ground model reads {ground.history_length} history samples; "
                 f"the MPC has t_ini={config.t_ini}"
             )
-        self.compiled = build_hybrid_mpc(robot, sim, ground, config).compile()
+        self.compiled = compile_problem(build_hybrid_mpc(robot, sim, ground, config))
         settings = SOLVER_SETTINGS.get(config.solver, {}) | config.solver_settings
         self.solver = MPCSolver(self.compiled, config.solver, **settings)
         self.solver.prepare(
