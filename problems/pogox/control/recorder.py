@@ -2,7 +2,9 @@
 
 The CSV has one column per :class:`LogRow` field (:data:`LOG_FIELDS`, in that
 order), a header line first, and is flushed line by line, so a run that stops
-early (a fall, a lost link, an interrupt) leaves every step it made.
+early (a fall, a lost link, an interrupt) leaves every step it made. The
+recorder keeps no row in memory (a run's memory does not grow with its
+length); :func:`read_log` reads the columns back after the run.
 """
 
 from __future__ import annotations
@@ -73,8 +75,46 @@ class LogRow:
 LOG_FIELDS = tuple(field.name for field in dataclasses.fields(LogRow))
 
 
+#: The type of each column of the log.
+LOG_TYPES: dict[str, type] = {
+    field.name: {"float": float, "int": int, "str": str}[str(field.type)]
+    for field in dataclasses.fields(LogRow)
+}
+
+
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """The columns of a log written by :class:`RunRecorder`, one array of shape ``(steps,)`` each.
+
+    Floats and integers come back as ``float64`` and ``int64`` arrays, the
+    text columns as string arrays. The numbers are parsed by ``numpy.loadtxt``
+    straight into arrays (a long run's log costs its arrays, not a Python
+    object per cell).
+    """
+    with path.open(newline="") as handle:
+        header = next(csv.reader(handle))
+        texts = [i for i, name in enumerate(header) if LOG_TYPES[name] is str]
+        text_columns: list[list[str]] = [[] for _ in texts]
+        steps = 0
+        for row in csv.reader(handle):
+            steps += 1
+            for column, i in zip(text_columns, texts, strict=True):
+                column.append(row[i])
+    numbers = [i for i in range(len(header)) if i not in texts]
+    table = (
+        np.loadtxt(path, delimiter=",", skiprows=1, usecols=numbers, ndmin=2)
+        if steps
+        else np.empty((0, len(numbers)))
+    )
+    columns = {header[i]: table[:, j] for j, i in enumerate(numbers)}
+    columns |= {header[i]: np.array(c, dtype=str) for i, c in zip(texts, text_columns, strict=True)}
+    return {
+        name: columns[name].astype(LOG_TYPES[name]) if LOG_TYPES[name] is not str else columns[name]
+        for name in header
+    }
+
+
 class RunRecorder:
-    """Writes the rows of a run to a CSV file and keeps them for scoring.
+    """Writes the rows of a run to a CSV file, one line as each step ends.
 
     Use as a context manager: the file is open inside the ``with`` block.
 
@@ -86,7 +126,6 @@ class RunRecorder:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.rows: list[LogRow] = []
 
     def __enter__(self) -> Self:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,10 +143,5 @@ class RunRecorder:
         self._handle.close()
 
     def add(self, row: LogRow) -> None:
-        """Write ``row`` and keep it."""
+        """Write ``row``."""
         self._writer.writerow(dataclasses.astuple(row))
-        self.rows.append(row)
-
-    def samples(self) -> dict[str, np.ndarray]:
-        """The rows as columns, one array of shape ``(steps,)`` per field of :class:`LogRow`."""
-        return {name: np.array([getattr(row, name) for row in self.rows]) for name in LOG_FIELDS}
