@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.errors import DataError, NotPersistentlyExcitingError
+from hybrid_deepc.validation import positive_scalar, real_array
 
 FloatArray = NDArray[np.float64]
 
@@ -39,11 +40,11 @@ def as_signal(name: str, values: ArrayLike, channels: int | None = None) -> Floa
     Raises
     ------
     DataError
-        If the signal is empty, not 1-D/2-D, has the wrong number of channels,
-        or contains NaN/inf (the message names the first bad time index and
-        channel).
+        If the signal is not real numbers (strings, ragged lists, complex),
+        is empty, not 1-D/2-D, has the wrong number of channels, or contains
+        NaN/inf (the message names the first bad time index and channel).
     """
-    array = np.asarray(values, dtype=float)
+    array = real_array(values, f"signal '{name}'", DataError)
     if array.ndim == 1:
         array = array[:, None]
     if array.ndim != 2:
@@ -93,8 +94,8 @@ class Trajectory:
             raise DataError(
                 f"signals 'u' and 'y' must have the same length, got {u.shape[0]} and {y.shape[0]}"
             )
-        if self.dt is not None and not (np.isfinite(self.dt) and self.dt > 0):
-            raise DataError(f"dt must be a positive finite number of seconds, got {self.dt}")
+        if self.dt is not None:
+            object.__setattr__(self, "dt", positive_scalar(self.dt, "dt", DataError))
         object.__setattr__(self, "u", u)
         object.__setattr__(self, "y", y)
 

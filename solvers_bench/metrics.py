@@ -2,30 +2,14 @@
 
 Success follows qpbenchmark (a solve succeeds when the solver says solved
 *and* the residuals of the returned point are below the tolerance tier),
-computed here from the returned ``x`` on the compiled QP
+computed from the returned ``x`` on the compiled QP
 ``min 1/2 x'Px + q'x  s.t.  l <= Ax <= u`` of each step, never from solver
-flags alone:
-
-* primal residual ``r_p = ||max(l - Ax, Ax - u, 0)||_inf`` relative to
-  ``s_p = max(1, ||Ax||_inf, ||finite bounds||_inf)``;
-* dual residual: multipliers are *recovered* from ``x`` for every contender
-  alike (solvers report duals in their own layouts, or not at all): the rows
-  near-active at ``x`` (equalities, and inequalities within
-  :data:`NEAR_ACTIVE` ``* s_p`` of a bound) get the least-squares multipliers
-  of ``Px + q + A_S' y_S = 0``; ``r_d`` is the infinity norm of that residual
-  or the largest multiplier of the wrong sign, relative to
-  ``s_d = max(1, ||Px||_inf, ||q||_inf, ||A_S' y_S||_inf)``;
-* duality gap of that dual point: ``sum_i |y_i| |a_i x - b_i|`` over the
-  near-active inequality rows (zero for a point exactly on its bounds),
-  relative to ``max(1, |x'Px|, |q'x|)``.
-
-The recovered multipliers give the smallest dual residual any multipliers of
-that active set could; the gap catches a row counted active that the point
-does not touch.
-
-The default :class:`Tier` is qpbenchmark's *mid accuracy* (1e-6) made
-relative, as OSQP's stopping test is: the PogoX costs reach 1e7 (weights
-``Q = diag(5e6, 5e5)``), so absolute residuals say little. The objective error
+flags alone, by the library's own measure
+(:func:`hybrid_deepc.backends.residuals.residuals`, which the backends that
+cannot certify their answers apply to every solve; its module docstring
+defines the residuals and the default :class:`Tier`, qpbenchmark's *mid
+accuracy* 1e-6 made relative: the PogoX costs reach 1e7, weights
+``Q = diag(5e6, 5e5)``, so absolute residuals say little). The objective error
 of a step is ``|f(x) - f*| / max(|f*|, 1)`` with ``f`` the full cost
 (``CompiledQP.objective``, including the parameter-only constant) and ``f*``
 that of the high-accuracy reference.
@@ -38,35 +22,22 @@ counted at :data:`FAILURE_PENALTY_S`.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.linalg
 
+from hybrid_deepc.backends.residuals import Tier, residuals
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.data import FloatArray
 
 if TYPE_CHECKING:
     from solvers_bench.runner import Step
 
-#: Inequality rows this close to a bound (relative to ``s_p``) may carry a multiplier.
-NEAR_ACTIVE = 1e-4
 #: Shift of the shifted geometric mean of step times (s).
 SHIFT_S = 1e-5
 #: Time charged to a failed step in the shifted geometric mean (s): one
 #: control period of the 200 Hz PogoX loop, the budget a failure costs.
 FAILURE_PENALTY_S = 5e-3
-
-
-@dataclass(frozen=True)
-class Tier:
-    """Relative tolerances of a successful solve (see the module docstring)."""
-
-    name: str = "mid accuracy, relative"
-    primal: float = 1e-6
-    dual: float = 1e-6
-    gap: float = 1e-6
 
 
 class Scorer:
@@ -79,42 +50,10 @@ class Scorer:
 
     def residuals(self, step: Step, x: FloatArray) -> tuple[float, float, float, float]:
         """Relative primal and dual residuals and gap of ``x`` at ``step``, and its objective."""
-        compiled, A = self.compiled, self.A
-        theta = compiled.pack_parameters(step.values)
-        q, l, u = compiled.vectors(theta, step.codes)
-        Ax = A @ x
-        finite_l, finite_u = np.isfinite(l), np.isfinite(u)
-        bounds = np.concatenate([np.abs(l[finite_l]), np.abs(u[finite_u]), [1.0]])
-        scale_p = max(float(np.abs(Ax).max(initial=0.0)), float(bounds.max()))
-        violation = np.maximum(np.where(finite_l, l - Ax, 0.0), np.where(finite_u, Ax - u, 0.0))
-        primal = float(violation.max(initial=0.0)) / scale_p
-        near = NEAR_ACTIVE * scale_p
-        equal = finite_l & finite_u & (l == u)
-        at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
-        at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
-        active = np.flatnonzero(equal | at_upper | at_lower)
-        Px = self.P @ x
-        gradient = Px + q
-        dual_scale = max(1.0, float(np.abs(Px).max()), float(np.abs(q).max()))
-        residual = float(np.abs(gradient).max())
-        gap = 0.0
-        if active.size:
-            A_active = A[active].T
-            y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[
-                0
-            ]
-            pull = A_active @ y
-            wrong_sign = np.concatenate(
-                [np.minimum(y[at_upper[active]], 0.0), np.maximum(y[at_lower[active]], 0.0)]
-            )
-            residual = max(
-                float(np.abs(gradient + pull).max()), float(np.abs(wrong_sign).max(initial=0.0))
-            )
-            dual_scale = max(dual_scale, float(np.abs(pull).max()))
-            slack = np.where(at_upper, Ax - u, np.where(at_lower, Ax - l, 0.0))[active]
-            gap = float(np.abs(y * slack).sum())
-        gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
-        return primal, residual / dual_scale, gap / gap_scale, compiled.objective(x, theta)
+        theta = self.compiled.pack_parameters(step.values)
+        q, l, u = self.compiled.vectors(theta, step.codes)
+        found = residuals(self.P, q, self.A, l, u, x)
+        return found.primal, found.dual, found.gap, self.compiled.objective(x, theta)
 
 
 def score_steps(

@@ -16,7 +16,15 @@ A backend never raises on a failed or infeasible solve: :meth:`QPBackend.solve`
 returns a :class:`QPSolution` whose ``status`` says what happened and whose
 ``x`` is ``None`` unless a solution was found. It never labels stale numbers as
 a solution. Input that would make a solver misbehave (NaN, inf where it is not
-allowed, wrong shapes) raises :class:`BackendError` before reaching the solver.
+allowed, wrong shapes, anything but real numbers, a ``P`` that is not positive
+semi-definite) raises :class:`BackendError` before reaching the solver.
+
+Two cases are handled here for every backend: a QP without variables
+(``n = 0``) is solved without calling a solver (solved when ``l <= 0 <= u``,
+else primal infeasible), and the answers of backends that do not certify
+their own accuracy (:attr:`QPBackend.certifies`) are checked by their
+residuals (:mod:`hybrid_deepc.backends.residuals`): a point outside the
+tier is reported ``solved_inaccurate``, without values.
 """
 
 from __future__ import annotations
@@ -32,11 +40,15 @@ from enum import IntEnum, StrEnum
 from typing import Any, ClassVar, Generic, Literal, TypeVar
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
+import scipy.sparse.csgraph
 from numpy.typing import NDArray
 
+from hybrid_deepc.backends.residuals import Tier, residuals
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.numerics import all_finite, evaluation_copy
+from hybrid_deepc.validation import real_array
 
 FloatArray = NDArray[np.float64]
 Result = TypeVar("Result")
@@ -112,8 +124,15 @@ class QPSolution:
         return cls(status, None, None, float("nan"), iterations, solver_time, dict(info))
 
 
+#: ``P`` passes the convexity test when ``P + CONVEXITY_RTOL * max|P_ij| * I`` has a
+#: Cholesky factor: eigenvalues down to that (roundoff) below zero are accepted.
+CONVEXITY_RTOL = 1e-9
+
+
 def check_matrix(
-    name: str, matrix: sp.spmatrix | sp.sparray | FloatArray, shape: tuple[int, int]
+    name: str,
+    matrix: sp.spmatrix | sp.sparray | FloatArray,
+    shape: tuple[int | None, int | None],
 ) -> sp.csc_matrix:
     """Validate a matrix (shape, finiteness) and return it as CSC with sorted indices.
 
@@ -122,19 +141,27 @@ def check_matrix(
     name : str
         Name used in error messages (``"P"``, ``"A"``).
     matrix : scipy.sparse matrix or numpy.ndarray
-        Dense or sparse input of any format.
-    shape : tuple of int
-        Required shape.
+        Dense or sparse input of any format, real entries.
+    shape : tuple of int or None
+        Required shape; ``None`` accepts any number of rows or columns.
 
     Raises
     ------
     BackendError
-        On a wrong shape or a NaN/inf entry (the message names row and column).
+        On input that is not a real 2-D matrix, a wrong shape or a NaN/inf
+        entry (the message names row and column).
     """
-    try:
-        csc = sp.csc_matrix(matrix, dtype=float)
-    except (TypeError, ValueError) as error:
-        raise BackendError(f"matrix '{name}' cannot be read as a matrix: {error}") from error
+    if sp.issparse(matrix):
+        if matrix.dtype.kind not in "fiub":
+            raise BackendError(f"matrix '{name}' must be real, got {matrix.dtype} entries")
+    else:
+        matrix = real_array(matrix, f"matrix '{name}'", BackendError)
+        if matrix.ndim != 2:
+            raise BackendError(f"matrix '{name}' must be 2-D, got shape {matrix.shape}")
+    csc = sp.csc_matrix(matrix, dtype=float)
+    shape = tuple(
+        got if size is None else size for size, got in zip(shape, csc.shape, strict=True)
+    )
     if csc.shape != shape:
         raise BackendError(f"matrix '{name}' must be shaped {shape}, got {csc.shape}")
     bad = np.flatnonzero(~np.isfinite(csc.data))
@@ -164,9 +191,9 @@ def check_vectors(
     BackendError
         Naming the vector and the first offending index.
     """
-    q = np.asarray(q, dtype=float)
-    l = np.asarray(l, dtype=float)
-    u = np.asarray(u, dtype=float)
+    q = real_array(q, "vector 'q'", BackendError)
+    l = real_array(l, "vector 'l'", BackendError)
+    u = real_array(u, "vector 'u'", BackendError)
     if (
         q.shape != (n,)
         or l.shape != (m,)
@@ -229,11 +256,52 @@ def check_warm_start(
     checked = []
     for name, vector, size in (("x0", x0, n), ("y0", y0, m)):
         if vector is not None:
-            vector = np.asarray(vector, dtype=float)
+            vector = real_array(vector, f"warm start '{name}'", BackendError)
             if vector.shape != (size,) or not np.isfinite(vector).all():
                 raise BackendError(f"warm start '{name}' must be finite and shaped ({size},)")
         checked.append(vector)
     return checked[0], checked[1]
+
+
+def check_convex(P: sp.csc_matrix) -> None:
+    """Raise unless the symmetric ``P`` is positive semi-definite (the QP is convex).
+
+    One Cholesky factorisation of ``P + delta I`` (``delta`` =
+    :data:`CONVEXITY_RTOL` times the largest entry) per connected block of
+    ``P``'s sparsity pattern: MPC costs are block diagonal, so the blocks are
+    small; a dense ``P`` is one block.
+
+    Raises
+    ------
+    BackendError
+        Naming the smallest eigenvalue and the variables of the block it is in.
+    """
+    if P.nnz == 0:
+        return
+    shift = CONVEXITY_RTOL * float(abs(P).max())
+    count, labels = scipy.sparse.csgraph.connected_components(P, directed=False)
+    sizes = np.bincount(labels, minlength=count)
+    diagonal = P.diagonal()
+    single = sizes[labels] == 1
+    if (diagonal[single] < -shift).any():
+        index = int(np.flatnonzero(single & (diagonal < -shift))[0])
+        _raise_not_convex(float(diagonal[index]), [index])
+    for label in np.flatnonzero(sizes > 1):
+        indices = np.flatnonzero(labels == label)
+        block = P[indices][:, indices].toarray()
+        block[np.diag_indices_from(block)] += shift
+        _, info = scipy.linalg.lapack.dpotrf(block, lower=False, clean=False, overwrite_a=True)
+        if info != 0:
+            exact = P[indices][:, indices].toarray()
+            _raise_not_convex(float(scipy.linalg.eigvalsh(exact)[0]), indices.tolist())
+
+
+def _raise_not_convex(eigenvalue: float, indices: list[int]) -> None:
+    shown = ", ".join(str(index) for index in indices[:8]) + (", ..." if len(indices) > 8 else "")
+    raise BackendError(
+        f"matrix 'P' is not positive semi-definite (the QP is not convex): eigenvalue "
+        f"{eigenvalue:.3g} in the block of variables [{shown}]"
+    )
 
 
 class RowType(IntEnum):
@@ -409,11 +477,24 @@ class QPBackend(ABC):
 
     Parameters
     ----------
+    verify_residuals : bool, optional
+        Check the residuals of every point the solver calls solved
+        (:mod:`~hybrid_deepc.backends.residuals`) and report
+        ``solved_inaccurate`` (without values) outside ``residual_tier``.
+        Defaults to ``not certifies``.
+    residual_tier : Tier, optional
+        Tolerances of that check (default: relative 1e-6).
     **settings
         Passed through to the solver (names as the solver spells them).
 
     Attributes
     ----------
+    certifies : bool
+        Class constant: whether the solver's ``solved`` comes with its own
+        accuracy guarantee (stopping tolerances on its residuals that the
+        backend sets or documents). False for the generic wrappers (CVXPY,
+        qpsolvers), whose solvers' tolerances and scalings vary: their
+        answers are residual-checked by default.
     name : str
         Backend name as accepted by :func:`hybrid_deepc.backends.make_backend`.
     form : {"sparse", "dense"}
@@ -428,8 +509,19 @@ class QPBackend(ABC):
 
     name: str = ""
     form: Literal["sparse", "dense"] = "sparse"
+    certifies: ClassVar[bool] = True
 
-    def __init__(self, **settings: Any) -> None:
+    def __init__(
+        self,
+        *,
+        verify_residuals: bool | None = None,
+        residual_tier: Tier | None = None,
+        **settings: Any,
+    ) -> None:
+        self.verify_residuals = not self.certifies if verify_residuals is None else verify_residuals
+        self.residual_tier = residual_tier or Tier()
+        self._A_product: sp.csc_matrix | FloatArray | None = None
+        self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
         self.settings = dict(settings)
         self.setup_calls = 0
         self.n = 0
@@ -461,22 +553,34 @@ class QPBackend(ABC):
         Raises
         ------
         BackendError
-            On malformed input or settings the solver rejects.
+            On malformed input, a ``P`` that is not symmetric positive
+            semi-definite (:func:`check_convex`), or settings the solver rejects.
         """
-        n = np.shape(P)[0]
-        P = check_matrix("P", P, (n, n))
+        P = check_matrix("P", P, (None, None))
+        n = P.shape[0]
+        if P.shape != (n, n):
+            raise BackendError(f"matrix 'P' must be square, got shape {P.shape}")
         asymmetry = abs(P - P.T)
         if asymmetry.nnz and asymmetry.max() > 1e-10 * max(1.0, abs(P).max()):
             raise BackendError("matrix 'P' must be symmetric (give both triangles)")
-        A = check_matrix("A", A, (np.shape(A)[0], n))
+        check_convex(P)
+        A = check_matrix("A", A, (None, n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
         self.n, self.m = n, A.shape[0]
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
-        self._setup(P, self._q, A, l, u)
+        self._keep_bounds(l, u)
+        if n:
+            self._setup(P, self._q, A, l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
+        self._A_product = evaluation_copy(A) if self.verify_residuals else None
         self._call_s = 0.0
+
+    def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:
+        """Keep copies of the bounds where :meth:`solve` needs them (no variables, residuals)."""
+        if self.verify_residuals or self.n == 0:
+            self._kept_bounds = (l.copy(), u.copy())
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray, validate: bool = True) -> None:
         """Replace the vectors ``q``, ``l``, ``u`` (same sizes as at setup).
@@ -503,7 +607,9 @@ class QPBackend(ABC):
             q, l, u = check_vectors(q, l, u, self.n, self.m)
         np.copyto(self._q, q)
         self._call_s = 0.0  # call_time: the last update before a solve, and the solve
-        self._update(self._q, l, u)
+        self._keep_bounds(l, u)
+        if self.n:
+            self._update(self._q, l, u)
 
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
         """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
@@ -545,9 +651,16 @@ class QPBackend(ABC):
             raise BackendError(f"backend '{self.name}': call setup() before solve()")
         if x0 is not None or y0 is not None:
             x0, y0 = check_warm_start(x0, y0, self.n, self.m)
-        solution = self._solve(x0, y0)
+        solution = self._solve(x0, y0) if self.n else self._solve_without_variables()
         solution.call_time, self._call_s = self._call_s, 0.0
         return solution
+
+    def _solve_without_variables(self) -> QPSolution:
+        """The QP with ``n = 0``: ``A x = 0``, feasible exactly when ``l <= 0 <= u``."""
+        l, u = self._kept_bounds
+        if (l > 0).any() or (u < 0).any():
+            return QPSolution.failed(SolveStatus.PRIMAL_INFEASIBLE, 0, 0.0)
+        return QPSolution(SolveStatus.SOLVED, np.zeros(0), np.zeros(self.m), 0.0, 0, 0.0)
 
     def _result(
         self,
@@ -560,6 +673,8 @@ class QPBackend(ABC):
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
 
+        With :attr:`verify_residuals`, a solved ``x`` outside the residual tier
+        is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
         """
         if not status.found:
@@ -568,6 +683,17 @@ class QPBackend(ABC):
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
+        if self.verify_residuals:
+            found = residuals(self._P_product, self._q, self._A_product, *self._kept_bounds, x)
+            info["residuals"] = found.as_dict()
+            if not found.within(self.residual_tier):
+                return QPSolution.failed(
+                    SolveStatus.SOLVED_INACCURATE,
+                    iterations,
+                    solver_time,
+                    reported=status.value,
+                    **info,
+                )
         objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, info)
 

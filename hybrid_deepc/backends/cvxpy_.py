@@ -19,12 +19,15 @@ Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
 variants) are certificates of the underlying solver; ``user_limit`` maps to
 ``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
 warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
+A solved point is residual-checked (:mod:`hybrid_deepc.backends.residuals`,
+relative 1e-6 by default): outside the tier the status is
+``solved_inaccurate`` and no values are returned.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import cvxpy as cp
 import numpy as np
@@ -84,6 +87,12 @@ class _Instance:
 class CvxpyBackend(PatternCachedBackend[_Instance]):
     """The QP in CVXPY, solved by any installed CVXPY solver that accepts QPs.
 
+    Not certifying (:attr:`QPBackend.certifies` is False): CVXPY's solvers
+    stop at their own, differently scaled tolerances (SCS at its defaults
+    calls points with equalities broken by 1e-3 optimal), so every solved
+    point is residual-checked and reported ``solved_inaccurate`` outside the
+    tier.
+
     Parameters
     ----------
     solver : str
@@ -94,6 +103,8 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         Keyword arguments of ``cp.Problem.solve`` for that solver (e.g.
         ``tol_gap_abs`` for Clarabel, ``eps_abs`` for OSQP).
     """
+
+    certifies: ClassVar[bool] = False
 
     def __init__(self, solver: str = "CLARABEL", max_patterns: int = 128, **settings: Any) -> None:
         available = qp_solvers()

@@ -10,7 +10,11 @@ equality sense flag (5 = active and immutable); free rows have infinite bounds,
 which DAQP ignores.
 
 Setup: once per :meth:`DaqpBackend.setup` (``daqp.Model``: Cholesky of ``H``);
-``setup_calls`` stays 1. Updates pass ``f``, ``bupper``, ``blower``; when the
+``setup_calls`` stays 1. The model is set up with every constraint switched
+off and then given the real vectors by an update: DAQP's setup fails outright
+(the model unusable) when it finds the first vectors infeasible, while an
+update only reports it. A QP without constraint rows gets one free row (DAQP
+needs at least one). Updates pass ``f``, ``bupper``, ``blower``; when the
 row-type pattern changes they also pass the sense flags, which resets the
 working set to the equality rows. DAQP's kept working set is wrong once row
 types change (seen: NaN or non-optimal points reported optimal), so a pattern
@@ -86,8 +90,10 @@ class DaqpBackend(QPBackend):
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
     ) -> None:
+        if self.m == 0:  # one free row: DAQP's update cannot take empty bounds
+            A, l, u = sp.csc_matrix((1, self.n)), np.full(1, -np.inf), np.full(1, np.inf)
         A_dense = A.toarray()
-        n, m = self.n, self.m
+        n, m = self.n, A.shape[0]
         unit_rows = np.flatnonzero(np.count_nonzero(A_dense, axis=1) == 1)
         unit_vars = np.argmax(A_dense[unit_rows] != 0, axis=1)
         bound_vars, first = np.unique(unit_vars, return_index=True)
@@ -113,9 +119,7 @@ class DaqpBackend(QPBackend):
         self._bounds = np.empty(2 * m)
         self._bu = self._bounds[:m]
         self._bl = self._bounds[m:]
-        self._fill(q, l, u)
-        self._types = row_types(self._bl, self._bu)
-        self._pattern = self._row_pattern()
+        self._free = (l, u)
         model = daqp.Model()
         unknown = set(self.settings) - set(model.settings)
         if unknown:
@@ -124,17 +128,18 @@ class DaqpBackend(QPBackend):
         H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
         flag, _ = model.setup(
             H,
-            self._f,
+            np.zeros(n),
             np.ascontiguousarray(A_dense[general][:, self._perm]),
-            self._bu,
-            self._bl,
-            self._sense(),
+            np.full(m, np.inf),
+            np.full(m, -np.inf),
+            np.zeros(m, dtype=np.intc),
         )
         if flag < 0:
             raise BackendError(f"daqp: setup failed with exit flag {flag}")
         self._model = model
-        self._update_flag = 0
+        self._pattern = b""  # the update below passes the sense flags
         self.setup_calls += 1
+        self._update(q, l, u)
 
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
@@ -163,6 +168,8 @@ class DaqpBackend(QPBackend):
         return sense
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        if self.m == 0:
+            l, u = self._free
         self._fill(q, l, u)
         pattern = self._row_pattern()
         if pattern == self._pattern:
@@ -178,19 +185,22 @@ class DaqpBackend(QPBackend):
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve from the kept working set, or from the rows ``y0`` activates (``x0`` ignored)."""
-        if y0 is not None:
+        if y0 is not None and self.m:
             self._update_flag = self._call(self._model.update, sense=self._sense(y0))
-        if self._update_flag < 0:
-            return QPSolution.failed(SolveStatus.SOLVER_ERROR, update_flag=self._update_flag)
+        if self._update_flag < 0:  # e.g. -1: the new vectors are infeasible
+            return QPSolution.failed(
+                _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR),
+                update_flag=self._update_flag,
+            )
         x_daqp, _, flag, info = self._call(self._model.solve)
         x = np.empty(self.n)
         x[self._perm] = x_daqp
-        y = np.empty(self.m)
+        y = np.empty(self._order.size)
         y[self._order] = info["lam"] * self._scale
         return self._result(
             _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
             x,
-            y,
+            y[: self.m],
             int(info["iterations"]),
             float(info["solve_time"]),
             raw_status=int(flag),

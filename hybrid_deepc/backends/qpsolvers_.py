@@ -14,8 +14,11 @@ to the solver and qpsolvers); ``y0`` is ignored.
 
 Statuses: qpsolvers only says whether a solution was found. ``found`` maps to
 ``SOLVED``; anything else (infeasible, unbounded, iteration limit, error) to
-``SOLVER_ERROR``: this backend cannot certify infeasibility. Solver warnings
-are collected in ``info["warnings"]`` instead of being emitted.
+``SOLVER_ERROR``: this backend cannot certify infeasibility. A found point is
+residual-checked (:mod:`hybrid_deepc.backends.residuals`, relative 1e-6 by
+default): outside the tier it is ``solved_inaccurate`` without values (SCS at
+its default ``eps`` of 1e-4 mostly ends there). Solver warnings are collected
+in ``info["warnings"]`` instead of being emitted.
 
 Caveats: with every row free, qpsolvers' wrappers of Clarabel and SCS do not
 call the solver but LSQR, and call the problem unbounded when the residual
@@ -27,7 +30,7 @@ around 1e-6); pass ``qp_regularization_value=0.0`` for accurate solutions.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import qpsolvers
@@ -67,6 +70,8 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
         Keyword arguments of the solver as qpsolvers forwards them (e.g.
         ``eps_abs`` for SCS, ``time_limit`` for HiGHS).
     """
+
+    certifies: ClassVar[bool] = False
 
     def __init__(self, solver: str = "highs", max_patterns: int = 128, **settings: Any) -> None:
         if solver not in qpsolvers.available_solvers:
@@ -120,7 +125,7 @@ class QpsolversBackend(PatternCachedBackend[_Pattern]):
                 solution = self._call(
                     qpsolvers.solve_problem, problem, self.solver, initvals=x0, **self.settings
                 )
-            except (qpsolvers.QPError, ValueError) as error:
+            except Exception as error:  # each solver raises its own types
                 return QPSolution.failed(SolveStatus.SOLVER_ERROR, error=repr(error))
         solver_time = float("nan") if solution.solve_time is None else solution.solve_time
         if not solution.found:

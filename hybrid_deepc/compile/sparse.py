@@ -30,6 +30,7 @@ from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.model.expressions import FloatArray, ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
 from hybrid_deepc.numerics import all_finite, evaluation_copy
+from hybrid_deepc.validation import real_array
 
 IntArray = NDArray[np.int64]
 
@@ -418,16 +419,20 @@ class CompiledQP:
         Raises
         ------
         ParameterError
-            On an unknown name, a wrong shape or a non-finite value (naming them).
+            On an unknown name, a wrong shape or a non-finite value (naming
+            them); then nothing is written (all values or none).
         """
-        theta = np.zeros(self.n_theta) if theta is None else theta
+        checked = []
         for name, value in values.items():
             block = self.parameters.get(name)
             if block is None:
                 raise ParameterError(
                     f"unknown parameter '{name}'; parameters: {sorted(self.parameters)}"
                 )
-            theta[block.indices] = _checked_parameter(name, block, value)
+            checked.append((block.indices, _checked_parameter(name, block, value)))
+        theta = np.zeros(self.n_theta) if theta is None else theta
+        for indices, flat in checked:
+            theta[indices] = flat
         return theta
 
     def check_parameter(self, name: str, value: ArrayLike) -> FloatArray:
@@ -443,7 +448,7 @@ class CompiledQP:
 
 def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     """``value`` of parameter ``name`` checked (shape, finiteness) and flattened (time-major)."""
-    array = np.asarray(value, dtype=float)
+    array = real_array(value, f"parameter '{name}'", ParameterError)
     steps, dim = block.shape
     if array.shape != block.shape and array.size == steps * dim and array.ndim <= 1:
         array = array.reshape(block.shape)

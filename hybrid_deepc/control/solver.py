@@ -155,6 +155,8 @@ class MPCSolver:
         max_cached_schedules: int = 128,
         **settings: Any,
     ) -> None:
+        if form not in ("auto", "sparse", "condensed"):
+            raise BackendError(f"form must be 'auto', 'sparse' or 'condensed', got {form!r}")
         self.compiled = compiled
         self._solver_name = solver if isinstance(solver, str) else solver.name
         self._given_instance = isinstance(solver, QPBackend)
@@ -162,8 +164,6 @@ class MPCSolver:
         prototype = solver if isinstance(solver, QPBackend) else make_backend(solver, **settings)
         if form == "auto":
             form = "condensed" if prototype.form == "dense" else "sparse"
-        if form not in ("sparse", "condensed"):
-            raise ValueError(f"form must be 'auto', 'sparse' or 'condensed', got {form!r}")
         self.form: Literal["sparse", "condensed"] = form
         self._prototype: QPBackend | None = prototype
         self._sparse_backend: QPBackend | None = None
@@ -223,7 +223,8 @@ class MPCSolver:
         Raises
         ------
         ParameterError
-            On an unknown name, a wrong shape or NaN/inf (that value is not stored).
+            On an unknown name, a wrong shape or NaN/inf; then no value of the
+            call is stored (the solver is as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
         self.compiled.pack_parameters(items, self.theta)

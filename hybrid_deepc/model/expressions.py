@@ -25,6 +25,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.errors import HybridDeepcError
+from hybrid_deepc.validation import real_array
 
 if TYPE_CHECKING:
     from hybrid_deepc.model.problem import HybridMPC
@@ -100,7 +101,7 @@ class Affine:
 
     def _constant(self, value: ArrayLike) -> Affine:
         """Broadcast a constant to this expression's shape."""
-        array = np.asarray(value, dtype=float)
+        array = real_array(value, f"constant combined with '{self.label}'", ModelError)
         try:
             full = np.broadcast_to(array, self.shape)
         except ValueError:
@@ -200,7 +201,7 @@ class Affine:
                     f"product of '{self.label}' and '{other.label}' is not affine "
                     "(both depend on decision variables or parameters)"
                 )
-        scale = np.asarray(other, dtype=float)
+        scale = real_array(other, f"factor of '{self.label}'", ModelError)
         if not np.isfinite(scale).all():
             raise ModelError(f"scaling '{self.label}' by NaN/inf")
         try:
@@ -223,11 +224,11 @@ class Affine:
     __rmul__ = __mul__
 
     def __truediv__(self, other: object) -> Affine:
-        return self * (1.0 / np.asarray(other, dtype=float))
+        return self * (1.0 / real_array(other, f"divisor of '{self.label}'", ModelError))
 
     def __rmatmul__(self, matrix: ArrayLike) -> Affine:
         """``M @ expr``: apply ``M`` (shape ``(k, dim)``) to the channels of every step."""
-        array = np.atleast_2d(np.asarray(matrix, dtype=float))
+        array = np.atleast_2d(real_array(matrix, f"matrix applied to '{self.label}'", ModelError))
         if array.shape[1] != self.dim:
             raise ModelError(
                 f"matrix of shape {array.shape} cannot multiply '{self.label}' with {self.dim} "
@@ -261,7 +262,7 @@ class Affine:
             Shape of the result.
         label : str
         """
-        array = np.asarray(matrix, dtype=float)
+        array = real_array(matrix, f"matrix mapping '{self.label}'", ModelError)
         if array.shape != (steps * dim, self.size):
             raise ModelError(
                 f"matrix of shape {array.shape} cannot map '{self.label}' (size {self.size}) "

@@ -42,6 +42,7 @@ from hybrid_deepc.model.expressions import (
     hstack,
 )
 from hybrid_deepc.predictors.linear import LinearPredictor
+from hybrid_deepc.validation import positive_scalar, real_array
 
 if TYPE_CHECKING:
     from hybrid_deepc.compile.sparse import CompiledQP
@@ -133,14 +134,21 @@ class HybridMPC:
     ) -> None:
         if not isinstance(horizon, int | np.integer) or horizon < 1:
             raise ModelError(f"horizon must be a positive integer, got {horizon!r}")
+        if isinstance(modes, str):
+            raise ModelError(
+                f"modes must be a sequence of names, got the string {modes!r} "
+                f"(write ({modes!r},) for one mode)"
+            )
         modes = tuple(modes)
-        if not modes or len(set(modes)) != len(modes):
-            raise ModelError(f"modes must be distinct names, got {modes!r}")
-        if dt is not None and not (np.isfinite(dt) and dt > 0):
-            raise ModelError(f"dt must be a positive number of seconds, got {dt!r}")
+        if (
+            not modes
+            or not all(isinstance(mode, str) and mode for mode in modes)
+            or len(set(modes)) != len(modes)
+        ):
+            raise ModelError(f"modes must be distinct non-empty names, got {modes!r}")
         self.horizon = int(horizon)
         self.modes = modes
-        self.dt = dt
+        self.dt = None if dt is None else positive_scalar(dt, "dt", ModelError)
         self.n_variables = 0
         self.n_parameters = 0
         self.signals: dict[str, Signal] = {}
@@ -196,7 +204,7 @@ class HybridMPC:
     ) -> FloatArray:
         if value is None:
             return np.full(signal.size, default)
-        array = np.asarray(value, dtype=float)
+        array = real_array(value, f"signal '{name}': {which}", ModelError)
         try:
             full = np.broadcast_to(array, signal.shape).ravel().copy()
         except ValueError:
@@ -206,6 +214,12 @@ class HybridMPC:
             ) from None
         if np.isnan(full).any():
             raise ModelError(f"signal '{name}': {which} has NaN")
+        wrong = -default  # +inf as a lower bound, -inf as an upper one: nothing is feasible
+        if (full == wrong).any():
+            entry = int(np.flatnonzero(full == wrong)[0])
+            raise ModelError(
+                f"signal '{name}': {which} is {wrong} at entry {entry} (no value satisfies it)"
+            )
         return full
 
     def state(
@@ -326,7 +340,7 @@ class HybridMPC:
         if not isinstance(expr, Affine) or expr.owner is not self:
             raise ModelError(f"cost '{name}' must be an expression of this problem")
         self._check_name(name)
-        array = np.asarray(weight, dtype=float)
+        array = real_array(weight, f"cost '{name}': weight", ModelError)
         if array.ndim == 0:
             matrix = float(array) * np.eye(expr.dim)
         elif array.ndim == 1 and array.shape == (expr.dim,):
@@ -453,9 +467,8 @@ class HybridMPC:
         steps = u_future.steps
         self._check_block_shapes(name, "inputs", u_future, steps, m)
         self._check_block_shapes(name, "outputs", y_future, steps, p)
-        for label, value in (("lambda_g", lambda_g), ("lambda_y", lambda_y)):
-            if not (np.isfinite(value) and value > 0):
-                raise ModelError(f"DeePC block '{name}': {label} must be positive, got {value}")
+        lambda_g = positive_scalar(lambda_g, f"DeePC block '{name}': lambda_g", ModelError)
+        lambda_y = positive_scalar(lambda_y, f"DeePC block '{name}': lambda_y", ModelError)
         depth = t_ini + steps
         report = persistency_of_excitation([piece.u for piece in pieces], depth)
         if not report.ok:

@@ -41,6 +41,7 @@ from hybrid_deepc.data import (
 )
 from hybrid_deepc.errors import DataError, PredictorError
 from hybrid_deepc.predictors.layout import PredictorLayout
+from hybrid_deepc.validation import positive_scalar, real_scalar
 
 SolveMethod = Literal["cholesky", "qr", "eigh"]
 
@@ -91,8 +92,10 @@ class LinearPredictor:
         window: int | None,
         forgetting: float,
     ) -> None:
+        rho = real_scalar(rho, "regularisation ratio rho", DataError)
         if not (np.isfinite(rho) and rho >= 0.0):
             raise DataError(f"regularisation ratio rho must be finite and >= 0, got {rho}")
+        forgetting = real_scalar(forgetting, "forgetting factor", DataError)
         if window is not None and (not isinstance(window, int | np.integer) or window < 1):
             raise DataError(f"window must be a positive number of Hankel columns, got {window!r}")
         if not (0.0 < forgetting <= 1.0):
@@ -144,7 +147,8 @@ class LinearPredictor:
             predictor._columns.extend(data)
         weights = predictor.forgetting ** np.arange(data.shape[0] - 1, -1, -1.0)
         weighted = data * np.sqrt(weights)[:, None]
-        gram = weighted.T @ weighted
+        with np.errstate(over="ignore", invalid="ignore"):  # overflow: _require_finite
+            gram = weighted.T @ weighted
         count = float(weights.sum())
         predictor._require_excitation(gram, data.shape[0])
         predictor._G, predictor.method = predictor._solve(gram, count, weighted)
@@ -159,6 +163,7 @@ class LinearPredictor:
         self, gram: FloatArray, count: float, data: FloatArray | None
     ) -> tuple[FloatArray, SolveMethod]:
         """Solve for ``G`` from the Gram sums of ``count`` columns (and the data rows if kept)."""
+        self._require_finite(gram)
         nz = self.layout.n_regressor
         regularised = gram[:nz, :nz] + np.diag(self._regulariser)
         cross = gram[nz:, :nz]
@@ -175,8 +180,18 @@ class LinearPredictor:
             return self._solve_qr(data), "qr"
         return self._solve_eigh(regularised, cross), "eigh"
 
+    @staticmethod
+    def _require_finite(gram: FloatArray) -> None:
+        """Raise :class:`DataError` when the Gram sums overflowed (data too large to square)."""
+        if not np.isfinite(gram).all():
+            raise DataError(
+                "the data's Gram sums overflow (samples near or above 1e154 in magnitude): "
+                "scale the data"
+            )
+
     def _require_excitation(self, gram: FloatArray, count: float) -> None:
         """Raise :class:`NotPersistentlyExcitingError` unless the inputs are PE of order L."""
+        self._require_finite(gram)
         rows = self.layout.input_rows
         report = excitation_report(
             gram[np.ix_(rows, rows)], self.layout.m, self.layout.depth, round(count)
@@ -259,7 +274,8 @@ class LinearPredictor:
             weights = self.forgetting ** np.arange(new.shape[0] - 1, -1, -1.0)
             weighted = new * np.sqrt(weights)[:, None]
             decay = self.forgetting ** new.shape[0]
-            gram = decay * gram + weighted.T @ weighted
+            with np.errstate(over="ignore", invalid="ignore"):  # overflow: _require_finite
+                gram = decay * gram + weighted.T @ weighted
             count = decay * count + float(weights.sum())
         if new.shape[0]:
             G, method = self._solve(gram, count, None)
@@ -372,9 +388,8 @@ class DataTransitionMatrix(LinearPredictor):
         DataError
             On malformed data or parameters.
         """
-        for name, value in (("lambda_g", lambda_g), ("lambda_y", lambda_y)):
-            if not (np.isfinite(value) and value > 0):
-                raise DataError(f"{name} must be a positive finite number, got {value}")
+        lambda_g = positive_scalar(lambda_g, "lambda_g", DataError)
+        lambda_y = positive_scalar(lambda_y, "lambda_y", DataError)
         return cls._from_data(trajectories, t_ini, horizon, lambda_g / lambda_y, window, forgetting)
 
 

@@ -1,0 +1,224 @@
+"""Every backend and form on one drawn problem, each answer judged against the reference.
+
+Verdicts (:data:`FAILURES` make a test or a fuzz run fail):
+
+``agree``
+    Solved; the point satisfies the reference's constraints and its objective
+    (evaluated by the reference) is the reference's optimum, both within the
+    backend's tolerance; the objective the library reports is that value.
+``wrong_optimum``
+    Solved, the reference is feasible, but the point is infeasible or not optimal.
+``wrong_objective``
+    Solved and optimal, but the library's reported objective is not the
+    objective of its own point.
+``solved_infeasible``
+    Solved, the reference certifies infeasibility and the point violates it.
+``borderline``
+    Solved, the reference says infeasible, yet the point satisfies every
+    constraint to tolerance (an almost infeasible draw): counted, not a failure.
+``limit``
+    Not solved with a status :class:`Backend` lists as the solver's
+    documented limit (e.g. OSQP's ``max_iterations`` at ``eps = 1e-9``).
+``infeasible``
+    Not solved with a failure status on a draw the reference finds infeasible.
+``false_infeasible``
+    An infeasibility certificate on a draw the reference solves.
+``unexpected_status``
+    Any other failure status on a feasible draw.
+``typed_error``
+    The library raised one of its own errors on a valid problem.
+``crash``
+    Any other exception (untyped): always a failure.
+"""
+
+from __future__ import annotations
+
+import traceback
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+from hybrid_deepc.errors import HybridDeepcError
+from tests.differential import reference as ref
+from tests.differential.library import Declared, LibraryResult, declare, fit_predictor, solve_all
+from tests.differential.spec import ProblemSpec
+
+FAILURES = frozenset(
+    {"wrong_optimum", "wrong_objective", "solved_infeasible", "false_infeasible", "crash"}
+)
+INFEASIBLE_STATUSES = frozenset({"primal_infeasible", "dual_infeasible"})
+
+
+@dataclass(frozen=True)
+class Backend:
+    """A backend as the differential test runs it.
+
+    Attributes
+    ----------
+    name : str
+    settings : dict
+        Solver settings (tight where the solver's defaults are loose).
+    rtol : float
+        Relative objective tolerance ``|f - f*| <= rtol max(1, |f*|)``, and
+        constraint tolerance ``rtol * max(1, |point|_inf)``, from the
+        solver's stopping tolerances (comment at each entry).
+    limits : frozenset of str
+        Failure statuses that are the solver's documented limits on a
+        feasible problem.
+    forms : tuple of str
+    """
+
+    name: str
+    settings: dict = field(default_factory=dict)
+    rtol: float = 1e-6
+    limits: frozenset = frozenset()
+    forms: tuple[str, ...] = ("sparse", "condensed")
+
+
+#: The native backends in both forms.
+NATIVE = (
+    # OSQP: ADMM at eps_abs = eps_rel = 1e-9; a first-order method
+    # may stop at max_iter or solved_inaccurate first (documented).
+    Backend(
+        "osqp",
+        {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
+        rtol=1e-5,
+        limits=frozenset({"max_iterations", "solved_inaccurate"}),
+    ),
+    # Clarabel: defaults tol_gap_abs = tol_gap_rel = tol_feas = 1e-8.
+    Backend("clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
+    # PIQP: defaults eps_abs = 1e-8, eps_rel = 1e-9.
+    Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
+    # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds.
+    Backend("daqp", rtol=1e-6),
+)
+#: The generic wrappers (sparse form; their answers are residual-checked).
+GENERIC = (
+    Backend("cvxpy", rtol=1e-5, limits=frozenset({"solved_inaccurate"}), forms=("sparse",)),
+    Backend(
+        "cvxpy:OSQP",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate", "max_iterations"}),
+        forms=("sparse",),
+    ),
+    # SCS at its defaults (eps 1e-4): its answers fail the residual check.
+    Backend(
+        "cvxpy:SCS",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate", "max_iterations"}),
+        forms=("sparse",),
+    ),
+    Backend(
+        "qpsolvers:osqp",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate", "solver_error"}),
+        forms=("sparse",),
+    ),
+    Backend(
+        "qpsolvers:scs",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate", "solver_error"}),
+        forms=("sparse",),
+    ),
+    Backend(
+        "qpsolvers:piqp",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate", "solver_error"}),
+        forms=("sparse",),
+    ),
+)
+
+
+@dataclass
+class Verdict:
+    """The judgement of one backend, form and schedule."""
+
+    backend: str
+    form: str
+    schedule: int
+    kind: str
+    detail: str = ""
+
+
+@dataclass
+class Outcome:
+    """Everything one drawn problem gave."""
+
+    spec: ProblemSpec
+    references: list[ref.Reference] = field(default_factory=list)
+    verdicts: list[Verdict] = field(default_factory=list)
+    skipped: str = ""
+
+    @property
+    def failures(self) -> list[Verdict]:
+        return [verdict for verdict in self.verdicts if verdict.kind in FAILURES]
+
+    @property
+    def solves(self) -> int:
+        return len(self.verdicts)
+
+
+def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> tuple[str, str]:
+    """The verdict kind and a detail line for one answer (see the module docstring)."""
+    if result.status != "solved":
+        if reference.infeasible:
+            return "infeasible", result.status
+        if result.status in INFEASIBLE_STATUSES:
+            return "false_infeasible", f"{result.status}, reference optimum {reference.objective:.9g}"
+        if result.status in backend.limits:
+            return "limit", result.status
+        return "unexpected_status", result.status
+    point = reference.evaluate(result.values)
+    objective, violation = point.objective, point.violation
+    feasible = violation <= backend.rtol * point.magnitude
+    if reference.infeasible:
+        if feasible:
+            return "borderline", f"violation {violation:.3g}"
+        return "solved_infeasible", f"violation {violation:.3g}, objective {objective:.9g}"
+    tolerance = backend.rtol * max(1.0, abs(reference.objective))
+    excess = objective - reference.objective
+    error = abs(excess) / max(1.0, abs(reference.objective))
+    if not feasible or excess > tolerance or -excess > tolerance + point.priced_violation:
+        return (
+            "wrong_optimum",
+            f"objective {objective:.9g} vs reference {reference.objective:.9g} "
+            f"(rel. error {error:.3g}), violation {violation:.3g}, "
+            f"priced violation {point.priced_violation:.3g}",
+        )
+    if abs(result.objective - objective) > backend.rtol * max(1.0, abs(objective)):
+        return "wrong_objective", f"reported {result.objective:.9g}, point's {objective:.9g}"
+    return "agree", f"rel. error {error:.3g}"
+
+
+def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
+    """Declare, solve and judge ``spec`` on every backend and form."""
+    outcome = Outcome(spec)
+    try:
+        predictor = fit_predictor(spec)
+        declared: Declared = declare(spec, predictor)
+    except HybridDeepcError as error:  # e.g. data not persistently exciting
+        outcome.skipped = f"{type(error).__name__}: {error}"
+        return outcome
+    outcome.references = [ref.build(spec, predictor, schedule) for schedule in spec.schedules]
+    if not all(r.feasible or r.infeasible for r in outcome.references):
+        outcome.skipped = f"reference status {[r.status for r in outcome.references]}"
+        return outcome
+    for backend in backends:
+        for form in backend.forms:
+            try:
+                results = solve_all(declared, backend.name, form, spec.schedules, backend.settings)
+            except HybridDeepcError as error:
+                outcome.verdicts.append(
+                    Verdict(backend.name, form, -1, "typed_error", f"{type(error).__name__}: {error}")
+                )
+                continue
+            except Exception:  # an untyped exception is what is looked for
+                outcome.verdicts.append(
+                    Verdict(backend.name, form, -1, "crash", traceback.format_exc(limit=8))
+                )
+                continue
+            for index, (result, reference) in enumerate(
+                zip(results, outcome.references, strict=True)
+            ):
+                kind, detail = judge(backend, result, reference)
+                outcome.verdicts.append(Verdict(backend.name, form, index, kind, detail))
+    return outcome

@@ -1,0 +1,172 @@
+"""The drawn problem written directly in CVXPY, and the judge of the library's answers.
+
+Independent of the library: the constraints are written per step from the
+spec (no expressions, no compiled matrices, no CVXPY backend); the DeePC
+Hankel matrices are built here from the samples. Only the data block's
+predictor matrices ``G_future``, ``G_ini`` come from the library's fit (the
+predictor is tested against exact LTI systems elsewhere); how they enter the
+QP (time-major stacking of the inputs and the history) is written here.
+
+The reference solves with Clarabel at tolerances far below those of the
+backends judged. A library point is judged by plugging it into the
+reference's variables: its constraint violations and objective are evaluated
+by CVXPY.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from hybrid_deepc.predictors import DataTransitionMatrix
+from tests.differential.spec import ProblemSpec
+
+#: Tolerances of the reference solve (Clarabel).
+REFERENCE_SETTINGS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+
+
+def hankel_depth(samples: np.ndarray, depth: int) -> np.ndarray:
+    """Block-Hankel matrix, column ``j`` = samples ``j .. j + depth - 1`` stacked time-major."""
+    steps, channels = samples.shape
+    columns = steps - depth + 1
+    matrix = np.empty((depth * channels, columns))
+    for j in range(columns):
+        matrix[:, j] = samples[j : j + depth].reshape(-1)
+    return matrix
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A point evaluated by the reference.
+
+    Attributes
+    ----------
+    objective : float
+    violation : float
+        Largest constraint violation.
+    magnitude : float
+        ``max(1, |point|_inf)``.
+    priced_violation : float
+        ``sum_i |lambda*_i| violation_i`` with the reference's multipliers: by
+        Lagrangian duality no point's objective is below ``f* - priced_violation``,
+        so a point may undercut the optimum by that much (it is that infeasible).
+    """
+
+    objective: float
+    violation: float
+    magnitude: float
+    priced_violation: float
+
+
+@dataclass
+class Reference:
+    """The CVXPY problem of one schedule and its variables by library signal name."""
+
+    problem: cp.Problem
+    variables: dict[str, cp.Variable]
+    status: str
+    objective: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == cp.OPTIMAL
+
+    @property
+    def infeasible(self) -> bool:
+        return self.status == cp.INFEASIBLE
+
+    def evaluate(self, values: dict[str, np.ndarray]) -> Evaluation:
+        """The reference's view of a library point (see :class:`Evaluation`)."""
+        magnitude = 1.0
+        for name, variable in self.variables.items():
+            value = np.asarray(values[name], dtype=float).reshape(variable.shape)
+            variable.value = value
+            magnitude = max(magnitude, float(np.abs(value).max(initial=0.0)))
+        violation, priced = 0.0, 0.0
+        for constraint in self.problem.constraints:
+            excess = np.asarray(constraint.violation(), dtype=float)
+            violation = max(violation, float(excess.max(initial=0.0)))
+            if constraint.dual_value is not None:
+                priced += float(np.abs(np.asarray(constraint.dual_value)).ravel() @ excess.ravel())
+        return Evaluation(float(self.problem.objective.value), violation, magnitude, priced)
+
+
+def build(
+    spec: ProblemSpec, predictor: DataTransitionMatrix | None, schedule: tuple[int, ...]
+) -> Reference:
+    """The CVXPY model of ``spec`` under ``schedule``, solved."""
+    N, nx, nu = spec.horizon, spec.nx, spec.nu
+    X = cp.Variable((N + 1, nx))
+    U = cp.Variable((N, nu))
+    Y = cp.Variable((N, 1))
+    variables: dict[str, cp.Variable] = {"x": X, "u": U, "y": Y}
+    constraints = [X[0] == spec.x0]
+    for k in range(N):
+        constraints.append(X[k + 1] == spec.A @ X[k] + spec.B @ U[k] + spec.e * Y[k, 0])
+    if spec.x_box is not None:
+        constraints += [X >= np.tile(spec.x_box[0], (N + 1, 1)), X <= np.tile(spec.x_box[1], (N + 1, 1))]
+    if spec.u_box is not None:
+        constraints += [U >= np.tile(spec.u_box[0], (N, 1)), U <= np.tile(spec.u_box[1], (N, 1))]
+    W = None
+    if spec.data_block is not None:
+        block = spec.data_block
+        W = cp.Variable((N, 1))
+        variables["w"] = W
+        columns = [U[:, c : c + 1] for c in block.channels]
+        if block.uses_state:
+            columns.insert(0, X[:-1, 0:1])
+        future = cp.hstack(columns)  # (N, m): row k = the inputs of step k
+        future_vec = cp.hstack([future[k] for k in range(N)])  # time-major
+        history = np.concatenate([block.u_ini.reshape(-1), block.y_ini.reshape(-1)])
+        constraints.append(
+            W[:, 0] == predictor.G_future @ future_vec + predictor.G_ini @ history
+        )
+    for k in range(N):
+        mode = spec.modes[schedule[k]]
+        if mode.coupling == "zero":
+            constraints.append(Y[k, 0] == 0)
+        elif mode.coupling == "data":
+            constraints.append(Y[k, 0] == W[k, 0])
+        elif mode.coupling == "affine":
+            constraints.append(Y[k, 0] == mode.k @ X[k] + mode.r)
+        if mode.cap_channel is not None:
+            constraints.append(U[k, mode.cap_channel] <= spec.umax[mode.cap_channel])
+        if mode.mixed is not None:
+            a, b, h = mode.mixed
+            constraints.append(a @ X[k] + b @ U[k] <= h)
+    for k in range(1, N + 1):  # the floor's rows refer to step min(k, N - 1)
+        if spec.modes[schedule[min(k, N - 1)]].floor:
+            constraints.append(X[k, 0] >= spec.xmin)
+    cost = sum(
+        cp.sum(cp.multiply(spec.q, cp.square(X[k] - spec.x_ref[k]))) for k in range(N + 1)
+    )
+    cost += sum(cp.sum(cp.multiply(spec.r, cp.square(U[k]))) for k in range(N))
+    cost += spec.wy * cp.sum_squares(Y)
+    if spec.deepc is not None:
+        dc = spec.deepc
+        depth = dc.t_ini + dc.steps
+        hu = hankel_depth(dc.data.u, depth)
+        hy = hankel_depth(dc.data.outputs(), depth)
+        g = cp.Variable((1, hu.shape[1]))
+        sigma = cp.Variable((1, dc.t_ini))
+        V = cp.Variable((dc.steps, 1))
+        variables.update({"dc.g": g, "dc.sigma": sigma, "v": V})
+        split = dc.t_ini
+        constraints += [
+            hu[:split] @ g[0] == dc.u_ini[:, 0],
+            hy[:split] @ g[0] - sigma[0] == dc.y_ini[:, 0],
+            hu[split:] @ g[0] == U[: dc.steps, 0],
+            hy[split:] @ g[0] == V[:, 0],
+        ]
+        cost += dc.lambda_g * cp.sum_squares(g) + dc.lambda_y * cp.sum_squares(sigma)
+        cost += dc.weight * cp.sum_squares(V - dc.v_ref)
+    problem = cp.Problem(cp.Minimize(cost), constraints)
+    try:
+        problem.solve(solver=cp.CLARABEL, **REFERENCE_SETTINGS)
+        status = problem.status
+    except cp.SolverError:
+        status = "solver_error"
+    objective = float(problem.value) if status == cp.OPTIMAL else float("nan")
+    return Reference(problem, variables, status, objective)
