@@ -15,13 +15,27 @@ come from one product: the schedule's
 :class:`~hybrid_deepc.compile.sparse.VectorMap` stacks the four maps
 (``T_theta`` is a view of its matrix).
 
-Elimination through the dynamics: when the non-input variables form a square,
-well-conditioned block ``E_B`` of the equalities (the usual MPC case: states and
-auxiliary signals are determined by the inputs), the inputs are kept (``w`` =
-the inputs, so input bounds stay simple bounds) and everything else is
-eliminated. Otherwise ``w`` are coordinates in an orthonormal basis of the
-null space of ``E`` and ``t`` the minimum-norm particular solution.
-One condensation is computed per distinct schedule and cached.
+Elimination through the dynamics: when the non-input variables form a square
+block ``E_B`` of the equalities (the usual MPC case: states and auxiliary
+signals are determined by the inputs) and eliminating it keeps the problem
+well conditioned, the inputs are kept (``w`` = the inputs, so input bounds
+stay simple bounds) and everything else is eliminated. Otherwise ``w`` are
+coordinates in an orthonormal basis ``Q`` of the null space of ``E`` and ``t``
+the minimum-norm particular solution.
+
+Conditioning: both bases span the null space of ``E``, so ``T = Q M`` for an
+invertible ``M`` with ``cond(M) = cond(T)``, and the condensed Hessians are
+related by ``H_inputs = M' H_null M``: keeping the inputs can make ``H`` up to
+``cond(T)^2`` times worse conditioned than the orthonormal basis does (and
+``f`` and the particular solution correspondingly larger). Through an
+ill-conditioned ``E_B`` (unstable dynamics over a long horizon, a data block
+whose predictor couples future states and outputs) the condensed data grow
+by orders of magnitude while the optimum stays small; solvers that stop at
+tolerances relative to their data then return feasible, clearly suboptimal
+points and call them solved (seen: objective 7.68 instead of 7.52 on
+Clarabel, 14.4 on OSQP). So the inputs are kept only when
+``cond(T) <= ELIMINATION_MAX_COND``. One condensation is computed per
+distinct schedule and cached.
 """
 
 from __future__ import annotations
@@ -35,8 +49,15 @@ import scipy.linalg
 from hybrid_deepc.compile.sparse import CompiledQP, IntArray, VectorMap, compact_map
 from hybrid_deepc.model.expressions import FloatArray
 
-#: Reciprocal condition number of ``E_B`` below which the null-space method is used.
+#: Reciprocal condition number of ``E_B`` below which it is treated as singular.
 ELIMINATION_MIN_RCOND = 1e-10
+#: Largest 2-norm condition number of the input elimination's ``T`` for which the
+#: inputs are kept (``H`` at most ``ELIMINATION_MAX_COND**2`` times worse
+#: conditioned than with the orthonormal null-space basis). Measured on random
+#: problems solved by Clarabel and PIQP at their default tolerances: relative
+#: objective errors of 1e-8 or less below 30, up to 5e-6 at 50-120, 1e-3 and
+#: worse above 1e3. PogoX's DAPC eliminates with ``cond(T)`` of 1 to 2.
+ELIMINATION_MAX_COND = 30.0
 #: Rows of ``G`` with a norm below this fraction of the largest row norm are
 #: "fixed" rows: their value does not depend on ``w`` and is only checked.
 FIXED_ROW_RTOL = 1e-12
@@ -125,7 +146,11 @@ class CondensedQP:
 def _elimination(
     qp: CompiledQP, rows: IntArray
 ) -> tuple[FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
-    """``T``, ``S`` with ``t(theta) = S e(theta)``, and whether ``E`` is rank deficient."""
+    """``T``, ``S`` with ``t(theta) = S e(theta)``, and whether ``E`` is rank deficient.
+
+    When deficient, ``S e`` satisfies a maximal independent subset of the rows
+    (the others are checked after each solve, see :attr:`CondensedQP.check_rows`).
+    """
     n = qp.n
     if rows.size == 0:  # no equality row under this schedule: every variable stays free
         return np.eye(n), np.zeros((n, 0)), False, "inputs"
@@ -144,13 +169,20 @@ def _elimination(
             T = np.zeros((n, free.size))
             T[free, np.arange(free.size)] = 1.0
             T[basic] = -scipy.linalg.lu_solve(lu, E[:, free], check_finite=False)
-            S = np.zeros((n, rows.size))
-            S[basic] = scipy.linalg.lu_solve(lu, np.eye(rows.size), check_finite=False)
-            return T, S, False, "inputs"
-    Q, R, _ = scipy.linalg.qr(E.T, pivoting=True)
+            if np.linalg.cond(T) <= ELIMINATION_MAX_COND:
+                S = np.zeros((n, rows.size))
+                S[basic] = scipy.linalg.lu_solve(lu, np.eye(rows.size), check_finite=False)
+                return T, S, False, "inputs"
+    # E' [:, pivots] = Q R: the first `rank` pivoted rows of E are independent, and
+    # t = Q_r R_r^-T e[pivots[:rank]] solves them with the least norm (t in range(E'))
+    Q, R, pivots = scipy.linalg.qr(E.T, pivoting=True)
     diagonal = np.abs(np.diag(R)) if R.size else np.zeros(0)
     rank = int(np.count_nonzero(diagonal > diagonal.max(initial=0.0) * max(E.shape) * 1e-14))
-    return Q[:, rank:], np.linalg.pinv(E), rank < rows.size, "nullspace"
+    S = np.zeros((n, rows.size))
+    S[:, pivots[:rank]] = Q[:, :rank] @ scipy.linalg.solve_triangular(
+        R[:rank, :rank], np.eye(rank), trans="T", check_finite=False
+    )
+    return Q[:, rank:], S, rank < rows.size, "nullspace"
 
 
 def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:

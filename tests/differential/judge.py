@@ -1,6 +1,7 @@
 """Every backend and form on one drawn problem, each answer judged against the reference.
 
-Verdicts (:data:`FAILURES` make a test or a fuzz run fail):
+Verdicts (those in :data:`FAILURES` make a test or a fuzz run fail; ``agree``,
+``infeasible``, ``borderline`` and ``limit`` do not):
 
 ``agree``
     Solved; the point satisfies the reference's constraints and its objective
@@ -16,6 +17,10 @@ Verdicts (:data:`FAILURES` make a test or a fuzz run fail):
 ``borderline``
     Solved, the reference says infeasible, yet the point satisfies every
     constraint to tolerance (an almost infeasible draw): counted, not a failure.
+``better_than_reference``
+    Solved, feasible, and better than the reference's optimum by more than
+    its violation can explain: the reference stopped early (counted, not a
+    failure of the library).
 ``limit``
     Not solved with a status :class:`Backend` lists as the solver's
     documented limit (e.g. OSQP's ``max_iterations`` at ``eps = 1e-9``).
@@ -24,9 +29,11 @@ Verdicts (:data:`FAILURES` make a test or a fuzz run fail):
 ``false_infeasible``
     An infeasibility certificate on a draw the reference solves.
 ``unexpected_status``
-    Any other failure status on a feasible draw.
+    Any other failure status on a feasible draw (not one of the backend's
+    documented limits).
 ``typed_error``
-    The library raised one of its own errors on a valid problem.
+    The library raised one of its own errors on a valid problem (draws whose
+    data the predictor or the DeePC block rejects are skipped before solving).
 ``crash``
     Any other exception (untyped): always a failure.
 """
@@ -43,7 +50,15 @@ from tests.differential.library import Declared, LibraryResult, declare, fit_pre
 from tests.differential.spec import ProblemSpec
 
 FAILURES = frozenset(
-    {"wrong_optimum", "wrong_objective", "solved_infeasible", "false_infeasible", "crash"}
+    {
+        "wrong_optimum",
+        "wrong_objective",
+        "solved_infeasible",
+        "false_infeasible",
+        "unexpected_status",
+        "typed_error",
+        "crash",
+    }
 )
 INFEASIBLE_STATUSES = frozenset({"primal_infeasible", "dual_infeasible"})
 
@@ -163,7 +178,10 @@ def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> 
         if reference.infeasible:
             return "infeasible", result.status
         if result.status in INFEASIBLE_STATUSES:
-            return "false_infeasible", f"{result.status}, reference optimum {reference.objective:.9g}"
+            return (
+                "false_infeasible",
+                f"{result.status}, reference optimum {reference.objective:.9g}",
+            )
         if result.status in backend.limits:
             return "limit", result.status
         return "unexpected_status", result.status
@@ -177,6 +195,8 @@ def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> 
     tolerance = backend.rtol * max(1.0, abs(reference.objective))
     excess = objective - reference.objective
     error = abs(excess) / max(1.0, abs(reference.objective))
+    if feasible and -excess > tolerance + point.priced_violation:
+        return "better_than_reference", f"objective {objective:.9g} vs {reference.objective:.9g}"
     if not feasible or excess > tolerance or -excess > tolerance + point.priced_violation:
         return (
             "wrong_optimum",
@@ -195,6 +215,7 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
     try:
         predictor = fit_predictor(spec)
         declared: Declared = declare(spec, predictor)
+        compiled = declared.mpc.compile()
     except HybridDeepcError as error:  # e.g. data not persistently exciting
         outcome.skipped = f"{type(error).__name__}: {error}"
         return outcome
@@ -205,10 +226,14 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
     for backend in backends:
         for form in backend.forms:
             try:
-                results = solve_all(declared, backend.name, form, spec.schedules, backend.settings)
+                results = solve_all(
+                    compiled, declared.values, backend.name, form, spec.schedules, backend.settings
+                )
             except HybridDeepcError as error:
                 outcome.verdicts.append(
-                    Verdict(backend.name, form, -1, "typed_error", f"{type(error).__name__}: {error}")
+                    Verdict(
+                        backend.name, form, -1, "typed_error", f"{type(error).__name__}: {error}"
+                    )
                 )
                 continue
             except Exception:  # an untyped exception is what is looked for

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hybrid_deepc import MPCSolver
+from hybrid_deepc.compile import CompiledQP
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.model import HybridMPC
 from hybrid_deepc.predictors import DataTransitionMatrix
@@ -46,16 +47,16 @@ def declare(spec: ProblemSpec, predictor: DataTransitionMatrix | None) -> Declar
     x0 = mpc.parameter("x0", dim=nx)
     x_ref = mpc.parameter("x_ref", dim=nx, steps=N + 1)
     values: dict[str, np.ndarray] = {"x0": spec.x0, "x_ref": spec.x_ref}
-    mpc.constrain(
-        x[1:] == spec.A @ x[:-1] + spec.B @ u + spec.e[:, None] @ y, name="dynamics"
-    )
+    mpc.constrain(x[1:] == spec.A @ x[:-1] + spec.B @ u + spec.e[:, None] @ y, name="dynamics")
     mpc.constrain(x[:1] == x0, name="initial")
     w = None
     if spec.data_block is not None:
         w = mpc.auxiliary("w")
         inputs = [u[:, c] for c in spec.data_block.channels]
-        if spec.data_block.uses_state:
+        if spec.data_block.state_input == "current":
             inputs.insert(0, x[:-1, 0])
+        elif spec.data_block.state_input == "next":
+            inputs.insert(0, x[1:, 0])
         mpc.data_dynamics("w", predictor, inputs=inputs, output=w)
         values["w.u_ini"] = spec.data_block.u_ini
         values["w.y_ini"] = spec.data_block.y_ini
@@ -114,14 +115,19 @@ class LibraryResult:
 
 
 def solve_all(
-    declared: Declared, backend: str, form: str, schedules, settings: dict
+    compiled: CompiledQP,
+    values: dict[str, np.ndarray],
+    backend: str,
+    form: str,
+    schedules: tuple[tuple[int, ...], ...],
+    settings: dict,
 ) -> list[LibraryResult]:
     """Solve every schedule in turn on one :class:`MPCSolver` (schedule switches included)."""
-    solver = MPCSolver(declared.mpc.compile(), backend, form=form, **settings)
-    solver.set(declared.values)
+    solver = MPCSolver(compiled, backend, form=form, **settings)
+    solver.set(values)
     results = []
     for schedule in schedules:
-        solution = solver.solve([declared.mpc.modes[code] for code in schedule])
+        solution = solver.solve([compiled.modes[code] for code in schedule])
         values = solution.values() if solution.found else None
         results.append(
             LibraryResult(

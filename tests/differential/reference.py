@@ -102,47 +102,51 @@ def build(
     U = cp.Variable((N, nu))
     Y = cp.Variable((N, 1))
     variables: dict[str, cp.Variable] = {"x": X, "u": U, "y": Y}
-    constraints = [X[0] == spec.x0]
-    for k in range(N):
-        constraints.append(X[k + 1] == spec.A @ X[k] + spec.B @ U[k] + spec.e * Y[k, 0])
+    constraints = [
+        X[0] == spec.x0,
+        X[1:] == X[:-1] @ spec.A.T + U @ spec.B.T + Y @ spec.e[None, :],
+    ]
     if spec.x_box is not None:
-        constraints += [X >= np.tile(spec.x_box[0], (N + 1, 1)), X <= np.tile(spec.x_box[1], (N + 1, 1))]
+        constraints += [X >= spec.x_box[0][None, :], X <= spec.x_box[1][None, :]]
     if spec.u_box is not None:
-        constraints += [U >= np.tile(spec.u_box[0], (N, 1)), U <= np.tile(spec.u_box[1], (N, 1))]
+        constraints += [U >= spec.u_box[0][None, :], U <= spec.u_box[1][None, :]]
     W = None
     if spec.data_block is not None:
         block = spec.data_block
         W = cp.Variable((N, 1))
         variables["w"] = W
         columns = [U[:, c : c + 1] for c in block.channels]
-        if block.uses_state:
+        if block.state_input == "current":
             columns.insert(0, X[:-1, 0:1])
-        future = cp.hstack(columns)  # (N, m): row k = the inputs of step k
-        future_vec = cp.hstack([future[k] for k in range(N)])  # time-major
+        elif block.state_input == "next":
+            columns.insert(0, X[1:, 0:1])
+        # the inputs stacked time-major: all channels of step 0, then step 1, ...
+        future_vec = cp.vec(cp.hstack(columns).T, order="F")
         history = np.concatenate([block.u_ini.reshape(-1), block.y_ini.reshape(-1)])
-        constraints.append(
-            W[:, 0] == predictor.G_future @ future_vec + predictor.G_ini @ history
-        )
-    for k in range(N):
-        mode = spec.modes[schedule[k]]
+        constraints.append(W[:, 0] == predictor.G_future @ future_vec + predictor.G_ini @ history)
+    steps = np.arange(N)
+    codes = np.asarray(schedule)
+    for index, mode in enumerate(spec.modes):
+        here = steps[codes == index]  # the steps in this mode
+        if here.size == 0:
+            continue
         if mode.coupling == "zero":
-            constraints.append(Y[k, 0] == 0)
+            constraints.append(Y[here, 0] == 0)
         elif mode.coupling == "data":
-            constraints.append(Y[k, 0] == W[k, 0])
+            constraints.append(Y[here, 0] == W[here, 0])
         elif mode.coupling == "affine":
-            constraints.append(Y[k, 0] == mode.k @ X[k] + mode.r)
+            constraints.append(Y[here, 0] == X[here] @ mode.k + mode.r)
         if mode.cap_channel is not None:
-            constraints.append(U[k, mode.cap_channel] <= spec.umax[mode.cap_channel])
+            constraints.append(U[here, mode.cap_channel] <= spec.umax[mode.cap_channel])
         if mode.mixed is not None:
             a, b, h = mode.mixed
-            constraints.append(a @ X[k] + b @ U[k] <= h)
-    for k in range(1, N + 1):  # the floor's rows refer to step min(k, N - 1)
-        if spec.modes[schedule[min(k, N - 1)]].floor:
-            constraints.append(X[k, 0] >= spec.xmin)
-    cost = sum(
-        cp.sum(cp.multiply(spec.q, cp.square(X[k] - spec.x_ref[k]))) for k in range(N + 1)
-    )
-    cost += sum(cp.sum(cp.multiply(spec.r, cp.square(U[k]))) for k in range(N))
+            constraints.append(X[here] @ a + U[here] @ b <= h)
+    # the floor's rows refer to step min(k, N - 1) for the states k = 1..N
+    floored = [k for k in range(1, N + 1) if spec.modes[schedule[min(k, N - 1)]].floor]
+    if floored:
+        constraints.append(X[floored, 0] >= spec.xmin)
+    cost = cp.sum(cp.multiply(spec.q[None, :], cp.square(X - spec.x_ref)))
+    cost += cp.sum(cp.multiply(spec.r[None, :], cp.square(U)))
     cost += spec.wy * cp.sum_squares(Y)
     if spec.deepc is not None:
         dc = spec.deepc

@@ -16,8 +16,9 @@ Problem family (``x`` states, ``u`` inputs, ``y`` one auxiliary force):
   ``u[k, c] <= umax[c]`` (parameter ``umax``), the floor
   ``x[k, 0] >= xmin`` on steps ``1..N`` (parameter ``xmin``, rows referring to
   step ``min(k, N - 1)``), and a mixed row ``a' x[k] + b' u[k] <= h``;
-* costs ``||x - x_ref||_Q``, ``||u||_R``, ``wy ||y||^2``;
-* data block ``w = G_future [x[k, 0]?; u[k, channels]] + G_ini history``;
+* costs ``||x - x_ref||_Q``, ``||u||_R``, ``wy ||y||^2`` (weights may be zero:
+  signals without a cost make ``P`` singular);
+* data block ``w = G_future [x[k or k + 1, 0]?; u[k, channels]] + G_ini history``;
 * DeePC block on ``u[:Nd, 0]`` and an output ``v`` (``Nd`` steps) with a cost
   ``wv ||v - v_ref||^2``.
 """
@@ -34,8 +35,14 @@ COUPLINGS = ("zero", "data", "affine", "free")
 SCHEDULE_KINDS = ("random", "constant", "alternating")
 
 
+#: Drawn numbers are multiples of 1/GRID: shrinking then ends at exact zeros and
+#: simple fractions, never at a 1e-12 that makes the problem degenerate (an input
+#: acting through a gain of 1e-12 has optimal values of 1e12).
+GRID = 64
+
+
 def _floats(low: float, high: float) -> st.SearchStrategy[float]:
-    return st.floats(low, high, allow_nan=False, allow_infinity=False, width=64)
+    return st.integers(round(low * GRID), round(high * GRID)).map(lambda k: k / GRID)
 
 
 def _array(shape: tuple[int, ...], low: float, high: float) -> st.SearchStrategy[np.ndarray]:
@@ -85,11 +92,16 @@ class ModeSpec:
 
 @dataclass(frozen=True)
 class DataBlockSpec:
-    """A data transition matrix block driven by ``x[:, 0]`` (optionally) and input channels."""
+    """A data transition matrix block driven by input channels and optionally a state.
+
+    ``state_input`` is ``None``, ``"current"`` (``x[:-1, 0]``, the state at each
+    step) or ``"next"`` (``x[1:, 0]``: the predictor then couples the outputs
+    with later states, which makes eliminating the states ill-conditioned).
+    """
 
     data: LtiData
     t_ini: int
-    uses_state: bool
+    state_input: str | None
     channels: tuple[int, ...]
     lambda_g: float
     lambda_y: float
@@ -226,16 +238,14 @@ def schedules(draw: st.DrawFn, horizon: int, modes: int) -> tuple[int, ...]:
 def data_block_specs(draw: st.DrawFn, horizon: int, nu: int) -> DataBlockSpec:
     """A data transition matrix block with enough data for its order."""
     t_ini = draw(st.integers(1, 3))
-    uses_state = draw(st.booleans())
-    channels = tuple(
-        sorted(draw(st.sets(st.integers(0, nu - 1), min_size=1, max_size=nu)))
-    )
-    m = len(channels) + uses_state
+    state_input = draw(st.sampled_from((None, "current", "next")))
+    channels = tuple(sorted(draw(st.sets(st.integers(0, nu - 1), min_size=1, max_size=nu))))
+    m = len(channels) + (state_input is not None)
     samples = (m + 1) * (t_ini + horizon) + 12
     return DataBlockSpec(
         data=draw(lti_data(m, samples)),
         t_ini=t_ini,
-        uses_state=uses_state,
+        state_input=state_input,
         channels=channels,
         lambda_g=draw(_floats(0.01, 2.0)),
         lambda_y=draw(_floats(0.1, 100.0)),
@@ -260,6 +270,13 @@ def deepc_specs(draw: st.DrawFn, horizon: int) -> DeepcSpec:
         v_ref=draw(_floats(-1.0, 1.0)),
         u_ini=draw(_array((t_ini, 1), -1.0, 1.0)),
         y_ini=draw(_array((t_ini, 1), -1.0, 1.0)),
+    )
+
+
+def _weights(shape: tuple[int, ...], high: float) -> st.SearchStrategy[np.ndarray]:
+    """Nonnegative weights, some exactly zero (costs that leave a signal unpenalised)."""
+    return hnp.arrays(
+        np.float64, shape, elements=st.just(0.0) | _floats(0.01, high), fill=st.nothing()
     )
 
 
@@ -302,9 +319,9 @@ def problem_specs(
         x_box=_box(draw, nx, 0.5, 3.0) if draw(st.booleans()) else None,
         u_box=_box(draw, nu, 0.2, 2.0) if draw(st.booleans()) else None,
         modes=modes,
-        q=draw(_array((nx,), 0.1, 5.0)),
-        r=draw(_array((nu,), 0.01, 1.0)),
-        wy=draw(_floats(0.01, 1.0)),
+        q=draw(_weights((nx,), 5.0)),
+        r=draw(_weights((nu,), 1.0)),
+        wy=draw(st.just(0.0) | _floats(0.01, 1.0)),
         x0=draw(_array((nx,), -2.0, 2.0)),
         x_ref=draw(_array((horizon + 1, nx), -2.0, 2.0)),
         umax=draw(_array((nu,), -1.0, 2.0)),

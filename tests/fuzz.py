@@ -1,0 +1,199 @@
+"""Long differential fuzzing runs: ``python -m tests.fuzz --seconds N`` (``make fuzz``).
+
+The generator and judge of the differential test (:mod:`tests.differential`),
+not derandomized, for as long as asked: every backend (native ones in both
+forms, the CVXPY and qpsolvers ones in the sparse form) on every drawn
+problem. Printed: progress lines, every failure (with hypothesis' shrunk
+spec), and a final summary of problems, solves, verdicts by backend, form
+and kind, the documented solver limits met, and the untyped exceptions.
+Failing examples are kept in an example database (``.hypothesis/fuzz`` by
+default) and replayed first by the next run.
+
+Exit status: 1 when any failure verdict (a wrong optimum reported solved, an
+untyped exception, ... see :data:`tests.differential.judge.FAILURES`) was
+found, else 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import sys
+import time
+import unittest
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+from hypothesis import HealthCheck, Phase, given, seed, settings
+from hypothesis.database import DirectoryBasedExampleDatabase
+
+from tests.differential.judge import FAILURES, GENERIC, NATIVE, Backend, run_spec
+from tests.differential.spec import ProblemSpec, problem_specs
+
+#: Examples per hypothesis run; a run ends early at its first failure (then shrinks).
+EXAMPLES_PER_ROUND = 40
+
+
+@dataclass
+class Tally:
+    """Counts over the whole fuzzing run (shrinking replays not counted)."""
+
+    problems: int = 0
+    skipped: int = 0
+    solves: int = 0
+    verdicts: Counter = field(default_factory=Counter)
+    limits: Counter = field(default_factory=Counter)
+    failures: list[str] = field(default_factory=list)
+    harness_errors: int = 0
+
+    def line(self, elapsed: float) -> str:
+        disagreements = sum(
+            count for (_, _, kind), count in self.verdicts.items() if kind != "agree"
+        )
+        failed = sum(count for (_, _, kind), count in self.verdicts.items() if kind in FAILURES)
+        return (
+            f"[{elapsed:7.0f} s] problems {self.problems}, skipped {self.skipped}, solves "
+            f"{self.solves}, non-agreeing verdicts {disagreements}, failures {failed}"
+        )
+
+
+def summary(tally: Tally, elapsed: float) -> str:
+    """The final report (see the module docstring)."""
+    lines = ["", "=== fuzz summary ===", tally.line(elapsed)]
+    lines.append("verdicts by backend / form / kind:")
+    for (backend, form, kind), count in sorted(tally.verdicts.items()):
+        lines.append(f"  {backend:18s} {form:10s} {kind:22s} {count}")
+    by_kind = Counter()
+    for (_, _, kind), count in tally.verdicts.items():
+        by_kind[kind] += count
+    lines.append("verdicts by kind: " + ", ".join(f"{k} {c}" for k, c in sorted(by_kind.items())))
+    lines.append(
+        "disagreements (verdicts other than agree / infeasible) by backend, form and kind:"
+    )
+    for (backend, form, kind), count in sorted(tally.verdicts.items()):
+        if kind not in ("agree", "infeasible"):
+            lines.append(f"  {backend}/{form} {kind}: {count}")
+    lines.append("documented solver limits (counted, not failures):")
+    for (backend, form, status), count in sorted(tally.limits.items()):
+        lines.append(f"  {backend}/{form} {status}: {count}")
+    crashes = sum(count for (_, _, kind), count in tally.verdicts.items() if kind == "crash")
+    wrong = sum(
+        count
+        for (_, _, kind), count in tally.verdicts.items()
+        if kind in ("wrong_optimum", "wrong_objective", "solved_infeasible")
+    )
+    lines.append(f"untyped exceptions: {crashes}; harness errors: {tally.harness_errors}")
+    lines.append(f"wrong optima reported solved: {wrong}")
+    lines.append(f"failures (shrunk): {len(tally.failures)}")
+    lines.extend(tally.failures)
+    return "\n".join(lines)
+
+
+def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
+    """Fuzz for ``seconds``; returns the tally."""
+    tally = Tally()
+    start = time.monotonic()
+    deadline = start + seconds
+    last_report = [start]
+    state = {"shrinking": False, "failed": None}
+
+    def body(spec: ProblemSpec) -> None:
+        if time.monotonic() > deadline and not state["shrinking"]:
+            return
+        outcome = run_spec(spec, backends)
+        failures = outcome.failures
+        if not state["shrinking"]:
+            tally.problems += 1
+            tally.skipped += bool(outcome.skipped)
+            tally.solves += outcome.solves
+            for verdict in outcome.verdicts:
+                tally.verdicts[(verdict.backend, verdict.form, verdict.kind)] += 1
+                if verdict.kind == "limit":
+                    tally.limits[(verdict.backend, verdict.form, verdict.detail)] += 1
+            now = time.monotonic()
+            if now - last_report[0] > 60:
+                last_report[0] = now
+                print(tally.line(now - start), flush=True)
+        if failures:
+            if not state["shrinking"]:
+                print(f"failure found, shrinking: {spec.describe()}", flush=True)
+                for verdict in failures:
+                    print(f"  {verdict.backend}/{verdict.form} {verdict.kind}: {verdict.detail}")
+            state["shrinking"] = True
+            state["failed"] = (spec, failures)
+            raise AssertionError("differential failure")
+
+    def round_(phases: list[Phase], number: int | None) -> None:
+        state["shrinking"], state["failed"] = False, None
+        test = settings(
+            max_examples=EXAMPLES_PER_ROUND,
+            deadline=None,
+            derandomize=False,
+            database=DirectoryBasedExampleDatabase(database),
+            phases=phases,
+            suppress_health_check=list(HealthCheck),
+            print_blob=False,
+        )(given(problem_specs())(body))
+        if number is not None:
+            test = seed(number)(test)
+        try:
+            test()
+        except AssertionError:
+            spec, failures = state["failed"] or (None, [])
+            if spec is None:
+                tally.harness_errors += 1
+                return
+            with np.printoptions(precision=17, threshold=100000):
+                text = "\n".join(
+                    [f"--- {spec.describe()}"]
+                    + [
+                        f"  {v.backend}/{v.form} schedule {v.schedule} {v.kind}: {v.detail}"
+                        for v in failures
+                    ]
+                    + [f"  spec: {spec!r}"]
+                )
+            tally.failures.append(text)
+            print(text, flush=True)
+        except unittest.SkipTest:  # the database holds nothing to replay
+            return
+        except Exception as error:  # the harness itself (reference model, generator)
+            tally.harness_errors += 1
+            print(f"harness error: {type(error).__name__}: {error}", flush=True)
+
+    round_([Phase.explicit, Phase.reuse, Phase.shrink], None)  # replay stored failures
+    rounds = 0
+    while time.monotonic() < deadline:
+        round_([Phase.generate, Phase.target, Phase.shrink], random.getrandbits(64))
+        rounds += 1
+    print(f"{rounds} hypothesis runs of up to {EXAMPLES_PER_ROUND} examples", flush=True)
+    return tally
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m tests.fuzz", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--seconds", type=float, default=600.0, help="how long to fuzz")
+    parser.add_argument(
+        "--backends",
+        choices=("all", "native", "generic"),
+        default="all",
+        help="native: OSQP, Clarabel, PIQP, DAQP in both forms; generic: CVXPY and qpsolvers",
+    )
+    parser.add_argument("--database", default=".hypothesis/fuzz", help="example database folder")
+    args = parser.parse_args(argv)
+    backends = {"all": NATIVE + GENERIC, "native": NATIVE, "generic": GENERIC}[args.backends]
+    start = time.monotonic()
+    print(
+        f"fuzzing {args.seconds:.0f} s on {', '.join(b.name for b in backends)}",
+        flush=True,
+    )
+    tally = run(args.seconds, backends, args.database)
+    print(summary(tally, time.monotonic() - start), flush=True)
+    failed = any(kind in FAILURES for (_, _, kind) in tally.verdicts) or tally.failures
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
