@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import random
+import shutil
 import sys
 import time
 import unittest
@@ -49,12 +50,14 @@ class Tally:
 
     def line(self, elapsed: float) -> str:
         disagreements = sum(
-            count for (_, _, kind), count in self.verdicts.items() if kind != "agree"
+            count
+            for (_, _, kind), count in self.verdicts.items()
+            if kind not in ("agree", "infeasible")
         )
         failed = sum(count for (_, _, kind), count in self.verdicts.items() if kind in FAILURES)
         return (
             f"[{elapsed:7.0f} s] problems {self.problems}, skipped {self.skipped}, solves "
-            f"{self.solves}, non-agreeing verdicts {disagreements}, failures {failed}"
+            f"{self.solves}, disagreements {disagreements}, failures {failed}"
         )
 
 
@@ -122,15 +125,24 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
                     print(f"  {verdict.backend}/{verdict.form} {verdict.kind}: {verdict.detail}")
             state["shrinking"] = True
             state["failed"] = (spec, failures)
+            with open(f"{database}.last-failure.txt", "w") as last:
+                with np.printoptions(precision=17, threshold=100000):
+                    last.write(f"{spec.describe()}\n{spec!r}\n")
             raise AssertionError("differential failure")
 
+    scratch = f"{database}.scratch"
+
     def round_(phases: list[Phase], number: int | None) -> None:
+        # hypothesis saves failures only with its reuse phase, which would replay
+        # them in every round: each round saves to a fresh scratch database, and
+        # what it saved (a failure and its shrinking) is merged into `database`
         state["shrinking"], state["failed"] = False, None
+        shutil.rmtree(scratch, ignore_errors=True)
         test = settings(
             max_examples=EXAMPLES_PER_ROUND,
             deadline=None,
             derandomize=False,
-            database=DirectoryBasedExampleDatabase(database),
+            database=DirectoryBasedExampleDatabase(database if number is None else scratch),
             phases=phases,
             suppress_health_check=list(HealthCheck),
             print_blob=False,
@@ -155,6 +167,8 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
                 )
             tally.failures.append(text)
             print(text, flush=True)
+            if number is not None:
+                shutil.copytree(scratch, database, dirs_exist_ok=True)
         except unittest.SkipTest:  # the database holds nothing to replay
             return
         except Exception as error:  # the harness itself (reference model, generator)
@@ -164,8 +178,9 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
     round_([Phase.explicit, Phase.reuse, Phase.shrink], None)  # replay stored failures
     rounds = 0
     while time.monotonic() < deadline:
-        round_([Phase.generate, Phase.target, Phase.shrink], random.getrandbits(64))
+        round_([Phase.reuse, Phase.generate, Phase.target, Phase.shrink], random.getrandbits(64))
         rounds += 1
+    shutil.rmtree(scratch, ignore_errors=True)
     print(f"{rounds} hypothesis runs of up to {EXAMPLES_PER_ROUND} examples", flush=True)
     return tally
 

@@ -518,7 +518,9 @@ class QPBackend(ABC):
         residual_tier: Tier | None = None,
         **settings: Any,
     ) -> None:
-        self.verify_residuals = not self.certifies if verify_residuals is None else verify_residuals
+        self._verify_choice = not self.certifies if verify_residuals is None else verify_residuals
+        self._verify_forced = verify_residuals is not None
+        self.verify_residuals = self._verify_choice
         self.residual_tier = residual_tier or Tier()
         self._A_product: sp.csc_matrix | FloatArray | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
@@ -569,9 +571,10 @@ class QPBackend(ABC):
         self.n, self.m = n, A.shape[0]
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
-        self._keep_bounds(l, u)
+        self.verify_residuals = self._verify_choice
         if n:
-            self._setup(P, self._q, A, l, u)
+            self._setup(P, self._q, A, l, u)  # may switch the residual check on (DAQP)
+        self._keep_bounds(l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self.verify_residuals else None

@@ -32,9 +32,15 @@ applies it to cold starts only): on the DAPC-size benchmark
 every step, with the same answers. Of that 1.0 ms, about 0.8 ms is DAQP's own
 ``update`` with new sense flags (outside its reported ``solve_time``).
 
-Statuses: DAQP certifies primal infeasibility and reports unboundedness;
-``H`` must be positive definite unless ``eps_prox`` regularisation is on (the
-default ``eps_prox < 0`` switches it on automatically for singular ``H``).
+Statuses: DAQP certifies primal infeasibility and reports unboundedness. With
+a positive definite ``H`` its ``solved`` is the exact optimum of the final
+working set. A singular ``H`` (signals without a cost) is solved by DAQP's
+proximal-point iterations (the default ``eps_prox < 0`` switches them on),
+which can stop far from the optimum and still report it optimal (seen: 63.3
+for an optimum of 34.4): for such an ``H`` every solved point is
+residual-checked (:mod:`~hybrid_deepc.backends.residuals`, as for the
+non-certifying backends) and reported ``solved_inaccurate`` outside the tier,
+unless ``verify_residuals`` was given explicitly.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ from typing import Any
 
 import daqp
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from hybrid_deepc.backends.base import (
@@ -67,6 +74,23 @@ _STATUS = {
     -7: SolveStatus.TIME_LIMIT,
 }
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+
+
+#: ``H`` counts as positive definite when its Cholesky factor has a reciprocal
+#: condition number above this (DAQP's own singularity test is ``sing_tol``).
+DEFINITE_MIN_RCOND = 1e-10
+
+
+def _positive_definite(H: FloatArray) -> bool:
+    """Whether the dense symmetric ``H`` has a well-conditioned Cholesky factor."""
+    if H.size == 0:
+        return True
+    factor, info = scipy.linalg.lapack.dpotrf(H, lower=False, clean=False)
+    if info != 0:
+        return False
+    norm = float(np.abs(H).sum(axis=0).max())
+    rcond, _ = scipy.linalg.lapack.dpocon(factor, norm, uplo="U")
+    return rcond >= DEFINITE_MIN_RCOND
 
 
 class DaqpBackend(QPBackend):
@@ -126,6 +150,8 @@ class DaqpBackend(QPBackend):
             raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
         model.settings = self.settings
         H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
+        if not self._verify_forced and not _positive_definite(H):
+            self.verify_residuals = True  # proximal iterations: check what they return
         flag, _ = model.setup(
             H,
             np.zeros(n),
