@@ -19,7 +19,7 @@ from hybrid_deepc.backends import (
     available_backends,
     make_backend,
 )
-from hybrid_deepc.backends.base import row_types
+from hybrid_deepc.backends.rows import row_types
 
 # Tight tolerances: every backend must match the reference to 1e-5 relative.
 TIGHT = {

@@ -57,7 +57,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from hybrid_deepc.backends.base import BackendError, QPBackend, QPSolution, SolveStatus
+from hybrid_deepc.backends.base import QPBackend
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 
 __all__ = [
     "BackendError",

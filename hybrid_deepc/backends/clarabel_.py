@@ -2,10 +2,10 @@
 
 Clarabel solves ``min 1/2 x'Px + q'x`` s.t. ``S x + s = b``, ``s`` in a product
 of cones. Equality rows go to the zero cone and inequality rows to the
-nonnegative cone (:class:`~hybrid_deepc.backends.base.StackedRows`), so the
+nonnegative cone (:class:`~hybrid_deepc.backends.rows.StackedRows`), so the
 cone layout depends on which rows are equalities, one-sided, two-sided or
 free. Setup: once per distinct row-type pattern (a
-:class:`~hybrid_deepc.backends.base.PatternCachedBackend`); within a pattern
+:class:`~hybrid_deepc.backends.pattern_cached.PatternCachedBackend`); within a pattern
 only ``q`` and ``b`` are updated (``DefaultSolver.update``, which needs
 ``presolve_enable=False``, forced here). Revisiting a pattern never sets up
 again unless it was evicted (``max_patterns``).
@@ -35,14 +35,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    PatternCachedBackend,
-    QPSolution,
-    SolveStatus,
-    StackedRows,
-)
+from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
+from hybrid_deepc.backends.rows import StackedRows
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
+from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     "Solved": SolveStatus.SOLVED,

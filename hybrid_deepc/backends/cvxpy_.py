@@ -3,9 +3,9 @@
 The QP is written in CVXPY with ``cp.Parameter`` objects for ``q`` and the
 right-hand sides. Parameters cannot hold ``inf`` and a row is an equality,
 an inequality or absent depending on its bounds, so the constraints are those
-of :class:`~hybrid_deepc.backends.base.StackedRows` (``E x == b``,
+of :class:`~hybrid_deepc.backends.rows.StackedRows` (``E x == b``,
 ``G x <= h``) for the current row-type pattern, and one ``cp.Problem`` is kept
-per pattern (:class:`~hybrid_deepc.backends.base.PatternCachedBackend`).
+per pattern (:class:`~hybrid_deepc.backends.pattern_cached.PatternCachedBackend`).
 Setup: building a pattern's problem (canonicalised by CVXPY on its first
 solve); within a pattern only parameter values change and CVXPY re-uses its
 canonicalisation. Revisiting a pattern never builds again unless it was
@@ -34,15 +34,15 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from hybrid_deepc.backends.base import (
+from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
+from hybrid_deepc.backends.rows import StackedRows
+from hybrid_deepc.backends.solution import (
     BackendError,
-    FloatArray,
-    PatternCachedBackend,
     QPSolution,
     SolveStatus,
-    StackedRows,
     collected_warnings,
 )
+from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     cp.OPTIMAL: SolveStatus.SOLVED,

@@ -52,15 +52,10 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    QPBackend,
-    QPSolution,
-    RowType,
-    SolveStatus,
-    row_types,
-)
+from hybrid_deepc.backends.base import QPBackend
+from hybrid_deepc.backends.rows import RowType, row_types
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
+from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     1: SolveStatus.SOLVED,

@@ -21,13 +21,9 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    QPBackend,
-    QPSolution,
-    SolveStatus,
-)
+from hybrid_deepc.backends.base import QPBackend
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
+from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: SolveStatus.SOLVED,

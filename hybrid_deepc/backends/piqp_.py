@@ -7,7 +7,7 @@ between lower-, upper- and two-sided is a native vector update. Free rows are
 left out of ``G``: PIQP zeroes the ``G`` rows whose two bounds are infinite
 (and warns on every update), after which that row can no longer be switched
 back on. Setup: once per distinct pattern of free and equality rows (a
-:class:`~hybrid_deepc.backends.base.PatternCachedBackend`); within a pattern
+:class:`~hybrid_deepc.backends.pattern_cached.PatternCachedBackend`); within a pattern
 ``update(c=, b=, h_l=, h_u=)`` only. (Equalities as ``h_l == h_u`` in ``G``
 also converge, but PIQP's documented place for them is ``A``.)
 
@@ -26,14 +26,10 @@ import piqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from hybrid_deepc.backends.base import (
-    BackendError,
-    FloatArray,
-    PatternCachedBackend,
-    QPSolution,
-    RowType,
-    SolveStatus,
-)
+from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
+from hybrid_deepc.backends.rows import RowType
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
+from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     piqp.Status.PIQP_SOLVED: SolveStatus.SOLVED,

@@ -2,7 +2,7 @@
 
 qpsolvers poses ``min 1/2 x'Px + q'x`` s.t. ``G x <= h``, ``A x = b``; the
 rows are regrouped once per row-type pattern
-(:class:`~hybrid_deepc.backends.base.StackedRows`, cached), and every
+(:class:`~hybrid_deepc.backends.rows.StackedRows`, cached), and every
 :meth:`QpsolversBackend.solve` is a full ``qpsolvers.solve_problem`` call:
 the solver is set up from scratch each time, so ``setup_calls`` counts solves.
 
@@ -37,15 +37,15 @@ import qpsolvers
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from hybrid_deepc.backends.base import (
+from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
+from hybrid_deepc.backends.rows import StackedRows
+from hybrid_deepc.backends.solution import (
     BackendError,
-    FloatArray,
-    PatternCachedBackend,
     QPSolution,
     SolveStatus,
-    StackedRows,
     collected_warnings,
 )
+from hybrid_deepc.numerics import FloatArray
 
 
 @dataclass

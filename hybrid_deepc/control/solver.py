@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike
 
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
-from hybrid_deepc.backends.base import PatternCache
+from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, condense
 from hybrid_deepc.compile.sparse import CompiledQP, IntArray, ParameterError, VectorMap
 from hybrid_deepc.model.expressions import FloatArray
