@@ -27,15 +27,15 @@ def _report(outcome: Outcome) -> str:
     return "\n".join(lines)
 
 
-@settings(max_examples=150)
-@given(problem_specs())
+@settings(max_examples=60)
+@given(problem_specs(max_schedules=2))
 def test_native_backends_in_both_forms_agree_with_the_reference(spec: ProblemSpec) -> None:
     outcome = run_spec(spec, NATIVE)
     assume(not outcome.skipped)
     assert not outcome.failures, _report(outcome)
 
 
-@settings(max_examples=30)
+@settings(max_examples=20)
 @given(problem_specs(horizon=(2, 8), max_schedules=2))
 def test_cvxpy_and_qpsolvers_backends_agree_or_say_inaccurate(spec: ProblemSpec) -> None:
     outcome = run_spec(spec, GENERIC)

@@ -103,8 +103,9 @@ NATIVE = (
     Backend("clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
     # PIQP: defaults eps_abs = 1e-8, eps_rel = 1e-9.
     Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
-    # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds.
-    Backend("daqp", rtol=1e-6),
+    # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds; with a
+    # singular H its proximal iterations are residual-checked (solved_inaccurate).
+    Backend("daqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
 )
 #: The generic wrappers (sparse form; their answers are residual-checked).
 GENERIC = (
