@@ -1,11 +1,11 @@
-"""The PogoX MHE case: the window QP of :mod:`problems.pogox.mhe`'s estimator.
+"""The PogoX MHE case: the window QP of :mod:`problems.pogox.estimation.mhe`'s estimator.
 
-Sequence: one run of the estimation check (:func:`problems.pogox.estimate.run_estimation`:
+Sequence: one run of the estimation check (:func:`problems.pogox.checks.estimate.run_estimation`:
 PD-driven hops on the mattress with the realistic sensors of
-:data:`~problems.pogox.mhe.SENSOR_NOISE`, lost readings included), replayed
-through a :class:`~problems.pogox.mhe.PogoXEstimator` whose window solver
+:data:`~problems.pogox.estimation.model.SENSOR_NOISE`, lost readings included), replayed
+through a :class:`~problems.pogox.estimation.mhe.PogoXEstimator` whose window solver
 records every QP it is asked (:class:`~solvers_bench.cases.recording.RecordingSolver`
-in place of the generic estimator's solver). The window's mode schedule
+wrapping the generic estimator's solver). The window's mode schedule
 changes with the data: the contact-switch channel exists in flight only, and
 lost or impact-rejected readings switch their channel off.
 
@@ -27,9 +27,9 @@ import scipy.linalg
 
 from hybrid_deepc.data import FloatArray
 from hybrid_deepc.estimation.mhe import MovingHorizonEstimator
-from problems.pogox.estimate import EstimationConfig, replay, run_estimation
-from problems.pogox.mhe import PogoXEstimator
-from problems.pogox.terrains import MattressTerrain
+from problems.pogox.checks.estimate import EstimationConfig, replay, run_estimation
+from problems.pogox.estimation.mhe import PogoXEstimator
+from problems.pogox.robot.terrains import MattressTerrain
 from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.modelling import Modeller, Writer
 from solvers_bench.runner import Case, Step
@@ -52,8 +52,8 @@ def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
     arrival = scipy.linalg.cholesky(np.linalg.inv(estimator.P_inf))  # ||arrival d||^2 = d'P^-1 d
     L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(estimator.Q), np.eye(n), lower=True)
     std = np.sqrt(np.diag(estimator.R))
-    lower = np.tile(estimator._lower / scale, M)
-    upper = np.tile(estimator._upper / scale, M)
+    lower = np.tile(estimator.lower / scale, M)
+    upper = np.tile(estimator.upper / scale, M)
     bounded = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper))
 
     def write(modeller: Modeller) -> None:
@@ -108,10 +108,8 @@ def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], s
     """The ``mhe`` case: ``cycles`` PD hops to apex levels in ``heights`` (m); module docstring."""
     config = EstimationConfig(cycles=cycles, heights=heights, seed=seed)
     recorded = run_estimation(MattressTerrain(), config, progress=False)
-    estimator = PogoXEstimator(solver=RECORDING_SOLVER)
-    window = estimator._mhe
-    recorder = RecordingSolver(window._solver)
-    window._solver = recorder
+    estimator = PogoXEstimator(solver=RECORDING_SOLVER, solver_wrapper=RecordingSolver)
+    window, recorder = estimator.window, estimator.solver
     seconds = replay(estimator, recorded.thrusts, recorded.measurements)
     compiled = recorder.compiled
     steps = recorder.steps
