@@ -24,6 +24,7 @@ import time
 import unittest
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from hypothesis import HealthCheck, Phase, given, seed, settings
@@ -167,7 +168,7 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
                 )
             tally.failures.append(text)
             print(text, flush=True)
-            if number is not None:
+            if number is not None and Path(scratch).is_dir():
                 shutil.copytree(scratch, database, dirs_exist_ok=True)
         except unittest.SkipTest:  # the database holds nothing to replay
             return
