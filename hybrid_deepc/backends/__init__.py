@@ -26,7 +26,9 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     certificates (``eps_prim_inf``, ``eps_dual_inf``). ADMM converges slowly on
     badly scaled problems: an infeasible problem may end at ``max_iterations``
     (default 4000) before a certificate, and at tight ``eps`` a feasible one
-    may end at ``max_iterations`` or ``solved_inaccurate``.
+    may end at ``max_iterations`` or ``solved_inaccurate``; its dual
+    infeasibility test can fire on a bounded problem whose cost is flat along
+    free directions.
 ``clarabel``
     ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel``/``tol_feas``
     (1e-8); infeasibility certified (its "almost" verdicts reported as the

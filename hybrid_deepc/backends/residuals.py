@@ -21,7 +21,16 @@ tolerance tier.
 
 The recovered multipliers give the smallest dual residual any multipliers of
 that active set could; the gap catches a row counted active that the point
-does not touch. The default :class:`Tier` is qpbenchmark's *mid accuracy*
+does not touch.
+
+A dual residual small relative to large gradient terms (costs of 1e3 around an
+optimum of 15) can still leave the objective far from optimal (cvxpy:OSQP at
+its defaults: 0.6 % above the optimum within the 1e-6 tier). For a feasible
+point and exact multipliers, ``f(x) - f* <= |r|_inf |x - x*|_1 + gap``, so
+:attr:`Residuals.objective` measures the absolute dual residual and gap in
+objective units, ``(|r|_inf ||x||_1 + gap) / max(1, |f(x)|)`` (with ``||x||_1``
+for ``||x - x*||_1``); :meth:`Residuals.within` checks it against the tier's
+``dual`` tolerance too. The default :class:`Tier` is qpbenchmark's *mid accuracy*
 (1e-6) made relative, as OSQP's stopping test is.
 """
 
@@ -56,14 +65,25 @@ class Residuals:
     primal: float
     dual: float
     gap: float
+    objective: float = 0.0
 
     def within(self, tier: Tier) -> bool:
-        """Whether every residual is at most the tier's tolerance."""
-        return self.primal <= tier.primal and self.dual <= tier.dual and self.gap <= tier.gap
+        """Whether every residual is at most the tier's tolerance (``objective``: ``dual``)."""
+        return (
+            self.primal <= tier.primal
+            and self.dual <= tier.dual
+            and self.gap <= tier.gap
+            and self.objective <= tier.dual
+        )
 
     def as_dict(self) -> dict[str, float]:
-        """``{"primal": ..., "dual": ..., "gap": ...}`` (for ``QPSolution.info``)."""
-        return {"primal": self.primal, "dual": self.dual, "gap": self.gap}
+        """The residuals by name (for ``QPSolution.info``)."""
+        return {
+            "primal": self.primal,
+            "dual": self.dual,
+            "gap": self.gap,
+            "objective": self.objective,
+        }
 
 
 def residuals(
@@ -117,4 +137,8 @@ def residuals(
         slack = np.where(at_upper, Ax - u, np.where(at_lower, Ax - l, 0.0))[active]
         gap = float(np.abs(y * slack).sum())
     gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
-    return Residuals(primal, residual / dual_scale, gap / gap_scale)
+    value = 0.5 * float(x @ Px) + float(q @ x)
+    bound = residual * float(np.abs(x).sum()) + gap
+    return Residuals(
+        primal, residual / dual_scale, gap / gap_scale, bound / max(1.0, abs(value))
+    )

@@ -93,11 +93,13 @@ class Backend:
 NATIVE = (
     # OSQP: ADMM at eps_abs = eps_rel = 1e-9; a first-order method
     # may stop at max_iter or solved_inaccurate first (documented).
+    # Its dual infeasibility certificate (eps_dual_inf 1e-4) can be spurious on
+    # flat objectives with free directions (seen: condensed, optimum 0).
     Backend(
         "osqp",
         {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
         rtol=1e-5,
-        limits=frozenset({"max_iterations", "solved_inaccurate"}),
+        limits=frozenset({"max_iterations", "solved_inaccurate", "dual_infeasible"}),
     ),
     # Clarabel: defaults tol_gap_abs = tol_gap_rel = tol_feas = 1e-8.
     Backend("clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
@@ -178,6 +180,8 @@ def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> 
     if result.status != "solved":
         if reference.infeasible:
             return "infeasible", result.status
+        if result.status in backend.limits:
+            return "limit", result.status
         if result.status in INFEASIBLE_STATUSES:
             return (
                 "false_infeasible",
