@@ -27,8 +27,8 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     badly scaled problems: an infeasible problem may end at ``max_iterations``
     (default 4000) before a certificate, and at tight ``eps`` a feasible one
     may end at ``max_iterations`` or ``solved_inaccurate``; its dual
-    infeasibility test can fire on a bounded problem whose cost is flat along
-    free directions.
+    infeasibility test can fire on a bounded problem with a singular cost
+    (``dual_infeasible`` from OSQP is no proof of unboundedness).
 ``clarabel``
     ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel``/``tol_feas``
     (1e-8); infeasibility certified (its "almost" verdicts reported as the

@@ -93,8 +93,8 @@ class Backend:
 NATIVE = (
     # OSQP: ADMM at eps_abs = eps_rel = 1e-9; a first-order method
     # may stop at max_iter or solved_inaccurate first (documented).
-    # Its dual infeasibility certificate (eps_dual_inf 1e-4) can be spurious on
-    # flat objectives with free directions (seen: condensed, optimum 0).
+    # Its dual infeasibility certificate (eps_dual_inf 1e-4) can be spurious with
+    # a singular cost (seen: condensed form, optima 0 and 0.48).
     Backend(
         "osqp",
         {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
