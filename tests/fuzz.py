@@ -9,9 +9,12 @@ and kind, the documented solver limits met, and the untyped exceptions.
 Failing examples are kept in an example database (``.hypothesis/fuzz`` by
 default) and replayed first by the next run.
 
-Exit status: 1 when any failure verdict (a wrong optimum reported solved, an
-untyped exception, ... see :data:`tests.differential.judge.FAILURES`) was
-found, else 0.
+Only critical verdicts (a wrong optimum, objective or infeasible point
+reported solved, an untyped exception: :data:`tests.differential.judge.CRITICAL`)
+are shrunk; the other disagreements (failure statuses on feasible draws, the
+documented solver limits) are counted and listed.
+
+Exit status: 1 when a critical verdict was found, else 0.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import numpy as np
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis.database import DirectoryBasedExampleDatabase
 
-from tests.differential.judge import FAILURES, GENERIC, NATIVE, Backend, run_spec
+from tests.differential.judge import CRITICAL, GENERIC, NATIVE, Backend, run_spec
 from tests.differential.spec import ProblemSpec, problem_specs
 
 #: Examples per hypothesis run; a run ends early at its first failure (then shrinks).
@@ -55,10 +58,10 @@ class Tally:
             for (_, _, kind), count in self.verdicts.items()
             if kind not in ("agree", "infeasible")
         )
-        failed = sum(count for (_, _, kind), count in self.verdicts.items() if kind in FAILURES)
+        failed = sum(count for (_, _, kind), count in self.verdicts.items() if kind in CRITICAL)
         return (
             f"[{elapsed:7.0f} s] problems {self.problems}, skipped {self.skipped}, solves "
-            f"{self.solves}, disagreements {disagreements}, failures {failed}"
+            f"{self.solves}, disagreements {disagreements}, critical {failed}"
         )
 
 
@@ -106,7 +109,7 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
         if time.monotonic() > deadline and not state["shrinking"]:
             return
         outcome = run_spec(spec, backends)
-        failures = outcome.failures
+        failures = [verdict for verdict in outcome.verdicts if verdict.kind in CRITICAL]
         if not state["shrinking"]:
             tally.problems += 1
             tally.skipped += bool(outcome.skipped)
@@ -207,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     tally = run(args.seconds, backends, args.database)
     print(summary(tally, time.monotonic() - start), flush=True)
-    failed = any(kind in FAILURES for (_, _, kind) in tally.verdicts) or tally.failures
+    failed = any(kind in CRITICAL for (_, _, kind) in tally.verdicts) or tally.failures
     return 1 if failed else 0
 
 

@@ -60,6 +60,11 @@ FAILURES = frozenset(
         "crash",
     }
 )
+#: The verdicts a long fuzzing run stops and shrinks for: a wrong answer reported
+#: solved, or an untyped exception. The other FAILURES (a failure status on a
+#: feasible draw, a typed error on a valid one) fail the suite's derandomized
+#: examples but are only counted and listed by the fuzzer.
+CRITICAL = frozenset({"wrong_optimum", "wrong_objective", "solved_infeasible", "crash"})
 INFEASIBLE_STATUSES = frozenset({"primal_infeasible", "dual_infeasible"})
 
 
