@@ -1,16 +1,18 @@
-# Two entry points: `make run` (the main job) and `make test` (lint + tests).
-# Both create the virtual environment .venv on first use.
+# Two entry points: `make run` (the main job) and `make test` (lint, types,
+# layering, tests: the CI command). Both create the virtual environment .venv
+# on first use, with every extra and the dev tools (`.[all,dev]`).
+# `make test-fast` runs the tests that are neither slow nor integration runs.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test bench docs fuzz clean
+.PHONY: run test test-fast bench docs fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[all,dev]'
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -18,7 +20,12 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/python -m mypy hybrid_deepc
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow and not integration" --hypothesis-profile fast
 
 bench: $(STAMP)
 	$(BIN)/hybrid-deepc bench --out runs/bench
@@ -34,4 +41,4 @@ fuzz: $(STAMP)
 	$(BIN)/python -m tests.fuzz --seconds $(FUZZ_SECONDS)
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache .hypothesis docs/_build docs/api/generated
+	rm -rf $(VENV) runs .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache docs/_build docs/api/generated

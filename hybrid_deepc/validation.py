@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import HybridDeepcError
-from hybrid_deepc.numerics import FloatArray
 
 
 def real_array(value: ArrayLike, what: str, error: type[HybridDeepcError]) -> FloatArray:

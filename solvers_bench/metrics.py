@@ -26,9 +26,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.residuals import Tier, residuals
 from hybrid_deepc.compile.sparse import CompiledQP
-from hybrid_deepc.data import FloatArray
 
 if TYPE_CHECKING:
     from solvers_bench.runner import Step

@@ -37,6 +37,7 @@ from typing import Any, ClassVar, Literal, TypeVar
 import numpy as np
 import scipy.sparse as sp
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.checks import (
     check_convex,
     check_matrix,
@@ -45,7 +46,7 @@ from hybrid_deepc.backends.checks import (
 )
 from hybrid_deepc.backends.residuals import Tier, residuals
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
-from hybrid_deepc.numerics import FloatArray, all_finite, evaluation_copy
+from hybrid_deepc.numerics import all_finite, evaluation_copy
 
 Result = TypeVar("Result")
 
@@ -113,7 +114,6 @@ class QPBackend(ABC):
         self.n = 0
         self.m = 0
         self.P: sp.csc_matrix | None = None
-        self._P_product: sp.csc_matrix | FloatArray | None = None
         self._q = np.empty(0)
         self._call_s = 0.0
 

@@ -14,8 +14,8 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.csgraph
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.solution import BackendError
-from hybrid_deepc.numerics import FloatArray
 from hybrid_deepc.validation import real_array
 
 #: ``P`` passes the convexity test when ``P + CONVEXITY_RTOL * max|P_ij| * I`` has a

@@ -29,11 +29,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
 from hybrid_deepc.backends.rows import StackedRows
 from hybrid_deepc.backends.solution import (
@@ -42,7 +42,10 @@ from hybrid_deepc.backends.solution import (
     SolveStatus,
     collected_warnings,
 )
-from hybrid_deepc.numerics import FloatArray
+from hybrid_deepc.extras import requires_extra
+
+with requires_extra("cvxpy", "the CVXPY backend"):
+    import cvxpy as cp
 
 _STATUS = {
     cp.OPTIMAL: SolveStatus.SOLVED,

@@ -52,10 +52,10 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import QPBackend
 from hybrid_deepc.backends.rows import RowType, row_types
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
-from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     1: SolveStatus.SOLVED,
@@ -101,10 +101,10 @@ class DaqpBackend(QPBackend):
 
     name = "daqp"
     form = "dense"
+    _model: daqp.Model  # set by setup
 
     def __init__(self, **settings: Any) -> None:
         super().__init__(**{"eq_reduction": 1, **settings})
-        self._model: daqp.Model | None = None
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray

@@ -9,10 +9,10 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.base import QPBackend
 from hybrid_deepc.backends.cache import Entry, PatternCache
 from hybrid_deepc.backends.rows import row_types
-from hybrid_deepc.numerics import FloatArray
 
 
 class PatternCachedBackend(QPBackend, Generic[Entry]):

@@ -26,10 +26,10 @@ import piqp
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
 from hybrid_deepc.backends.rows import RowType
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
-from hybrid_deepc.numerics import FloatArray
 
 _STATUS = {
     piqp.Status.PIQP_SOLVED: SolveStatus.SOLVED,

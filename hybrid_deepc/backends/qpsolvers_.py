@@ -37,6 +37,7 @@ import qpsolvers
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
 from hybrid_deepc.backends.rows import StackedRows
 from hybrid_deepc.backends.solution import (
@@ -45,7 +46,6 @@ from hybrid_deepc.backends.solution import (
     SolveStatus,
     collected_warnings,
 )
-from hybrid_deepc.numerics import FloatArray
 
 
 @dataclass

@@ -42,7 +42,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from hybrid_deepc.numerics import FloatArray
+from hybrid_deepc.arrays import FloatArray
 
 #: Inequality rows this close to a bound (relative to ``s_p``) may carry a multiplier.
 NEAR_ACTIVE = 1e-4

@@ -15,7 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from hybrid_deepc.numerics import FloatArray
+from hybrid_deepc.arrays import FloatArray
 
 
 class RowType(IntEnum):

@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
+from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import HybridDeepcError
-from hybrid_deepc.numerics import FloatArray
 
 
 class BackendError(HybridDeepcError, ValueError):

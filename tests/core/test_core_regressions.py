@@ -13,7 +13,7 @@ import scipy.sparse as sp
 
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
-from hybrid_deepc.compile import ParameterError
+from hybrid_deepc.compile import ParameterError, compile_problem
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError, PredictorError
 from hybrid_deepc.model import HybridMPC, ModelError
@@ -93,7 +93,7 @@ def test_condensed_form_stays_optimal_through_an_ill_conditioned_elimination(
     mpc, values, predictor = _coupled_data_problem()
     schedule = ["free", "capped"] * (HORIZON // 2)
     optimum = _coupled_data_reference(predictor, values, schedule)
-    solver = MPCSolver(mpc.compile(), backend, form="condensed")
+    solver = MPCSolver(compile_problem(mpc), backend, form="condensed")
     solver.set(values)
     solution = solver.solve(schedule)
     assert solution.status is SolveStatus.SOLVED
@@ -119,7 +119,7 @@ def test_condensed_daqp_solves_a_problem_with_only_equalities_and_costs() -> Non
     u = mpc.input("u")
     r = mpc.parameter("r")
     mpc.minimize(u - r, 1.0)
-    solver = MPCSolver(mpc.compile(), "daqp", form="condensed")
+    solver = MPCSolver(compile_problem(mpc), "daqp", form="condensed")
     solver.set(r=1.0)
     solution = solver.solve()
     assert solution.status is SolveStatus.SOLVED
@@ -212,7 +212,7 @@ def test_non_real_arrays_raise_typed_errors_naming_what_was_given(kind: str) -> 
         HybridMPC(horizon=1).state("x", lb=bad)
     mpc = HybridMPC(horizon=1)
     mpc.minimize(mpc.input("u") - mpc.parameter("r", steps=2, dim=1)[:1], 1.0)
-    solver = MPCSolver(mpc.compile(), "osqp")
+    solver = MPCSolver(compile_problem(mpc), "osqp")
     with pytest.raises(ParameterError, match="parameter 'r'"):
         solver.set(r=bad)
     qp = make_backend("osqp")
@@ -227,7 +227,7 @@ def test_complex_values_are_not_silently_made_real() -> None:
         Trajectory(np.array([1.0 + 1.0j, 2.0]), [1.0, 2.0])
     mpc = HybridMPC(horizon=2)
     mpc.minimize(mpc.input("u") - mpc.parameter("r"), 1.0)
-    solver = MPCSolver(mpc.compile(), "osqp")
+    solver = MPCSolver(compile_problem(mpc), "osqp")
     with pytest.raises(ParameterError, match="complex"):
         solver.set(r=np.array([1.0 + 2.0j]))
 
@@ -269,13 +269,13 @@ def test_an_unknown_form_is_a_backend_error() -> None:
     mpc = HybridMPC(horizon=2)
     mpc.minimize(mpc.input("u"), 1.0)
     with pytest.raises(BackendError, match="'dense'"):
-        MPCSolver(mpc.compile(), "osqp", form="dense")
+        MPCSolver(compile_problem(mpc), "osqp", form="dense")
 
 
 def test_a_rejected_set_call_changes_no_parameter() -> None:
     mpc = HybridMPC(horizon=2)
     mpc.minimize(mpc.input("u") - mpc.parameter("x0") - mpc.parameter("z_ref"), 1.0)
-    solver = MPCSolver(mpc.compile(), "osqp")
+    solver = MPCSolver(compile_problem(mpc), "osqp")
     solver.set(x0=1.0, z_ref=0.0)
     before = solver.theta.copy()
     with pytest.raises(ParameterError, match="'z_ref'"):

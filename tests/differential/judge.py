@@ -44,6 +44,7 @@ import traceback
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.errors import HybridDeepcError
 from tests.differential import reference as ref
 from tests.differential.library import Declared, LibraryResult, declare, fit_predictor, solve_all
@@ -225,7 +226,7 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
     try:
         predictor = fit_predictor(spec)
         declared: Declared = declare(spec, predictor)
-        compiled = declared.mpc.compile()
+        compiled = compile_problem(declared.mpc)
     except HybridDeepcError as error:  # e.g. data not persistently exciting
         outcome.skipped = f"{type(error).__name__}: {error}"
         return outcome

@@ -34,6 +34,22 @@ USED_FIELDS = {
 }
 
 
+#: The field that stamps each telemetry message (autopilot boot time, ms or us).
+TIMESTAMP_FIELDS = {
+    "LOCAL_POSITION_NED": "time_boot_ms",
+    "ODOMETRY": "time_usec",
+    "ATTITUDE": "time_boot_ms",
+    "HIGHRES_IMU": "time_usec",
+    "DISTANCE_SENSOR": "time_boot_ms",
+}
+
+
+def sample_stamp(message: Any) -> float:
+    """The message's own timestamp: seconds since the autopilot booted."""
+    field = TIMESTAMP_FIELDS[message.get_type()]
+    return getattr(message, field) * (1e-3 if field == "time_boot_ms" else 1e-6)
+
+
 def usable(message: Any) -> bool:
     """Whether every field of ``message`` named in :data:`USED_FIELDS` is finite.
 
