@@ -9,7 +9,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hybrid_deepc.compile import CompiledQP, ParameterError, compile_problem
-from hybrid_deepc.compile.condensed import condense
+from hybrid_deepc.compile.condensed import ELIMINATION_MAX_COND, condense
 from hybrid_deepc.model import HybridMPC, ModelError
 from tests.core.hybrid_problems import RandomHybrid
 
@@ -50,7 +50,9 @@ def test_condensed_qp_has_the_same_optimum(seed: int, schedule: list[str]) -> No
     theta = qp.pack_parameters(case.values)
     codes = qp.encode_schedule(schedule)
     condensed = condense(qp, codes)
-    assert condensed.method == "inputs"
+    # the inputs are kept only through a well-conditioned elimination (else an
+    # orthonormal null-space basis), so the condensed QP is as well scaled
+    assert np.linalg.cond(condensed.T) <= ELIMINATION_MAX_COND
     assert condensed.n == qp.variables["u"].shape[0] * qp.variables["u"].shape[1]
     f, lo, hi = condensed.vectors(theta)
     w = cp.Variable(condensed.n)
