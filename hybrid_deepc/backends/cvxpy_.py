@@ -3,9 +3,9 @@
 The QP is written in CVXPY with ``cp.Parameter`` objects for ``q`` and the
 right-hand sides. Parameters cannot hold ``inf`` and a row is an equality,
 an inequality or absent depending on its bounds, so the constraints are those
-of :class:`~hybrid_deepc.backends.base.StackedRows` (``E x == b``,
+of :class:`~hybrid_deepc.backends.rows.StackedRows` (``E x == b``,
 ``G x <= h``) for the current row-type pattern, and one ``cp.Problem`` is kept
-per pattern (:class:`~hybrid_deepc.backends.base.PatternCachedBackend`).
+per pattern (:class:`~hybrid_deepc.backends.pattern_cached.PatternCachedBackend`).
 Setup: building a pattern's problem (canonicalised by CVXPY on its first
 solve); within a pattern only parameter values change and CVXPY re-uses its
 canonicalisation. Revisiting a pattern never builds again unless it was
@@ -19,24 +19,27 @@ Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
 variants) are certificates of the underlying solver; ``user_limit`` maps to
 ``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
 warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
+A solved point is residual-checked (:mod:`hybrid_deepc.backends.residuals`,
+relative 1e-6 by default): outside the tier the status is
+``solved_inaccurate`` and no values are returned.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from hybrid_deepc.arrays import FloatArray
-from hybrid_deepc.backends.base import (
+from hybrid_deepc.backends.pattern_cached import PatternCachedBackend
+from hybrid_deepc.backends.rows import StackedRows
+from hybrid_deepc.backends.solution import (
     BackendError,
-    PatternCachedBackend,
     QPSolution,
     SolveStatus,
-    StackedRows,
     collected_warnings,
 )
 from hybrid_deepc.extras import requires_extra
@@ -87,6 +90,12 @@ class _Instance:
 class CvxpyBackend(PatternCachedBackend[_Instance]):
     """The QP in CVXPY, solved by any installed CVXPY solver that accepts QPs.
 
+    Not certifying (:attr:`QPBackend.certifies` is False): CVXPY's solvers
+    stop at their own, differently scaled tolerances (SCS at its defaults
+    calls points with equalities broken by 1e-3 optimal), so every solved
+    point is residual-checked and reported ``solved_inaccurate`` outside the
+    tier.
+
     Parameters
     ----------
     solver : str
@@ -97,6 +106,8 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         Keyword arguments of ``cp.Problem.solve`` for that solver (e.g.
         ``tol_gap_abs`` for Clarabel, ``eps_abs`` for OSQP).
     """
+
+    certifies: ClassVar[bool] = False
 
     def __init__(self, solver: str = "CLARABEL", max_patterns: int = 128, **settings: Any) -> None:
         available = qp_solvers()

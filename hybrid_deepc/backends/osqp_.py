@@ -22,7 +22,8 @@ import osqp
 import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray
-from hybrid_deepc.backends.base import BackendError, QPBackend, QPSolution, SolveStatus
+from hybrid_deepc.backends.base import QPBackend
+from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 
 _STATUS = {
     osqp.SolverStatus.OSQP_SOLVED: SolveStatus.SOLVED,
