@@ -13,13 +13,12 @@ import math
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.errors import HybridDeepcError
 
 
-def real_array(value: ArrayLike, what: str, error: type[HybridDeepcError]) -> FloatArray:
+def real_array(value: object, what: str, error: type[HybridDeepcError]) -> FloatArray:
     """``value`` as a float array; anything that is not real numbers raises ``error``.
 
     Parameters

@@ -53,11 +53,11 @@ def check_matrix(
         if matrix.ndim != 2:
             raise BackendError(f"matrix '{name}' must be 2-D, got shape {matrix.shape}")
     csc = sp.csc_matrix(matrix, dtype=float)
-    shape = tuple(
+    expected = tuple(
         got if size is None else size for size, got in zip(shape, csc.shape, strict=True)
     )
-    if csc.shape != shape:
-        raise BackendError(f"matrix '{name}' must be shaped {shape}, got {csc.shape}")
+    if csc.shape != expected:
+        raise BackendError(f"matrix '{name}' must be shaped {expected}, got {csc.shape}")
     bad = np.flatnonzero(~np.isfinite(csc.data))
     if bad.size:
         coo = csc.tocoo()

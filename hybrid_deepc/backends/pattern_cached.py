@@ -41,11 +41,11 @@ class PatternCachedBackend(QPBackend, Generic[Entry]):
     """
 
     merge_inequalities: ClassVar[bool] = False
+    _current: Entry  # the instance of the latest update's pattern (set by setup)
 
     def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
         super().__init__(**settings)
         self._cache: PatternCache[Entry] = PatternCache(max_patterns)
-        self._current: Entry | None = None
 
     @property
     def patterns_cached(self) -> int:

@@ -123,7 +123,7 @@ def residuals(
     gap = 0.0
     if active.size:
         rows = A[active]
-        A_active = (rows.toarray() if sp.issparse(rows) else np.asarray(rows)).T
+        A_active = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
         y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[0]
         pull = A_active @ y
         wrong_sign = np.concatenate(
