@@ -28,6 +28,17 @@ force), so the force on the parent body is their negative along the joint
 axis. This holds for any terrain, including flex contacts (which MuJoCo's
 ``cfrc_int`` / ``cfrc_ext`` do not account for).
 
+Passive force laws: MuJoCo's joint springs are linear. A force that is a
+nonlinear function of a joint's own position and velocity (a gas spring, a
+progressive bump stop) is given as a :data:`PassiveForceLaw` per joint name:
+before every MuJoCo step the adapter writes ``law(qpos, qvel)`` into that
+joint's ``qfrc_applied`` entry, so the force is evaluated at the state the
+step starts from, like MuJoCo's own explicit joint springs under the
+semi-implicit ``Euler`` integrator. With a law present the adapter steps one
+MuJoCo step at a time; without one it advances the whole control period in
+one ``mj_step(nstep=...)`` call. ``qfrc_applied`` of the other joints is left
+alone.
+
 Divergence: MuJoCo's automatic reset on bad accelerations is disabled. After
 every control period the adapter checks MuJoCo's warning counters and the
 finiteness of ``qpos``, ``qvel`` and ``qacc``; on a problem it raises
@@ -37,6 +48,7 @@ refuses further steps until :meth:`MujocoPlant.reset`.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import mujoco
@@ -60,6 +72,11 @@ DIVERGENCE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+
+
+#: A passive force law of one joint: its generalized force (N along a slide
+#: joint, N m about a hinge) from its position (m or rad) and velocity (m/s or rad/s).
+PassiveForceLaw = Callable[[float, float], float]
 
 
 @dataclass(frozen=True)
@@ -203,12 +220,16 @@ class MujocoPlant(ClosedOnExit):
     noise : MeasurementNoise, optional
         Measurement noise, accelerometer bias and dropouts (default: none).
         Drawn from the generator seeded by :meth:`reset`.
+    passive_forces : mapping of str to PassiveForceLaw, optional
+        Per joint name (a slide or hinge joint), a force law applied through
+        ``qfrc_applied`` before every MuJoCo step (see the module docstring).
 
     Raises
     ------
     PlantError
-        If the XML does not compile, a bound element is missing or has the
-        wrong type, or ``dt`` does not fit the timestep.
+        If the XML does not compile, a bound element or a joint of
+        ``passive_forces`` is missing or has the wrong type, or ``dt`` does
+        not fit the timestep.
     """
 
     def __init__(
@@ -217,6 +238,7 @@ class MujocoPlant(ClosedOnExit):
         bindings: MujocoBindings,
         dt: float,
         noise: MeasurementNoise | None = None,
+        passive_forces: Mapping[str, PassiveForceLaw] | None = None,
     ) -> None:
         if isinstance(model, str):
             try:
@@ -231,6 +253,7 @@ class MujocoPlant(ClosedOnExit):
         self.substeps = control_substeps(self.dt, model.opt.timestep)
         self.noise = noise or MeasurementNoise()
         self._resolve(bindings)
+        self._passive = self._resolve_passive(passive_forces or {})
         self._rng = np.random.default_rng()
         self._bias = self.noise.accel_bias
         self._closed = False
@@ -279,6 +302,32 @@ class MujocoPlant(ClosedOnExit):
                 )
             self._leg_dof = int(model.jnt_dofadr[self._leg_joint])
 
+    def _resolve_passive(
+        self, laws: Mapping[str, PassiveForceLaw]
+    ) -> list[tuple[str, int, int, PassiveForceLaw]]:
+        """(name, qpos address, dof address, law) of each passive force law."""
+        resolved = []
+        one_dof = {int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)}
+        for name, law in laws.items():
+            joint = self._id(mujoco.mjtObj.mjOBJ_JOINT, name, "passive-force joint")
+            if int(self.model.jnt_type[joint]) not in one_dof:
+                raise PlantError(f"passive-force joint '{name}' must be a slide or hinge joint")
+            qpos, dof = int(self.model.jnt_qposadr[joint]), int(self.model.jnt_dofadr[joint])
+            resolved.append((name, qpos, dof, law))
+        return resolved
+
+    def _apply_passive_forces(self) -> None:
+        """Write every law's force at the current state into ``qfrc_applied``."""
+        data = self.data
+        for name, qpos, dof, law in self._passive:
+            force = float(law(float(data.qpos[qpos]), float(data.qvel[dof])))
+            if not np.isfinite(force):
+                self._diverged = f"non-finite passive force of joint '{name}'"
+                raise SimulationDiverged(
+                    f"MuJoCo simulation diverged at t = {data.time:.4f} s: {self._diverged}"
+                )
+            data.qfrc_applied[dof] = force
+
     # -- Plant protocol -------------------------------------------------------------------
 
     def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
@@ -309,6 +358,8 @@ class MujocoPlant(ClosedOnExit):
         self._bias = self.noise.accel_bias
         self._warnings = self._warning_counts()
         self._diverged = None
+        if self._passive:
+            self._apply_passive_forces()
         self._refresh(elapsed=0.0)
         return self._measurement
 
@@ -331,7 +382,12 @@ class MujocoPlant(ClosedOnExit):
         if not np.isfinite(u):
             raise PlantError(f"thrust command must be finite, got {u}")
         self.data.ctrl[self._actuator] = u
-        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        if self._passive:
+            for _ in range(self.substeps):
+                self._apply_passive_forces()
+                mujoco.mj_step(self.model, self.data)
+        else:
+            mujoco.mj_step(self.model, self.data, nstep=self.substeps)
         self._check_divergence()
         self._refresh(elapsed=self.dt)
 

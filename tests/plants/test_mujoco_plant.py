@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.integrate
 
 from hybrid_deepc.plants import Plant, PlantError, SimulationDiverged
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoBindings, MujocoPlant
@@ -209,3 +210,51 @@ def test_range_sensor_reads_the_distance_along_its_site_axis() -> None:
         assert plant.observe().range_m is None  # not bound
     with pytest.raises(PlantError, match="'acc' is not a rangefinder"):
         MujocoPlant(spring_xml(), dataclasses.replace(BINDINGS, range_sensor="acc"), dt=0.005)
+
+
+def free_slide_xml(gravity: float = 0.0) -> str:
+    """A body of mass MASS on a vertical slide joint without a spring."""
+    xml = spring_xml(stiffness=0.0)
+    return xml.replace(f'gravity="0 0 {-GRAVITY}"', f'gravity="0 0 {-gravity}"')
+
+
+def test_a_linear_passive_law_matches_the_native_joint_spring() -> None:
+    with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as native:
+        native.reset(z0=EQUILIBRIUM + 0.05)
+        expected = simulate(native, 300)
+    laws = {"z": lambda q, qdot: -STIFFNESS * q}
+    with MujocoPlant(spring_xml(stiffness=0.0), BINDINGS, dt=0.005, passive_forces=laws) as plant:
+        plant.reset(z0=EQUILIBRIUM + 0.05)
+        np.testing.assert_allclose(simulate(plant, 300), expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("hardening", [0.0, 2e5, 1e6])
+def test_a_cubic_passive_law_oscillates_with_the_duffing_period(hardening: float) -> None:
+    # m q'' = -k q - k3 q^3 released at rest from q = A:
+    # T = 4 int_0^A dq / sqrt(2 (V(A) - V(q)) / m); with q = A sin(theta) the integrand is smooth
+    amplitude = 0.04
+
+    def integrand(theta: float) -> float:
+        energy = 0.5 * STIFFNESS + 0.25 * hardening * amplitude**2 * (1 + np.sin(theta) ** 2)
+        return 1.0 / np.sqrt(2.0 / MASS * energy)
+
+    period = 4 * scipy.integrate.quad(integrand, 0.0, np.pi / 2)[0]
+    laws = {"z": lambda q, qdot: -STIFFNESS * q - hardening * q**3}
+    with MujocoPlant(free_slide_xml(), BINDINGS, dt=0.005, passive_forces=laws) as plant:
+        plant.reset(z0=REST_HEIGHT + amplitude)
+        log = simulate(plant, 1000)
+    t, x = log[:, 0], log[:, 1] - REST_HEIGHT
+    assert np.diff(upward_crossings(t, x)).mean() == pytest.approx(period, rel=2e-3)
+    assert np.abs(x).max() == pytest.approx(amplitude, rel=1e-2)
+
+
+def test_passive_laws_name_their_joint_and_a_non_finite_force_diverges() -> None:
+    with pytest.raises(PlantError, match="passive-force joint 'nope'"):
+        MujocoPlant(spring_xml(), BINDINGS, dt=0.005, passive_forces={"nope": lambda q, v: 0.0})
+    laws = {"z": lambda q, qdot: np.inf if q < -0.01 else 0.0}
+    with MujocoPlant(free_slide_xml(GRAVITY), BINDINGS, dt=0.005, passive_forces=laws) as plant:
+        plant.reset()
+        with pytest.raises(SimulationDiverged, match="passive force of joint 'z'"):
+            simulate(plant, 100)
+        with pytest.raises(PlantError, match="diverged"):
+            plant.step(0.0)
