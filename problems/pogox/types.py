@@ -45,6 +45,10 @@ class TrackedHop(Protocol):
         """Height (m) and velocity (m/s) at cycle times ``times`` (s), linearly interpolated."""
         ...
 
+    def thrust_at(self, times: np.ndarray) -> np.ndarray:
+        """The hop's thrust (N) at cycle times ``times`` (s), linearly interpolated."""
+        ...
+
 
 @dataclass(frozen=True)
 class EstimatedState:

@@ -77,13 +77,22 @@ def test_hop_clock_resynchronises_at_contact_events() -> None:
 def test_reference_interpolates_linearly_and_periodically() -> None:
     t = np.array([0.0, 0.1, 0.2, 0.3])
     hop = SampledHop(
-        t, np.array([1.0, 0.8, 0.6, 0.9]), np.array([0.0, -1.0, 1.0, 2.0]), 0.4, 0.15, 0.25, "test"
+        t,
+        np.array([1.0, 0.8, 0.6, 0.9]),
+        np.array([0.0, -1.0, 1.0, 2.0]),
+        0.4,
+        0.15,
+        0.25,
+        "test",
+        thrust=np.array([2.0, 4.0, 6.0, 8.0]),
     )
-    z, zdot = hop.state_at(np.array([0.05, 0.2, 0.35, 0.45, -0.05]))
+    times = np.array([0.05, 0.2, 0.35, 0.45, -0.05])
+    z, zdot = hop.state_at(times)
     np.testing.assert_allclose(z, [0.9, 0.6, 0.95, 0.9, 0.95])
     np.testing.assert_allclose(zdot, [-0.5, 1.0, 1.0, -0.5, 1.0])
+    np.testing.assert_allclose(hop.thrust_at(times), [3.0, 6.0, 5.0, 3.0, 5.0])
     with pytest.raises(PogoXError, match="increasing times"):
-        SampledHop(t[::-1], t, t, 0.4, 0.15, 0.25, "bad")
+        SampledHop(t[::-1], t, t, 0.4, 0.15, 0.25, "bad", thrust=t)
 
 
 def test_recorded_hop_is_an_apex_to_apex_cycle(reference: SampledHop) -> None:
@@ -133,6 +142,27 @@ def test_the_mpc_refuses_a_ground_model_of_another_history_length(
         HybridMPCController(ROBOT, SIM, reference, models.ground("dapc"), DapcConfig())
     with pytest.raises(PogoXError, match="unknown hybrid MPC controller 'mpc'"):
         models.ground("mpc")
+
+
+@pytest.mark.parametrize("effort", ["plan-deviation", "thrust"])
+def test_a_heavy_effort_weight_pulls_the_thrust_to_its_effort_target(
+    dataset: PogoXDataset, reference: SampledHop, effort: str
+) -> None:
+    # with R dominating the tracking, the first thrust is the effort term's target:
+    # the plan's thrust (plan-deviation) or zero (thrust), up to the tracking's pull
+    config = DapcConfig(R=1e9, effort=effort)
+    models = fit_models(dataset, config, 1000, 1.0, 1e4)
+    controller = HybridMPCController(ROBOT, SIM, reference, models.ground("sd-mpc"), config)
+    time = 0.3 * reference.touchdown_time
+    clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, SIM.dt)
+    clock.reset(time, False)
+    z, zdot = reference.state_at(np.array([time]))
+    step = controller.step(EstimatedState(0.0, float(z[0]), float(zdot[0]), 0.0, False), clock)
+    target = float(reference.thrust_at(np.array([time]))[0]) if effort == "plan-deviation" else 0.0
+    assert abs(float(reference.thrust_at(np.array([time]))[0])) > 1.0  # the two targets differ
+    assert step.status == "solved" and step.thrust == pytest.approx(target, abs=0.05)
+    with pytest.raises(PogoXError, match="unknown effort term 'none'"):
+        DapcConfig(effort="none")
 
 
 def short_run(name: str, dataset: PogoXDataset, reference: SampledHop, log: Path) -> RunResult:

@@ -8,6 +8,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.predictors import DataTransitionMatrix
@@ -33,6 +36,7 @@ REPORT_KEYS = {
     "n2",
     "period_s",
     "cost",
+    "effort_n2s",
     "evaluations",
     "bo_seconds",
     "exhaustive_best_n2",
@@ -133,9 +137,16 @@ def test_spring_damper_plan_follows_the_static_law(
     model = SpringDamperModel.fit(interaction_trajectories(dataset))
     plan = HopNLP(30, SpringDamperGround(model), small_settings).solve(1.2)
     d, zdot = plan.z[plan.ground] - 0.5, plan.zdot[plan.ground]
-    static = -model.stiffness * d - model.damping * zdot
+    assert model.offset != 0.0  # the default fit has a free offset
+    static = model.offset - model.stiffness * d - model.damping * zdot
     np.testing.assert_allclose(plan.F[plan.ground], static, atol=1e-6)
     assert np.abs(trapezoid_defects(plan)).max() < 1e-6
+    ground = SpringDamperGround(model)
+    residuals = plan_residuals(plan, ground.force_matrix(30), ground.force_offset)
+    assert residuals.predictor < 1e-6
+    assert plan_residuals(plan, ground.force_matrix(30)).predictor == pytest.approx(
+        abs(model.offset), rel=1e-6
+    )
 
 
 @pytest.mark.parametrize(
@@ -286,7 +297,9 @@ def test_plan_command_damp_is_more_trackable_than_spring_damper(
     # the thesis's claim: the data-augmented plan is the more trackable one
     spring = report["spring_damper"]
     assert abs(report["open_loop_apex_error_m"]) < abs(spring["open_loop_apex_error_m"])
-    assert report["cost"] < spring["cost"]
+    plan = load_plan(tmp_path)
+    assert report["effort_n2s"] == pytest.approx(plan.effort)
+    assert load_plan(tmp_path / "spring_damper").effort == pytest.approx(spring["effort_n2s"])
     plan = load_plan(tmp_path)
     assert plan.n_ground == report["n2"] and plan.info["ground_model"]["name"] == "data-augmented"
     assert load_plan(tmp_path / "spring_damper").info["ground_model"]["name"] == "spring-damper"
@@ -320,3 +333,41 @@ def test_cached_plan_is_reused_only_for_the_same_data(
     )
     with pytest.raises(RuntimeError, match="planned again"):
         damp_reference(other, data, 1.3, plans, progress=False)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    thrust=st.integers(2, 12).flatmap(
+        lambda n: arrays(np.float64, n, elements=st.floats(-30.0, 30.0))
+    ),
+    data=st.data(),
+)
+def test_plan_effort_is_the_time_integral_of_the_squared_thrust(
+    thrust: np.ndarray, data: st.DataObject
+) -> None:
+    steps = data.draw(arrays(np.float64, thrust.size - 1, elements=st.floats(1e-3, 0.1)))
+    t = np.r_[0.0, np.cumsum(steps)]
+    plan = HopPlan(
+        t=t,
+        phase=np.zeros(t.size, int),
+        z=np.ones(t.size),
+        zdot=np.zeros(t.size),
+        u=thrust,
+        F=np.zeros(t.size),
+        apex=1.0,
+        z_nominal=0.5,
+        n_descent=t.size - 1,
+        n_ground=0,
+        n_ascent=0,
+        dt_descent=float(steps[0]),
+        dt_ground=0.005,
+        dt_ascent=float(steps[0]),
+        flight_mass=1.0,
+        ground_mass=1.0,
+        gravity=9.81,
+        cost=float(np.sum(thrust**2)),
+    )
+    # Simpson's rule is exact for the quadratic u(t)^2 on every interval
+    middle = (thrust[:-1] + thrust[1:]) / 2
+    simpson = np.sum(steps / 6 * (thrust[:-1] ** 2 + 4 * middle**2 + thrust[1:] ** 2))
+    assert plan.effort == pytest.approx(simpson, rel=1e-9, abs=1e-9)

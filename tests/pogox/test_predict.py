@@ -7,6 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.data import Trajectory
@@ -28,16 +31,49 @@ REPORT_KEYS = {
 }
 
 
-def test_spring_damper_fit_recovers_a_static_law() -> None:
-    rng = np.random.default_rng(1)
-    u = rng.normal(size=(300, 2))
-    u[::3] = 0.0  # flight rows
-    y = -(700.0 * u[:, 0] + 9.0 * u[:, 1])
+@settings(max_examples=30, deadline=None)
+@given(
+    stiffness=st.floats(10.0, 5e3),
+    damping=st.floats(0.0, 50.0),
+    offset=st.floats(-20.0, 20.0),
+    contact_inputs=st.integers(4, 40).flatmap(
+        lambda n: arrays(np.float64, (n, 2), elements=st.floats(-1.0, 1.0))
+    ),
+)
+def test_spring_damper_fits_recover_a_static_law(
+    stiffness: float, damping: float, offset: float, contact_inputs: np.ndarray
+) -> None:
+    design = np.column_stack([contact_inputs, np.ones(len(contact_inputs))])
+    assume(np.all(np.any(contact_inputs != 0.0, axis=1)) and np.linalg.cond(design) < 1e3)
+    u = np.zeros((2 * len(contact_inputs), 2))
+    u[::2] = contact_inputs  # contact rows; the others are flight rows
+    in_contact = np.any(u != 0.0, axis=1)
+    y = np.where(in_contact, offset - stiffness * u[:, 0] - damping * u[:, 1], 0.0)
     model = SpringDamperModel.fit([Trajectory(u, y)])
-    assert model.stiffness == pytest.approx(700.0) and model.damping == pytest.approx(9.0)
-    np.testing.assert_allclose(model.force(u), y, atol=1e-9)
-    with pytest.raises(DataError, match="contact samples"):
-        SpringDamperModel.fit([Trajectory(np.zeros((10, 2)), np.zeros(10))])
+    assert (model.stiffness, model.damping, model.offset) == pytest.approx(
+        (stiffness, damping, offset), rel=1e-6, abs=1e-6
+    )
+    np.testing.assert_allclose(model.force(u[in_contact]), y[in_contact], atol=1e-6)
+    # through zero: the normal equations of y = -[d, zdot] (k, c) on the contact rows
+    through_zero = SpringDamperModel.fit([Trajectory(u, y)], "zero-offset")
+    a = -u[in_contact]
+    expected = np.linalg.solve(a.T @ a, a.T @ y[in_contact])
+    assert through_zero.offset == 0.0
+    assert (through_zero.stiffness, through_zero.damping) == pytest.approx(
+        tuple(expected), rel=1e-6, abs=1e-6
+    )
+
+
+def test_spring_damper_fit_rejects_too_few_contacts_and_unknown_fits() -> None:
+    u = np.zeros((10, 2))
+    u[3] = (0.01, -0.5)
+    u[5] = (0.02, -0.3)
+    y = np.zeros(10)
+    assert SpringDamperModel.fit([Trajectory(u, y)], "zero-offset").offset == 0.0
+    with pytest.raises(DataError, match="at least 3 contact samples, got 2"):
+        SpringDamperModel.fit([Trajectory(u, y)])
+    with pytest.raises(DataError, match="unknown spring-damper fit 'free'"):
+        SpringDamperModel.fit([Trajectory(u, y)], "free")
 
 
 def test_rolling_forecast_windows_line_up_with_the_data() -> None:

@@ -65,9 +65,10 @@ def run(args: argparse.Namespace) -> int:
     low, high = result.n2_range
     print(
         f"{result.terrain}, apex {result.apex} m, N2 in {low}:{high}: DAMP N2 = "
-        f"{damp.plan.n_ground}, period {damp.plan.period:.3f} s, cost {damp.plan.cost:.1f} N^2 "
-        f"({len(damp.search.evaluations)} NLPs, {damp.search.seconds:.1f} s); spring-damper "
-        f"N2 = {spring.plan.n_ground}, cost {spring.plan.cost:.1f} N^2"
+        f"{damp.plan.n_ground}, period {damp.plan.period:.3f} s, effort "
+        f"{damp.plan.effort:.2f} N^2 s ({len(damp.search.evaluations)} NLPs, "
+        f"{damp.search.seconds:.1f} s); spring-damper "
+        f"N2 = {spring.plan.n_ground}, effort {spring.plan.effort:.2f} N^2 s"
     )
     print(
         f"residuals: dynamics {damp.residuals.dynamics:.1e}, predictor "

@@ -25,13 +25,14 @@ from problems.pogox.control.controllers import (
     fit_models,
     make_controller,
 )
-from problems.pogox.control.dapc import DapcConfig
+from problems.pogox.control.dapc import EFFORTS, DapcConfig
 from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.plots import plot_force_predictions, plot_tracking
 from problems.pogox.control.reference import damp_reference, recorded_hop
 from problems.pogox.control.schedule import plan_apex
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
+from problems.pogox.ground.spring_damper import DEFAULT_FIT, FITS
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
 from problems.pogox.types import TrackedHop
@@ -49,6 +50,7 @@ def run_one(
     config = DapcConfig(
         horizon=args.horizon,
         t_ini=args.t_ini,
+        effort=args.effort,
         solver=args.solver,
         solver_settings=parse_settings(args.solver_setting),
     )
@@ -87,6 +89,8 @@ def run_one(
         "plant": args.plant,
         "estimator": estimator_name,
         "noise": bool(args.noise),
+        "effort": args.effort if name != "pd" else "n/a",
+        "spring_damper_fit": args.spring_damper_fit if name == "sd-mpc" else "n/a",
     }
     return result
 
@@ -94,7 +98,9 @@ def run_one(
 def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
     dataset, folder = dataset_from_args(args, progress=not args.json)
     config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
-    models = fit_models(dataset, config, args.samples, args.lambda_g, args.lambda_y)
+    models = fit_models(
+        dataset, config, args.samples, args.lambda_g, args.lambda_y, args.spring_damper_fit
+    )
     if args.reference == "damp":
         plan_folder = Path(args.plan) if args.plan else None
         reference = damp_reference(dataset, folder, args.apex, plan_folder, not args.json)
@@ -129,6 +135,8 @@ EXTRA_KEYS = (
     "plant",
     "estimator",
     "noise",
+    "effort",
+    "spring_damper_fit",
     "setpoint_rate_hz",
     "missed_deadlines",
     "overruns",
@@ -235,6 +243,20 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--t-ini", type=int, default=30, help="predictor history (steps)")
     parser.add_argument(
         "--samples", type=int, default=1000, help="data samples for the ground models"
+    )
+    parser.add_argument(
+        "--effort",
+        choices=EFFORTS,
+        default=EFFORTS[0],
+        help="MPC effort term: ||u - u_plan||_R (plan-deviation, default) or the thesis's "
+        "||u||_R (thrust)",
+    )
+    parser.add_argument(
+        "--spring-damper-fit",
+        choices=FITS,
+        default=DEFAULT_FIT,
+        help="sd-mpc's least-squares fit: F = -k d - c d' + F0 (offset, default) or through "
+        "zero force at the touchdown height (zero-offset)",
     )
     parser.add_argument("--lambda-g", type=float, default=1.0, help="DTM lambda_g")
     parser.add_argument("--lambda-y", type=float, default=1e4, help="DTM lambda_y")

@@ -19,7 +19,11 @@ from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.data.interaction import interaction_trajectories
 from problems.pogox.ground.data_augmented import DataAugmentedGround
 from problems.pogox.ground.model import GroundModel
-from problems.pogox.ground.spring_damper import SpringDamperGround, SpringDamperModel
+from problems.pogox.ground.spring_damper import (
+    DEFAULT_FIT,
+    SpringDamperGround,
+    SpringDamperModel,
+)
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.types import PogoXError, TrackedHop
 
@@ -80,14 +84,23 @@ class FittedModels:
 
 
 def fit_models(
-    dataset: PogoXDataset, config: DapcConfig, samples: int, lambda_g: float, lambda_y: float
+    dataset: PogoXDataset,
+    config: DapcConfig,
+    samples: int,
+    lambda_g: float,
+    lambda_y: float,
+    spring_damper_fit: str = DEFAULT_FIT,
 ) -> FittedModels:
-    """Fit both ground models on ``samples`` samples (the predictor's history ``config.t_ini``)."""
+    """Fit both ground models on ``samples`` samples (the predictor's history ``config.t_ini``).
+
+    ``spring_damper_fit`` is one of
+    :data:`~problems.pogox.ground.spring_damper.FITS` (default: a free offset).
+    """
     trajectories = interaction_trajectories(dataset, diverse_cycles(dataset, samples))
     used = sum(len(trajectory) for trajectory in trajectories)
     return FittedModels(
         DataAugmentedGround(trajectories, config.t_ini, lambda_g, lambda_y),
-        SpringDamperGround(SpringDamperModel.fit(trajectories)),
+        SpringDamperGround(SpringDamperModel.fit(trajectories, spring_damper_fit)),
         used,
     )
 

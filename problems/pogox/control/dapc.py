@@ -2,7 +2,7 @@
 
 The problem, over a horizon of ``N`` steps of the control period ``dt``::
 
-    min  sum_k ||(z_k, zdot_k) - x_ref_k||^2_Q + sum_k ||u_k||^2_R
+    min  sum_k ||(z_k, zdot_k) - x_ref_k||^2_Q + sum_k ||u_k - u_plan_k||^2_R
     s.t. z_{k+1} = z_k + dt zdot_k + dt^2/2 a_k,  zdot_{k+1} = zdot_k + dt a_k,
          a_k = (u_k + F_k) / m - g
          (z_0, zdot_0) = measured state,  u_min <= u_k <= u_max
@@ -11,6 +11,11 @@ The problem, over a horizon of ``N`` steps of the control period ``dt``::
          Fg = ground model (zg, zdotg)
 
 with ``m`` the body mass and ``F`` the vertical force of the leg on the body.
+The effort term (:data:`EFFORTS`) penalises by default the deviation from the
+plan's thrust ``u_plan`` at the horizon's times (``plan-deviation``): the plan
+already pays for the thrust the hop needs, and ``||u||_R`` (``thrust``, the
+thesis's term) pulls the thrust towards zero, away from the plan, whenever the
+plan's thrust is not zero.
 The discretisation is exact for an acceleration held over each step (the
 thesis uses forward Euler, whose O(dt) position error biases the tracking of a
 fast hop by millimetres at 200 Hz).
@@ -63,6 +68,10 @@ from problems.pogox.types import ControlStep, EstimatedState, PogoXError, Tracke
 SOLVER_SETTINGS: dict[str, dict[str, Any]] = {"osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6}}
 
 
+#: Effort terms of the MPC: ``||u - u_plan||_R`` (default) or the thesis's ``||u||_R``.
+EFFORTS = ("plan-deviation", "thrust")
+
+
 #: The controller's name by its ground model's name.
 CONTROLLER_NAMES = {"data-augmented": "dapc", "spring-damper": "sd-mpc"}
 
@@ -80,7 +89,10 @@ class DapcConfig:
     Q : tuple of float
         Weights of the height (1/m^2) and velocity (s^2/m^2) errors.
     R : float
-        Weight of the thrust (1/N^2).
+        Weight of the effort term (1/N^2).
+    effort : str
+        One of :data:`EFFORTS`: ``"plan-deviation"`` weighs ``u - u_plan``,
+        ``"thrust"`` weighs ``u``.
     solver : str
         Backend name (``hybrid_deepc.backends.available_backends()``). The
         default, DAQP on the condensed QP, is exact (active set) and the
@@ -93,8 +105,13 @@ class DapcConfig:
     t_ini: int = 30
     Q: tuple[float, float] = (5e6, 5e5)
     R: float = 5e1
+    effort: str = EFFORTS[0]
     solver: str = "daqp"
     solver_settings: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.effort not in EFFORTS:
+            raise PogoXError(f"unknown effort term '{self.effort}'; choose one of {EFFORTS}")
 
 
 def build_hybrid_mpc(
@@ -121,7 +138,11 @@ def build_hybrid_mpc(
     mpc.constrain(zdotg == zdot[:-1], when="ground", name="ground_zdotg")
     ground.declare(mpc, zg, zdotg, Fg)
     mpc.minimize(hstack([z, zdot]) - x_ref, np.diag(config.Q), name="tracking")
-    mpc.minimize(u, config.R, name="effort")
+    if config.effort == "plan-deviation":
+        u_plan = mpc.parameter("u_plan", dim=1, steps=N)
+        mpc.minimize(u - u_plan, config.R, name="effort")
+    else:
+        mpc.minimize(u, config.R, name="effort")
     return mpc
 
 
@@ -197,8 +218,11 @@ class HybridMPCController:
         """Compute the thrust for the current state; ``clock`` gives the plan time and schedule."""
         N = self.config.horizon
         codes = clock.schedule(N)
-        z_ref, zdot_ref = self.reference.state_at(clock.horizon_times(N))
+        times = clock.horizon_times(N)
+        z_ref, zdot_ref = self.reference.state_at(times)
         values = {"x0": [state.z, state.zdot], "x_ref": np.column_stack([z_ref, zdot_ref])}
+        if self.config.effort == "plan-deviation":
+            values["u_plan"] = self.reference.thrust_at(times[:-1])[:, None]
         if self.ground.history_length:
             if codes[0] == 1:
                 values["ground.u_ini"], values["ground.y_ini"] = self._history_windows()

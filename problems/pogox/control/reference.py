@@ -42,6 +42,8 @@ class SampledHop:
         Cycle times of the contact events (s).
     source : str
         Where the hop came from.
+    thrust : numpy.ndarray, shape (K,)
+        Thrust (N) at the sample times.
     """
 
     t: np.ndarray
@@ -51,10 +53,12 @@ class SampledHop:
     touchdown_time: float
     liftoff_time: float
     source: str
+    thrust: np.ndarray
 
     def __post_init__(self) -> None:
-        if not (self.t.ndim == 1 and self.t.shape == self.z.shape == self.zdot.shape):
-            raise PogoXError("a sampled hop needs t, z, zdot of the same 1-D shape")
+        shapes = {self.t.shape, self.z.shape, self.zdot.shape, self.thrust.shape}
+        if not (self.t.ndim == 1 and len(shapes) == 1):
+            raise PogoXError("a sampled hop needs t, z, zdot, thrust of the same 1-D shape")
         if not np.all(np.diff(self.t) > 0) or self.t[0] != 0.0 or self.t[-1] > self.period:
             raise PogoXError("a sampled hop needs increasing times from 0 within the period")
         check_hop_timing(self.touchdown_time, self.liftoff_time, self.period)
@@ -67,6 +71,12 @@ class SampledHop:
             np.interp(wrapped, t, np.append(self.z, self.z[0])),
             np.interp(wrapped, t, np.append(self.zdot, self.zdot[0])),
         )
+
+    def thrust_at(self, times: np.ndarray) -> np.ndarray:
+        """Thrust (N) at cycle times ``times`` (s), periodic interpolation."""
+        wrapped = np.mod(times, self.period)
+        t = np.append(self.t, self.period)
+        return np.interp(wrapped, t, np.append(self.thrust, self.thrust[0]))
 
     @property
     def apex(self) -> float:
@@ -102,6 +112,7 @@ def recorded_hop(dataset: PogoXDataset, apex: float) -> SampledHop:
         touchdown_time=float(t[touchdown]),
         liftoff_time=float(t[liftoff]),
         source=f"recorded PD hop (dataset cycle {best})",
+        thrust=samples["thrust"][mask],
     )
 
 
@@ -131,6 +142,10 @@ class PlannedHop:
         """Height (m) and velocity (m/s) at cycle times ``times`` (s)."""
         reference = self.plan.reference_at(times)
         return np.asarray(reference.z, dtype=float), np.asarray(reference.zdot, dtype=float)
+
+    def thrust_at(self, times: np.ndarray) -> np.ndarray:
+        """The plan's thrust (N) at cycle times ``times`` (s)."""
+        return np.asarray(self.plan.reference_at(times).u, dtype=float)
 
 
 def default_plan_folder(terrain: str) -> Path:

@@ -84,6 +84,11 @@ class DataAugmentedGround:
         """``t_ini``: the history samples the predictor reads."""
         return self.t_ini
 
+    @property
+    def force_offset(self) -> float:
+        """0: the data transition matrix is linear in its inputs."""
+        return 0.0
+
     def force_matrix(self, n2: int) -> np.ndarray:
         """``G_future`` of the horizon-``n2`` predictor, shape ``(n2, 2 n2)``."""
         return self.predictor(n2).G_future

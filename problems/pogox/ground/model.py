@@ -4,7 +4,7 @@ In contact, the leg force on the body over ``n`` ground samples is a *linear*
 function of the body's height relative to touchdown and its velocity over the
 same samples (and, for a model with memory, of the samples before them)::
 
-    F = M_n @ vec([z_k - z_nominal, zdot_k] for k = 1..n) (+ G_ini history)     (n,)
+    F = M_n @ vec([z_k - z_nominal, zdot_k] for k = 1..n) + F0 (+ G_ini history)     (n,)
 
 with ``vec`` time-major (``d_1, zdot_1, d_2, zdot_2, ...``), the layout of the
 predictors' future inputs. Two models implement :class:`GroundModel`:
@@ -14,13 +14,14 @@ predictors' future inputs. Two models implement :class:`GroundModel`:
   interaction data, ``M_n = G_future`` of the horizon-``n`` fit; it reads the
   last ``t_ini`` samples of ``(z - z_nominal, zdot, F)`` as history;
 * :class:`~problems.pogox.ground.spring_damper.SpringDamperGround`: the
-  conventional static law ``F_k = -k (z_k - z_nominal) - c zdot_k`` (block
+  conventional static law ``F_k = -k (z_k - z_nominal) - c zdot_k + F0`` (block
   diagonal ``M_n``, no memory).
 
 The planner (:mod:`problems.pogox.planning.nlp`) uses :meth:`GroundModel.force_matrix`
-with zero history (the samples before touchdown are flight samples, zeros in
-the data); the online MPC (:mod:`problems.pogox.control.dapc`) declares the
-model in its QP with :meth:`GroundModel.declare`.
+and :attr:`GroundModel.force_offset` with zero history (the samples before
+touchdown are flight samples, zeros in the data); the online MPC
+(:mod:`problems.pogox.control.dapc`) declares the model in its QP with
+:meth:`GroundModel.declare`.
 """
 
 from __future__ import annotations
@@ -48,6 +49,11 @@ class GroundModel(Protocol):
 
     @property
     def history_length(self) -> int: ...
+
+    @property
+    def force_offset(self) -> float:
+        """``F0`` (N), added at every ground sample (0 for a linear model)."""
+        ...
 
     def force_matrix(self, n2: int) -> np.ndarray:
         """``M_n2``, shape ``(n2, 2 n2)``: ground forces (N) from ``vec([z - z_nominal, zdot])``."""

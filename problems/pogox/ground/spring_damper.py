@@ -1,12 +1,19 @@
 """The conventional static spring-damper ground model, fitted by least squares.
 
-In contact, ``F = k (z_nominal - z) + c (-zdot)``: a spring of stiffness
-``k`` compressed by the body's drop below touchdown height and a damper on
-its velocity, with no memory. It is fitted on the same contact-gated
-interaction data as the data transition matrix (inputs
-``(z - z_nominal, zdot)``, output ``F``, zeros in flight): flight rows are
-``0 = k * 0 + c * 0`` and do not change the least-squares solution, so the
-fit is over the contact samples.
+In contact, ``F = k (z_nominal - z) + c (-zdot) + F0``: a spring of stiffness
+``k`` compressed by the body's drop below touchdown height, a damper on its
+velocity and a constant offset ``F0``, with no memory. It is fitted on the
+contact samples of the same contact-gated interaction data as the data
+transition matrix (inputs ``(z - z_nominal, zdot)``, output ``F``).
+
+Two fits (:data:`FITS`):
+
+* ``offset`` (the default): ``k``, ``c`` and ``F0`` by least squares, the fit
+  any user would make; the offset costs nothing in the MPC's QP (a constant
+  in the ground-mode equality) nor in the planner's NLP;
+* ``zero-offset``: ``F0 = 0``, the law through zero force at the touchdown
+  height (the thesis's spring-damper). On the default mattress data its
+  prediction NRMSE is about 0.063 against 0.040 with the offset.
 """
 
 from __future__ import annotations
@@ -23,10 +30,14 @@ from hybrid_deepc.model import Affine, HybridMPC
 from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.data.interaction import interaction_trajectories
 
+#: The spring-damper fits: a free offset (default) or through zero force at touchdown height.
+FITS = ("offset", "zero-offset")
+DEFAULT_FIT = "offset"
+
 
 @dataclass(frozen=True)
 class SpringDamperModel:
-    """``F = k (z_nominal - z) + c (-zdot)`` in contact.
+    """``F = k (z_nominal - z) + c (-zdot) + F0`` in contact.
 
     Attributes
     ----------
@@ -34,48 +45,64 @@ class SpringDamperModel:
         ``k`` (N/m).
     damping : float
         ``c`` (N s/m).
+    offset : float
+        ``F0`` (N); zero for the ``zero-offset`` fit.
     """
 
     stiffness: float
     damping: float
+    offset: float = 0.0
 
     @classmethod
-    def fit(cls, trajectories: Sequence[Trajectory]) -> Self:
-        """Least-squares fit on interaction trajectories.
+    def fit(cls, trajectories: Sequence[Trajectory], fit: str = DEFAULT_FIT) -> Self:
+        """Least-squares fit on the contact samples of interaction trajectories.
 
         Parameters
         ----------
         trajectories : sequence of Trajectory
             ``u = (z - z_nominal, zdot)`` shaped (T, 2), ``y = F`` shaped (T, 1).
+        fit : str
+            One of :data:`FITS`: ``"offset"`` fits ``F0`` too, ``"zero-offset"``
+            fixes ``F0 = 0``.
 
         Raises
         ------
         DataError
-            If there are no contact samples, or ``u`` is not two-channel.
+            If there are fewer contact samples than parameters, ``u`` is not
+            two-channel, or ``fit`` is unknown.
         """
+        if fit not in FITS:
+            raise DataError(f"unknown spring-damper fit '{fit}'; choose one of {', '.join(FITS)}")
         u = np.vstack([t.u for t in trajectories])
         y = np.vstack([t.y for t in trajectories])[:, 0]
         if u.shape[1] != 2:
             raise DataError(f"spring-damper fit needs u = (z - z_nominal, zdot), got {u.shape}")
         contact = np.any(u != 0.0, axis=1)
-        if np.count_nonzero(contact) < 2:
-            raise DataError("spring-damper fit needs at least two contact samples")
-        (k, c), *_ = np.linalg.lstsq(-u[contact], y[contact], rcond=None)
-        return cls(float(k), float(c))
+        columns = [-u[contact]]
+        if fit == "offset":
+            columns.append(np.ones((np.count_nonzero(contact), 1)))
+        design = np.hstack(columns)
+        if np.count_nonzero(contact) < design.shape[1]:
+            raise DataError(
+                f"the {fit} spring-damper fit needs at least {design.shape[1]} contact samples, "
+                f"got {np.count_nonzero(contact)}"
+            )
+        solution, *_ = np.linalg.lstsq(design, y[contact], rcond=None)
+        return cls(*(float(value) for value in solution))
 
     def force(self, u: np.ndarray) -> np.ndarray:
-        """Force (N) for inputs ``u = (z - z_nominal, zdot)`` shaped (..., 2); shape (...)."""
-        return -(self.stiffness * u[..., 0] + self.damping * u[..., 1])
+        """Force (N) in contact for ``u = (z - z_nominal, zdot)`` shaped (..., 2); shape (...)."""
+        return self.offset - (self.stiffness * u[..., 0] + self.damping * u[..., 1])
 
 
 @dataclass(frozen=True)
 class SpringDamperGround:
-    """The static spring-damper law as a block-diagonal force matrix.
+    """The static spring-damper law as a block-diagonal force matrix and an offset.
 
     Parameters
     ----------
     model : SpringDamperModel
-        Stiffness ``k`` (N/m) and damping ``c`` (N s/m).
+        Stiffness ``k`` (N/m), damping ``c`` (N s/m) and offset ``F0`` (N).
     """
 
     name: ClassVar[str] = "spring-damper"
@@ -83,23 +110,29 @@ class SpringDamperGround:
     model: SpringDamperModel
 
     @classmethod
-    def from_dataset(cls, dataset: PogoXDataset) -> Self:
-        """Least-squares fit on every cycle of ``dataset``."""
-        return cls(SpringDamperModel.fit(interaction_trajectories(dataset)))
+    def from_dataset(cls, dataset: PogoXDataset, fit: str = DEFAULT_FIT) -> Self:
+        """Least-squares fit (one of :data:`FITS`) on every cycle of ``dataset``."""
+        return cls(SpringDamperModel.fit(interaction_trajectories(dataset), fit))
+
+    @property
+    def force_offset(self) -> float:
+        """``F0`` (N), added to the force at every ground sample."""
+        return self.model.offset
 
     def force_matrix(self, n2: int) -> np.ndarray:
         """``kron(I_n2, [-k, -c])``, shape ``(n2, 2 n2)``."""
         return np.kron(np.eye(n2), [[-self.model.stiffness, -self.model.damping]])
 
     def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
-        """``Fg = -k zg - c zdotg`` as an always-active equality."""
-        k, c = self.model.stiffness, self.model.damping
-        mpc.constrain(Fg == -k * zg - c * zdotg, name="spring_damper")
+        """``Fg = -k zg - c zdotg + F0`` as an always-active equality (used in ground mode)."""
+        k, c, f0 = self.model.stiffness, self.model.damping, self.model.offset
+        mpc.constrain(Fg == -k * zg - c * zdotg + f0, name="spring_damper")
 
     def describe(self) -> dict[str, float | int | str]:
-        """Name, stiffness and damping."""
+        """Name, stiffness, damping and offset."""
         return {
             "name": self.name,
             "stiffness": self.model.stiffness,
             "damping": self.model.damping,
+            "offset": self.model.offset,
         }

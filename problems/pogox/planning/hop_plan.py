@@ -104,7 +104,9 @@ class HopPlan:
     gravity : float
         Gravitational acceleration (m/s^2).
     cost : float
-        ``sum u_k^2`` over all knots (N^2).
+        ``sum u_k^2`` over all knots (N^2), the NLP's objective; knots of
+        different phases span different times, so compare plans by
+        :attr:`effort`.
     info : dict
         JSON-ready provenance: ground model, solver status, timings.
     """
@@ -148,6 +150,12 @@ class HopPlan:
     def period(self) -> float:
         """``T`` (s)."""
         return float(self.t[-1])
+
+    @property
+    def effort(self) -> float:
+        """``integral u(t)^2 dt`` over the period (N^2 s), exact for the piecewise linear thrust."""
+        a, b, h = self.u[:-1], self.u[1:], np.diff(self.t)
+        return float(np.sum(h / 3 * (a * a + a * b + b * b)))
 
     @property
     def touchdown_index(self) -> int:
@@ -264,6 +272,7 @@ class HopPlan:
             "ground_mass": self.ground_mass,
             "gravity": self.gravity,
             "cost": self.cost,
+            "effort": self.effort,
             "period": self.period,
             "touchdown_time": self.touchdown_time,
             "liftoff_time": self.liftoff_time,

@@ -215,6 +215,7 @@ class HopNLP:
         self.ground = ground
         self.settings = settings
         self.force_matrix = np.asarray(ground.force_matrix(self.n2), dtype=float)
+        self.force_offset = float(ground.force_offset)
         if self.force_matrix.shape != (self.n2, 2 * self.n2):
             raise PlanError(
                 f"ground model '{ground.name}' gave a force matrix of shape "
@@ -251,7 +252,7 @@ class HopNLP:
         inputs = casadi.reshape(
             casadi.horzcat(z[ground] - length, zdot[ground]).T, 2 * n2, 1
         )  # time-major vec
-        opti.subject_to(force * weight == casadi.DM(self.force_matrix) @ inputs)
+        opti.subject_to(force * weight == casadi.DM(self.force_matrix) @ inputs + self.force_offset)
         opti.subject_to(force[n2 - 1] == 0)  # liftoff guard
         opti.subject_to(force >= 0)
         opti.subject_to(z[ground] <= length)
@@ -289,7 +290,9 @@ class HopNLP:
         zdot = np.r_[-g * t1, -speed * np.cos(np.pi * t2 / tau), g * t3]
         dt1, dt3 = (float(np.clip(fall / n, *s.step_bounds)) for n in (n1, n3))
         inputs = np.column_stack([z[n1 + 1 : n1 + n2 + 1] - length, zdot[n1 + 1 : n1 + n2 + 1]])
-        force = np.maximum(self.force_matrix @ inputs.ravel(), 0.0) / self._weight
+        force = (
+            np.maximum(self.force_matrix @ inputs.ravel() + self.force_offset, 0.0) / self._weight
+        )
         variables = self._vars
         guesses = (z, zdot, np.full(z.size, 0.2), force, dt1, dt3)
         for variable, guess in zip(variables, guesses, strict=True):

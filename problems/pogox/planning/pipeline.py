@@ -151,6 +151,7 @@ class PlanningResult:
                 "n2": result.plan.n_ground,
                 "period_s": result.plan.period,
                 "cost": result.plan.cost,
+                "effort_n2s": result.plan.effort,
                 "evaluations": len(result.search.evaluations),
                 "bo_seconds": result.search.seconds,
                 "max_dynamics_residual": result.residuals.dynamics,
@@ -257,7 +258,7 @@ def plan_variant(
         else None
     )
     plan = planner.plan(search.best.n2)
-    residuals = plan_residuals(plan, ground.force_matrix(plan.n_ground))
+    residuals = plan_residuals(plan, ground.force_matrix(plan.n_ground), ground.force_offset)
     replay = replay_open_loop(plan, terrain, settings.robot, sim)
     info = plan.info | {
         "terrain": terrain.name,

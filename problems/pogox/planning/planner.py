@@ -194,7 +194,9 @@ class PlanResiduals:
     apex_velocity: float
 
 
-def plan_residuals(plan: HopPlan, force_matrix: np.ndarray) -> PlanResiduals:
+def plan_residuals(
+    plan: HopPlan, force_matrix: np.ndarray, force_offset: float = 0.0
+) -> PlanResiduals:
     """Check a plan against the collocation and predictor equations, independently of CasADi.
 
     Parameters
@@ -202,6 +204,8 @@ def plan_residuals(plan: HopPlan, force_matrix: np.ndarray) -> PlanResiduals:
     plan : HopPlan
     force_matrix : numpy.ndarray, shape (N2, 2 N2)
         The ground model's ``M_N2``.
+    force_offset : float
+        The ground model's ``F0`` (N).
 
     Returns
     -------
@@ -218,7 +222,7 @@ def plan_residuals(plan: HopPlan, force_matrix: np.ndarray) -> PlanResiduals:
     position = np.diff(plan.z) - h / 2 * (plan.zdot[1:] + plan.zdot[:-1])
     velocity = np.diff(plan.zdot) - h / 2 * (acc_start + acc_end)
     inputs = np.column_stack([plan.z[plan.ground] - plan.z_nominal, plan.zdot[plan.ground]])
-    predictor = plan.F[plan.ground] - force_matrix @ inputs.ravel()
+    predictor = plan.F[plan.ground] - force_matrix @ inputs.ravel() - force_offset
     return PlanResiduals(
         dynamics=float(max(np.abs(position).max(), np.abs(velocity).max())),
         predictor=float(np.abs(predictor).max()),
