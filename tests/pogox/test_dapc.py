@@ -306,3 +306,36 @@ def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(
     assert not metrics["fell"] and metrics["touchdowns"] >= 3
     assert metrics["fallbacks"] == 0
     assert np.isfinite(metrics["height_rmse_m"]) and metrics["height_rmse_m"] < 0.02
+
+
+def test_both_mpcs_hop_on_the_air_mattress_from_its_own_data(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "air"
+    assert (
+        main(
+            [
+                "pogox",
+                "collect",
+                "--terrain",
+                "air-mattress",
+                "--cycles",
+                "7",
+                "--out",
+                str(data),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    common = ["--terrain", "air-mattress", "--data", str(data), "--cycles", "2", "--json"]
+    common += ["--plan", str(tmp_path / "plan"), "--out", str(tmp_path / "out")]
+    assert main(["pogox", "compare", *common]) == 0
+    reports = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [r["controller"] for r in reports] == ["dapc", "sd-mpc", "pd"]
+    for report in reports[:2]:
+        assert report["terrain"] == "air-mattress"
+        assert not report["fell"] and report["fallbacks"] == 0
+        assert report["height_rmse_m"] < 0.02
+        assert report["ground_force_prediction_rmse_n"] > 0

@@ -6,11 +6,13 @@ import mujoco
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.optimize
 
 from hybrid_deepc.plants.px4 import RangeContactModel
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.robot.terrains import MattressTerrain, make_terrain
+from problems.pogox.robot.response import ringing, terrain_response
+from problems.pogox.robot.terrains import AirMattressTerrain, MattressTerrain, make_terrain
 from problems.pogox.types import PogoXError
 
 ROBOT, SIM = RobotParams(), SimulationParams()
@@ -98,7 +100,59 @@ def test_mattress_plate_obeys_the_standard_linear_solid(node_follows: bool) -> N
     np.testing.assert_allclose(plate, expected, atol=0.03 * drop)
 
 
-@pytest.mark.parametrize("terrain", ["rigid", "mattress", "flex"])
+def test_air_mattress_carries_the_weight_on_its_gas_spring() -> None:
+    # standing, the plate sinks until the adiabatic gas spring carries the robot:
+    # A p0 ((V0 / (V0 - A d))^gamma - 1) = m g, solved here with brentq
+    t = AirMattressTerrain()
+
+    def excess(d: float) -> float:
+        ratio = t.volume / (t.volume - t.area * d)
+        return t.area * t.absolute_pressure * (ratio**t.gamma - 1) - WEIGHT
+
+    sink = scipy.optimize.brentq(excess, 0.0, 0.5 * t.tube_diameter)
+    assert sink < WEIGHT / t.stiffness  # the spring stiffens with the deflection
+    mean = standing_average("air-mattress", settle=4000)  # little damping: a long settle
+    assert mean["terrain_deflection"] == pytest.approx(sink, rel=1e-3)
+    assert mean["contact_force"] == pytest.approx(WEIGHT, rel=5e-3)
+
+
+def test_air_mattress_rings_at_the_derived_frequency_after_the_foot_leaves() -> None:
+    t = AirMattressTerrain()
+    # the derivation of the module docstring: 1.4 * 104325 Pa * (0.015 m^2)^2 / 0.0149 m^3
+    assert t.stiffness == pytest.approx(2.20e3, rel=5e-3)
+    assert t.plate_mass == pytest.approx(0.0094, rel=5e-3)
+    assert t.ringing_frequency == pytest.approx(76.8, abs=0.1)
+    response = terrain_response(t)
+    assert response.ringing_hz == pytest.approx(t.ringing_frequency, rel=0.02)
+    # the surface motion's spectrum peaks there too (resolution 1 / window)
+    x = response.deflection - response.deflection[-response.deflection.size // 4 :].mean()
+    spectrum = np.abs(np.fft.rfft(x, n=16 * x.size))
+    frequencies = np.fft.rfftfreq(16 * x.size, d=SIM.timestep)
+    window = response.time[-1] - response.time[0]
+    peak = frequencies[np.argmax(spectrum)]
+    assert abs(peak - t.ringing_frequency) < 1 / window
+    assert 0.5 * t.damping_ratio < response.damping_ratio < 2 * t.damping_ratio
+
+
+@pytest.mark.parametrize("terrain", ["rigid", "mattress"])
+def test_the_rigid_floor_and_the_foam_like_mattress_do_not_ring(terrain: str) -> None:
+    response = terrain_response(make_terrain(terrain))
+    assert response.ringing_hz is None and response.damping_ratio is None
+    assert 0.0 < response.energy_loss < 1.0
+
+
+def test_ringing_recovers_a_damped_sinusoid() -> None:
+    frequency, zeta = 40.0, 0.05
+    omega = 2 * np.pi * frequency / np.sqrt(1 - zeta**2)
+    time = np.arange(0.0, 0.5, 1e-4)
+    signal = 1e-3 * np.exp(-zeta * omega * time) * np.cos(omega * np.sqrt(1 - zeta**2) * time)
+    measured, damping = ringing(time, signal + 0.2)
+    assert measured == pytest.approx(frequency, rel=2e-3)
+    assert damping == pytest.approx(zeta, rel=0.05)
+    assert ringing(time, 1e-3 * np.exp(-time / 0.1)) == (None, None)
+
+
+@pytest.mark.parametrize("terrain", ["rigid", "mattress", "air-mattress", "flex"])
 def test_leg_force_obeys_newton_on_the_body_during_a_hop(terrain: str) -> None:
     # body: m_b (zddot + g) = thrust + F, and the accelerometer reads zddot + g
     thrust = 3.0

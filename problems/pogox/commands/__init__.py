@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox.commands import collect, estimate, plan, predict, run
+from problems.pogox.commands import collect, estimate, plan, predict, run, terrain
 
 SUBCOMMANDS = (
     collect.register,
@@ -18,6 +18,7 @@ SUBCOMMANDS = (
     estimate.register,
     run.register_run,
     run.register_compare,
+    terrain.register,
 )
 
 

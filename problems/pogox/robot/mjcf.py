@@ -111,7 +111,15 @@ def make_plant(
     sim: SimulationParams,
     noise: MeasurementNoise | None = None,
 ) -> MujocoPlant:
-    """The MuJoCo plant of PogoX on ``terrain`` at the control period ``sim.dt``."""
+    """The MuJoCo plant of PogoX on ``terrain`` at the control period ``sim.dt``.
+
+    The terrain's passive force laws (:attr:`TerrainMjcf.passive_forces`) act
+    on its joints before every MuJoCo step.
+    """
     return MujocoPlant(
-        pogox_mjcf(robot, terrain, sim), pogox_bindings(terrain, sim), sim.dt, noise=noise
+        pogox_mjcf(robot, terrain, sim),
+        pogox_bindings(terrain, sim),
+        sim.dt,
+        noise=noise,
+        passive_forces=terrain.mjcf(sim).passive_forces,
     )
