@@ -20,6 +20,7 @@ from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.mhe import PogoXEstimator
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import OracleEstimator
+from problems.pogox.planning.hop_plan import load_plan
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import make_terrain
@@ -283,6 +284,36 @@ def test_run_command_prints_the_issue_json(
     assert (tmp_path / "out" / "sd-mpc_force_prediction.png").stat().st_size > 0
     assert report["ground_force_prediction_rmse_n"] > 0
     assert report["height_rmse_stance_m"] > 0 and report["height_rmse_flight_m"] > 0
+    assert report["plan"] == "damp"
+    assert report["plan_effort_n2s"] == pytest.approx(load_plan(tmp_path / "plan").effort)
+    assert report["effort"] == "plan-deviation" and report["spring_damper_fit"] == "offset"
+
+
+def test_compare_pipelines_runs_each_mpc_on_each_plan(
+    mattress_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plans = tmp_path / "plan"
+    arguments = ["pogox", "compare", "--pipelines", "--cycles", "1", "--json"]
+    arguments += ["--data", str(mattress_folder), "--plan", str(plans)]
+    assert main([*arguments, "--out", str(tmp_path / "out")]) == 0
+    reports = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [(r["plan"], r["controller"]) for r in reports] == [
+        ("damp", "dapc"),
+        ("spring-damper", "sd-mpc"),
+        ("spring-damper", "dapc"),
+        ("damp", "sd-mpc"),
+    ]
+    efforts = {
+        "damp": load_plan(plans).effort,
+        "spring-damper": load_plan(plans / "spring_damper").effort,
+    }
+    assert efforts["damp"] != efforts["spring-damper"]
+    for report in reports:
+        assert report["plan_effort_n2s"] == pytest.approx(efforts[report["plan"]])
+        assert not report["fell"] and report["fallbacks"] == 0
+    assert (tmp_path / "out" / "spring-damper_sd-mpc_log.csv").is_file()
+    assert main([*arguments, "--reference", "recorded", "--out", str(tmp_path / "out2")]) == 2
+    assert "--pipelines compares planned hops" in capsys.readouterr().err
 
 
 def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(

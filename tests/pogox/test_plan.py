@@ -15,7 +15,7 @@ from hypothesis.extra.numpy import arrays
 from hybrid_deepc.cli import main
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.control import reference as plan_reference
-from problems.pogox.control.reference import damp_reference
+from problems.pogox.control.reference import damp_reference, default_plan_folder, planned_hops
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.data.interaction import interaction_trajectories
@@ -317,6 +317,10 @@ def test_cached_plan_is_reused_only_for_the_same_data(
     )
     first = damp_reference(dataset, data, 1.3, plans, progress=False)
     assert "planned now" in first.source
+    both = planned_hops(dataset, data, 1.3, plans, progress=False)
+    assert both["spring-damper"].plan.info["ground_model"]["name"] == "spring-damper"
+    assert "planned now" not in both["spring-damper"].source
+    assert default_plan_folder("mattress", 1.3) == Path("runs/pogox-plan/mattress/apex-1.30")
     again = damp_reference(dataset, data, 1.3, plans, progress=False)
     assert "planned now" not in again.source
     np.testing.assert_array_equal(again.plan.z, first.plan.z)

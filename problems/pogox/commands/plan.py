@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from problems.pogox.commands.options import add_terrain_arguments, dataset_from_args
+from problems.pogox.control.reference import default_plan_folder
 from problems.pogox.ground.data_augmented import DEFAULT_LAMBDA_G, DEFAULT_LAMBDA_Y, DEFAULT_T_INI
 from problems.pogox.planning.pipeline import (
     DEFAULT_APEX,
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         lambda_g=args.lambda_g,
         lambda_y=args.lambda_y,
     )
-    out = Path(args.out) if args.out else Path("runs") / "pogox-plan" / result.terrain
+    out = Path(args.out) if args.out else default_plan_folder(result.terrain, result.apex)
     report = write_outputs(result, out, folder)
     damp, spring = result.damp, result.spring_damper
     low, high = result.n2_range
@@ -131,7 +132,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="also solve every N2 of the range and report the exhaustive optimum",
     )
-    parser.add_argument("--out", help="output folder (default runs/pogox-plan/<terrain>)")
+    parser.add_argument(
+        "--out", help="output folder (default runs/pogox-plan/<terrain>/apex-<apex>)"
+    )
     parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     parser.set_defaults(handler=run)

@@ -1,9 +1,18 @@
 """``hybrid-deepc pogox run`` and ``pogox compare``: PogoX closed loops in MuJoCo or over PX4.
 
 Pipeline: the dataset (collected if missing) -> the data transition matrix
-and the spring-damper model fitted on the same data -> the DAMP hop plan
-(planned if missing) -> the controller(s) tracking the plan on the plant
-(``--plant``, see :mod:`problems.pogox.robot.plants`).
+and the spring-damper model fitted on the same data -> the DAMP hop plan and
+its spring-damper twin for ``--apex`` (planned if missing, cached per terrain,
+data and apex) -> the controller(s) tracking a plan on the plant (``--plant``,
+see :mod:`problems.pogox.robot.plants`).
+
+``pogox compare`` runs every controller on the DAMP plan; ``pogox compare
+--pipelines`` runs the two whole pipelines, the data-augmented one (the DAMP
+plan tracked by dapc) and the conventional one (the spring-damper plan tracked
+by sd-mpc), and the cross pairs (each MPC on the other's plan), on the same
+plant and estimator. Each JSON object names its ``"plan"`` (``"damp"``,
+``"spring-damper"`` or ``"recorded"``) and, for a planned hop, its effort
+``"plan_effort_n2s"`` (the time integral of the plan's squared thrust, N^2 s).
 """
 
 from __future__ import annotations
@@ -28,14 +37,22 @@ from problems.pogox.control.controllers import (
 from problems.pogox.control.dapc import EFFORTS, DapcConfig
 from problems.pogox.control.loop import RunResult, run_closed_loop
 from problems.pogox.control.plots import plot_force_predictions, plot_tracking
-from problems.pogox.control.reference import damp_reference, recorded_hop
+from problems.pogox.control.reference import PLANS, PlannedHop, planned_hops, recorded_hop
 from problems.pogox.control.schedule import plan_apex
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.ground.spring_damper import DEFAULT_FIT, FITS
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
-from problems.pogox.types import TrackedHop
+from problems.pogox.types import PogoXError, TrackedHop
+
+#: The runs of ``pogox compare --pipelines``: (plan, controller), the two pipelines first.
+PIPELINES = (
+    ("damp", "dapc"),
+    ("spring-damper", "sd-mpc"),
+    ("spring-damper", "dapc"),
+    ("damp", "sd-mpc"),
+)
 
 
 def run_one(
@@ -44,8 +61,9 @@ def run_one(
     reference: TrackedHop,
     models: FittedModels,
     out: Path,
+    plan: str = "damp",
 ) -> RunResult:
-    """One closed loop of controller ``name`` as configured by the command-line ``args``."""
+    """One closed loop of controller ``name`` on the plan ``plan`` as the ``args`` configure."""
     robot, sim = RobotParams(), SimulationParams()
     config = DapcConfig(
         horizon=args.horizon,
@@ -76,7 +94,7 @@ def run_one(
             reference,
             robot,
             args.cycles,
-            out / f"{name}_log.csv",
+            out / (f"{name}_log.csv" if plan == "damp" else f"{plan}_{name}_log.csv"),
             progress=not args.json,
             truth=session.truth,
             seed=args.seed,
@@ -91,24 +109,32 @@ def run_one(
         "noise": bool(args.noise),
         "effort": args.effort if name != "pd" else "n/a",
         "spring_damper_fit": args.spring_damper_fit if name == "sd-mpc" else "n/a",
+        "plan": plan,
+        "plan_effort_n2s": (
+            reference.plan.effort if isinstance(reference, PlannedHop) else float("nan")
+        ),
     }
     return result
 
 
-def _prepare(args: argparse.Namespace) -> tuple[TrackedHop, FittedModels, Path]:
+def _prepare(
+    args: argparse.Namespace,
+) -> tuple[dict[str, TrackedHop], FittedModels, Path]:
+    """The references by plan name, the fitted models and the output folder."""
     dataset, folder = dataset_from_args(args, progress=not args.json)
     config = DapcConfig(horizon=args.horizon, t_ini=args.t_ini)
     models = fit_models(
         dataset, config, args.samples, args.lambda_g, args.lambda_y, args.spring_damper_fit
     )
+    references: dict[str, TrackedHop]
     if args.reference == "damp":
         plan_folder = Path(args.plan) if args.plan else None
-        reference = damp_reference(dataset, folder, args.apex, plan_folder, not args.json)
+        references = dict(planned_hops(dataset, folder, args.apex, plan_folder, not args.json))
     else:
-        reference = recorded_hop(dataset, args.apex)
+        references = {"recorded": recorded_hop(dataset, args.apex)}
     out = Path(args.out) if args.out else Path("runs") / "pogox-run" / dataset.terrain
     out.mkdir(parents=True, exist_ok=True)
-    return reference, models, out
+    return references, models, out
 
 
 JSON_KEYS = (
@@ -127,6 +153,8 @@ JSON_KEYS = (
 
 #: Keys added to the JSON object of a run, when the run has them (the link's only over PX4).
 EXTRA_KEYS = (
+    "plan",
+    "plan_effort_n2s",
     "height_rmse_stance_m",
     "height_rmse_flight_m",
     "ground_force_prediction_rmse_n",
@@ -157,16 +185,16 @@ def summary(result: RunResult) -> dict[str, object]:
 def table(results: list[RunResult]) -> str:
     """Markdown table of the metrics."""
     lines = [
-        "| controller | height RMSE (mm) | stance / flight (mm) | velocity RMSE (m/s) "
+        "| plan | controller | height RMSE (mm) | stance / flight (mm) | velocity RMSE (m/s) "
         "| apex error (mm) | touchdown timing (ms) | ground force prediction RMSE (N) "
         "| fallbacks | step p50 / p95 / max (ms) | fell |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for result in results:
         m = result.metrics
         solve = m["solve_ms"]
         lines.append(
-            f"| {m['controller']} | {1e3 * m['height_rmse_m']:.2f} "
+            f"| {m['plan']} | {m['controller']} | {1e3 * m['height_rmse_m']:.2f} "
             f"| {1e3 * m['height_rmse_stance_m']:.2f} / {1e3 * m['height_rmse_flight_m']:.2f} "
             f"| {m['velocity_rmse_mps']:.3f} "
             f"| {1e3 * m['apex_error_m']:.1f} | {1e3 * m['touchdown_timing_error_s']:.1f} "
@@ -191,8 +219,10 @@ def link_line(result: RunResult) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
-    reference, models, out = _prepare(args)
-    result = run_one(args.controller, args, reference, models, out)
+    references, models, out = _prepare(args)
+    plan = args.reference if args.reference == "recorded" else args.plan_model
+    reference = references[plan]
+    result = run_one(args.controller, args, reference, models, out, plan)
     plots = [out / f"{args.controller}_tracking.png"]
     plot_tracking([result], reference, plots[0])
     if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
@@ -208,9 +238,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def compare(args: argparse.Namespace) -> int:
-    """Handler of ``pogox compare``: every controller on the same terrain and plan."""
-    reference, models, out = _prepare(args)
-    results = [run_one(name, args, reference, models, out) for name in CONTROLLERS]
+    """Handler of ``pogox compare``: every controller on one plan, or the pipelines."""
+    references, models, out = _prepare(args)
+    if args.pipelines:
+        if args.reference == "recorded":
+            raise PogoXError("--pipelines compares planned hops; drop --reference recorded")
+        runs = list(PIPELINES)
+    else:
+        runs = [(next(iter(references)), name) for name in CONTROLLERS]
+    results = [run_one(name, args, references[plan], models, out, plan) for plan, name in runs]
+    reference = references[runs[0][0]]
     plot_tracking(results, reference, out / "compare_tracking.png")
     plot_force_predictions(results, out / "force_prediction.png")
     objects = [summary(result) for result in results]
@@ -221,6 +258,12 @@ def compare(args: argparse.Namespace) -> int:
         print(table(results))
         for line in filter(None, map(link_line, results)):
             print(line)
+        if args.pipelines:
+            data_augmented, conventional = (r.metrics["height_rmse_m"] for r in results[:2])
+            print(
+                f"pipelines: data-augmented / conventional height RMSE "
+                f"{data_augmented / conventional:.2f}"
+            )
         print(
             f"plots: {out / 'compare_tracking.png'}, {out / 'force_prediction.png'}  "
             f"summary: {out / 'summary.json'}"
@@ -302,7 +345,11 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
         help="hop to track: the DAMP plan (planned if not cached) or a recorded PD hop",
     )
     parser.add_argument("--apex", type=float, default=1.3, help="apex height of the hop (m)")
-    parser.add_argument("--plan", help="DAMP plan folder (default runs/pogox-plan/<terrain>)")
+    parser.add_argument(
+        "--plan",
+        help="plan folder (default runs/pogox-plan/<terrain>/apex-<apex>; the spring-damper "
+        "plan in its spring_damper/)",
+    )
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
@@ -313,6 +360,12 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
         "run", help="closed loop of one controller in MuJoCo or over PX4"
     )
     parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
+    parser.add_argument(
+        "--plan-model",
+        choices=PLANS,
+        default="damp",
+        help="the plan to track: DAMP's (default) or the spring-damper plan",
+    )
     _add_common(parser)
     parser.set_defaults(handler=run)
 
@@ -320,5 +373,11 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
 def register_compare(subparsers: argparse._SubParsersAction) -> None:
     """Add ``pogox compare``."""
     parser = subparsers.add_parser("compare", help="DAPC, sd-mpc and PD on the same plan")
+    parser.add_argument(
+        "--pipelines",
+        action="store_true",
+        help="the data-augmented pipeline (DAMP plan + dapc), the conventional one "
+        "(spring-damper plan + sd-mpc) and the cross pairs",
+    )
     _add_common(parser)
     parser.set_defaults(handler=compare)

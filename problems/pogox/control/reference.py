@@ -16,11 +16,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from problems.pogox.control.schedule import check_hop_timing
 from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
+from problems.pogox.ground.data_augmented import DataAugmentedGround
+from problems.pogox.ground.spring_damper import SpringDamperGround
 from problems.pogox.planning.hop_plan import HopPlan, load_plan
 from problems.pogox.planning.pipeline import SearchOptions, plan_hops, write_outputs
 from problems.pogox.types import PogoXError
@@ -148,9 +151,61 @@ class PlannedHop:
         return np.asarray(self.plan.reference_at(times).u, dtype=float)
 
 
-def default_plan_folder(terrain: str) -> Path:
-    """Where ``pogox plan`` writes its plan by default: ``runs/pogox-plan/<terrain>``."""
-    return Path("runs") / "pogox-plan" / terrain
+#: The plans of :func:`planned_hops` by name: DAMP and its spring-damper twin (``pogox plan``).
+PLANS = ("damp", "spring-damper")
+
+
+def default_plan_folder(terrain: str, apex: float) -> Path:
+    """Where ``pogox plan`` writes by default: ``runs/pogox-plan/<terrain>/apex-<apex>``."""
+    return Path("runs") / "pogox-plan" / terrain / f"apex-{apex:.2f}"
+
+
+def _cached(folder: Path, dataset_folder: Path, apex: float, model: dict[str, Any]) -> bool:
+    """Whether ``folder`` holds a plan for ``apex`` made from these data with this model."""
+    try:
+        plan = load_plan(folder)
+    except PogoXError:
+        return False
+    return (
+        abs(plan.apex - apex) < 1e-9
+        and plan.info.get("dataset") == str(dataset_folder)
+        and plan.info.get("dataset_sha256") == dataset_fingerprint(dataset_folder)
+        and plan.info.get("ground_model") == model
+    )
+
+
+def planned_hops(
+    dataset: PogoXDataset,
+    dataset_folder: Path,
+    apex: float,
+    plan_folder: Path | None = None,
+    progress: bool = True,
+) -> dict[str, PlannedHop]:
+    """The DAMP and the spring-damper plans for ``apex`` (m) from this dataset, by :data:`PLANS`.
+
+    The plans in ``plan_folder`` (default :func:`default_plan_folder`: one
+    folder per terrain and apex; the spring-damper plan in its
+    ``spring_damper/``) are reused when they were made for the same apex from
+    the same data (the dataset folder and the fingerprint of its samples,
+    :func:`dataset_fingerprint`) with the ground models that would be fitted
+    now; otherwise ``pogox plan``'s search runs (with its defaults) and
+    writes its outputs there.
+    """
+    folder = default_plan_folder(dataset.terrain, apex) if plan_folder is None else plan_folder
+    folders = {"damp": folder, "spring-damper": folder / "spring_damper"}
+    models = {
+        "damp": DataAugmentedGround.from_dataset(dataset).describe(),
+        "spring-damper": SpringDamperGround.from_dataset(dataset).describe(),
+    }
+    fresh = ""
+    if not all(_cached(folders[n], dataset_folder, apex, models[n]) for n in PLANS):
+        result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
+        write_outputs(result, folder, dataset_folder)
+        fresh = ", planned now"
+    return {
+        name: PlannedHop(load_plan(folders[name]), f"{label} plan ({folders[name]}{fresh})")
+        for name, label in zip(PLANS, ("DAMP", "spring-damper"), strict=True)
+    }
 
 
 def damp_reference(
@@ -160,23 +215,5 @@ def damp_reference(
     plan_folder: Path | None = None,
     progress: bool = True,
 ) -> PlannedHop:
-    """The DAMP plan for ``apex`` (m) made from this dataset, planned first if not cached.
-
-    A plan in ``plan_folder`` (default :func:`default_plan_folder`) is reused
-    when it was made for the same apex from the same data (the dataset folder
-    and the fingerprint of its samples, :func:`dataset_fingerprint`); otherwise
-    ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
-    """
-    folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
-    try:
-        plan = load_plan(folder)
-        same_data = plan.info.get("dataset") == str(dataset_folder) and plan.info.get(
-            "dataset_sha256"
-        ) == dataset_fingerprint(dataset_folder)
-        if abs(plan.apex - apex) < 1e-9 and same_data:
-            return PlannedHop(plan, f"DAMP plan ({folder})")
-    except PogoXError:
-        pass
-    result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
-    write_outputs(result, folder, dataset_folder)
-    return PlannedHop(load_plan(folder), f"DAMP plan ({folder}, planned now)")
+    """The DAMP plan of :func:`planned_hops`."""
+    return planned_hops(dataset, dataset_folder, apex, plan_folder, progress)["damp"]
