@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from problems.pogox.commands import collect, estimate, plan, predict, run, terrain
+from problems.pogox.commands import collect, estimate, plan, predict, run, study, terrain
 
 SUBCOMMANDS = (
     collect.register,
@@ -19,6 +19,7 @@ SUBCOMMANDS = (
     run.register_run,
     run.register_compare,
     terrain.register,
+    study.register,
 )
 
 

@@ -117,7 +117,7 @@ def run_one(
     return result
 
 
-def _prepare(
+def prepare(
     args: argparse.Namespace,
 ) -> tuple[dict[str, TrackedHop], FittedModels, Path]:
     """The references by plan name, the fitted models and the output folder."""
@@ -219,7 +219,7 @@ def link_line(result: RunResult) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
-    references, models, out = _prepare(args)
+    references, models, out = prepare(args)
     plan = args.reference if args.reference == "recorded" else args.plan_model
     reference = references[plan]
     result = run_one(args.controller, args, reference, models, out, plan)
@@ -239,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
 
 def compare(args: argparse.Namespace) -> int:
     """Handler of ``pogox compare``: every controller on one plan, or the pipelines."""
-    references, models, out = _prepare(args)
+    references, models, out = prepare(args)
     if args.pipelines:
         if args.reference == "recorded":
             raise PogoXError("--pipelines compares planned hops; drop --reference recorded")

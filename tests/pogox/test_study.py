@@ -1,0 +1,61 @@
+"""The evidence table's hop metrics and bootstrap ratios against hand-computed values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from problems.pogox.checks.study import Hops, merge, metric, ratio_interval, split_hops
+
+DT = 0.005
+
+
+def synthetic_log(hops: int, steps: int, offset: float) -> dict[str, np.ndarray]:
+    """``hops`` plan periods of ``steps`` samples; contact in the middle third of each."""
+    phase = np.tile(np.arange(steps), hops)
+    contact = (phase >= steps // 3) & (phase < 2 * steps // 3)
+    z_ref = np.tile(1.0 - 0.5 * np.sin(np.pi * np.arange(steps) / steps), hops)
+    error = offset * (1 + (phase % 2))  # alternating errors offset, 2 offset
+    return {
+        "cycle_time": phase * DT,
+        "contact": contact.astype(int),
+        "z": z_ref + error,
+        "z_ref": z_ref,
+        "force_true": np.where(contact, 10.0, 0.0),
+        "force_predicted": np.where(contact, 10.0 + 3 * offset, np.nan),
+        "thrust": np.full(phase.size, 2.0),
+    }
+
+
+@settings(max_examples=20, deadline=None)
+@given(hops=st.integers(2, 6), steps=st.integers(9, 40), offset=st.floats(1e-3, 0.1))
+def test_split_hops_leaves_the_first_hop_out_and_sums_each_hop(
+    hops: int, steps: int, offset: float
+) -> None:
+    log = synthetic_log(hops, steps, offset)
+    result = split_hops(log, apex=1.0, touchdown_time=(steps // 3) * DT, dt=DT)
+    assert result.size == hops - 1
+    errors = offset * (1 + (np.arange(steps) % 2))
+    assert metric(result, "height") == pytest.approx(np.sqrt(np.mean(errors**2)))
+    assert metric(result, "force_prediction") == pytest.approx(3 * offset)
+    assert metric(result, "thrust_effort") == pytest.approx(4.0 * steps * DT)
+    assert metric(result, "touchdown_error") == pytest.approx(0.0, abs=1e-12)
+
+
+def test_the_ratio_of_a_run_to_itself_is_one_and_its_interval_holds_it() -> None:
+    log = synthetic_log(6, 30, 0.01)
+    log["z"] = log["z"] + 0.002 * np.random.default_rng(0).standard_normal(log["z"].size)
+    hops = split_hops(log, 1.0, 10 * DT, DT)
+    point, low, high = ratio_interval(hops, hops, "height", np.random.default_rng(1), 500)
+    assert point == 1.0 and low < 1.0 < high
+    twice = Hops(
+        {n: 4 * v for n, v in hops.squares.items()},
+        hops.counts,
+        {n: 2 * v for n, v in hops.values.items()},
+    )
+    point, low, high = ratio_interval(twice, hops, "height", np.random.default_rng(1), 500)
+    assert point == pytest.approx(2.0) and low < 2.0 < high
+    assert ratio_interval(twice, hops, "thrust_effort", np.random.default_rng(1), 50)[0] == 2.0
+    assert merge([hops, twice]).size == 2 * hops.size
