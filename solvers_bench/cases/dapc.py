@@ -115,6 +115,7 @@ def dapc_writer(predictor: DataTransitionMatrix, config: DapcConfig) -> Writer:
         x0 = m.parameter("x0", 2)
         z_ref, zdot_ref = m.parameter("z_ref", N + 1), m.parameter("zdot_ref", N + 1)
         history = m.parameter("history", predictor.G_ini.shape[1])
+        u_plan = m.parameter("u_plan", N)
         flight, ground = m.parameter("flight", N), m.parameter("ground", N)
         # exact for an acceleration held over each step, as problems.pogox.control.dapc writes it
         m.equal(
@@ -137,7 +138,8 @@ def dapc_writer(predictor: DataTransitionMatrix, config: DapcConfig) -> Writer:
         m.equal(Fg - G_z @ zg - G_zdot @ zdotg - predictor.G_ini @ history)
         m.squares(z - z_ref, config.Q[0])
         m.squares(zdot - zdot_ref, config.Q[1])
-        m.squares(u, config.R)
+        # the effort term: the deviation from the plan's thrust (u_plan = 0: the thesis's)
+        m.squares(u - u_plan, config.R)
 
     return write
 
@@ -150,6 +152,7 @@ def dapc_parameters(step: Step) -> dict[str, FloatArray]:
         "z_ref": values["x_ref"][:, 0],
         "zdot_ref": values["x_ref"][:, 1],
         "history": np.concatenate([values["ground.u_ini"].ravel(), values["ground.y_ini"].ravel()]),
+        "u_plan": values["u_plan"].ravel() if "u_plan" in values else np.zeros(codes.size),
         "flight": (codes == FLIGHT).astype(float),
         "ground": (codes == GROUND).astype(float),
     }
