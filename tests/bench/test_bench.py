@@ -98,6 +98,7 @@ def _step(compiled: object, codes: list[int]) -> object:
     recorder.set(
         x0=[0.47, -0.8],
         x_ref=np.column_stack([0.47 - 0.8 * t, np.full(21, -0.8)]),
+        u_plan=np.linspace(0.0, 8.0, 20)[:, None],
     )
     recorder.set({"ground.u_ini": np.full((30, 2), 0.01), "ground.y_ini": np.full((30, 1), 2.0)})
     solution = recorder.solve(schedule=np.array(codes))
