@@ -51,9 +51,9 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
+from hybrid_deepc.extras import requires_extra
 from hybrid_deepc.plants.base import (
     ClosedOnExit,
     GroundTruth,
@@ -61,6 +61,9 @@ from hybrid_deepc.plants.base import (
     PlantError,
     SimulationDiverged,
 )
+
+with requires_extra("mujoco", "MujocoPlant"):
+    import mujoco
 
 #: MuJoCo warnings that mean the simulation can no longer be trusted.
 DIVERGENCE_WARNINGS = (
