@@ -25,6 +25,7 @@ from problems.pogox.data.dataset import PogoXDataset, load_dataset
 from problems.pogox.estimation.mhe import PogoXEstimator
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import OracleEstimator
+from problems.pogox.planning.hop_plan import load_plan
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import make_terrain
@@ -84,13 +85,22 @@ def test_hop_clock_resynchronises_at_contact_events() -> None:
 def test_reference_interpolates_linearly_and_periodically() -> None:
     t = np.array([0.0, 0.1, 0.2, 0.3])
     hop = SampledHop(
-        t, np.array([1.0, 0.8, 0.6, 0.9]), np.array([0.0, -1.0, 1.0, 2.0]), 0.4, 0.15, 0.25, "test"
+        t,
+        np.array([1.0, 0.8, 0.6, 0.9]),
+        np.array([0.0, -1.0, 1.0, 2.0]),
+        0.4,
+        0.15,
+        0.25,
+        "test",
+        thrust=np.array([2.0, 4.0, 6.0, 8.0]),
     )
-    z, zdot = hop.state_at(np.array([0.05, 0.2, 0.35, 0.45, -0.05]))
+    times = np.array([0.05, 0.2, 0.35, 0.45, -0.05])
+    z, zdot = hop.state_at(times)
     np.testing.assert_allclose(z, [0.9, 0.6, 0.95, 0.9, 0.95])
     np.testing.assert_allclose(zdot, [-0.5, 1.0, 1.0, -0.5, 1.0])
+    np.testing.assert_allclose(hop.thrust_at(times), [3.0, 6.0, 5.0, 3.0, 5.0])
     with pytest.raises(PogoXError, match="increasing times"):
-        SampledHop(t[::-1], t, t, 0.4, 0.15, 0.25, "bad")
+        SampledHop(t[::-1], t, t, 0.4, 0.15, 0.25, "bad", thrust=t)
 
 
 def test_recorded_hop_is_an_apex_to_apex_cycle(reference: SampledHop) -> None:
@@ -140,6 +150,27 @@ def test_the_mpc_refuses_a_ground_model_of_another_history_length(
         HybridMPCController(ROBOT, SIM, reference, models.ground("dapc"), DapcConfig())
     with pytest.raises(PogoXError, match="unknown hybrid MPC controller 'mpc'"):
         models.ground("mpc")
+
+
+@pytest.mark.parametrize("effort", ["plan-deviation", "thrust"])
+def test_a_heavy_effort_weight_pulls_the_thrust_to_its_effort_target(
+    dataset: PogoXDataset, reference: SampledHop, effort: str
+) -> None:
+    # with R dominating the tracking, the first thrust is the effort term's target:
+    # the plan's thrust (plan-deviation) or zero (thrust), up to the tracking's pull
+    config = DapcConfig(R=1e9, effort=effort)
+    models = fit_models(dataset, config, 1000, 1.0, 1e4)
+    controller = HybridMPCController(ROBOT, SIM, reference, models.ground("sd-mpc"), config)
+    time = 0.3 * reference.touchdown_time
+    clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, SIM.dt)
+    clock.reset(time, False)
+    z, zdot = reference.state_at(np.array([time]))
+    step = controller.step(EstimatedState(0.0, float(z[0]), float(zdot[0]), 0.0, False), clock)
+    target = float(reference.thrust_at(np.array([time]))[0]) if effort == "plan-deviation" else 0.0
+    assert abs(float(reference.thrust_at(np.array([time]))[0])) > 1.0  # the two targets differ
+    assert step.status == "solved" and step.thrust == pytest.approx(target, abs=0.05)
+    with pytest.raises(PogoXError, match="unknown effort term 'none'"):
+        DapcConfig(effort="none")
 
 
 def short_run(name: str, dataset: PogoXDataset, reference: SampledHop, log: Path) -> RunResult:
@@ -316,6 +347,36 @@ def test_run_command_prints_the_issue_json(
     assert (tmp_path / "out" / "sd-mpc_force_prediction.png").stat().st_size > 0
     assert report["ground_force_prediction_rmse_n"] > 0
     assert report["height_rmse_stance_m"] > 0 and report["height_rmse_flight_m"] > 0
+    assert report["plan"] == "damp"
+    assert report["plan_effort_n2s"] == pytest.approx(load_plan(tmp_path / "plan").effort)
+    assert report["effort"] == "plan-deviation" and report["spring_damper_fit"] == "offset"
+
+
+def test_compare_pipelines_runs_each_mpc_on_each_plan(
+    mattress_folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    plans = tmp_path / "plan"
+    arguments = ["pogox", "compare", "--pipelines", "--cycles", "1", "--json"]
+    arguments += ["--data", str(mattress_folder), "--plan", str(plans)]
+    assert main([*arguments, "--out", str(tmp_path / "out")]) == 0
+    reports = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [(r["plan"], r["controller"]) for r in reports] == [
+        ("damp", "dapc"),
+        ("spring-damper", "sd-mpc"),
+        ("spring-damper", "dapc"),
+        ("damp", "sd-mpc"),
+    ]
+    efforts = {
+        "damp": load_plan(plans).effort,
+        "spring-damper": load_plan(plans / "spring_damper").effort,
+    }
+    assert efforts["damp"] != efforts["spring-damper"]
+    for report in reports:
+        assert report["plan_effort_n2s"] == pytest.approx(efforts[report["plan"]])
+        assert not report["fell"] and report["fallbacks"] == 0
+    assert (tmp_path / "out" / "spring-damper_sd-mpc_log.csv").is_file()
+    assert main([*arguments, "--reference", "recorded", "--out", str(tmp_path / "out2")]) == 2
+    assert "--pipelines compares planned hops" in capsys.readouterr().err
 
 
 def test_dapc_keeps_hopping_on_the_mhe_with_noisy_sensors(
@@ -393,3 +454,36 @@ def test_a_log_reads_back_as_it_was_written(tmp_path: Path) -> None:
         for name, value in zip(LOG_FIELDS, dataclasses.astuple(row), strict=True):
             np.testing.assert_equal(columns[name][k], value)
     assert columns["contact"].dtype == np.int64 and columns["status"].dtype.kind == "U"
+
+
+def test_both_mpcs_hop_on_the_air_mattress_from_its_own_data(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = tmp_path / "air"
+    assert (
+        main(
+            [
+                "pogox",
+                "collect",
+                "--terrain",
+                "air-mattress",
+                "--cycles",
+                "7",
+                "--out",
+                str(data),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    common = ["--terrain", "air-mattress", "--data", str(data), "--cycles", "2", "--json"]
+    common += ["--plan", str(tmp_path / "plan"), "--out", str(tmp_path / "out")]
+    assert main(["pogox", "compare", *common]) == 0
+    reports = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [r["controller"] for r in reports] == ["dapc", "sd-mpc", "pd"]
+    for report in reports[:2]:
+        assert report["terrain"] == "air-mattress"
+        assert not report["fell"] and report["fallbacks"] == 0
+        assert report["height_rmse_m"] < 0.02
+        assert report["ground_force_prediction_rmse_n"] > 0

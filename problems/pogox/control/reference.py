@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,6 +24,8 @@ from hybrid_deepc.errors import CacheError
 from hybrid_deepc.io import warn_recompute
 from problems.pogox.control.schedule import check_hop_timing
 from problems.pogox.data.dataset import PogoXDataset, dataset_fingerprint
+from problems.pogox.ground.data_augmented import DataAugmentedGround
+from problems.pogox.ground.spring_damper import SpringDamperGround
 from problems.pogox.planning.hop_plan import HopPlan, load_plan
 from problems.pogox.planning.pipeline import SearchOptions, plan_hops, write_outputs
 from problems.pogox.types import PogoXError
@@ -44,6 +47,8 @@ class SampledHop:
         Cycle times of the contact events (s).
     source : str
         Where the hop came from.
+    thrust : numpy.ndarray, shape (K,)
+        Thrust (N) at the sample times.
     """
 
     t: np.ndarray
@@ -53,10 +58,12 @@ class SampledHop:
     touchdown_time: float
     liftoff_time: float
     source: str
+    thrust: np.ndarray
 
     def __post_init__(self) -> None:
-        if not (self.t.ndim == 1 and self.t.shape == self.z.shape == self.zdot.shape):
-            raise PogoXError("a sampled hop needs t, z, zdot of the same 1-D shape")
+        shapes = {self.t.shape, self.z.shape, self.zdot.shape, self.thrust.shape}
+        if not (self.t.ndim == 1 and len(shapes) == 1):
+            raise PogoXError("a sampled hop needs t, z, zdot, thrust of the same 1-D shape")
         if not np.all(np.diff(self.t) > 0) or self.t[0] != 0.0 or self.t[-1] > self.period:
             raise PogoXError("a sampled hop needs increasing times from 0 within the period")
         check_hop_timing(self.touchdown_time, self.liftoff_time, self.period)
@@ -69,6 +76,12 @@ class SampledHop:
             np.interp(wrapped, t, np.append(self.z, self.z[0])),
             np.interp(wrapped, t, np.append(self.zdot, self.zdot[0])),
         )
+
+    def thrust_at(self, times: np.ndarray) -> np.ndarray:
+        """Thrust (N) at cycle times ``times`` (s), periodic interpolation."""
+        wrapped = np.mod(times, self.period)
+        t = np.append(self.t, self.period)
+        return np.interp(wrapped, t, np.append(self.thrust, self.thrust[0]))
 
     @property
     def apex(self) -> float:
@@ -104,6 +117,7 @@ def recorded_hop(dataset: PogoXDataset, apex: float) -> SampledHop:
         touchdown_time=float(t[touchdown]),
         liftoff_time=float(t[liftoff]),
         source=f"recorded PD hop (dataset cycle {best})",
+        thrust=samples["thrust"][mask],
     )
 
 
@@ -134,10 +148,72 @@ class PlannedHop:
         reference = self.plan.reference_at(times)
         return np.asarray(reference.z, dtype=float), np.asarray(reference.zdot, dtype=float)
 
+    def thrust_at(self, times: np.ndarray) -> np.ndarray:
+        """The plan's thrust (N) at cycle times ``times`` (s)."""
+        return np.asarray(self.plan.reference_at(times).u, dtype=float)
 
-def default_plan_folder(terrain: str) -> Path:
-    """Where ``pogox plan`` writes its plan by default: ``runs/pogox-plan/<terrain>``."""
-    return Path("runs") / "pogox-plan" / terrain
+
+#: The plans of :func:`planned_hops` by name: DAMP and its spring-damper twin (``pogox plan``).
+PLANS = ("damp", "spring-damper")
+
+
+def default_plan_folder(terrain: str, apex: float) -> Path:
+    """Where ``pogox plan`` writes by default: ``runs/pogox-plan/<terrain>/apex-<apex>``."""
+    return Path("runs") / "pogox-plan" / terrain / f"apex-{apex:.2f}"
+
+
+def _cached(folder: Path, dataset_folder: Path, apex: float, model: dict[str, Any]) -> bool:
+    """Whether ``folder`` holds a plan for ``apex`` made from these data with this model."""
+    try:
+        plan = load_plan(folder)
+    except CacheError as error:  # damaged: one warning naming the file, then a new plan
+        warn_recompute(error, "planning anew")
+        return False
+    except PogoXError:  # no plan there yet
+        return False
+    return (
+        abs(plan.apex - apex) < 1e-9
+        and plan.info.get("dataset") == str(dataset_folder)
+        and plan.info.get("dataset_sha256") == dataset_fingerprint(dataset_folder)
+        and plan.info.get("ground_model") == model
+    )
+
+
+def planned_hops(
+    dataset: PogoXDataset,
+    dataset_folder: Path,
+    apex: float,
+    plan_folder: Path | None = None,
+    progress: bool = True,
+) -> dict[str, PlannedHop]:
+    """The DAMP and the spring-damper plans for ``apex`` (m) from this dataset, by :data:`PLANS`.
+
+    The plans in ``plan_folder`` (default :func:`default_plan_folder`: one
+    folder per terrain and apex; the spring-damper plan in its
+    ``spring_damper/``) are reused when they were made for the same apex from
+    the same data (the dataset folder and the fingerprint of its samples,
+    :func:`dataset_fingerprint`) with the ground models that would be fitted
+    now; otherwise ``pogox plan``'s search runs (with its defaults) and
+    writes its outputs there. A damaged plan
+    (:class:`~hybrid_deepc.errors.CacheError`: a file cut, emptied or
+    altered, a manifest missing or of another schema) gives one warning
+    naming the file and is planned anew.
+    """
+    folder = default_plan_folder(dataset.terrain, apex) if plan_folder is None else plan_folder
+    folders = {"damp": folder, "spring-damper": folder / "spring_damper"}
+    models = {
+        "damp": DataAugmentedGround.from_dataset(dataset).describe(),
+        "spring-damper": SpringDamperGround.from_dataset(dataset).describe(),
+    }
+    fresh = ""
+    if not all(_cached(folders[n], dataset_folder, apex, models[n]) for n in PLANS):
+        result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
+        write_outputs(result, folder, dataset_folder)
+        fresh = ", planned now"
+    return {
+        name: PlannedHop(load_plan(folders[name]), f"{label} plan ({folders[name]}{fresh})")
+        for name, label in zip(PLANS, ("DAMP", "spring-damper"), strict=True)
+    }
 
 
 def damp_reference(
@@ -147,28 +223,5 @@ def damp_reference(
     plan_folder: Path | None = None,
     progress: bool = True,
 ) -> PlannedHop:
-    """The DAMP plan for ``apex`` (m) made from this dataset, planned first if not cached.
-
-    A plan in ``plan_folder`` (default :func:`default_plan_folder`) is reused
-    when it was made for the same apex from the same data (the dataset folder
-    and the fingerprint of its samples, :func:`dataset_fingerprint`); otherwise
-    ``pogox plan``'s search runs (with its defaults) and writes its outputs there.
-    A damaged plan (:class:`~hybrid_deepc.errors.CacheError`: a file cut,
-    emptied or altered, a manifest missing or of another schema) gives one
-    warning naming the file and is planned anew.
-    """
-    folder = default_plan_folder(dataset.terrain) if plan_folder is None else plan_folder
-    try:
-        plan = load_plan(folder)
-        same_data = plan.info.get("dataset") == str(dataset_folder) and plan.info.get(
-            "dataset_sha256"
-        ) == dataset_fingerprint(dataset_folder)
-        if abs(plan.apex - apex) < 1e-9 and same_data:
-            return PlannedHop(plan, f"DAMP plan ({folder})")
-    except CacheError as error:
-        warn_recompute(error, "planning anew")
-    except PogoXError:
-        pass
-    result = plan_hops(dataset, apex=apex, options=SearchOptions(progress=progress))
-    write_outputs(result, folder, dataset_folder)
-    return PlannedHop(load_plan(folder), f"DAMP plan ({folder}, planned now)")
+    """The DAMP plan of :func:`planned_hops`."""
+    return planned_hops(dataset, dataset_folder, apex, plan_folder, progress)["damp"]
