@@ -139,6 +139,4 @@ def residuals(
     gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
     value = 0.5 * float(x @ Px) + float(q @ x)
     bound = residual * float(np.abs(x).sum()) + gap
-    return Residuals(
-        primal, residual / dual_scale, gap / gap_scale, bound / max(1.0, abs(value))
-    )
+    return Residuals(primal, residual / dual_scale, gap / gap_scale, bound / max(1.0, abs(value)))

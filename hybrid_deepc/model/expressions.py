@@ -32,7 +32,6 @@ if TYPE_CHECKING:
     from hybrid_deepc.model.problem import HybridMPC
 
 
-
 class ModelError(HybridDeepcError, ValueError):
     """A problem definition is invalid (unknown name, shape mismatch, non-convexity...)."""
 

@@ -148,7 +148,8 @@ def assert_kept_flying(setup: Rig, log: list[Measurement]) -> None:
 
 
 @pytest.mark.parametrize(
-    "loss", [0.01, 0.10, pytest.param(0.30, marks=pytest.mark.slow)]  # 30 %: 15-20 s
+    "loss",
+    [0.01, 0.10, pytest.param(0.30, marks=pytest.mark.slow)],  # 30 %: 15-20 s
 )
 def test_packet_loss_both_ways_from_the_start_keeps_flying(loss: float) -> None:
     faults = Faults(drop=loss)
@@ -209,8 +210,10 @@ def test_lost_heartbeats_do_not_end_the_flight(lost: int) -> None:
         log = hover(
             setup.px4,
             round((lost + 2.5) / DT),
-            until=lambda: len(proxy.forced_drops) == lost
-            and any(t > proxy.forced_drops[-1] for t in proxy.heartbeats_forwarded),
+            until=lambda: (
+                len(proxy.forced_drops) == lost
+                and any(t > proxy.forced_drops[-1] for t in proxy.heartbeats_forwarded)
+            ),
         )
         log += hover(setup.px4, 50)
         assert len(proxy.forced_drops) == lost

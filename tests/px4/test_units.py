@@ -367,9 +367,7 @@ def test_telemetry_is_kept_in_its_own_timestamp_order(stamps: list[int]) -> None
     rx._sort(from_system(heartbeat(), 1), 0.0)
     kept = []
     for stamp in stamps:
-        rx._sort(
-            from_system(mavlink2.MAVLink_attitude_message(stamp, 0, 0, 0, 0, 0, 0), 1), 0.01
-        )
+        rx._sort(from_system(mavlink2.MAVLink_attitude_message(stamp, 0, 0, 0, 0, 0, 0), 1), 0.01)
         kept.append(rx.latest["ATTITUDE"].time_boot_ms)
     assert kept == [max(stamps[: k + 1]) for k in range(len(stamps))]  # never backwards
     newer = sum(1 for k, s in enumerate(stamps) if s > max(stamps[:k], default=-1))
