@@ -20,6 +20,7 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m mypy hybrid_deepc
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
