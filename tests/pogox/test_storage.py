@@ -7,6 +7,7 @@ or in one warning naming the file and a recompute, never in a traceback.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -72,24 +73,36 @@ def test_killed_collect_keeps_its_finished_cycles_and_resumes(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     rng = np.random.default_rng()
-    after, delay = int(rng.integers(1, 5)), float(rng.uniform(0.0, 0.2))  # a random moment
-    moment = f"killed {delay:.3f} s after commit {after}"
+    after = int(rng.integers(1, 5))
     out = tmp_path / "data"
     command = [sys.executable, "-m", "hybrid_deepc.cli", "pogox", "collect", "--terrain", "rigid"]
     command += ["--cycles", str(CYCLES), "--out", str(out), "--no-progress"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 300
-        while committed_cycles(out) < after and process.poll() is None:
-            assert time.monotonic() < deadline, "the collection made no progress"
-            time.sleep(0.01)
-        time.sleep(delay)
-        process.send_signal(signal_number)
-        _, stderr = process.communicate(timeout=120)
-    finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
+    # A rigid-floor cycle can take only milliseconds on a quiet machine: the child is
+    # stopped (SIGSTOP) at a random moment after its commit `after`, then sent the signal.
+    # An attempt in which it had already committed every cycle is not an interruption
+    # and is tried again, with less delay (bounded).
+    for attempt, delay in enumerate([float(rng.uniform(0.0, 0.2)), 0.05, 0.0, 0.0, 0.0]):
+        moment = f"killed {delay:.3f} s after commit {after} (attempt {attempt + 1})"
+        shutil.rmtree(out, ignore_errors=True)
+        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            deadline = time.monotonic() + 300
+            while committed_cycles(out) < after and process.poll() is None:
+                assert time.monotonic() < deadline, "the collection made no progress"
+                time.sleep(0.01)
+            time.sleep(delay)
+            process.send_signal(signal.SIGSTOP)
+            if process.poll() is None and committed_cycles(out) < CYCLES:
+                process.send_signal(signal_number)
+                process.send_signal(signal.SIGCONT)
+                _, stderr = process.communicate(timeout=120)
+                break
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    else:
+        pytest.fail("the collection finished every time before it could be interrupted")
     assert process.returncode == (130 if signal_number == signal.SIGINT else -9), (moment, stderr)
     kept = assert_consistent(out)
     assert after <= kept < CYCLES, moment
