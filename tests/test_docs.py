@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import argparse
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from hybrid_deepc.cli import build_parser
+from tests.code_blocks import run_block
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
@@ -53,14 +52,7 @@ def test_pages_have_runnable_blocks() -> None:
 
 @pytest.mark.parametrize("code", BLOCKS)
 def test_python_block_runs(code: str, tmp_path: Path) -> None:
-    result = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    result = run_block(code, tmp_path)
     assert result.returncode == 0, result.stderr
 
 

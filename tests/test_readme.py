@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from tests.code_blocks import run_block
 
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
@@ -62,13 +62,6 @@ PYTHON_BLOCKS = [code for language, code in code_blocks(README) if language == "
     "code", PYTHON_BLOCKS, ids=[f"block{i}" for i in range(len(PYTHON_BLOCKS))]
 )
 def test_python_block_runs(code: str, tmp_path: Path) -> None:
-    result = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    result = run_block(code, tmp_path)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip(), "every README example prints its result"
