@@ -40,6 +40,16 @@ KILL_CONFIG = CollectionConfig(cycles=CYCLES)
 SMALL = CollectionConfig(cycles=7)
 
 
+def default_interrupt() -> None:
+    """In the child before exec: SIGINT handled by default.
+
+    A shell without job control starts background commands with SIGINT ignored,
+    and a Python started so ignores Ctrl-C for good (no KeyboardInterrupt): a
+    test run from such a job would see the collection finish, not interrupted.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def committed_cycles(folder: Path) -> int:
     """Cycles of the last commit in ``folder`` (0 before the first)."""
     try:
@@ -84,7 +94,12 @@ def test_killed_collect_keeps_its_finished_cycles_and_resumes(
     for attempt, delay in enumerate([float(rng.uniform(0.0, 0.2)), 0.05, 0.0, 0.0, 0.0]):
         moment = f"killed {delay:.3f} s after commit {after} (attempt {attempt + 1})"
         shutil.rmtree(out, ignore_errors=True)
-        process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            preexec_fn=default_interrupt,
+        )
         try:
             deadline = time.monotonic() + 300
             while committed_cycles(out) < after and process.poll() is None:
