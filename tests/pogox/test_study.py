@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from problems.pogox.checks.study import Hops, merge, metric, ratio_interval, split_hops
+from problems.pogox.checks.study import (
+    RUNS,
+    Hops,
+    load_cell,
+    merge,
+    metric,
+    ratio_interval,
+    save_cell,
+    split_hops,
+)
 
 DT = 0.005
 
@@ -59,3 +70,40 @@ def test_the_ratio_of_a_run_to_itself_is_one_and_its_interval_holds_it() -> None
     assert point == pytest.approx(2.0) and low < 2.0 < high
     assert ratio_interval(twice, hops, "thrust_effort", np.random.default_rng(1), 50)[0] == 2.0
     assert merge([hops, twice]).size == 2 * hops.size
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    hops=st.integers(2, 5),
+    steps=st.integers(9, 30),
+    offsets=st.lists(st.floats(1e-3, 0.1), min_size=3, max_size=3),
+)
+def test_a_saved_cell_reads_back_bit_for_bit_for_its_settings_only(
+    tmp_path_factory: pytest.TempPathFactory, hops: int, steps: int, offsets: list[float]
+) -> None:
+    folder: Path = tmp_path_factory.mktemp("cell")
+    runs = {
+        run: split_hops(synthetic_log(hops, steps, offset), 1.0, (steps // 3) * DT, DT)
+        for run, offset in zip(RUNS, offsets, strict=True)
+    }
+    reports = [{"controller": c, "plan": p, "fell": False, "fallbacks": 0} for p, c in RUNS]
+    settings_ = {"terrain": "flex", "apex": 1.3, "seed": 2, "cycles": hops}
+    assert load_cell(folder, settings_) is None
+    save_cell(folder, settings_, runs, reports)
+    loaded = load_cell(folder, settings_)
+    assert loaded is not None
+    hops_back, reports_back = loaded
+    assert reports_back == reports
+    for run in RUNS:
+        for table, back in (
+            (runs[run].squares, hops_back[run].squares),
+            (runs[run].counts, hops_back[run].counts),
+            (runs[run].values, hops_back[run].values),
+        ):
+            assert table.keys() == back.keys()
+            for name in table:
+                np.testing.assert_array_equal(back[name], table[name])
+    assert load_cell(folder, settings_ | {"cycles": hops + 1}) is None
+    assert load_cell(folder, settings_ | {"seed": 3}) is None
+    (folder / "hops.npz").write_bytes(b"cut")
+    assert load_cell(folder, settings_) is None

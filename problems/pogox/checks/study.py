@@ -17,6 +17,12 @@ the apex error, the touchdown timing error and the thrust effort
 errors pooled over hops, and of the mean effort, come with 95 % percentile
 bootstrap intervals that resample the hops of each side independently.
 
+A finished cell is saved in its folder (:func:`save_cell`: the hops of its
+three runs and their own metrics) so that a later study can read it back
+(:func:`load_cell`) instead of running it again; a run is deterministic (the
+same seed gives the same metrics, to the bit), so a cell read back is the
+cell that would be run.
+
 Comparisons (:data:`COMPARISONS`): ``pipeline`` (DAMP + dapc over
 spring-damper plan + sd-mpc) and ``same-plan`` (dapc over sd-mpc, both on the
 DAMP plan).
@@ -25,10 +31,14 @@ DAMP plan).
 from __future__ import annotations
 
 import csv
+import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from hybrid_deepc.io import atomic_write
 
 #: (comparison, the data-augmented run, the baseline run); runs are (plan, controller).
 COMPARISONS = (
@@ -167,3 +177,58 @@ def write_csv(rows: list[dict[str, object]], path: Path) -> None:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
+
+
+#: The files of a saved cell in its folder.
+CELL_HOPS, CELL_RUNS = "hops.npz", "cell.json"
+
+
+def save_cell(
+    folder: Path,
+    settings: dict[str, object],
+    hops: dict[tuple[str, str], Hops],
+    reports: list[dict[str, object]],
+) -> None:
+    """Save a finished cell: its hops per run and the runs' own metrics.
+
+    ``settings`` (the cell's terrain, apex, seed and cycles) is saved with it;
+    :func:`load_cell` reads the cell back only for the same settings. The
+    metrics file is written last, so a cell cut short while saving is not read back.
+    """
+    arrays = {}
+    for (plan, controller), run in hops.items():
+        for kind, table in (
+            ("squares", run.squares),
+            ("counts", run.counts),
+            ("values", run.values),
+        ):
+            for name, values in table.items():
+                arrays[f"{plan}/{controller}/{kind}/{name}"] = values
+    atomic_write(folder / CELL_HOPS, lambda handle: np.savez(handle, **arrays))
+    atomic_write(folder / CELL_RUNS, json.dumps({"settings": settings, "runs": reports}))
+
+
+def load_cell(
+    folder: Path, settings: dict[str, object], runs: tuple[tuple[str, str], ...] = RUNS
+) -> tuple[dict[tuple[str, str], Hops], list[dict[str, object]]] | None:
+    """The cell :func:`save_cell` saved in ``folder`` for these ``settings``, or None.
+
+    None when no cell is saved there, the saved one is for other settings, or
+    a file of it is cut or damaged.
+    """
+    try:
+        saved = json.loads((folder / CELL_RUNS).read_text())
+        if saved.get("settings") != settings:
+            return None
+        with np.load(folder / CELL_HOPS) as arrays:
+            hops = {
+                (plan, controller): Hops(
+                    {n: arrays[f"{plan}/{controller}/squares/{n}"] for n in RMS_METRICS},
+                    {n: arrays[f"{plan}/{controller}/counts/{n}"] for n in RMS_METRICS},
+                    {n: arrays[f"{plan}/{controller}/values/{n}"] for n in MEAN_METRICS},
+                )
+                for plan, controller in runs
+            }
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return None
+    return hops, list(saved["runs"])

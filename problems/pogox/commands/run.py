@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     reference = references[plan]
     result = run_one(args.controller, args, reference, models, out, plan)
     plots = [out / f"{args.controller}_tracking.png", out / f"{args.controller}_step_times.png"]
-    plot_tracking([result], reference, plots[0])
+    plot_tracking([result], {plan: reference}, plots[0])
     plot_step_times([result], SimulationParams().dt * 1e3, plots[1])
     if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
         plots.append(out / f"{args.controller}_force_prediction.png")
@@ -256,8 +256,7 @@ def compare(args: argparse.Namespace) -> int:
     else:
         runs = [(next(iter(references)), name) for name in CONTROLLERS]
     results = [run_one(name, args, references[plan], models, out, plan) for plan, name in runs]
-    reference = references[runs[0][0]]
-    plot_tracking(results, reference, out / "compare_tracking.png")
+    plot_tracking(results, references, out / "compare_tracking.png")
     plot_step_times(results, SimulationParams().dt * 1e3, out / "compare_step_times.png")
     plot_force_predictions(results, out / "force_prediction.png")
     objects = [summary(result) for result in results]

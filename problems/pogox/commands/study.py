@@ -5,7 +5,12 @@ engine can call); see :mod:`problems.pogox.checks.study` for what is measured.
 Outputs in ``--out`` (default ``runs/pogox-study``): ``cells.csv`` (every
 cell, comparison and metric), ``table.csv`` and ``table.md`` (seeds pooled
 per terrain and apex), ``ratios.png`` (a heatmap of the pooled ratios) and
-``runs.csv`` (each run's own metrics: fell, fallbacks, ...).
+``runs.csv`` (each run's own metrics: fell, fallbacks, ...). Each cell's
+folder ``logs/<terrain>-<apex>-<seed>`` keeps its runs' logs and the saved
+cell (:func:`~problems.pogox.checks.study.save_cell`); with ``--reuse`` a
+cell saved there with the same cycles is read back instead of run again, so
+that a study cut short goes on where it stopped and a table over more cells
+reuses the cells already run.
 """
 
 from __future__ import annotations
@@ -16,7 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-from problems.pogox.checks.study import RUNS, Hops, comparison_rows, merge, split_hops, write_csv
+from problems.pogox.checks.study import (
+    RUNS,
+    Hops,
+    comparison_rows,
+    load_cell,
+    merge,
+    save_cell,
+    split_hops,
+    write_csv,
+)
 from problems.pogox.commands import run as run_command
 from problems.pogox.robot.params import SimulationParams
 
@@ -34,16 +48,27 @@ TABLE = (
 
 
 def study_cell(
-    terrain: str, apex: float, seed: int, cycles: int = 10, out: Path | None = None
+    terrain: str,
+    apex: float,
+    seed: int,
+    cycles: int = 10,
+    out: Path | None = None,
+    reuse: bool = False,
 ) -> tuple[dict[tuple[str, str], Hops], list[dict[str, object]]]:
     """The three runs of one cell: their hops and their own metrics.
 
     Every option but the terrain, apex, noise seed and cycles is at ``pogox
     compare``'s default (MHE, sensor noise on); the dataset and the plans are
-    collected and planned when not cached.
+    collected and planned when not cached. The cell is saved in its folder
+    under ``out``; with ``reuse`` a cell saved there for the same settings is
+    read back instead of run.
     """
     out = out or Path("runs") / "pogox-study" / "logs"
     folder = out / f"{terrain}-{apex:.2f}-{seed}"
+    settings: dict[str, object] = {"terrain": terrain, "apex": apex, "seed": seed, "cycles": cycles}
+    saved = load_cell(folder, settings) if reuse else None
+    if saved is not None:
+        return saved
     parser = argparse.ArgumentParser()
     run_command.register_compare(parser.add_subparsers())
     arguments = ["compare", "--terrain", terrain, "--apex", str(apex), "--noise"]
@@ -60,6 +85,7 @@ def study_cell(
             {"terrain": terrain, "apex": apex, "seed": seed}
             | {k: v for k, v in run_command.summary(result).items() if k != "solve_ms"}
         )
+    save_cell(folder, settings, hops, reports)
     return hops, reports
 
 
@@ -119,7 +145,9 @@ def run(args: argparse.Namespace) -> int:
         for apex in args.apexes:
             seeds: list[dict[tuple[str, str], Hops]] = []
             for seed in args.seeds:
-                hops, cell_reports = study_cell(terrain, apex, seed, args.cycles, out / "logs")
+                hops, cell_reports = study_cell(
+                    terrain, apex, seed, args.cycles, out / "logs", args.reuse
+                )
                 seeds.append(hops)
                 reports += cell_reports
                 cell = {"terrain": terrain, "apex": apex, "seed": seed}
@@ -147,4 +175,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cycles", type=int, default=10, help="plan periods per run")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     parser.add_argument("--out", default="runs/pogox-study", help="output folder")
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="read back the cells saved in --out for the same cycles instead of running them",
+    )
     parser.set_defaults(handler=run)

@@ -8,46 +8,65 @@ import numpy as np
 
 from problems.pogox.control.loop import RunResult
 from problems.pogox.control.metrics import FORCE_LOOKAHEAD
+from problems.pogox.control.reference import PLAN_LABELS
 from problems.pogox.plotting import pyplot
 from problems.pogox.types import TrackedHop
 
 
-def plot_tracking(results: list[RunResult], reference: TrackedHop, path: Path) -> None:
-    """Height, velocity and contact sequence against the reference (thesis Figure 3.4)."""
+def run_label(result: RunResult) -> str:
+    """The run's controller and the plan it tracked, e.g. ``"sd-mpc on the DAMP plan"``."""
+    plan = str(result.metrics["plan"])
+    return f"{result.controller} on the {PLAN_LABELS.get(plan, plan)} plan"
+
+
+def plot_tracking(results: list[RunResult], references: dict[str, TrackedHop], path: Path) -> None:
+    """Height, velocity and contact sequence against the plans (thesis Figure 3.4).
+
+    Each run's curves are labelled with its controller and the plan it tracked
+    (its ``"plan"`` metric, a key of ``references``); each plan the runs
+    tracked is drawn once, dashed, with its planned ground phase, and each
+    run's height error is to its own plan.
+    """
     plt = pyplot()
     figure, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    first = results[0].samples
-    time_s = first["time"].astype(float)
-    axes[0].plot(time_s, first["z_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
-    axes[1].plot(time_s, first["zdot_ref"].astype(float), "k--", lw=1.2, label="reference (plan)")
-    planned = (first["cycle_time"].astype(float) >= reference.touchdown_time) & (
-        first["cycle_time"].astype(float) < reference.liftoff_time
-    )
-    axes[3].fill_between(
-        time_s, 0, planned.astype(float), step="post", color="0.85", label="planned ground phase"
-    )
+    plans = list(dict.fromkeys(str(r.metrics["plan"]) for r in results))
+    for index, plan in enumerate(plans):
+        s = next(r for r in results if r.metrics["plan"] == plan).samples
+        time_s = s["time"].astype(float)
+        style = {"color": str(0.45 * index), "ls": ("--", ":")[index % 2], "lw": 1.2}
+        label = f"{PLAN_LABELS.get(plan, plan)} plan"
+        axes[0].plot(time_s, s["z_ref"].astype(float), label=label, **style)
+        axes[1].plot(time_s, s["zdot_ref"].astype(float), label=label, **style)
+        cycle_time = s["cycle_time"].astype(float)
+        reference = references[plan]
+        planned = (cycle_time >= reference.touchdown_time) & (cycle_time < reference.liftoff_time)
+        axes[3].fill_between(
+            time_s,
+            0,
+            planned.astype(float) * (1 - 0.1 * index),
+            step="post",
+            color=str(0.85 - 0.1 * index),
+            alpha=0.7,
+            label=f"{label}: ground phase",
+        )
     for offset, result in enumerate(results):
         s = result.samples
         t = s["time"].astype(float)
-        axes[0].plot(t, s["z"].astype(float), lw=1, label=result.controller)
-        axes[1].plot(t, s["zdot"].astype(float), lw=1, label=result.controller)
-        axes[2].plot(
-            t,
-            1e3 * (s["z"].astype(float) - s["z_ref"].astype(float)),
-            lw=1,
-            label=result.controller,
-        )
+        label = run_label(result)
+        axes[0].plot(t, s["z"].astype(float), lw=1, label=label)
+        axes[1].plot(t, s["zdot"].astype(float), lw=1, label=label)
+        axes[2].plot(t, 1e3 * (s["z"].astype(float) - s["z_ref"].astype(float)), lw=1, label=label)
         axes[3].step(
             t,
             s["contact"].astype(float) * (1 - 0.1 * offset),
             where="post",
             lw=1,
-            label=f"{result.controller} contact",
+            label=f"{label}: contact",
         )
 
     axes[0].set_ylabel("height z (m)")
     axes[1].set_ylabel("velocity (m/s)")
-    axes[2].set_ylabel("height error (mm)")
+    axes[2].set_ylabel("height error to its plan (mm)")
     axes[3].set_ylabel("contact")
     axes[3].set_xlabel("time (s)")
     for axis in axes:

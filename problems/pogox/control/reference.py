@@ -155,6 +155,8 @@ class PlannedHop:
 
 #: The plans of :func:`planned_hops` by name: DAMP and its spring-damper twin (``pogox plan``).
 PLANS = ("damp", "spring-damper")
+#: What a plan is called in plots and sources, by plan name (``"recorded"``: :func:`recorded_hop`).
+PLAN_LABELS = {"damp": "DAMP", "spring-damper": "spring-damper", "recorded": "recorded"}
 
 
 def default_plan_folder(terrain: str, apex: float) -> Path:
@@ -211,8 +213,10 @@ def planned_hops(
         write_outputs(result, folder, dataset_folder)
         fresh = ", planned now"
     return {
-        name: PlannedHop(load_plan(folders[name]), f"{label} plan ({folders[name]}{fresh})")
-        for name, label in zip(PLANS, ("DAMP", "spring-damper"), strict=True)
+        name: PlannedHop(
+            load_plan(folders[name]), f"{PLAN_LABELS[name]} plan ({folders[name]}{fresh})"
+        )
+        for name in PLANS
     }
 
 
