@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,6 +13,9 @@ from problems.pogox.control.reference import PLAN_LABELS
 from problems.pogox.plotting import pyplot
 from problems.pogox.types import TrackedHop
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 
 def run_label(result: RunResult) -> str:
     """The run's controller and the plan it tracked, e.g. ``"sd-mpc on the DAMP plan"``."""
@@ -20,12 +24,21 @@ def run_label(result: RunResult) -> str:
 
 
 def plot_tracking(results: list[RunResult], references: dict[str, TrackedHop], path: Path) -> None:
+    """Save :func:`tracking_figure` of these runs to ``path`` (PNG)."""
+    plt = pyplot()
+    figure = tracking_figure(results, references)
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def tracking_figure(results: list[RunResult], references: dict[str, TrackedHop]) -> Figure:
     """Height, velocity and contact sequence against the plans (thesis Figure 3.4).
 
     Each run's curves are labelled with its controller and the plan it tracked
     (its ``"plan"`` metric, a key of ``references``); each plan the runs
-    tracked is drawn once, dashed, with its planned ground phase, and each
-    run's height error is to its own plan.
+    tracked is drawn once, dashed or dotted, with its planned ground phase,
+    and each run's height error is to its own plan. Four panels: height (m),
+    velocity (m/s), height error (mm), contact.
     """
     plt = pyplot()
     figure, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
@@ -72,8 +85,7 @@ def plot_tracking(results: list[RunResult], references: dict[str, TrackedHop], p
     for axis in axes:
         axis.legend(loc="upper right", fontsize=7)
     figure.tight_layout()
-    figure.savefig(path, dpi=120)
-    plt.close(figure)
+    return figure
 
 
 def plot_force_predictions(results: list[RunResult], path: Path) -> bool:
