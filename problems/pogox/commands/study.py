@@ -5,7 +5,9 @@ engine can call); see :mod:`problems.pogox.checks.study` for what is measured.
 Outputs in ``--out`` (default ``runs/pogox-study``): ``cells.csv`` (every
 cell, comparison and metric), ``table.csv`` and ``table.md`` (seeds pooled
 per terrain and apex), ``ratios.png`` (a heatmap of the pooled ratios) and
-``runs.csv`` (each run's own metrics: fell, fallbacks, ...). Each cell's
+``runs.csv`` (each run's own metrics: fell, fallbacks, ...) and
+``ground_law.csv`` (per terrain and apex, how far the leg force in the runs'
+contacts is from an affine law: :mod:`problems.pogox.checks.ground_law`). Each cell's
 folder ``logs/<terrain>-<apex>-<seed>`` keeps its runs' logs and the saved
 cell (:func:`~problems.pogox.checks.study.save_cell`); with ``--reuse`` a
 cell saved there with the same cycles is read back instead of run again, so
@@ -21,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from problems.pogox.checks.ground_law import ground_law
 from problems.pogox.checks.study import (
     RUNS,
     Hops,
@@ -32,6 +35,7 @@ from problems.pogox.checks.study import (
     write_csv,
 )
 from problems.pogox.commands import run as run_command
+from problems.pogox.control.recorder import read_log
 from problems.pogox.robot.params import SimulationParams
 
 TERRAINS = ("mattress", "air-mattress", "flex")
@@ -45,6 +49,11 @@ TABLE = (
     ("pipeline", "apex_error"),
     ("pipeline", "thrust_effort"),
 )
+
+
+def cell_name(terrain: str, apex: float, seed: int) -> str:
+    """The folder of a cell's logs and saved results, e.g. ``mattress-1.30-0``."""
+    return f"{terrain}-{apex:.2f}-{seed}"
 
 
 def study_cell(
@@ -64,7 +73,7 @@ def study_cell(
     read back instead of run.
     """
     out = out or Path("runs") / "pogox-study" / "logs"
-    folder = out / f"{terrain}-{apex:.2f}-{seed}"
+    folder = out / cell_name(terrain, apex, seed)
     settings: dict[str, object] = {"terrain": terrain, "apex": apex, "seed": seed, "cycles": cycles}
     saved = load_cell(folder, settings) if reuse else None
     if saved is not None:
@@ -141,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
     cell_rows: list[dict[str, object]] = []
     pooled_rows: list[dict[str, object]] = []
     reports: list[dict[str, object]] = []
+    law_rows: list[dict[str, object]] = []
     for terrain in args.terrains:
         for apex in args.apexes:
             seeds: list[dict[tuple[str, str], Hops]] = []
@@ -160,6 +170,15 @@ def run(args: argparse.Namespace) -> int:
             write_csv(pooled_rows, out / "table.csv")
             (out / "table.md").write_text(markdown(pooled_rows) + "\n")
             heatmap(pooled_rows, out / "ratios.png")
+            logs = [
+                read_log(path)
+                for seed in args.seeds
+                for path in sorted(
+                    (out / "logs" / cell_name(terrain, apex, seed)).glob("*_log.csv")
+                )
+            ]
+            law_rows.append({"terrain": terrain, "apex": apex} | ground_law(logs))
+            write_csv(law_rows, out / "ground_law.csv")
     print(markdown(pooled_rows))
     return 0
 
