@@ -107,3 +107,44 @@ def test_a_saved_cell_reads_back_bit_for_bit_for_its_settings_only(
     assert load_cell(folder, settings_ | {"seed": 3}) is None
     (folder / "hops.npz").write_bytes(b"cut")
     assert load_cell(folder, settings_) is None
+
+
+def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hybrid_deepc.cli import main
+    from problems.pogox.commands import run as run_command
+    from problems.pogox.commands.study import cell_name
+
+    def no_loop(*_: object) -> None:
+        raise AssertionError("a saved cell was run again")
+
+    monkeypatch.setattr(run_command, "prepare", no_loop)
+    out = tmp_path / "study"
+    offsets = {("damp", "dapc"): 0.01, ("spring-damper", "sd-mpc"): 0.02, ("damp", "sd-mpc"): 0.04}
+    for seed in (0, 1):
+        folder = out / "logs" / cell_name("flex", 1.3, seed)
+        folder.mkdir(parents=True)
+        runs = {}
+        for (plan, controller), offset in offsets.items():
+            log = synthetic_log(4, 30, offset)
+            log["zdot"] = np.gradient(log["z"]) / DT
+            log["force_true"] = np.where(log["contact"] == 1, -900 * (log["z"] - 1.0), np.nan)
+            log["force_predicted"] = log["force_true"] + 3 * offset
+            with (folder / f"{plan}_{controller}_log.csv").open("w") as handle:
+                handle.write(",".join(log) + "\n")
+                for row in zip(*log.values(), strict=True):
+                    handle.write(",".join(repr(float(v)) for v in row) + "\n")
+            runs[(plan, controller)] = split_hops(log, 1.3, 9 * DT, DT)  # touchdown 1 step late
+        settings_ = {"terrain": "flex", "apex": 1.3, "seed": seed, "cycles": 4}
+        save_cell(folder, settings_, runs, [{"controller": c, "plan": p} for p, c in offsets])
+    arguments = ["pogox", "study", "--terrains", "flex", "--apexes", "1.3", "--seeds", "0", "1"]
+    assert main([*arguments, "--cycles", "4", "--out", str(out), "--reuse"]) == 0
+    table = (out / "table.md").read_text()
+    # force prediction (same plan) 3*0.01 over 3*0.04, height 0.01 over 0.02 and over 0.04
+    assert "| flex | 1.3 | 0.25 [0.25, 0.25] | 0.50 [0.50, 0.50] | 0.25 [0.25, 0.25] |" in table
+    assert (out / "ratios.png").stat().st_size > 0
+    law = (out / "ground_law.csv").read_text().splitlines()
+    assert law[0].startswith("terrain,apex,affine_nrmse,cubic_nrmse")
+    assert float(law[1].split(",")[2]) < 1e-9  # the synthetic force is affine in z
+    assert "flex" in capsys.readouterr().out
