@@ -19,6 +19,7 @@ from problems.pogox.checks.study import (
     save_cell,
     split_hops,
 )
+from problems.pogox.commands.study import verdict
 
 DT = 0.005
 
@@ -121,7 +122,7 @@ def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
 
     monkeypatch.setattr(run_command, "prepare", no_loop)
     out = tmp_path / "study"
-    offsets = {("damp", "dapc"): 0.01, ("spring-damper", "sd-mpc"): 0.02, ("damp", "sd-mpc"): 0.04}
+    offsets = {("damp", "dapc"): 0.01, ("spring-damper", "sd-mpc"): 0.03, ("damp", "sd-mpc"): 0.04}
     for seed in (0, 1):
         folder = out / "logs" / cell_name("flex", 1.3, seed)
         folder.mkdir(parents=True)
@@ -137,14 +138,33 @@ def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
                     handle.write(",".join(repr(float(v)) for v in row) + "\n")
             runs[(plan, controller)] = split_hops(log, 1.3, 9 * DT, DT)  # touchdown 1 step late
         settings_ = {"terrain": "flex", "apex": 1.3, "seed": seed, "cycles": 4}
-        save_cell(folder, settings_, runs, [{"controller": c, "plan": p} for p, c in offsets])
+        reports = [
+            {"terrain": "flex", "apex": 1.3, "controller": c, "plan": p, "fell": False}
+            | {"fallbacks": 2 * seed if c == "dapc" else 0}
+            for p, c in offsets
+        ]
+        reports[1]["fell"] = seed == 1
+        save_cell(folder, settings_, runs, reports)
     arguments = ["pogox", "study", "--terrains", "flex", "--apexes", "1.3", "--seeds", "0", "1"]
     assert main([*arguments, "--cycles", "4", "--out", str(out), "--reuse"]) == 0
     table = (out / "table.md").read_text()
-    # force prediction (same plan) 3*0.01 over 3*0.04, height 0.01 over 0.02 and over 0.04
-    assert "| flex | 1.3 | 0.25 [0.25, 0.25] | 0.50 [0.50, 0.50] | 0.25 [0.25, 0.25] |" in table
+    # force prediction (same plan) 3*0.01 over 3*0.04, height 0.01 over 0.03 and over 0.04
+    assert "| flex | 1.3 | 0.25 [0.25, 0.25] | 0.33 [0.33, 0.33] | 0.25 [0.25, 0.25] |" in table
+    assert "| 1.33 [1.33, 1.33] | yes | yes | yes | 1 | 2 |" in table  # same-mpc; goals; falls
     assert (out / "ratios.png").stat().st_size > 0
     law = (out / "ground_law.csv").read_text().splitlines()
     assert law[0].startswith("terrain,apex,affine_nrmse,cubic_nrmse")
     assert float(law[1].split(",")[2]) < 1e-9  # the synthetic force is affine in z
     assert "flex" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "expected"),
+    [(0.3, 0.5, "yes"), (0.45, 0.55, "open"), (0.5001, 0.7, "no"), (1.2, 1.3, "no")],
+)
+def test_a_goal_holds_only_when_the_whole_interval_meets_it(
+    low: float, high: float, expected: str
+) -> None:
+    assert (
+        verdict({"ratio": (low + high) / 2, "ratio_low": low, "ratio_high": high}, 0.5) == expected
+    )

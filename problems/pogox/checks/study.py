@@ -24,8 +24,9 @@ same seed gives the same metrics, to the bit), so a cell read back is the
 cell that would be run.
 
 Comparisons (:data:`COMPARISONS`): ``pipeline`` (DAMP + dapc over
-spring-damper plan + sd-mpc) and ``same-plan`` (dapc over sd-mpc, both on the
-DAMP plan).
+spring-damper plan + sd-mpc), ``same-plan`` (dapc over sd-mpc, both on the
+DAMP plan) and ``same-mpc`` (sd-mpc on the DAMP plan over sd-mpc on the
+spring-damper plan: what the plan's ground model changes once the loop is closed).
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ from hybrid_deepc.io import atomic_write
 COMPARISONS = (
     ("pipeline", ("damp", "dapc"), ("spring-damper", "sd-mpc")),
     ("same-plan", ("damp", "dapc"), ("damp", "sd-mpc")),
+    ("same-mpc", ("damp", "sd-mpc"), ("spring-damper", "sd-mpc")),
 )
 #: The runs of a cell.
 RUNS = (("damp", "dapc"), ("spring-damper", "sd-mpc"), ("damp", "sd-mpc"))

@@ -48,7 +48,25 @@ TABLE = (
     ("same-plan", "height"),
     ("pipeline", "apex_error"),
     ("pipeline", "thrust_effort"),
+    ("same-mpc", "height"),
 )
+#: The goals of the evidence: (comparison, metric, the largest ratio that meets it).
+GOALS = (
+    ("same-plan", "force_prediction", 0.5),
+    ("pipeline", "height", 0.5),
+    ("same-plan", "height", 1.1),
+)
+
+
+def verdict(row: dict[str, object], bound: float) -> str:
+    """Whether a ratio row meets a goal of at most ``bound``.
+
+    ``yes`` when its whole 95 % interval is at most ``bound``, ``no`` when all
+    of it is above, ``open`` when the interval holds ``bound``.
+    """
+    if float(row["ratio_high"]) <= bound:
+        return "yes"
+    return "no" if float(row["ratio_low"]) > bound else "open"
 
 
 def cell_name(terrain: str, apex: float, seed: int) -> str:
@@ -98,21 +116,31 @@ def study_cell(
     return hops, reports
 
 
-def markdown(rows: list[dict[str, object]]) -> str:
-    """The pooled table: one line per terrain and apex, ratio [95 % interval] per column."""
+def markdown(rows: list[dict[str, object]], reports: list[dict[str, object]]) -> str:
+    """The pooled table: one line per terrain and apex.
+
+    Columns: ratio [95 % interval] per :data:`TABLE` entry, the verdict on each
+    of :data:`GOALS` (:func:`verdict`), and the falls and fallbacks of the
+    cell's runs (``reports``).
+    """
     header = " | ".join(f"{c} {m}" for c, m in TABLE)
-    lines = [f"| terrain | apex (m) | {header} |", "|---|---|" + "---|" * len(TABLE)]
+    goals = " | ".join(f"{c} {m} <= {bound}" for c, m, bound in GOALS)
+    columns = len(TABLE) + len(GOALS) + 2
+    lines = [
+        f"| terrain | apex (m) | {header} | {goals} | falls | fallbacks |",
+        "|---|---|" + "---|" * columns,
+    ]
+    by_key = {(r["terrain"], r["apex"], r["comparison"], r["metric"]): r for r in rows}
     cells = sorted({(r["terrain"], r["apex"]) for r in rows}, key=lambda c: (c[0], c[1]))
     for terrain, apex in cells:
         entries = []
         for comparison, name in TABLE:
-            row = next(
-                r
-                for r in rows
-                if (r["terrain"], r["apex"], r["comparison"], r["metric"])
-                == (terrain, apex, comparison, name)
-            )
+            row = by_key[(terrain, apex, comparison, name)]
             entries.append(f"{row['ratio']:.2f} [{row['ratio_low']:.2f}, {row['ratio_high']:.2f}]")
+        entries += [verdict(by_key[(terrain, apex, c, m)], bound) for c, m, bound in GOALS]
+        runs = [r for r in reports if (r["terrain"], r["apex"]) == (terrain, apex)]
+        entries.append(str(sum(bool(r["fell"]) for r in runs)))
+        entries.append(str(sum(int(r["fallbacks"]) for r in runs)))
         lines.append(f"| {terrain} | {apex} | " + " | ".join(entries) + " |")
     return "\n".join(lines)
 
@@ -168,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
             pooled = {key: merge([s[key] for s in seeds]) for key in RUNS}
             pooled_rows += comparison_rows({"terrain": terrain, "apex": apex}, pooled, rng)
             write_csv(pooled_rows, out / "table.csv")
-            (out / "table.md").write_text(markdown(pooled_rows) + "\n")
+            (out / "table.md").write_text(markdown(pooled_rows, reports) + "\n")
             heatmap(pooled_rows, out / "ratios.png")
             logs = [
                 read_log(path)
@@ -179,7 +207,7 @@ def run(args: argparse.Namespace) -> int:
             ]
             law_rows.append({"terrain": terrain, "apex": apex} | ground_law(logs))
             write_csv(law_rows, out / "ground_law.csv")
-    print(markdown(pooled_rows))
+    print(markdown(pooled_rows, reports))
     return 0
 
 
