@@ -76,3 +76,5 @@ def test_logs_are_pooled_and_a_flat_force_is_refused() -> None:
     assert split["samples"] == 50
     with pytest.raises(DataError, match="10 contact samples"):
         ground_law([contact_log(z, zdot, np.full(100, 3.0))])
+    with pytest.raises(DataError, match="got 0"):
+        ground_law([])

@@ -26,7 +26,7 @@ from hybrid_deepc.errors import DataError
 
 def contact_samples(logs: Iterable[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
     """The contact samples of several logs: ``(z, zdot)`` of shape (n, 2) and the force (n,)."""
-    states, forces = [], []
+    states, forces = [np.empty((0, 2))], [np.empty(0)]
     for log in logs:
         contact = log["contact"].astype(bool)
         force = log["force_true"].astype(float)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -162,7 +163,7 @@ def heatmap(rows: list[dict[str, object]], path: Path) -> None:
         for (i, j), value in np.ndenumerate(grid):
             axis.text(j, i, f"{value:.2f}", ha="center", va="center", fontsize=8)
         axis.set_xticks(range(len(apexes)), [f"{a:.1f}" for a in apexes])
-        axis.set_yticks(range(len(terrains)), terrains)
+        axis.set_yticks(range(len(terrains)), terrains if axis is axes[0][0] else [])
         axis.set_title(f"{comparison}: {name}", fontsize=9)
         axis.set_xlabel("apex (m)")
     figure.colorbar(image, ax=axes[0].tolist(), shrink=0.8, label="dapc side / baseline")
@@ -205,8 +206,14 @@ def run(args: argparse.Namespace) -> int:
                     (out / "logs" / cell_name(terrain, apex, seed)).glob("*_log.csv")
                 )
             ]
-            law_rows.append({"terrain": terrain, "apex": apex} | ground_law(logs))
-            write_csv(law_rows, out / "ground_law.csv")
+            if logs:
+                law_rows.append({"terrain": terrain, "apex": apex} | ground_law(logs))
+                write_csv(law_rows, out / "ground_law.csv")
+            else:
+                print(
+                    f"no run logs of {terrain} {apex} m: left out of ground_law.csv",
+                    file=sys.stderr,
+                )
     print(markdown(pooled_rows, reports))
     return 0
 
