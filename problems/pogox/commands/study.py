@@ -12,7 +12,9 @@ folder ``logs/<terrain>-<apex>-<seed>`` keeps its runs' logs and the saved
 cell (:func:`~problems.pogox.checks.study.save_cell`); with ``--reuse`` a
 cell saved there with the same cycles is read back instead of run again, so
 that a study cut short goes on where it stopped and a table over more cells
-reuses the cells already run.
+reuses the cells already run. A saved cell does not know the code that ran
+it: after a change to the controllers, the plans or the plant, study into a
+new ``--out`` (or drop ``--reuse``).
 """
 
 from __future__ import annotations
