@@ -258,7 +258,10 @@ class CompiledQP:
     conditional_allowed : numpy.ndarray of bool, shape (len(conditional_rows), n_modes)
         Whether each conditional row is active in each mode.
     cost_R_theta, cost_r0, cost_W
-        Objective constant ``v' W v`` with ``v = R_theta theta + r0``.
+        Quadratic part ``v' W v`` of the objective constant, ``v = R_theta theta + r0``.
+    cost_h_theta, cost_h0
+        Linear part ``h_theta' theta + h0`` of the objective constant (from
+        linear cost terms).
     variables, parameters, constraints : dict of str to Block
         Layout of the named signals in ``x``, parameters in ``theta`` and
         constraint rows in ``A``.
@@ -283,6 +286,8 @@ class CompiledQP:
     cost_R_theta: sp.csr_matrix
     cost_r0: FloatArray
     cost_W: sp.csr_matrix
+    cost_h_theta: FloatArray
+    cost_h0: float
     variables: dict[str, Block]
     parameters: dict[str, Block]
     constraints: dict[str, Block]
@@ -394,14 +399,20 @@ class CompiledQP:
         return vector_map.vectors(vector_map.products(theta))
 
     def objective(self, x: FloatArray, theta: FloatArray) -> float:
-        """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector."""
+        """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector.
+
+        This is the problem's cost as declared (every term, constants included):
+        ``sum_t r_t' W r_t`` of each quadratic term and ``sum_t w_t' r_t`` of each
+        linear one. Solvers report ``1/2 x'Px + q'x`` only; the constant is
+        :meth:`objective_constant`.
+        """
         q = self.q0 + self._q_map @ theta
         return 0.5 * float(x @ (self.P @ x)) + float(q @ x) + self.objective_constant(theta)
 
     def objective_constant(self, theta: FloatArray) -> float:
         """The part of the cost that does not depend on ``x``."""
         v = self._cost_map @ theta + self.cost_r0
-        return float(v @ (self.cost_W @ v))
+        return float(v @ (self.cost_W @ v)) + float(self.cost_h_theta @ theta) + self.cost_h0
 
     def pack_parameters(
         self, values: Mapping[str, ArrayLike], theta: FloatArray | None = None
@@ -469,7 +480,7 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
     n, n_theta = problem.n_variables, problem.n_parameters
     if n == 0:
         raise ModelError("the problem declares no decision variables")
-    if not problem.constraints and not problem.costs:
+    if not problem.constraints and not problem.costs and not problem.linear_costs:
         raise ModelError("the problem has neither constraints nor costs")
     A_blocks, L_blocks, U_blocks, l0, u0, steps, allowed, rows = [], [], [], [], [], [], [], []
     constraints: dict[str, Block] = {}
@@ -511,6 +522,18 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         r0.append(expr.c)
         W_blocks.append(W)
 
+    h_theta, h0 = np.zeros(n_theta), 0.0
+    for linear in problem.linear_costs:
+        # sum_t w_t' r_t with r = X x + Theta theta + c and w = W_theta theta + w0 (never
+        # both theta-dependent: such terms are lifted by the model)
+        expr, weight = linear.expr, linear.weight
+        X, Theta = pad_columns(expr.X, n), pad_columns(expr.Theta, n_theta)
+        W_theta = pad_columns(weight.Theta, n_theta)
+        q0 += X.T @ weight.c
+        Q_theta = Q_theta + (X.T @ W_theta).tocsr()
+        h_theta += Theta.T @ weight.c + W_theta.T @ expr.c
+        h0 += float(weight.c @ expr.c)
+
     variables = {
         name: Block(signal.indices, signal.shape) for name, signal in problem.signals.items()
     }
@@ -539,6 +562,8 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         ),
         cost_r0=np.concatenate(r0) if r0 else np.zeros(0),
         cost_W=sp.csr_matrix(sp.block_diag(W_blocks)) if W_blocks else sp.csr_matrix((0, 0)),
+        cost_h_theta=h_theta,
+        cost_h0=h0,
         variables=variables,
         parameters=parameters,
         constraints=constraints,

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -34,7 +35,7 @@ from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.data import Trajectory, hankel_mosaic, persistency_of_excitation
 from hybrid_deepc.model.expressions import Affine, Constraint, ModelError, Parameter, Signal, hstack
 from hybrid_deepc.predictors.linear import LinearPredictor
-from hybrid_deepc.validation import positive_scalar, real_array
+from hybrid_deepc.validation import positive_scalar, real_array, real_scalar
 
 
 @dataclass
@@ -76,6 +77,26 @@ class CostTerm:
 
 
 @dataclass
+class LinearCostTerm:
+    """``sum_t w_t' r_t`` over the steps ``t`` of ``expr``.
+
+    Attributes
+    ----------
+    name : str
+    expr : Affine, shape (steps, dim)
+    weight : Affine, shape (steps, dim)
+        Constant or affine in the parameters only (never in the decision
+        variables); when it depends on parameters, ``expr`` does not (a term
+        whose weight and expression both do is lifted, see
+        :meth:`HybridMPC.minimize_linear`).
+    """
+
+    name: str
+    expr: Affine
+    weight: Affine
+
+
+@dataclass
 class DataBlock:
     """A data-augmented dynamics block ``y = G_future vec(inputs) + G_ini [u_ini; y_ini]``.
 
@@ -96,13 +117,29 @@ class DataBlock:
 
 @dataclass
 class DeePCBlock:
-    """A DeePC block with its decision variables ``g`` and slack ``sigma``."""
+    """A DeePC block with its decision variables ``g`` and slacks.
+
+    Attributes
+    ----------
+    name : str
+    g : Signal, shape (1, columns)
+        Weights of the Hankel columns.
+    sigma : Signal or None, shape (1, p * t_ini)
+        Slack on ``y_ini``; None when ``lambda_y`` is infinite (exact match).
+    sigma_u : Signal or None, shape (1, m * t_ini)
+        Slack on ``u_ini``; None unless ``u_ini_slack`` is given.
+    u_ini, y_ini : Parameter
+    """
 
     name: str
     g: Signal
-    sigma: Signal
+    sigma: Signal | None
     u_ini: Parameter
     y_ini: Parameter
+    sigma_u: Signal | None = None
+
+
+Norm = Literal["l2", "l1"]
 
 
 class HybridMPC:
@@ -144,6 +181,7 @@ class HybridMPC:
         self.parameters: dict[str, Parameter] = {}
         self.constraints: list[ConstraintBlock] = []
         self.costs: list[CostTerm] = []
+        self.linear_costs: list[LinearCostTerm] = []
         self.data_blocks: list[DataBlock] = []
         self.deepc_blocks: list[DeePCBlock] = []
 
@@ -154,6 +192,7 @@ class HybridMPC:
             raise ModelError(f"names must be non-empty strings, got {name!r}")
         taken = set(self.signals) | set(self.parameters)
         taken |= {c.name for c in self.constraints} | {c.name for c in self.costs}
+        taken |= {c.name for c in self.linear_costs}
         if name in taken:
             raise ModelError(f"name '{name}' is already used in this problem")
 
@@ -257,6 +296,8 @@ class HybridMPC:
         if when is None:
             return None
         names = (when,) if isinstance(when, str) else tuple(when)
+        if not names:
+            raise ModelError(f"{what}: when= names no mode (omit it for all modes)")
         indices = []
         for mode in names:
             if mode not in self.modes:
@@ -265,6 +306,18 @@ class HybridMPC:
                 )
             indices.append(self.modes.index(mode))
         return frozenset(indices)
+
+    def _check_start(self, what: str, start: int, steps: int) -> int:
+        if (
+            not isinstance(start, int | np.integer)
+            or isinstance(start, bool)
+            or start < 0
+            or start + steps > self.horizon + 1
+        ):
+            raise ModelError(
+                f"{what}: start={start!r} with {steps} steps leaves the horizon 0..{self.horizon}"
+            )
+        return int(start)
 
     def constrain(
         self,
@@ -298,22 +351,58 @@ class HybridMPC:
         if expr.is_constant:
             raise ModelError(f"constraint '{name}' does not involve any variable or parameter")
         self._check_name(name)
-        if (
-            not isinstance(start, int | np.integer)
-            or start < 0
-            or start + expr.steps > self.horizon + 1
-        ):
-            raise ModelError(
-                f"constraint '{name}': start={start!r} with {expr.steps} steps leaves the "
-                f"horizon 0..{self.horizon}"
-            )
+        start = self._check_start(f"constraint '{name}'", start, expr.steps)
         modes = self._mode_set(when, f"constraint '{name}'")
         lower = np.zeros(expr.size) if constraint.sense == "==" else np.full(expr.size, -np.inf)
-        block = ConstraintBlock(name, expr, lower, np.zeros(expr.size), modes, int(start))
+        block = ConstraintBlock(name, expr, lower, np.zeros(expr.size), modes, start)
         self.constraints.append(block)
         return block
 
-    def minimize(self, expr: Affine, weight: ArrayLike = 1.0, name: str | None = None) -> CostTerm:
+    def _cost_prologue(
+        self,
+        kind: str,
+        expr: Affine,
+        name: str | None,
+        when: str | Sequence[str] | None,
+        start: int,
+    ) -> tuple[str, frozenset[int] | None, int]:
+        """Name, mode set (None when every mode) and start of a new cost term, all checked."""
+        name = name or f"cost{len(self.costs) + len(self.linear_costs)}"
+        if not isinstance(expr, Affine) or expr.owner is not self:
+            raise ModelError(f"{kind} '{name}' must be an expression of this problem")
+        self._check_name(name)
+        modes = self._mode_set(when, f"{kind} '{name}'")
+        start = self._check_start(f"{kind} '{name}'", start, expr.steps)
+        if modes is not None and len(modes) == len(self.modes):
+            modes = None  # active in every mode: nothing to switch
+        return name, modes, start
+
+    def _lift(self, name: str, expr: Affine, modes: frozenset[int] | None, start: int) -> Signal:
+        """A new auxiliary signal ``s`` that equals ``expr`` in ``modes`` and 0 in the others.
+
+        Adds ``"<name>.lifted"`` (shaped like ``expr``) and the rows
+        ``"<name>.active"``: ``s - expr == 0`` in ``modes`` (always when None) and
+        ``"<name>.inactive"``: ``s == 0`` in the other modes, row ``t`` following
+        the mode of step ``start + t``. Exactly one of the two holds at each step,
+        so ``s`` is determined by the schedule and a cost on ``s`` is the cost on
+        ``expr`` where it is active and 0 elsewhere, with ``P`` and ``A`` fixed.
+        """
+        lifted = self.variable(f"{name}.lifted", expr.steps, expr.dim, kind="auxiliary")
+        active = None if modes is None else [self.modes[index] for index in sorted(modes)]
+        self.constrain(lifted == expr, when=active, start=start, name=f"{name}.active")
+        if modes is not None:
+            others = [mode for index, mode in enumerate(self.modes) if index not in modes]
+            self.constrain(lifted == 0.0, when=others, start=start, name=f"{name}.inactive")
+        return lifted
+
+    def minimize(
+        self,
+        expr: Affine,
+        weight: ArrayLike = 1.0,
+        when: str | Sequence[str] | None = None,
+        start: int = 0,
+        name: str | None = None,
+    ) -> CostTerm:
         """Add ``sum_t r_t' W r_t`` for the rows ``r_t`` (steps) of ``expr``.
 
         Parameters
@@ -323,12 +412,34 @@ class HybridMPC:
             (``z[-1:] - z_ref[-1:]``).
         weight : float, array of shape (dim,) or (dim, dim)
             Scalar, diagonal or full weight; must be symmetric positive semi-definite.
+        when : str or sequence of str, optional
+            Modes in which the term of a step counts (all modes if omitted): the
+            term of row ``t`` counts when the schedule's mode at step
+            ``start + t`` is one of them (step ``horizon`` follows the mode of
+            step ``horizon - 1``, as constraint rows do).
+        start : int
+            Step that row 0 of ``expr`` refers to (only used with ``when``).
         name : str, optional
+
+        Returns
+        -------
+        CostTerm
+            The term as compiled: on ``expr`` itself, or with ``when`` on the
+            lifted signal ``"<name>.lifted"``.
+
+        Notes
+        -----
+        A mode-conditional term is lifted: a new auxiliary
+        signal ``s`` shaped like ``expr`` carries the always-present cost
+        ``sum_t s_t' W s_t``, and two mode-conditional equality rows tie it to
+        the schedule, ``s - expr == 0`` in the ``when`` modes and ``s == 0`` in
+        the others. It is exact, adds ``expr.size`` variables and
+        ``2 * expr.size`` rows, and keeps ``P`` and ``A`` independent of the
+        schedule (only bounds switch), so every backend and both forms solve it
+        as they solve conditional constraints; the condensed form eliminates
+        ``s`` (its dimension does not grow).
         """
-        name = name or f"cost{len(self.costs)}"
-        if not isinstance(expr, Affine) or expr.owner is not self:
-            raise ModelError(f"cost '{name}' must be an expression of this problem")
-        self._check_name(name)
+        name, modes, start = self._cost_prologue("cost", expr, name, when, start)
         array = real_array(weight, f"cost '{name}': weight", ModelError)
         if array.ndim == 0:
             matrix = float(array) * np.eye(expr.dim)
@@ -339,7 +450,8 @@ class HybridMPC:
         else:
             raise ModelError(
                 f"cost '{name}': weight of shape {array.shape} does not fit an expression "
-                f"with {expr.dim} channel(s)"
+                f"with {expr.dim} channel(s): give a scalar, shape ({expr.dim},) or "
+                f"({expr.dim}, {expr.dim})"
             )
         if not np.isfinite(matrix).all():
             raise ModelError(f"cost '{name}': weight has NaN/inf")
@@ -350,9 +462,94 @@ class HybridMPC:
             raise ModelError(
                 f"cost '{name}' is not convex: weight has a negative eigenvalue {smallest:.3g}"
             )
-        term = CostTerm(name, expr, matrix)
+        residual = expr if modes is None else self._lift(name, expr, modes, start)
+        term = CostTerm(name, residual, matrix)
         self.costs.append(term)
         return term
+
+    def minimize_linear(
+        self,
+        expr: Affine,
+        weight: ArrayLike | Affine,
+        when: str | Sequence[str] | None = None,
+        start: int = 0,
+        name: str | None = None,
+    ) -> LinearCostTerm:
+        """Add the linear cost ``sum_t w_t' r_t`` for the rows ``r_t`` (steps) of ``expr``.
+
+        Parameters
+        ----------
+        expr : Affine, shape (steps, dim)
+        weight : float, array_like or Affine
+            A constant broadcast to ``(steps, dim)`` (a scalar, shape ``(dim,)``
+            or ``(steps, dim)``), or an expression of parameters only shaped
+            ``(1, dim)`` or ``(steps, dim)`` (e.g. a price set at solve time).
+        when : str or sequence of str, optional
+            Modes in which the term of a step counts, as in :meth:`minimize`.
+        start : int
+            Step that row 0 of ``expr`` refers to (only used with ``when``).
+        name : str, optional
+
+        Returns
+        -------
+        LinearCostTerm
+
+        Notes
+        -----
+        A linear cost is unbounded below unless constraints bound ``expr`` in
+        the weight's direction. With ``when``, or when both ``weight`` and
+        ``expr`` depend on parameters (their product would be quadratic in the
+        parameters), ``expr`` is lifted into ``"<name>.lifted"`` as described
+        in :meth:`minimize`, and the cost is ``sum_t w_t' s_t``.
+        """
+        name, modes, start = self._cost_prologue("linear cost", expr, name, when, start)
+        what = f"linear cost '{name}': weight"
+        if isinstance(weight, Affine):
+            if weight.owner is not self:
+                raise ModelError(f"{what} belongs to another problem")
+            if weight.X.nnz:
+                raise ModelError(f"{what} depends on decision variables (the cost is not linear)")
+            coefficients = weight
+        else:
+            array = real_array(weight, what, ModelError)
+            if array.ndim == 1 and array.shape != (expr.dim,):
+                raise ModelError(
+                    f"{what} of shape {array.shape} does not fit an expression with {expr.dim} "
+                    f"channel(s): give a scalar, shape ({expr.dim},) or {expr.shape}"
+                )
+            coefficients = expr._constant(array)
+        if coefficients.dim != expr.dim or coefficients.steps not in (1, expr.steps):
+            raise ModelError(
+                f"{what} of shape {coefficients.shape} does not fit '{expr.label}' of shape "
+                f"{expr.shape}: give (1, {expr.dim}) or {expr.shape}"
+            )
+        coefficients = coefficients._repeat_steps(expr.steps)
+        bilinear = coefficients.Theta.nnz > 0 and expr.Theta.nnz > 0
+        residual = expr
+        if modes is not None or bilinear:
+            residual = self._lift(name, expr, modes, start)
+        term = LinearCostTerm(name, residual, coefficients)
+        self.linear_costs.append(term)
+        return term
+
+    def _minimize_l1(self, name: str, expr: Affine, weight: float) -> None:
+        """Add ``weight * sum |vec(expr)|`` through a bound ``"<name>.bound"`` on ``|expr|``.
+
+        The rows ``"<name>.upper"`` (``expr <= b``) and ``"<name>.lower"``
+        (``-b <= expr``) and the linear cost ``weight * sum(b)``: at the optimum
+        ``b = |expr|`` wherever ``weight > 0``.
+        """
+        bound = self.variable(f"{name}.bound", expr.steps, expr.dim, kind="auxiliary")
+        self.constrain(expr <= bound, name=f"{name}.upper")
+        self.constrain(expr >= -bound, name=f"{name}.lower")
+        self.minimize_linear(bound, weight, name=name)
+
+    def _penalise(self, name: str, expr: Affine, weight: float, norm: Norm) -> None:
+        """``weight ||vec(expr)||^2`` (``"l2"``) or ``weight ||vec(expr)||_1`` (``"l1"``)."""
+        if norm == "l2":
+            self.minimize(expr, weight, name=name)
+        else:
+            self._minimize_l1(name, expr, weight)
 
     # -- data-driven blocks ------------------------------------------------------------
 
@@ -427,14 +624,22 @@ class HybridMPC:
         outputs: Affine | Sequence[Affine],
         lambda_g: float = 1.0,
         lambda_y: float = 1e3,
+        regularizer: Norm = "l2",
+        slack: Norm = "l2",
+        u_ini_slack: float | None = None,
     ) -> DeePCBlock:
         """Classic (regularised, slacked) DeePC with ``g`` as a decision variable.
 
-        Adds variables ``"<name>.g"`` (one entry per Hankel column) and
-        ``"<name>.sigma"`` (slack on ``y_ini``), parameters ``"<name>.u_ini"``,
-        ``"<name>.y_ini"``, the equalities ``U_p g = u_ini``,
+        Adds the variable ``"<name>.g"`` (one entry per Hankel column), the
+        parameters ``"<name>.u_ini"`` (``(t_ini, m)``) and ``"<name>.y_ini"``
+        (``(t_ini, p)``), the equalities ``U_p g - sigma_u = u_ini``,
         ``Y_p g - sigma = y_ini``, ``U_f g = vec(inputs)``, ``Y_f g = vec(outputs)``
-        and the costs ``lambda_g ||g||^2 + lambda_y ||sigma||^2`` (thesis eq. 2.11).
+        and the costs ``lambda_g ||g||`` + ``lambda_y ||sigma||`` (+
+        ``u_ini_slack ||sigma_u||``), each norm squared L2 or L1 (thesis eq. 2.11
+        with ``"l2"``; PyDeePC's formulation with ``"l1"``). The slack
+        ``"<name>.sigma"`` (``(1, p * t_ini)``) exists unless ``lambda_y`` is
+        infinite, ``"<name>.sigma_u"`` (``(1, m * t_ini)``) only with
+        ``u_ini_slack``.
 
         Parameters
         ----------
@@ -444,8 +649,26 @@ class HybridMPC:
         t_ini : int
         inputs, outputs : Affine or sequence of Affine
             Future inputs ``(steps, m)`` and outputs ``(steps, p)``.
-        lambda_g, lambda_y : float
-            Positive regularisation weights.
+        lambda_g : float
+            Positive weight of the regulariser on ``g``.
+        lambda_y : float
+            Positive weight of the slack on ``y_ini``; ``numpy.inf`` matches
+            ``y_ini`` exactly (an equality, no slack variable).
+        regularizer : {"l2", "l1"}
+            ``lambda_g ||g||_2^2`` or ``lambda_g ||g||_1``.
+        slack : {"l2", "l1"}
+            The norm of the slack penalties (``sigma`` and ``sigma_u``).
+        u_ini_slack : float, optional
+            Positive weight of a slack on ``u_ini``; None (default) or
+            ``numpy.inf`` matches ``u_ini`` exactly.
+
+        Notes
+        -----
+        An L1 term ``lambda ||v||_1`` is a linear cost ``lambda sum(b)`` on a new
+        auxiliary ``"<term>.bound"`` shaped like ``v`` with the rows
+        ``-b <= v <= b`` (``2 * size`` rows); the terms are named
+        ``"<name>.g_regulariser"``, ``"<name>.slack_penalty"`` and
+        ``"<name>.u_slack_penalty"``.
         """
         pieces = [data] if isinstance(data, Trajectory) else list(data)
         if not pieces or not all(isinstance(piece, Trajectory) for piece in pieces):
@@ -456,8 +679,17 @@ class HybridMPC:
         steps = u_future.steps
         self._check_block_shapes(name, "inputs", u_future, steps, m)
         self._check_block_shapes(name, "outputs", y_future, steps, p)
-        lambda_g = positive_scalar(lambda_g, f"DeePC block '{name}': lambda_g", ModelError)
-        lambda_y = positive_scalar(lambda_y, f"DeePC block '{name}': lambda_y", ModelError)
+        what = f"DeePC block '{name}'"
+        lambda_g = positive_scalar(lambda_g, f"{what}: lambda_g", ModelError)
+        exact_y = _is_positive_infinity(lambda_y)
+        if not exact_y:
+            lambda_y = _slack_weight(lambda_y, f"{what}: lambda_y")
+        u_weight = None
+        if u_ini_slack is not None and not _is_positive_infinity(u_ini_slack):
+            u_weight = _slack_weight(u_ini_slack, f"{what}: u_ini_slack")
+        for label, norm in (("regularizer", regularizer), ("slack", slack)):
+            if norm not in ("l2", "l1"):
+                raise ModelError(f"{what}: {label} must be 'l2' or 'l1', got {norm!r}")
         depth = t_ini + steps
         report = persistency_of_excitation([piece.u for piece in pieces], depth)
         if not report.ok:
@@ -466,7 +698,10 @@ class HybridMPC:
         hy = hankel_mosaic([piece.y for piece in pieces], depth)
         columns = hu.shape[1]
         g = self.variable(f"{name}.g", steps=1, dim=columns)
-        sigma = self.variable(f"{name}.sigma", steps=1, dim=p * t_ini)
+        sigma = None if exact_y else self.variable(f"{name}.sigma", steps=1, dim=p * t_ini)
+        sigma_u = None
+        if u_weight is not None:
+            sigma_u = self.variable(f"{name}.sigma_u", steps=1, dim=m * t_ini)
         u_ini = self.parameter(f"{name}.u_ini", dim=m, steps=t_ini)
         y_ini = self.parameter(f"{name}.y_ini", dim=p, steps=t_ini)
 
@@ -474,12 +709,32 @@ class HybridMPC:
             return expr.map_stacked(np.eye(expr.size), 1, expr.size, expr.label)
 
         split_u, split_y = m * t_ini, p * t_ini
-        self.constrain(hu[:split_u] @ g == flat(u_ini), name=f"{name}.u_ini_fit")
-        self.constrain(hy[:split_y] @ g - sigma == flat(y_ini), name=f"{name}.y_ini_fit")
+        u_history = hu[:split_u] @ g if sigma_u is None else hu[:split_u] @ g - sigma_u
+        y_history = hy[:split_y] @ g if sigma is None else hy[:split_y] @ g - sigma
+        self.constrain(u_history == flat(u_ini), name=f"{name}.u_ini_fit")
+        self.constrain(y_history == flat(y_ini), name=f"{name}.y_ini_fit")
         self.constrain(hu[split_u:] @ g == flat(u_future), name=f"{name}.u_future_fit")
         self.constrain(hy[split_y:] @ g == flat(y_future), name=f"{name}.y_future_fit")
-        self.minimize(g, lambda_g, name=f"{name}.g_regulariser")
-        self.minimize(sigma, lambda_y, name=f"{name}.slack_penalty")
-        block = DeePCBlock(name, g, sigma, u_ini, y_ini)
+        self._penalise(f"{name}.g_regulariser", g, lambda_g, regularizer)
+        if sigma is not None:
+            self._penalise(f"{name}.slack_penalty", sigma, lambda_y, slack)
+        if sigma_u is not None and u_weight is not None:  # both or neither
+            self._penalise(f"{name}.u_slack_penalty", sigma_u, u_weight, slack)
+        block = DeePCBlock(name, g, sigma, u_ini, y_ini, sigma_u)
         self.deepc_blocks.append(block)
         return block
+
+
+def _is_positive_infinity(value: object) -> bool:
+    return isinstance(value, float | np.floating) and value == np.inf
+
+
+def _slack_weight(value: object, what: str) -> float:
+    """A finite positive slack weight; 0 gets a message pointing to ``numpy.inf``."""
+    number = real_scalar(value, what, ModelError)
+    if number == 0.0:
+        raise ModelError(
+            f"{what} must be positive: 0 would leave the slack free (the history ignored); "
+            "numpy.inf matches the history exactly"
+        )
+    return positive_scalar(number, what, ModelError)
