@@ -372,6 +372,9 @@ class DataTransitionMatrix(LinearPredictor):
             Weight of the slack ``||sigma_y||^2`` on ``y_ini`` (> 0). Only the
             ratio ``lambda_g / lambda_y`` matters; small ratios trust ``y_ini``
             (ratios down to 1e-12 on exact data are handled by the QR path).
+            ``numpy.inf`` matches ``y_ini`` exactly: the ratio 0, the
+            least-squares limit ``G = Y_f Z^+`` (the same ``G`` as
+            :class:`LeastSquaresPredictor`).
         window : int, optional
             Keep only the last ``window`` Hankel columns (also for :meth:`update`).
         forgetting : float
@@ -385,7 +388,15 @@ class DataTransitionMatrix(LinearPredictor):
             On malformed data or parameters.
         """
         lambda_g = positive_scalar(lambda_g, "lambda_g", DataError)
-        lambda_y = positive_scalar(lambda_y, "lambda_y", DataError)
+        lambda_y = real_scalar(lambda_y, "lambda_y", DataError)
+        if lambda_y == 0.0:
+            raise DataError(
+                "lambda_y must be positive: 0 would leave the slack on y_ini free (the history "
+                "ignored); lambda_y=numpy.inf matches y_ini exactly (the least-squares limit, "
+                "also LeastSquaresPredictor.fit)"
+            )
+        if lambda_y != np.inf:
+            lambda_y = positive_scalar(lambda_y, "lambda_y", DataError)
         return cls._from_data(trajectories, t_ini, horizon, lambda_g / lambda_y, window, forgetting)
 
 

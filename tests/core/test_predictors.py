@@ -51,6 +51,7 @@ def split_hankel(trajectory: Trajectory, t_ini: int, horizon: int) -> tuple[np.n
     [
         (DataTransitionMatrix.fit, {"lambda_g": 1e-6, "lambda_y": 1e6}),
         (DataTransitionMatrix.fit, {"lambda_g": 1e-4, "lambda_y": 1e4}),
+        (DataTransitionMatrix.fit, {"lambda_g": 1.0, "lambda_y": np.inf}),
         (LeastSquaresPredictor.fit, {}),
     ],
 )
@@ -252,3 +253,25 @@ def test_bad_fit_arguments_raise() -> None:
         DataTransitionMatrix.fit([data, noisy_data(200, 1, 1, seed=1)], 5, 4)
     with pytest.raises(DataError, match="either a sliding window or a forgetting factor"):
         DataTransitionMatrix.fit(data, 5, 4, window=50, forgetting=0.9)
+
+
+def test_an_infinite_lambda_y_is_the_least_squares_limit(lti: LTISystem) -> None:
+    rng = np.random.default_rng(8)
+    u = rng.standard_normal((300, lti.m))
+    noisy = Trajectory(u, lti.simulate(u) + 0.05 * rng.standard_normal((300, lti.p)))
+    exact_history = DataTransitionMatrix.fit(noisy, T_INI, HORIZON, lambda_y=np.inf)
+    least_squares = LeastSquaresPredictor.fit(noisy, T_INI, HORIZON)
+    up, yp, uf, yf = split_hankel(noisy, T_INI, HORIZON)
+    ridge_free = yf @ np.linalg.pinv(np.vstack([up, yp, uf]))  # G = Y_f Z^+
+    np.testing.assert_allclose(exact_history.G, ridge_free, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(exact_history.G, least_squares.G, rtol=1e-10, atol=1e-12)
+    almost = DataTransitionMatrix.fit(noisy, T_INI, HORIZON, lambda_g=1.0, lambda_y=1e9)
+    np.testing.assert_allclose(almost.G, exact_history.G, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, -np.inf, np.nan])
+def test_lambda_y_errors_point_to_the_exact_limit(bad: float) -> None:
+    data = noisy_data(60, 1, 1, seed=2)
+    match = "numpy.inf matches y_ini exactly" if bad == 0.0 else "lambda_y must be a positive"
+    with pytest.raises(DataError, match=match):
+        DataTransitionMatrix.fit(data, 2, 1, lambda_y=bad)
