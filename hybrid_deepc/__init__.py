@@ -2,9 +2,14 @@
 
 Layers (data flows down): ``data`` -> ``predictors`` -> ``model`` -> ``compile``
 -> ``backends`` -> ``control``; ``plants`` adapt simulators and hardware.
+
+Every error the library raises is a :class:`HybridDeepcError`; each type is
+importable from here (the PX4 adapter's own errors, in
+:mod:`hybrid_deepc.plants.px4`, are :class:`PlantError` subclasses).
 """
 
-from hybrid_deepc.compile import CompiledQP, compile_problem
+from hybrid_deepc.backends import BackendError
+from hybrid_deepc.compile import CompiledQP, ParameterError, compile_problem
 from hybrid_deepc.control import MPCSolution, MPCSolver
 from hybrid_deepc.data import (
     ExcitationReport,
@@ -14,17 +19,22 @@ from hybrid_deepc.data import (
     persistency_of_excitation,
 )
 from hybrid_deepc.errors import (
+    CacheError,
     DataError,
     HybridDeepcError,
+    MissingExtraError,
     NotPersistentlyExcitingError,
     PredictorError,
 )
 from hybrid_deepc.model import HybridMPC, ModelError, hstack
+from hybrid_deepc.plants import LinkLost, PlantError, SimulationDiverged
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor
 
 __version__ = "0.1.0"  # the package version (pyproject.toml reads it from here)
 
 __all__ = [
+    "BackendError",
+    "CacheError",
     "CompiledQP",
     "DataError",
     "DataTransitionMatrix",
@@ -32,11 +42,16 @@ __all__ = [
     "HybridDeepcError",
     "HybridMPC",
     "LeastSquaresPredictor",
+    "LinkLost",
     "MPCSolution",
     "MPCSolver",
+    "MissingExtraError",
     "ModelError",
     "NotPersistentlyExcitingError",
+    "ParameterError",
+    "PlantError",
     "PredictorError",
+    "SimulationDiverged",
     "Trajectory",
     "__version__",
     "compile_problem",

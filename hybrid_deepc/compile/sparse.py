@@ -422,9 +422,10 @@ class CompiledQP:
         Parameters
         ----------
         values : mapping of str to array_like
-            Each value shaped like its parameter ``(steps, dim)``; 1-D arrays of
-            length ``steps`` (when ``dim == 1``) or ``dim`` (when ``steps == 1``)
-            and scalars for ``(1, 1)`` are accepted.
+            Each value shaped like its parameter ``(steps, dim)``, or flat: a
+            1-D array of ``steps * dim`` entries in time-major order (so
+            ``(steps,)`` when ``dim == 1`` and ``(dim,)`` when ``steps == 1``),
+            or a scalar for ``(1, 1)``.
         theta : numpy.ndarray, optional
             Vector to write into (modified in place); a new zero vector if omitted.
 
@@ -465,8 +466,10 @@ def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     if array.shape != block.shape and array.size == steps * dim and array.ndim <= 1:
         array = array.reshape(block.shape)
     if array.shape != block.shape:
+        flat = f"({steps * dim},)" + (" or a scalar" if steps * dim == 1 else ", time-major")
         raise ParameterError(
-            f"parameter '{name}' must be shaped {block.shape}, got {np.shape(value)}"
+            f"parameter '{name}' must be shaped {block.shape} or flat {flat}, "
+            f"got shape {np.shape(value)}"
         )
     flat = array.ravel()
     if not all_finite(flat):

@@ -136,7 +136,9 @@ class PredictorLayout:
         except DataError as error:
             raise PredictorError(str(error)) from error
         if window.shape != (steps, channels):
+            one_channel = f" or ({steps},)" if channels == 1 else ""
             raise PredictorError(
-                f"'{name}' must be shaped ({steps}, {channels}), got {np.shape(values)}"
+                f"'{name}' must be shaped ({steps}, {channels}){one_channel}, "
+                f"got shape {np.shape(values)}"
             )
         return window

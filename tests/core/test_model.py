@@ -152,8 +152,12 @@ def test_parameter_errors_name_the_parameter() -> None:
     mpc.constrain(x[:1] == x0)
     mpc.minimize(x)
     qp = compile_problem(mpc)
-    with pytest.raises(ParameterError, match=r"parameter 'x0' must be shaped \(1, 2\)"):
+    with pytest.raises(
+        ParameterError,
+        match=r"'x0' must be shaped \(1, 2\) or flat \(2,\), time-major, got shape \(3,\)",
+    ):
         qp.pack_parameters({"x0": [1.0, 2.0, 3.0]})
+    np.testing.assert_array_equal(qp.pack_parameters({"x0": [1.0, 2.0]}), [1.0, 2.0])
     with pytest.raises(
         ParameterError, match="parameter 'x0' has a non-finite value at step 0, channel 1"
     ):
@@ -190,3 +194,25 @@ def test_expression_algebra_matches_numpy() -> None:
     np.testing.assert_allclose(vec.reshape(expr.shape), expected)
     channel = x[:, 1]
     np.testing.assert_allclose(channel.X @ values.ravel(), values[:, 1])
+
+
+def test_every_error_type_of_the_library_is_exported_at_top_level() -> None:
+    import hybrid_deepc
+    import hybrid_deepc.plants.base  # the plant errors' module
+    from hybrid_deepc.errors import HybridDeepcError
+
+    def subclasses(cls: type) -> set[type]:
+        direct = set(cls.__subclasses__())
+        return direct.union(*(subclasses(sub) for sub in direct))
+
+    library = {
+        cls
+        for cls in subclasses(HybridDeepcError)
+        if cls.__module__.startswith("hybrid_deepc")
+        and not cls.__module__.startswith("hybrid_deepc.plants.px4")  # the PX4 adapter's own
+    }
+    assert len(library) >= 11
+    missing = sorted(
+        cls.__name__ for cls in library if getattr(hybrid_deepc, cls.__name__, None) is not cls
+    )
+    assert not missing
