@@ -54,6 +54,7 @@ def test_every_example_is_covered() -> None:
     assert names == {
         "compliant_landing.py",
         "deepc_tracking.py",
+        "finger_press_hold.py",
         "lti_predictors.py",
         "soft_wall_press.py",
     }
@@ -64,6 +65,21 @@ def test_compliant_landing_agrees_across_backends(tmp_path: Path) -> None:
     objectives = [float(v) for v in re.findall(r"solved, objective ([0-9.]+)", out)]
     assert len(objectives) == 4
     assert max(objectives) - min(objectives) <= 2e-3 * max(objectives)
+
+
+def test_finger_press_hold_agrees_on_every_backend_and_form(tmp_path: Path) -> None:
+    out = run_example("finger_press_hold.py", tmp_path)
+    rows = re.findall(r"(\w+) (sparse|condensed) +(\w+) +objective (\S+)", out)
+    assert sorted((name, form) for name, form, _, _ in rows) == sorted(
+        (name, form)
+        for name in ("osqp", "clarabel", "piqp", "daqp")
+        for form in ("sparse", "condensed")
+    )
+    assert all(status == "solved" for _, _, status, _ in rows), out
+    objectives = [float(value) for _, _, _, value in rows]
+    assert max(objectives) - min(objectives) <= 1e-6 * min(objectives)
+    low, high = (float(v) for v in re.search(r"hold force (\S+) \.\. (\S+) N", out).groups())
+    assert 1.8 - 1e-6 <= low <= high <= 2.2 + 1e-6  # the hold band
 
 
 def test_lti_predictors_predict_the_true_outputs(tmp_path: Path) -> None:
