@@ -8,7 +8,9 @@ library's expressions nor its compiler.
 
 from __future__ import annotations
 
+import runpy
 from dataclasses import dataclass
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
@@ -33,6 +35,7 @@ EVERY_BACKEND = [
 ]
 SETTINGS = TIGHT | {"qpsolvers:piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10}}
 U_MAX = 1.0
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _values(low: float, high: float) -> st.SearchStrategy[float]:
@@ -268,3 +271,52 @@ def test_cost_definition_errors_name_the_term_and_the_accepted_shapes() -> None:
     price = mpc.parameter("price", dim=2, steps=2)
     with pytest.raises(ModelError, match=r"shape \(2, 2\) does not fit 'x' of shape \(4, 2\)"):
         mpc.minimize_linear(x, price, name="c")
+
+
+def test_the_finger_example_equals_its_direct_cvxpy_model() -> None:
+    """examples/finger_press_hold.py against the problem its docstring states, in CVXPY."""
+    example = runpy.run_path(str(ROOT / "examples" / "finger_press_hold.py"), run_name="example")
+    model = example["fit_object_model"]()
+    schedule, N, dt, mass = example["SCHEDULE"], example["HORIZON"], example["DT"], example["MASS"]
+    z0, v0 = -0.004, 0.0
+    z, v = cp.Variable(N + 1), cp.Variable(N + 1)
+    u, F, d = cp.Variable(N), cp.Variable(N), cp.Variable(N)
+    history = np.zeros(2 * example["T_INI"])
+    force = model.G_future @ d + model.G_ini @ history
+    constraints = [z[0] == z0, v[0] == v0, cp.abs(u) <= example["U_MAX"]]
+    cost = 1e-3 * cp.sum_squares(u)
+    for k in range(N):
+        constraints += [
+            z[k + 1] == z[k] + dt * v[k + 1],
+            v[k + 1] == v[k] + dt * (u[k] - F[k]) / mass,
+        ]
+        if schedule[k] == "approach":
+            constraints += [F[k] == 0, d[k] == 0, z[k] <= 0]
+        else:
+            constraints += [d[k] == z[k], d[k] >= 0, F[k] == force[k]]
+        if schedule[k] == "hold":
+            constraints += [F[k] >= example["HOLD_BAND"][0], F[k] <= example["HOLD_BAND"][1]]
+            cost += 0.1 * F[k]
+        if schedule[k] == "press":
+            cost += cp.square(F[k] - example["PRESS_FORCE"])
+    for k in range(1, N + 1):  # velocity terms refer to steps 1..N (step N: mode of N - 1)
+        mode = schedule[min(k, N - 1)]
+        if mode == "approach":
+            cost += 10.0 * cp.square(v[k] - example["APPROACH_SPEED"])
+        if mode == "hold":
+            cost += 10.0 * cp.square(v[k])
+    problem = cp.Problem(cp.Minimize(cost), constraints)
+    problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    assert problem.status == cp.OPTIMAL
+    compiled = compile_problem(example["build_finger_mpc"](model))
+    solution = MPCSolver(compiled, "clarabel", **SETTINGS["clarabel"]).solve(
+        schedule,
+        parameters={
+            "x0": [z0, v0],
+            "object.u_ini": history[: example["T_INI"]],
+            "object.y_ini": history[example["T_INI"] :],
+        },
+    )
+    assert solution.status == SolveStatus.SOLVED
+    assert solution.objective == pytest.approx(problem.value, rel=1e-7)
+    np.testing.assert_allclose(solution["u"][:, 0], u.value, atol=1e-6 * example["U_MAX"])
