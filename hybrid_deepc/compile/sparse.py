@@ -466,9 +466,9 @@ def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     if array.shape != block.shape and array.size == steps * dim and array.ndim <= 1:
         array = array.reshape(block.shape)
     if array.shape != block.shape:
-        flat = f"({steps * dim},)" + (" or a scalar" if steps * dim == 1 else ", time-major")
+        accepted = f"({steps * dim},)" + (" or a scalar" if steps * dim == 1 else ", time-major")
         raise ParameterError(
-            f"parameter '{name}' must be shaped {block.shape} or flat {flat}, "
+            f"parameter '{name}' must be shaped {block.shape} or flat {accepted}, "
             f"got shape {np.shape(value)}"
         )
     flat = array.ravel()

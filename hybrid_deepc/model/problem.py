@@ -568,6 +568,19 @@ class HybridMPC:
         (``(t_ini, m)``) and ``"<name>.y_ini"`` (``(t_ini, p)``): ``G_ini`` times the
         history lands in the bounds, ``G_future`` in the constraint matrix.
 
+        Order: the windows are oldest sample first (row ``j`` is the sample
+        ``t - t_ini + j``) and every vector is time-major, so column
+        ``j * m + i`` of ``G_ini`` multiplies channel ``i`` of row ``j`` of
+        ``u_ini`` and column ``m * t_ini + j * p + i`` channel ``i`` of row
+        ``j`` of ``y_ini``; the columns of ``G_future`` multiply ``vec(inputs)``
+        and the rows of ``G`` give ``vec(output)`` in the same order.
+
+        The slack on ``y_ini`` is part of the predictor's fit, not of this
+        block: ``DataTransitionMatrix.fit(..., lambda_y=numpy.inf)`` matches
+        the history exactly (the least-squares limit). An L1 slack would make
+        the prediction non-linear in the history; use :meth:`deepc` with
+        ``slack="l1"`` for it.
+
         Parameters
         ----------
         name : str

@@ -291,7 +291,12 @@ class LinearPredictor:
 
     @property
     def G_ini(self) -> FloatArray:
-        """Columns of ``G`` that multiply the history ``[u_ini; y_ini]``."""
+        """Columns of ``G`` that multiply the history ``[vec(u_ini); vec(y_ini)]``.
+
+        Shape ``(p * horizon, (m + p) * t_ini)``; ``vec`` is time-major with the
+        oldest sample first: column ``j * m + i`` multiplies channel ``i`` of
+        ``u_ini[j]``, column ``m * t_ini + j * p + i`` channel ``i`` of ``y_ini[j]``.
+        """
         return self._G[:, : self.layout.n_history]
 
     @property
