@@ -8,7 +8,9 @@ The QP is ``min 1/2 x'Px + q'x  s.t.  l <= Ax <= u`` with
 schedule: every mode-conditional row whose step's mode is not one of its modes
 gets ``(-inf, +inf)``. ``P`` and ``A`` never depend on ``theta`` or on the
 schedule, so their sparsity is the same for every schedule and a solver is
-set up once. Equalities are rows with ``l == u``.
+set up once. Equalities are rows with ``l == u``. Mode-conditional cost terms
+arrive here already lifted into mode-conditional rows by the model
+(:meth:`~hybrid_deepc.model.HybridMPC.minimize`), so they follow the same rule.
 
 Per step, the vectors of a schedule come from its :class:`VectorMap`
 (:meth:`CompiledQP.vector_map`): one product of a stacked map with ``theta``,
@@ -532,6 +534,11 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         expr, weight = linear.expr, linear.weight
         X, Theta = pad_columns(expr.X, n), pad_columns(expr.Theta, n_theta)
         W_theta = pad_columns(weight.Theta, n_theta)
+        if Theta.nnz and W_theta.nnz:
+            raise ModelError(
+                f"linear cost '{linear.name}': its weight and its expression both depend on "
+                "parameters (declare it with HybridMPC.minimize_linear, which lifts it)"
+            )
         q0 += X.T @ weight.c
         Q_theta = Q_theta + (X.T @ W_theta).tocsr()
         h_theta += Theta.T @ weight.c + W_theta.T @ expr.c
