@@ -6,6 +6,8 @@ import cvxpy as cp
 import numpy as np
 import pytest
 import scipy.signal
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hybrid_deepc import HybridMPC, MPCSolver, Trajectory
 from hybrid_deepc.backends import SolveStatus
@@ -192,6 +194,7 @@ def direct_deepc_with_norms(
     slack: str,
     u_ini_slack: float | None,
     lambda_y: float,
+    lambda_g: float = 0.5,
 ) -> float:
     """The pulley DeePC with the chosen norms written directly in CVXPY (``inf``: no slack)."""
     depth = PULLEY_T_INI + PULLEY_HORIZON
@@ -203,7 +206,9 @@ def direct_deepc_with_norms(
         return weight * (cp.sum_squares(v) if norm == "l2" else cp.norm(v, 1))
 
     g, u, y = cp.Variable(columns), cp.Variable(PULLEY_HORIZON), cp.Variable(PULLEY_HORIZON)
-    cost = 1e3 * cp.sum_squares(y - 1) + 1e-1 * cp.sum_squares(u) + penalty(g, 0.5, regularizer)
+    cost = (
+        1e3 * cp.sum_squares(y - 1) + 1e-1 * cp.sum_squares(u) + penalty(g, lambda_g, regularizer)
+    )
     constraints = [hu[PULLEY_T_INI:] @ g == u, hy[PULLEY_T_INI:] @ g == y, cp.abs(u) <= 1.5]
     if np.isinf(lambda_y):
         constraints.append(hy[:PULLEY_T_INI] @ g == y_ini.ravel())
@@ -285,3 +290,42 @@ def test_deepc_weight_errors_say_what_is_accepted() -> None:
         pulley_deepc(data, slack="huber")
     with pytest.raises(ModelError, match=r"lambda_g must be a positive finite number"):
         pulley_deepc(data, lambda_g=np.inf)
+
+
+@settings(max_examples=15)
+@given(
+    regularizer=st.sampled_from(["l2", "l1"]),
+    slack=st.sampled_from(["l2", "l1"]),
+    lambda_g=st.floats(0.01, 10.0),
+    lambda_y=st.one_of(st.floats(1.0, 1e3), st.just(np.inf)),
+    u_ini_slack=st.one_of(st.none(), st.floats(0.5, 100.0)),
+    history_scale=st.floats(0.1, 2.0),
+)
+def test_deepc_options_equal_the_direct_model_property(
+    regularizer: str,
+    slack: str,
+    lambda_g: float,
+    lambda_y: float,
+    u_ini_slack: float | None,
+    history_scale: float,
+) -> None:
+    noise = 0.0 if np.isinf(lambda_y) else 1e-2
+    data = pulley_data(50, noise, seed=9)
+    history = pulley_data(PULLEY_T_INI, noise, seed=10)
+    u_ini, y_ini = history_scale * history.u, history_scale * history.y  # a linear system
+    mpc = pulley_deepc(
+        data,
+        lambda_g=lambda_g,
+        lambda_y=lambda_y,
+        u_ini_slack=u_ini_slack,
+        regularizer=regularizer,
+        slack=slack,
+    )
+    solution = MPCSolver(compile_problem(mpc), "clarabel", **SETTINGS["clarabel"]).solve(
+        parameters={"d.u_ini": u_ini, "d.y_ini": y_ini}
+    )
+    optimum = direct_deepc_with_norms(
+        data, u_ini, y_ini, regularizer, slack, u_ini_slack, lambda_y, lambda_g
+    )
+    assert solution.status == SolveStatus.SOLVED
+    assert solution.objective == pytest.approx(optimum, rel=1e-6)
