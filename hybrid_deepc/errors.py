@@ -76,3 +76,7 @@ class MissingExtraError(HybridDeepcError, ModuleNotFoundError):
         )
         super().__init__(f"{what}: pip install 'hybrid-deepc[{extra}]'", name=module)
         self.extra = extra
+
+
+class SweepError(HybridDeepcError, ValueError):
+    """A sweep is ill-defined: an unknown command, a malformed axis, spec file or results folder."""

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,13 +42,28 @@ def nrmse(predicted: np.ndarray, actual: np.ndarray) -> float:
     return float(np.sqrt(np.mean((predicted - actual) ** 2)) / np.ptp(actual))
 
 
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc lti-demo``."""
-    import matplotlib
+@dataclass(frozen=True)
+class Evaluation:
+    """The demo's results: its JSON summary and what its plot draws.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Attributes
+    ----------
+    summary : dict
+        The settings and each predictor's NRMSE (``"nrmse"``, by predictor name).
+    clean : numpy.ndarray
+        True outputs of the held-out experiment, shape ``(400, p)``.
+    rolled : dict
+        Predictor name to (predictions ``(windows, horizon, p)``, window starts
+        ``(windows,)``, fit method).
+    """
 
+    summary: dict[str, Any]
+    clean: np.ndarray
+    rolled: dict[str, tuple[np.ndarray, np.ndarray, str]]
+
+
+def evaluate(args: argparse.Namespace) -> Evaluation:
+    """Fit both predictors on one noisy experiment and roll them along a held-out one."""
     rng = np.random.default_rng(args.seed)
     system = DiscreteLTI.random(n=4, m=2, p=2, seed=args.seed)
     train, _ = system.experiment(args.samples, rng, noise=args.noise)
@@ -56,22 +74,46 @@ def run(args: argparse.Namespace) -> int:
         ),
         "least squares (SPC)": LeastSquaresPredictor.fit(train, args.t_ini, args.horizon),
     }
+    summary: dict[str, Any] = {"samples": args.samples, "noise": args.noise, "t_ini": args.t_ini}
+    summary |= {"horizon": args.horizon, "nrmse": {}}
+    rolled = {}
+    for name, predictor in predictors.items():
+        predictions, starts = rolling_predictions(predictor, test.u, test.y)
+        actual = np.stack([test_clean[k : k + args.horizon] for k in starts])
+        summary["nrmse"][name] = nrmse(predictions, actual)
+        rolled[name] = (predictions, starts, predictor.method)
+    return Evaluation(summary, test_clean, rolled)
+
+
+def sweep_cell(options: Sequence[str]) -> dict[str, object]:
+    """One ``lti-demo`` cell of a sweep: the JSON summary of these options (no plot)."""
+    parser = argparse.ArgumentParser(prog="hybrid-deepc lti-demo")
+    register(parser.add_subparsers())
+    return evaluate(parser.parse_args(["lti-demo", *options])).summary
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc lti-demo``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    evaluation = evaluate(args)
+    summary, test_clean = evaluation.summary, evaluation.clean
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figure, axes = plt.subplots(system.p, 1, figsize=(9, 5), sharex=True)
+    figure, axes = plt.subplots(test_clean.shape[1], 1, figsize=(9, 5), sharex=True)
     axes[0].set_title(f"Rolling {args.horizon}-step predictions, noise std {args.noise}")
     for channel, axis in enumerate(axes):
         axis.plot(test_clean[:, channel], color="k", lw=1.2, label="true output")
         axis.set_ylabel(f"y[{channel}]")
-    summary = {"samples": args.samples, "noise": args.noise, "t_ini": args.t_ini}
-    summary |= {"horizon": args.horizon, "nrmse": {}}
     print(f"{'predictor':<26} {'NRMSE':>10}  fit method")
-    for (name, predictor), color in zip(predictors.items(), ("tab:red", "tab:blue"), strict=True):
-        predictions, starts = rolling_predictions(predictor, test.u, test.y)
-        actual = np.stack([test_clean[k : k + args.horizon] for k in starts])
-        error = nrmse(predictions, actual)
-        summary["nrmse"][name] = error
-        print(f"{name:<26} {error:>10.4f}  {predictor.method}")
+    colors = ("tab:red", "tab:blue")
+    for (name, (predictions, starts, method)), color in zip(
+        evaluation.rolled.items(), colors, strict=True
+    ):
+        print(f"{name:<26} {summary['nrmse'][name]:>10.4f}  {method}")
         for channel, axis in enumerate(axes):
             for index, k in enumerate(starts):
                 steps = np.arange(k, k + args.horizon)

@@ -225,12 +225,17 @@ def link_line(result: RunResult) -> str | None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``pogox run``."""
+def execute(args: argparse.Namespace) -> tuple[RunResult, TrackedHop, Path]:
+    """The closed loop of ``pogox run``: its result, the hop it tracked and the output folder."""
     references, models, out = prepare(args)
     plan = args.reference if args.reference == "recorded" else args.plan_model
     reference = references[plan]
-    result = run_one(args.controller, args, reference, models, out, plan)
+    return run_one(args.controller, args, reference, models, out, plan), reference, out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``pogox run``."""
+    result, reference, out = execute(args)
     plots = [out / f"{args.controller}_tracking.png", out / f"{args.controller}_step_times.png"]
     plot_tracking([result], reference, plots[0])
     plot_step_times([result], SimulationParams().dt * 1e3, plots[1])

@@ -1,0 +1,87 @@
+"""``pogox run`` as the cells of a sweep (``hybrid-deepc sweep -- pogox run ...``).
+
+:func:`run_cell` runs one closed loop through :func:`~problems.pogox.commands.run.execute`
+and returns the JSON object ``pogox run --json`` prints (no plots).
+:func:`run_shared` names what the cell reads from the caches: the terrain's
+dataset (without ``--data``; collected when missing, stage 0) and the DAMP
+and spring-damper plans for its apex (with ``--reference damp``; planned when
+missing or stale, stage 1). Their fingerprints are what the caches check:
+the dataset folder and the terrain with its parameters; the plan folder, the
+dataset folder and the apex (the plan cache itself also checks the data's
+SHA-256 and the ground models).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+
+from hybrid_deepc.sweep.shared import SharedWork
+from problems.pogox.commands import run as run_command
+from problems.pogox.commands.options import dataset_from_args, terrain_from_args
+from problems.pogox.control.reference import default_plan_folder, planned_hops
+from problems.pogox.data.collect import default_folder, ensure_dataset
+from problems.pogox.robot.terrains import DEFAULT_TERRAIN, terrain_parameters
+
+
+def parse_run(options: Sequence[str]) -> argparse.Namespace:
+    """``pogox run``'s options parsed as the command parses them (``--json`` on: no progress)."""
+    parser = argparse.ArgumentParser(prog="hybrid-deepc pogox run")
+    run_command.register_run(parser.add_subparsers())
+    return parser.parse_args(["run", *options, "--json"])
+
+
+def run_cell(options: Sequence[str]) -> dict[str, object]:
+    """One ``pogox run`` cell: the JSON object of the run (``pogox run --json``)."""
+    result, _, _ = run_command.execute(parse_run(options))
+    return run_command.summary(result)
+
+
+def produce_dataset(options: tuple[str, ...]) -> None:
+    """The dataset a ``pogox run`` with these options reads, collected if missing."""
+    args = parse_run(options)
+    ensure_dataset(terrain_from_args(args), default_folder(args.terrain), progress=False)
+
+
+def produce_plans(options: tuple[str, ...]) -> None:
+    """The plans a ``pogox run`` with these options tracks, planned if missing or stale."""
+    args = parse_run(options)
+    dataset, folder = dataset_from_args(args, progress=False)
+    planned_hops(dataset, folder, args.apex, Path(args.plan) if args.plan else None, False)
+
+
+def run_shared(options: Sequence[str]) -> list[SharedWork]:
+    """The dataset (stage 0) and the plans (stage 1) a ``pogox run`` cell needs made first."""
+    args = parse_run(options)
+    args.terrain = args.terrain or DEFAULT_TERRAIN
+    works = []
+    if args.data is None:
+        data_folder = default_folder(args.terrain)
+        terrain = terrain_parameters(terrain_from_args(args))
+        works.append(
+            SharedWork(
+                "pogox-dataset:" + json.dumps({"folder": str(data_folder), "terrain": terrain}),
+                data_folder.resolve(),
+                0,
+                f"dataset {args.terrain} ({data_folder})",
+                partial(produce_dataset, tuple(options)),
+            )
+        )
+    else:
+        data_folder = Path(args.data)
+    if args.reference == "damp":
+        plan_folder = Path(args.plan) if args.plan else default_plan_folder(args.terrain, args.apex)
+        fingerprint = {"plan": str(plan_folder), "data": str(data_folder), "apex": args.apex}
+        works.append(
+            SharedWork(
+                "pogox-plan:" + json.dumps(fingerprint),
+                plan_folder.resolve(),
+                1,
+                f"plans {args.terrain} apex {args.apex} ({plan_folder})",
+                partial(produce_plans, tuple(options)),
+            )
+        )
+    return works
