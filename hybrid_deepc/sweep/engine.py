@@ -179,7 +179,8 @@ def run_sweep(
                 if error:
                     failed[job.args[0].key] = f"{job.args[0].description}: {error}"
 
-            backend.run([Job(execute_shared, (work, cwd)) for work in stage], shared_done)
+            ready = [work for work in stage if not _blocked(work, plan.to_run, failed)]
+            backend.run([Job(execute_shared, (work, cwd)) for work in ready], shared_done)
         bar.set_description("cells")
         runnable = []
         for planned in plan.to_run:
@@ -217,6 +218,14 @@ def run_sweep(
     errors = [f"{row['cell']}: {row['error']}" for row in rows if row["status"] != "ok"]
     return SweepOutcome(
         rows, ran, len(plan.skipped), interrupted, time.perf_counter() - start, errors
+    )
+
+
+def _blocked(work: SharedWork, cells: list[PlannedCell], failed: dict[str, str]) -> bool:
+    """Whether a cell needing ``work`` needs failed work too (of an earlier stage: not made)."""
+    return any(
+        work.key in planned.shared and any(key in failed for key in planned.shared)
+        for planned in cells
     )
 
 

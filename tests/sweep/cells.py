@@ -1,0 +1,83 @@
+"""A command for the engine's tests: cells that square a number, shared work that writes a file.
+
+``--x N`` is the number, ``--fail`` makes the cell raise, ``--table NAME`` names
+the shared product (``<root>/<NAME>``, stage 0) and its index (``<NAME>.index``,
+stage 1, made from the product); every production and cell run appends a
+line to ``<root>/log`` so a test can count them.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+
+from hybrid_deepc.sweep.cells import CellCommand
+from hybrid_deepc.sweep.shared import SharedWork
+
+SQUARE = CellCommand("tests.sweep.cells", "square", "square_shared", out_option=None)
+COMMANDS = {"square": SQUARE}
+
+
+def parse(options: Sequence[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--x", type=int, required=True)
+    parser.add_argument("--fail", action="store_true")
+    parser.add_argument("--table")
+    parser.add_argument("--root", type=Path, required=True)
+    parser.add_argument("--broken-table", action="store_true")
+    return parser.parse_args(options)
+
+
+def log(root: Path, line: str) -> None:
+    with (root / "log").open("a") as handle:
+        handle.write(line + "\n")
+
+
+def square(options: Sequence[str]) -> dict[str, object]:
+    args = parse(options)
+    log(args.root, f"cell {args.x}")
+    if args.fail:
+        raise ValueError(f"x={args.x} asked to fail")
+    metrics: dict[str, object] = {"square": args.x**2, "nested": {"half": args.x / 2}}
+    if args.table:
+        metrics["index"] = (args.root / f"{args.table}.index").read_text()
+    return metrics
+
+
+def make_table(root: Path, name: str, broken: bool) -> None:
+    if (root / name).exists():
+        return
+    log(root, f"table {name}")
+    if broken:
+        raise OSError(f"cannot write table {name}")
+    (root / name).write_text(f"table {name}")
+
+
+def make_index(root: Path, name: str) -> None:
+    log(root, f"index {name}")
+    (root / f"{name}.index").write_text((root / name).read_text() + " indexed")
+
+
+def square_shared(options: Sequence[str]) -> list[SharedWork]:
+    args = parse(options)
+    if not args.table:
+        return []
+    root = args.root
+    return [
+        SharedWork(
+            f"table:{args.table}",
+            root / args.table,
+            0,
+            f"table {args.table}",
+            partial(make_table, root, args.table, args.broken_table),
+        ),
+        SharedWork(
+            f"index:{args.table}",
+            root / f"{args.table}.index",
+            1,
+            f"index {args.table}",
+            partial(make_index, root, args.table),
+        ),
+    ]
