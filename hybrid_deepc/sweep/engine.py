@@ -15,8 +15,11 @@ finished rows stay, and the outcome says it was interrupted.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import socket
+import sys
 import time
 import traceback
 from collections.abc import Sequence
@@ -122,16 +125,25 @@ def plan_sweep(
 def execute_cell(resolved: ResolvedCommand, cell: Cell, options: Sequence[str], cwd: str) -> Row:
     """Run one cell where this function is called (a Ray worker or this process); its row.
 
-    Any exception of the command becomes an error row with its text; Ctrl-C is not caught.
+    Any exception of the command becomes an error row with its text, and so does
+    options its parser refuses (its message); Ctrl-C is not caught. What the
+    command writes to stderr is passed on after it.
     """
     os.chdir(cwd)
     start = time.perf_counter()
+    messages = io.StringIO()
     try:
-        function = resolved.command.cell_function(resolved.feature)
-        metrics = function(options)
+        with contextlib.redirect_stderr(messages):
+            function = resolved.command.cell_function(resolved.feature)
+            metrics = function(options)
         error = ""
     except Exception as failure:
         metrics, error = None, error_text(failure)
+    except SystemExit as exit_:  # the command's parser refused the options
+        lines = messages.getvalue().strip().splitlines()
+        metrics, error = None, lines[-1] if lines else f"exit status {exit_.code}"
+    finally:
+        sys.stderr.write(messages.getvalue())
     return make_row(cell, metrics, error, time.perf_counter() - start, socket.gethostname())
 
 

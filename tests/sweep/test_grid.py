@@ -112,5 +112,5 @@ def test_bad_spec_files_are_named(tmp_path: Path, text: str, message: str) -> No
     path.write_text(text)
     with pytest.raises(SweepError, match=message):
         load_spec(path)
-    with pytest.raises(SweepError, match="missing.toml"):
+    with pytest.raises(SweepError, match=r"missing\.toml"):
         load_spec(tmp_path / "missing.toml")
