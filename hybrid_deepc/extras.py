@@ -29,7 +29,7 @@ EXTRA_MODULES: dict[str, frozenset[str]] = {
     "plot": frozenset({"matplotlib"}),
     "pogox": _POGOX,
     "bench": _POGOX | {"cvxpy", "threadpoolctl"},
-    "sweep": frozenset({"ray", "pyarrow", "tqdm"}),
+    "sweep": frozenset({"ray", "pyarrow", "tqdm", "threadpoolctl"}),
 }
 
 

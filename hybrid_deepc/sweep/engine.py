@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hybrid_deepc.extras import requires_extra
 from hybrid_deepc.sweep.backends import Backend, Job
 from hybrid_deepc.sweep.cells import CellCommand, ResolvedCommand, resolve
 from hybrid_deepc.sweep.grid import Cell, SweepSpec
@@ -133,7 +134,7 @@ def execute_cell(resolved: ResolvedCommand, cell: Cell, options: Sequence[str], 
     start = time.perf_counter()
     messages = io.StringIO()
     try:
-        with contextlib.redirect_stderr(messages):
+        with contextlib.redirect_stderr(messages), _threads(resolved.command.whole_node):
             function = resolved.command.cell_function(resolved.feature)
             metrics = function(options)
         error = ""
@@ -145,6 +146,20 @@ def execute_cell(resolved: ResolvedCommand, cell: Cell, options: Sequence[str], 
     finally:
         sys.stderr.write(messages.getvalue())
     return make_row(cell, metrics, error, time.perf_counter() - start, socket.gethostname())
+
+
+def _threads(whole_node: bool) -> contextlib.AbstractContextManager[object]:
+    """BLAS and OpenMP on one thread for a one-CPU cell (as Ray runs it), unchanged for a node.
+
+    The thread count changes the rounding of the linear algebra: with one
+    thread on every backend, a deterministic cell gives the same row bit for bit.
+    """
+    if whole_node:
+        return contextlib.nullcontext()
+    with requires_extra("sweep", "hybrid-deepc sweep"):
+        from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1)
 
 
 def execute_shared(work: SharedWork, cwd: str) -> str:
@@ -243,8 +258,6 @@ def _blocked(work: SharedWork, cells: list[PlannedCell], failed: dict[str, str])
 
 def _progress_bar(total: int, enabled: bool) -> Any:
     """A tqdm bar over the cells to run (with its ETA), on stderr."""
-    from hybrid_deepc.extras import requires_extra
-
     with requires_extra("sweep", "the sweep's progress bar"):
         from tqdm import tqdm
 

@@ -1,0 +1,87 @@
+"""The same sweep on a local Ray of 2 CPUs and serially: the same rows; no Ray process left."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from hybrid_deepc.cli import main
+from hybrid_deepc.sweep import backends
+
+pytestmark = pytest.mark.integration
+
+#: Columns that measure time or memory: they differ between any two runs.
+TIMING = ("wall_s", "host", "solve_ms.", "step_ms_", "rss_mb.", "gc.", "steps_over_period")
+
+
+def processes_under(folder: Path) -> list[int]:
+    """Process ids whose command line names ``folder`` (a Ray instance's session files)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(folder) in command:
+            found.append(int(entry.name))
+    return found
+
+
+@pytest.fixture
+def ray_folder() -> Iterator[Path]:
+    """A short session folder for the local Ray (its socket paths must stay short)."""
+    folder = Path(tempfile.mkdtemp(prefix="hdray", dir="/tmp"))
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def deterministic(row: dict[str, object]) -> str:
+    """The row without its timing columns, as text (NaN compares equal to NaN)."""
+    kept = {k: v for k, v in row.items() if not k.startswith(TIMING)}
+    return json.dumps(kept, sort_keys=True)
+
+
+def test_ray_and_serial_give_the_same_rows_and_ray_leaves_no_process(
+    tmp_path: Path,
+    mattress_folder: Path,
+    ray_folder: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    running_at_close: list[int] = []
+    close = backends.RayBackend.close
+
+    def counting_close(self: backends.RayBackend) -> None:
+        running_at_close.extend(processes_under(ray_folder))
+        close(self)
+
+    monkeypatch.setattr(backends.RayBackend, "close", counting_close)
+    command = ["--", "pogox", "run", "--reference", "recorded", "--cycles", "1", "--noise"]
+    command += ["--data", str(mattress_folder)]
+    grid = ["--grid", "controller=pd,dapc", "--grid", "seed=0,1"]
+    rows = {}
+    for backend in ("serial", "ray"):
+        arguments = ["sweep", "--backend", backend, "--out", str(tmp_path / backend), "--json"]
+        arguments += ["--num-cpus", "2", "--ray-temp-dir", str(ray_folder), "--no-progress"]
+        assert main([*arguments, *grid, *command]) == 0, capsys.readouterr().err
+        rows[backend] = json.loads(capsys.readouterr().out)
+    assert [(r["controller"], r["seed"]) for r in rows["ray"]] == [
+        (c, s) for c in ("pd", "dapc") for s in (0, 1)
+    ]
+    assert all(row["status"] == "ok" and row["cycles"] == 1 for row in rows["ray"])
+    assert len({row["height_rmse_m"] for row in rows["ray"]}) == 4  # seeds and controllers differ
+    assert list(map(deterministic, rows["ray"])) == list(map(deterministic, rows["serial"]))
+    assert running_at_close, "no Ray process seen under its session folder: the check sees none"
+    deadline = time.monotonic() + 120
+    while (left := processes_under(ray_folder)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"Ray processes left after the sweep: {left}"
