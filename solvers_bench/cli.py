@@ -21,6 +21,7 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
@@ -29,20 +30,15 @@ from solvers_bench.cases import CASES, QUICK_CASES, Options
 from solvers_bench.contenders import make_contender
 from solvers_bench.metrics import Tier
 from solvers_bench.reference import high_accuracy_reference, shared_references
-from solvers_bench.report import write_outputs
-from solvers_bench.runner import run_case
+from solvers_bench.report import summarise, write_outputs
+from solvers_bench.runner import Case, run_case
 
 
-def run(args: argparse.Namespace) -> int:
-    """Build the cases, run every contender, report."""
-    import json
-    import os
-
-    start = time.perf_counter()
+def measure(args: argparse.Namespace, tier: Tier) -> tuple[list[Case], list[dict[str, Any]]]:
+    """Build the cases ``args`` name and run every contender: the cases and the result rows."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     options = Options(quick=args.quick, out=out, seed=args.seed)
-    tier = Tier()
     names = args.case or (QUICK_CASES if args.quick else list(CASES))
     reference = shared_references(high_accuracy_reference)
     cases, rows = [], []
@@ -52,6 +48,36 @@ def run(args: argparse.Namespace) -> int:
                 contenders = [make_contender(contender) for contender in case.contenders]
                 rows += run_case(case, contenders, reference, tier, args.seed, not args.json)
                 cases.append(case)
+    return cases, rows
+
+
+def sweep_cell(options: Sequence[str]) -> dict[str, object]:
+    """One ``bench`` cell of a sweep: the JSON entries by case and contender (no report files).
+
+    ``{"dapc": {"daqp-compiled": {"p50_us": ...}}}``: the sweep's row has a
+    column per case, contender and key (``dapc.daqp-compiled.p50_us``).
+    """
+    parser = argparse.ArgumentParser(prog="hybrid-deepc bench")
+    add_arguments(parser)
+    args = parser.parse_args([*options, "--json"])
+    cases, rows = measure(args, Tier())
+    metrics: dict[str, dict[str, object]] = {}
+    for entry in summarise(rows, cases):
+        fields = {k: v for k, v in entry.items() if k not in ("case", "contender")}
+        metrics.setdefault(entry["case"], {})[entry["contender"]] = fields
+    return dict(metrics)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the cases, run every contender, report."""
+    import json
+    import os
+
+    start = time.perf_counter()
+    out = Path(args.out)
+    tier = Tier()
+    names = args.case or (QUICK_CASES if args.quick else list(CASES))
+    cases, rows = measure(args, tier)
     elapsed = time.perf_counter() - start
     not_run = [name for name in CASES if name not in names]
     header = (
