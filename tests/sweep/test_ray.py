@@ -5,15 +5,20 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.sweep import backends
+from hybrid_deepc.sweep.store import ResultStore, read_table
+from tests.pogox.test_storage import default_interrupt
 
 pytestmark = pytest.mark.integration
 
@@ -85,3 +90,43 @@ def test_ray_and_serial_give_the_same_rows_and_ray_leaves_no_process(
     while (left := processes_under(ray_folder)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not left, f"Ray processes left after the sweep: {left}"
+
+
+def order(rows: dict[str, dict[str, object]]) -> Callable[[str], object]:
+    """Sort key of cell keys: their rows' seeds (the table is in cell order)."""
+    return lambda key: rows[key]["seed"]
+
+
+@pytest.mark.slow
+def test_ctrl_c_on_ray_keeps_the_finished_rows_and_stops_ray(
+    tmp_path: Path, ray_folder: Path
+) -> None:
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "hybrid_deepc.cli", "sweep", "--out", str(out)]
+    command += ["--num-cpus", "2", "--ray-temp-dir", str(ray_folder), "--no-progress"]
+    command += ["--grid", "seed=" + ",".join(map(str, range(40))), "--", "lti-demo"]
+    command += ["--samples", "20000"]
+    store = ResultStore(out)
+    process = subprocess.Popen(
+        command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=default_interrupt
+    )
+    try:
+        deadline = time.monotonic() + 300
+        while not store.rows() and process.poll() is None:
+            assert time.monotonic() < deadline, "the sweep made no progress"
+            time.sleep(0.05)
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=300)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    assert process.returncode == 130, stderr.decode()
+    kept = store.rows()
+    assert 1 <= len(kept) < 40
+    assert all(row["status"] == "ok" for row in kept.values())
+    assert [row["cell"] for row in read_table(out)] == sorted(kept, key=order(kept))
+    deadline = time.monotonic() + 120
+    while (left := processes_under(ray_folder)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"Ray processes left after Ctrl-C: {left}"
