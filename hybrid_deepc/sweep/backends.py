@@ -3,7 +3,8 @@
 A job is a picklable module-level function and its arguments; a backend runs
 a batch of jobs and calls ``on_done(job, value)`` in this process as each one
 finishes (in completion order). The functions catch their own errors (a
-failing cell is a row), so a job's value is always a result.
+failing cell is a row); a worker that dies under a job (a crash, a kill, a
+lost node) gives the value :class:`JobFailure`.
 
 Ctrl-C (:class:`KeyboardInterrupt`) stops a batch: the Ray backend cancels
 the jobs not finished and re-raises; the values already delivered stay
@@ -40,6 +41,19 @@ class Job:
     function: Callable[..., Any]
     args: tuple[Any, ...]
     whole_node: bool = False
+
+
+@dataclass(frozen=True)
+class JobFailure:
+    """The value of a job whose worker failed under it (crashed, killed, lost with its node).
+
+    Attributes
+    ----------
+    error : str
+        What the backend says happened.
+    """
+
+    error: str
 
 
 OnDone = Callable[[Job, Any], None]
@@ -116,7 +130,8 @@ class RayBackend:
         total = int(ray.cluster_resources().get("CPU", 1))
         #: Jobs in flight at most.
         self.capacity = max(1, min(total, num_cpus) if num_cpus else total)
-        self._remote = ray.remote(_call)
+        # a job that crashes its worker is a failure, not retried: a cell runs once
+        self._remote = ray.remote(max_retries=0)(_call)
 
     def run(self, jobs: Sequence[Job], on_done: OnDone) -> None:
         """Submit the jobs (at most :attr:`capacity` in flight), deliver them as they finish."""
@@ -132,7 +147,11 @@ class RayBackend:
                     in_flight[reference] = job
                 done, _ = ray.wait(list(in_flight), num_returns=1, timeout=POLL_S)
                 for reference in done:
-                    on_done(in_flight.pop(reference), ray.get(reference))
+                    try:
+                        value = ray.get(reference)
+                    except ray.exceptions.RayError as failure:
+                        value = JobFailure(f"{type(failure).__name__}: {failure}")
+                    on_done(in_flight.pop(reference), value)
         except KeyboardInterrupt:
             for reference in in_flight:
                 ray.cancel(reference, force=True)

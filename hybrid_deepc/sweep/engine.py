@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import socket
 import sys
@@ -28,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from hybrid_deepc.extras import requires_extra
-from hybrid_deepc.sweep.backends import Backend, Job
+from hybrid_deepc.sweep.backends import Backend, Job, JobFailure
 from hybrid_deepc.sweep.cells import CellCommand, ResolvedCommand, resolve
 from hybrid_deepc.sweep.grid import Cell, SweepSpec
 from hybrid_deepc.sweep.shared import SharedWork, produce, unique
@@ -202,7 +203,9 @@ def run_sweep(
         for stage in plan.shared:
             bar.set_description(f"shared work ({len(stage)})")
 
-            def shared_done(job: Job, error: str) -> None:
+            def shared_done(job: Job, error: str | JobFailure) -> None:
+                if isinstance(error, JobFailure):
+                    error = error.error
                 if error:
                     failed[job.args[0].key] = f"{job.args[0].description}: {error}"
 
@@ -220,8 +223,10 @@ def run_sweep(
             else:
                 runnable.append(planned)
 
-        def cell_done(job: Job, row: Row) -> None:
+        def cell_done(job: Job, row: Row | JobFailure) -> None:
             nonlocal ran
+            if isinstance(row, JobFailure):
+                row = make_row(job.args[1], None, row.error, math.nan, "")
             store.commit(row)
             store.write_table(cells)
             ran += 1

@@ -9,6 +9,7 @@ line to ``<root>/log`` so a test can count them.
 from __future__ import annotations
 
 import argparse
+import os
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -81,3 +82,14 @@ def square_shared(options: Sequence[str]) -> list[SharedWork]:
             partial(make_index, root, args.table),
         ),
     ]
+
+
+def crash(options: Sequence[str]) -> dict[str, object]:
+    """A cell that takes its process down with it when ``--x`` is odd."""
+    args = parse(options)
+    if args.x % 2:
+        os._exit(3)
+    return {"square": args.x**2}
+
+
+CRASH = CellCommand("tests.sweep.cells", "crash", out_option=None)

@@ -17,8 +17,11 @@ import pytest
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.sweep import backends
+from hybrid_deepc.sweep.engine import run_sweep
+from hybrid_deepc.sweep.grid import SweepSpec
 from hybrid_deepc.sweep.store import ResultStore, read_table
 from tests.pogox.test_storage import default_interrupt
+from tests.sweep.cells import CRASH
 
 pytestmark = pytest.mark.integration
 
@@ -130,3 +133,18 @@ def test_ctrl_c_on_ray_keeps_the_finished_rows_and_stops_ray(
     while (left := processes_under(ray_folder)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not left, f"Ray processes left after Ctrl-C: {left}"
+
+
+def test_a_cell_that_kills_its_worker_is_an_error_row(tmp_path: Path, ray_folder: Path) -> None:
+    backend = backends.RayBackend(num_cpus=2, temp_dir=ray_folder)
+    try:
+        spec = SweepSpec(("crash", "--root", str(tmp_path)), {"x": ("0", "1", "2", "3")})
+        outcome = run_sweep(
+            spec, tmp_path / "out", backend, progress=False, commands={"crash": CRASH}
+        )
+    finally:
+        backend.close()
+    assert [row["status"] for row in outcome.rows] == ["ok", "error", "ok", "error"]
+    assert [row.get("square") for row in outcome.rows[::2]] == [0, 4]
+    assert all("Worker" in row["error"] for row in outcome.rows[1::2]), outcome.rows
+    assert outcome.ran == 4 and not outcome.interrupted
