@@ -113,13 +113,9 @@ class RayBackend:
             import ray
 
         self._ray = ray
-        options: dict[str, Any] = {
-            "include_dashboard": False,
-            "log_to_driver": False,
-            "configure_logging": False,
-        }
-        if address is None:
-            options["num_cpus"] = num_cpus
+        options: dict[str, Any] = {}
+        if address is None:  # a cluster's own settings are not the sweep's to change
+            options = {"num_cpus": num_cpus, "include_dashboard": False, "log_to_driver": False}
             if temp_dir is not None:
                 options["_temp_dir"] = str(Path(temp_dir).resolve())
         ray.init(address=address, **options)

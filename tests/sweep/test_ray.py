@@ -148,3 +148,42 @@ def test_a_cell_that_kills_its_worker_is_an_error_row(tmp_path: Path, ray_folder
     assert [row.get("square") for row in outcome.rows[::2]] == [0, 4]
     assert all("Worker" in row["error"] for row in outcome.rows[1::2]), outcome.rows
     assert outcome.ran == 4 and not outcome.interrupted
+
+
+@pytest.mark.slow
+def test_a_sweep_joins_a_running_cluster_by_address(
+    tmp_path: Path, ray_folder: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ray = Path(sys.executable).with_name("ray")
+    start = [str(ray), "start", "--head", "--block", "--num-cpus", "2", "--port", "0"]
+    start += ["--temp-dir", str(ray_folder), "--include-dashboard", "false"]
+    head = subprocess.Popen(
+        [*start, "--disable-usage-stats"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        address = ""
+        deadline = time.monotonic() + 300
+        assert head.stdout is not None
+        for line in head.stdout:  # the head prints its address once it is up
+            if "--address=" in line:
+                address = line.split("--address=")[1].split()[0].strip("'\"")
+                break
+            assert time.monotonic() < deadline, "the Ray head did not start"
+        assert address, "the Ray head printed no address"
+        arguments = ["sweep", "--address", address, "--out", str(tmp_path), "--json"]
+        arguments += ["--no-progress", "--grid", "seed=0,1", "--", "lti-demo"]
+        assert main(arguments) == 0, capsys.readouterr().err
+        rows = json.loads(capsys.readouterr().out)
+        assert [row["status"] for row in rows] == ["ok", "ok"]
+        assert processes_under(ray_folder), "the sweep stopped the cluster it joined"
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        head.wait(timeout=120)
+    deadline = time.monotonic() + 120
+    while (left := processes_under(ray_folder)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not left, f"Ray processes left after the head stopped: {left}"
