@@ -1,4 +1,4 @@
-"""``pogox run`` as the cells of a sweep (``hybrid-deepc sweep -- pogox run ...``).
+"""``pogox run`` and ``pogox plan`` as the cells of a sweep (``hybrid-deepc sweep -- pogox run``).
 
 :func:`run_cell` runs one closed loop through :func:`~problems.pogox.commands.run.execute`
 and returns the JSON object ``pogox run --json`` prints (no plots).
@@ -8,7 +8,9 @@ and spring-damper plans for its apex (with ``--reference damp``; planned when
 missing or stale, stage 1). Their fingerprints are what the caches check:
 the dataset folder and the terrain with its parameters; the plan folder, the
 dataset folder and the apex (the plan cache itself also checks the data's
-SHA-256 and the ground models).
+SHA-256 and the ground models). A ``pogox plan`` cell
+(:func:`plan_cell`: the report ``pogox plan --json`` prints) needs the
+dataset alone.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from functools import partial
 from pathlib import Path
 
 from hybrid_deepc.sweep.shared import SharedWork
+from problems.pogox.commands import plan as plan_command
 from problems.pogox.commands import run as run_command
 from problems.pogox.commands.options import dataset_from_args, terrain_from_args
 from problems.pogox.control.reference import default_plan_folder, planned_hops
@@ -40,10 +43,28 @@ def run_cell(options: Sequence[str]) -> dict[str, object]:
     return run_command.summary(result)
 
 
-def produce_dataset(options: tuple[str, ...]) -> None:
-    """The dataset a ``pogox run`` with these options reads, collected if missing."""
-    args = parse_run(options)
-    ensure_dataset(terrain_from_args(args), default_folder(args.terrain), progress=False)
+def parse_plan(options: Sequence[str]) -> argparse.Namespace:
+    """``pogox plan``'s options parsed as the command parses them (no progress bars)."""
+    parser = argparse.ArgumentParser(prog="hybrid-deepc pogox plan")
+    plan_command.register(parser.add_subparsers())
+    return parser.parse_args(["plan", *options, "--json", "--no-progress"])
+
+
+def plan_cell(options: Sequence[str]) -> dict[str, object]:
+    """One ``pogox plan`` cell: the report ``pogox plan --json`` prints."""
+    _, report, _ = plan_command.plan_from_args(parse_plan(options))
+    return report
+
+
+#: The parsers of the commands whose cells read the caches, by command.
+PARSERS = {"run": parse_run, "plan": parse_plan}
+
+
+def produce_dataset(command: str, options: tuple[str, ...]) -> None:
+    """The dataset a ``pogox COMMAND`` with these options reads, collected if missing."""
+    args = PARSERS[command](options)
+    terrain = args.terrain or DEFAULT_TERRAIN
+    ensure_dataset(terrain_from_args(args), default_folder(terrain), progress=False)
 
 
 def produce_plans(options: tuple[str, ...]) -> None:
@@ -53,26 +74,31 @@ def produce_plans(options: tuple[str, ...]) -> None:
     planned_hops(dataset, folder, args.apex, Path(args.plan) if args.plan else None, False)
 
 
+def dataset_work(command: str, options: Sequence[str]) -> list[SharedWork]:
+    """The dataset a ``pogox COMMAND`` cell reads from its default folder (none with ``--data``)."""
+    args = PARSERS[command](options)
+    if args.data is not None:
+        return []
+    terrain = args.terrain or DEFAULT_TERRAIN
+    folder = default_folder(terrain)
+    parameters = terrain_parameters(terrain_from_args(args))
+    return [
+        SharedWork(
+            "pogox-dataset:" + json.dumps({"folder": str(folder), "terrain": parameters}),
+            folder.resolve(),
+            0,
+            f"dataset {terrain} ({folder})",
+            partial(produce_dataset, command, tuple(options)),
+        )
+    ]
+
+
 def run_shared(options: Sequence[str]) -> list[SharedWork]:
     """The dataset (stage 0) and the plans (stage 1) a ``pogox run`` cell needs made first."""
     args = parse_run(options)
-    args.terrain = args.terrain or DEFAULT_TERRAIN
-    works = []
-    if args.data is None:
-        data_folder = default_folder(args.terrain)
-        terrain = terrain_parameters(terrain_from_args(args))
-        works.append(
-            SharedWork(
-                "pogox-dataset:" + json.dumps({"folder": str(data_folder), "terrain": terrain}),
-                data_folder.resolve(),
-                0,
-                f"dataset {args.terrain} ({data_folder})",
-                partial(produce_dataset, tuple(options)),
-            )
-        )
-    else:
-        data_folder = Path(args.data)
+    works = dataset_work("run", options)
     if args.reference == "damp":
+        data_folder = Path(args.data) if args.data else default_folder(args.terrain)
         plan_folder = Path(args.plan) if args.plan else default_plan_folder(args.terrain, args.apex)
         fingerprint = {"plan": str(plan_folder), "data": str(data_folder), "apex": args.apex}
         works.append(
@@ -85,3 +111,8 @@ def run_shared(options: Sequence[str]) -> list[SharedWork]:
             )
         )
     return works
+
+
+def plan_shared(options: Sequence[str]) -> list[SharedWork]:
+    """The dataset a ``pogox plan`` cell plans from (stage 0)."""
+    return dataset_work("plan", options)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from problems.pogox.commands.options import add_terrain_arguments, dataset_from_args
 from problems.pogox.control.reference import default_plan_folder
@@ -18,6 +19,7 @@ from problems.pogox.planning.pipeline import (
     DEFAULT_INITIAL,
     DEFAULT_N2_RANGE,
     DEFAULT_PERIOD,
+    PlanningResult,
     SearchOptions,
     plan_hops,
     write_outputs,
@@ -38,8 +40,8 @@ def parse_period(text: str) -> tuple[float, float]:
     return bounds
 
 
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc pogox plan``."""
+def plan_from_args(args: argparse.Namespace) -> tuple[PlanningResult, dict[str, Any], Path]:
+    """Plan as ``pogox plan``'s options say and write the outputs: the result, report and folder."""
     options = SearchOptions(
         n2_range=parse_n2_range(args.n2_range),
         evaluations=args.evaluations,
@@ -61,7 +63,12 @@ def run(args: argparse.Namespace) -> int:
         lambda_y=args.lambda_y,
     )
     out = Path(args.out) if args.out else default_plan_folder(result.terrain, result.apex)
-    report = write_outputs(result, out, folder)
+    return result, write_outputs(result, out, folder), out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc pogox plan``."""
+    result, report, out = plan_from_args(args)
     damp, spring = result.damp, result.spring_damper
     low, high = result.n2_range
     print(
