@@ -77,6 +77,8 @@ class SweepOutcome:
         Stopped by Ctrl-C before every cell ran.
     wall_s : float
         Seconds the sweep took.
+    errors : list of str
+        ``<cell>: <error>`` of every error row of the table.
     """
 
     rows: list[Row]
@@ -199,16 +201,16 @@ def run_sweep(
     ran = 0
     interrupted = False
     bar = _progress_bar(len(plan.to_run), progress)
+
+    def shared_done(job: Job, error: str | JobFailure) -> None:
+        if isinstance(error, JobFailure):
+            error = error.error
+        if error:
+            failed[job.args[0].key] = f"{job.args[0].description}: {error}"
+
     try:
         for stage in plan.shared:
             bar.set_description(f"shared work ({len(stage)})")
-
-            def shared_done(job: Job, error: str | JobFailure) -> None:
-                if isinstance(error, JobFailure):
-                    error = error.error
-                if error:
-                    failed[job.args[0].key] = f"{job.args[0].description}: {error}"
-
             ready = [work for work in stage if not _blocked(work, plan.to_run, failed)]
             backend.run([Job(execute_shared, (work, cwd)) for work in ready], shared_done)
         bar.set_description("cells")
