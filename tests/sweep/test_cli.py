@@ -86,10 +86,11 @@ def test_report_of_a_folder_without_a_sweep_is_one_line(
 def test_a_command_that_cannot_be_swept_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    assert main([*serial(tmp_path, "--grid", "seed=0"), "--", "pogox", "plan"]) == 2
+    assert main([*serial(tmp_path, "--grid", "seed=0"), "--", "pogox", "estimate"]) == 2
     error = capsys.readouterr().err
-    assert "'pogox plan' is not a command that can be swept" in error
-    assert "lti-demo" in error and "pogox run" in error
+    assert "'pogox estimate' is not a command that can be swept" in error
+    assert "lti-demo" in error and "pogox run" in error and "pogox plan" in error
+    assert not (tmp_path / "rows").exists()
 
 
 def test_options_the_command_refuses_are_an_error_row(
