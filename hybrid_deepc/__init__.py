@@ -25,6 +25,7 @@ from hybrid_deepc.errors import (
     MissingExtraError,
     NotPersistentlyExcitingError,
     PredictorError,
+    SweepError,
 )
 from hybrid_deepc.model import HybridMPC, ModelError, hstack
 from hybrid_deepc.plants import LinkLost, PlantError, SimulationDiverged
@@ -52,6 +53,7 @@ __all__ = [
     "PlantError",
     "PredictorError",
     "SimulationDiverged",
+    "SweepError",
     "Trajectory",
     "__version__",
     "compile_problem",
