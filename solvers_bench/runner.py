@@ -8,13 +8,16 @@ its parameters) and the contenders to run. :func:`run_case` solves every step
 once offline with the high-accuracy reference, then for each contender: set it
 up (untimed), replay ``warmup`` steps (untimed), replay the whole sequence
 timing each :meth:`Contender.step` (parameter update + solve + unpacking of
-the decision variables), and scores every step against the reference
+the decision variables; the contenders take turns step by step,
+:func:`run_contenders`), and scores every step against the reference
 (:mod:`solvers_bench.metrics`).
 """
 
 from __future__ import annotations
 
 import gc
+import math
+import sys
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
@@ -22,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.sparse import CompiledQP
@@ -67,6 +69,10 @@ class Case:
         The scaling variable of the case (horizon, data length).
     extra : dict
         Case-level facts for the report (fit time, sequence composition, ...).
+    readout : str
+        The signal a loop reads after every solve (``"u"`` for a controller);
+        the compiled and hand-written contenders read it inside the timed step
+        and the whole decision vector after it. Empty: the whole vector, timed.
     """
 
     name: str
@@ -81,6 +87,7 @@ class Case:
     group: str = ""
     scale: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    readout: str = ""
 
 
 @dataclass
@@ -118,6 +125,9 @@ class Contender(ABC):
         ``"hybrid_deepc"`` or ``"usual"`` (CVXPY, CasADi, rebuild).
     settings : dict
         Solver settings, reported with the results.
+    anchors : str
+        For a hand-written anchor, the hybrid_deepc contender it measures
+        (compared in the report: p50 ratio, answer differences).
     max_steps : int or None
         At most this many timed steps for contenders too slow to replay all of
         them: the first ones of a sequential case (the warm start stays
@@ -128,6 +138,7 @@ class Contender(ABC):
     family: str = ""
     settings: dict[str, Any]
     max_steps: int | None = None
+    anchors: str = ""
 
     @abstractmethod
     def prepare(self, case: Case) -> None:
@@ -140,6 +151,10 @@ class Contender(ABC):
     @abstractmethod
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
         """The compiled QP's decision vector of a solved outcome (untimed), else None."""
+
+    def readout(self, outcome: Outcome) -> FloatArray | None:
+        """The case's read-out signal as the timed step read it (None where not read)."""
+        return None
 
 
 @dataclass
@@ -161,53 +176,115 @@ def timed_steps(indices: Sequence[int], count: int | None, spread: bool) -> list
     return [indices[i] for i in picks]
 
 
-def run_contender(
-    case: Case, contender: Contender, reference: Reference, tier: Tier, seed: int
-) -> dict[str, Any]:
-    """Set up, warm up, replay and score one contender; one result row."""
+def _replay_order(case: Case, contender: Contender, seed: int) -> list[int]:
+    """The step indices ``contender`` replays timed, in order."""
     order = list(range(len(case.steps)))
     if case.cold:
         order = list(np.random.default_rng(seed).permutation(order))
-    order = timed_steps(order, contender.max_steps, spread=case.cold)
-    start = time.perf_counter()
-    contender.prepare(case)
-    setup_s = time.perf_counter() - start
-    for step in case.steps[: min(case.warmup, len(order))]:
-        contender.step(step)
-    outcomes: list[Outcome] = []
-    wall = np.empty(len(order))
+    return timed_steps(order, contender.max_steps, spread=case.cold)
+
+
+def run_contenders(
+    case: Case, contenders: Sequence[Contender], reference: Reference, tier: Tier, seed: int
+) -> list[dict[str, Any]]:
+    """Set up, warm up, replay interleaved and score the contenders; one result row each.
+
+    The timed replays are interleaved: in round ``r`` every contender that
+    has an ``r``-th step solves it, the first to go rotating from round to
+    round, so that a load on the machine stretches every contender alike and
+    the ratios between them hold. Each contender keeps its own state (its
+    solver, its warm start), so its sequence is what it would be alone.
+    """
+    orders = [_replay_order(case, contender, seed) for contender in contenders]
+    setup_ms = []
+    for contender, order in zip(contenders, orders, strict=True):
+        start = time.perf_counter()
+        contender.prepare(case)
+        setup_ms.append((time.perf_counter() - start) * 1e3)
+        for step in case.steps[: min(case.warmup, len(order))]:
+            contender.step(step)
+    outcomes: list[list[Outcome]] = [[] for _ in contenders]
+    walls = [np.empty(len(order)) for order in orders]
+    count = len(contenders)
     gc.collect()
-    for position, index in enumerate(order):
-        step = case.steps[index]
-        begin = time.perf_counter()
-        outcome = contender.step(step)
-        wall[position] = time.perf_counter() - begin
-        outcomes.append(outcome)
-    vectors = [contender.decision_vector(outcome) for outcome in outcomes]
-    scores = score_steps(
-        case.compiled,
-        [case.steps[i] for i in order],
-        vectors,
-        [reference.objective[i] for i in order],
-        tier,
-    )
-    solver = np.array([outcome.solver_time for outcome in outcomes])
-    call = np.array([outcome.call_time for outcome in outcomes])
-    claimed = np.array([outcome.solved for outcome in outcomes])
-    return {
-        "case": case.name,
-        "contender": contender.name,
-        "family": contender.family,
-        "settings": contender.settings,
-        "steps": len(order),
-        "setup_ms": setup_s * 1e3,
-        "wall_s": wall,
-        "solver_s": solver,
-        "call_s": call,
-        "iterations": float(np.median([outcome.iterations for outcome in outcomes])),
-        "claimed_rate": float(claimed.mean()),
-        **scores,
-    }
+    for position in range(max((len(order) for order in orders), default=0)):
+        for turn in range(count):
+            which = (position + turn) % count
+            if position >= len(orders[which]):
+                continue
+            step = case.steps[orders[which][position]]
+            begin = time.perf_counter()
+            outcome = contenders[which].step(step)
+            walls[which][position] = time.perf_counter() - begin
+            outcomes[which].append(outcome)
+    rows = []
+    for contender, order, wall, found, setup in zip(
+        contenders, orders, walls, outcomes, setup_ms, strict=True
+    ):
+        vectors = [contender.decision_vector(outcome) for outcome in found]
+        scores = score_steps(
+            case.compiled,
+            [case.steps[i] for i in order],
+            vectors,
+            [reference.objective[i] for i in order],
+            tier,
+        )
+        rows.append(
+            {
+                "case": case.name,
+                "contender": contender.name,
+                "family": contender.family,
+                "settings": contender.settings,
+                "steps": len(order),
+                "setup_ms": setup,
+                "wall_s": wall,
+                "solver_s": np.array([outcome.solver_time for outcome in found]),
+                "call_s": np.array([outcome.call_time for outcome in found]),
+                "iterations": float(np.median([outcome.iterations for outcome in found])),
+                "claimed_rate": float(np.mean([outcome.solved for outcome in found])),
+                "readouts": [contender.readout(outcome) for outcome in found],
+                "vectors": vectors,
+                **scores,
+            }
+        )
+    return rows
+
+
+def compare_anchors(rows: Sequence[dict[str, Any]], anchors: dict[str, str]) -> None:
+    """Add to each anchor's row its counterpart, the p50 ratio and the largest answer differences.
+
+    Parameters
+    ----------
+    rows : list of dict
+        One case's rows (:func:`run_contenders`), modified in place.
+    anchors : dict of str to str
+        Anchor name -> the contender it measures (``"hand:daqp"`` ->
+        ``"hd:daqp/condensed"``).
+    """
+    by_name = {row["contender"]: row for row in rows}
+    for anchor, measured in anchors.items():
+        if anchor not in by_name or measured not in by_name:
+            continue
+        hand, hd = by_name[anchor], by_name[measured]
+        both = [
+            (a, b)
+            for a, b in zip(hand["readouts"], hd["readouts"], strict=True)
+            if a is not None and b is not None
+        ]
+        vectors = [
+            (a, b)
+            for a, b in zip(hand["vectors"], hd["vectors"], strict=True)
+            if a is not None and b is not None
+        ]
+        hand["anchors"] = measured
+        hand["anchor_ratio"] = float(np.median(hd["wall_s"]) / np.median(hand["wall_s"]))
+        hand["anchor_readout_diff"] = max(
+            (float(np.max(np.abs(a - b), initial=0.0)) for a, b in both), default=math.nan
+        )
+        hand["anchor_x_diff"] = max(
+            (float(np.max(np.abs(a - b), initial=0.0)) for a, b in vectors), default=math.nan
+        )
+        hand["anchor_compared"] = len(both)
 
 
 def run_case(
@@ -222,9 +299,8 @@ def run_case(
     solved_reference = reference(case)
     case.extra["reference_fallbacks"] = solved_reference.fallbacks
     case.extra["formulation_gap"] = solved_reference.formulation_gap
-    rows = []
-    bar = tqdm(contenders, desc=case.name, unit="contender", disable=not progress, leave=False)
-    for contender in bar:
-        bar.set_postfix_str(contender.name)
-        rows.append(run_contender(case, contender, solved_reference, tier, seed))
+    if progress:
+        print(f"{case.name}: {len(contenders)} contenders, interleaved", file=sys.stderr)
+    rows = run_contenders(case, contenders, solved_reference, tier, seed)
+    compare_anchors(rows, {c.name: c.anchors for c in contenders if c.anchors})
     return rows

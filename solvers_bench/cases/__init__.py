@@ -15,7 +15,7 @@ from pathlib import Path
 from solvers_bench.cases.dapc import dapc_case, record
 from solvers_bench.cases.lti import data_case, deepc_case
 from solvers_bench.cases.mhe import mhe_case
-from solvers_bench.contenders import HYBRID, USUAL
+from solvers_bench.contenders import ANCHORS, HYBRID, USUAL
 from solvers_bench.runner import Case
 
 
@@ -46,7 +46,11 @@ def _cycles(options: Options) -> int:
 
 def dapc(options: Options) -> list[Case]:
     """The DAPC sequential case: every contender (quick: the fast ones and three usual ways)."""
-    contenders = [*FAST, "cvxpy:CLARABEL", "casadi:osqp"] if options.quick else [*HYBRID, *USUAL]
+    contenders = (
+        [*FAST, *ANCHORS, "cvxpy:CLARABEL", "casadi:osqp"]
+        if options.quick
+        else [*HYBRID, *ANCHORS, *USUAL]
+    )
     return [dapc_case("dapc", record(20, _cycles(options), options.out), contenders)]
 
 
@@ -90,7 +94,9 @@ def deepc(options: Options) -> list[Case]:
 def mhe(options: Options) -> list[Case]:
     """The PogoX MHE."""
     contenders = (
-        ["hd:daqp/condensed", "hd:piqp/sparse"] if options.quick else [*HYBRID, *ACCURATE_USUAL]
+        ["hd:daqp/condensed", "hd:piqp/sparse", "hand:daqp"]
+        if options.quick
+        else [*HYBRID, *ANCHORS, *ACCURATE_USUAL]
     )
     if options.quick:  # two hops, about 400 window QPs
         return [mhe_case(contenders, 2, (1.2, 1.3), options.seed)]

@@ -198,6 +198,7 @@ def dapc_case(
         cold=cold,
         group=group,
         scale=float(N),
+        readout="u",
         extra={
             "sequence_types": sequence_counts(steps, require_all=not group),
             "schedules": len({step.codes.tobytes() for step in steps}),

@@ -126,6 +126,7 @@ def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], s
         parameters=mhe_parameters(window),
         contenders=contenders,
         warmup=warmup_length(steps),
+        readout="x",
         extra={
             "variables": compiled.n,
             "rows": compiled.m,

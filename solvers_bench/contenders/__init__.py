@@ -3,8 +3,10 @@
 Names: ``hd:<backend>/<form>`` are hybrid_deepc's compiled QP on a backend in
 the sparse or condensed form; ``cvxpy:<SOLVER>`` and ``casadi:<plugin>`` the
 same problem written with parameters in CVXPY or CasADi ``Opti``;
-``rebuild:<tool>:<solver>`` a fresh CVXPY or CasADi problem every step. A
-``:default`` suffix means the solver's default tolerances.
+``rebuild:<tool>:<solver>`` a fresh CVXPY or CasADi problem every step;
+``hand:daqp`` and ``hand:osqp`` the anchors, loops written by hand on the
+compiled matrices (:mod:`solvers_bench.contenders.hand`). A ``:default``
+suffix means the solver's default tolerances.
 
 Settings (chosen to reach the accuracy goal, objective error below 1e-4):
 OSQP everywhere (hybrid_deepc, CVXPY, CasADi) runs with :data:`OSQP_ACCURATE`
@@ -20,6 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 from solvers_bench.contenders.compiled import CompiledContender
+from solvers_bench.contenders.hand import HandDaqp, HandOsqp
 from solvers_bench.contenders.modelled import ModelledContender
 from solvers_bench.runner import Contender
 
@@ -67,12 +70,16 @@ CONTENDERS: dict[str, Callable[[], Contender]] = {
     "casadi:osqp:default": _modelled("casadi", "osqp", OSQP_DEFAULT),
     "rebuild:cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}, rebuild=True),
     "rebuild:casadi:osqp": _modelled("casadi", "osqp", OSQP_ACCURATE, rebuild=True),
+    "hand:daqp": HandDaqp,
+    "hand:osqp": lambda: HandOsqp(OSQP_ACCURATE),
 }
 
 #: The hybrid_deepc contenders (every backend in both forms, plus OSQP's defaults).
 HYBRID = [name for name in CONTENDERS if name.startswith("hd:")]
+#: The hand-written anchors (warm-started sequential cases only).
+ANCHORS = [name for name in CONTENDERS if name.startswith("hand:")]
 #: The usual ways of writing the problem.
-USUAL = [name for name in CONTENDERS if not name.startswith("hd:")]
+USUAL = [name for name in CONTENDERS if not name.startswith(("hd:", "hand:"))]
 
 
 def make_contender(name: str) -> Contender:

@@ -1,8 +1,9 @@
 """hybrid_deepc contenders: the compiled QP through :class:`~hybrid_deepc.control.MPCSolver`.
 
 Per step: ``solver.set(values)`` (parameter update), ``solver.solve(schedule=codes)``
-(vectors, backend update, warm-started solve) and the decision vector of the
-solution (its named signals are views of it). In a cold case the solve is
+(vectors, backend update, warm-started solve) and the case's read-out signal
+(:attr:`Case.readout <solvers_bench.runner.Case>`; the whole decision vector
+without one); the whole decision vector is read after the timed step. In a cold case the solve is
 started cold (``warm_start=False``). The outcome carries the solver's reported
 time and the wall time of the solver library's calls (``MPCSolution.call_time``).
 """
@@ -10,6 +11,8 @@ time and the wall time of the solver library's calls (``MPCSolution.call_time``)
 from __future__ import annotations
 
 from typing import Any
+
+import numpy as np
 
 from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.control import MPCSolver
@@ -41,14 +44,20 @@ class CompiledContender(Contender):
         """A new :class:`MPCSolver` on the case's compiled QP (set up on its first solve)."""
         self.solver = MPCSolver(case.compiled, self.backend, form=self.form, **self.settings)
         self.warm_start = not case.cold
+        self.readout_name = case.readout
 
     def step(self, step: Step) -> Outcome:
-        """``set``, ``solve``; the solution's decision vector."""
+        """``set``, ``solve``; the read-out signal (or the whole decision vector)."""
         self.solver.set(step.values)
         solution = self.solver.solve(schedule=step.codes, warm_start=self.warm_start)
+        found = solution.found
+        if found:
+            value = solution[self.readout_name] if self.readout_name else solution.x
+        else:
+            value = None
         return Outcome(
-            solution.found,
-            solution.x,
+            found,
+            (solution, value),
             solution.solver_time,
             solution.iterations,
             solution.call_time,
@@ -56,4 +65,8 @@ class CompiledContender(Contender):
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
         """The solution's ``x`` (None unless found)."""
-        return outcome.payload if outcome.solved else None
+        return outcome.payload[0].x if outcome.solved else None
+
+    def readout(self, outcome: Outcome) -> FloatArray | None:
+        """The read-out signal of the step, flat (None unless found)."""
+        return np.ravel(outcome.payload[1]) if outcome.solved else None
