@@ -37,7 +37,7 @@ from typing import Any, ClassVar, Literal, TypeVar
 import numpy as np
 import scipy.sparse as sp
 
-from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends.checks import (
     check_convex,
     check_matrix,
@@ -200,6 +200,42 @@ class QPBackend(ABC):
         if self.n:
             self._update(self._q, l, u)
 
+    def layout(self) -> tuple[IntArray, FloatArray]:
+        """Where the solver's own vectors come from, for :meth:`update_vectors`.
+
+        Entry ``k`` of the vectors :meth:`update_vectors` takes is
+        ``scale[k] * [q; l; u][source[k]]``. Here (and for every backend
+        without a native layout, and while answers are residual-checked) the
+        identity: the vectors are ``[q; l; u]``. Fixed from :meth:`setup` on.
+
+        Returns
+        -------
+        source : numpy.ndarray of int, shape (k,)
+        scale : numpy.ndarray, shape (k,)
+        """
+        size = self.n + 2 * self.m
+        return np.arange(size), np.ones(size)
+
+    def update_vectors(self, vectors: FloatArray, key: int) -> None:
+        """Replace the vectors by ``vectors``, laid out as :meth:`layout` says, unchecked.
+
+        The per-step path of :class:`~hybrid_deepc.control.MPCSolver`, whose
+        vectors come from a checked map of a checked parameter vector (what
+        :meth:`update` with ``validate=False`` requires holds).
+
+        Parameters
+        ----------
+        vectors : numpy.ndarray, shape (k,)
+            Kept by reference where the solver reads it in place: the caller
+            owns the buffer and rewrites it before the next call.
+        key : int
+            Identifies the row types of these vectors (one per mode schedule):
+            a backend whose solver depends on them re-derives them only when
+            the key changes.
+        """
+        n, m = self.n, self.m
+        self.update(vectors[:n], vectors[n : n + m], vectors[n + m :], validate=False)
+
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
         """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
         start = time.perf_counter()
@@ -258,6 +294,7 @@ class QPBackend(ABC):
         y: FloatArray | None,
         iterations: int,
         solver_time: float,
+        objective: float | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
@@ -265,6 +302,8 @@ class QPBackend(ABC):
         With :attr:`verify_residuals`, a solved ``x`` outside the residual tier
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
+        ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
+        reports one (computed here otherwise).
         """
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
@@ -283,5 +322,6 @@ class QPBackend(ABC):
                     reported=status.value,
                     **info,
                 )
-        objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
+        if objective is None:
+            objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, info)

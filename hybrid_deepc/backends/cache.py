@@ -29,6 +29,11 @@ class PatternCache(Generic[Entry]):
     ----------
     capacity : int
         Maximum number of patterns kept (at least 1).
+
+    Attributes
+    ----------
+    evictions : int
+        How many instances were dropped to make room so far.
     """
 
     def __init__(self, capacity: int) -> None:
@@ -38,6 +43,7 @@ class PatternCache(Generic[Entry]):
                 f"got {capacity}"
             )
         self.capacity = capacity
+        self.evictions = 0
         self._entries: OrderedDict[bytes, Entry] = OrderedDict()
 
     def __len__(self) -> int:
@@ -60,6 +66,7 @@ class PatternCache(Generic[Entry]):
         self._entries[pattern.tobytes()] = entry
         if len(self._entries) > self.capacity:
             self._entries.popitem(last=False)
+            self.evictions += 1
         return entry
 
     def clear(self) -> None:

@@ -122,6 +122,8 @@ class DaqpBackend(QPBackend):
         self._perm = np.concatenate((bound_vars, np.setdiff1d(np.arange(n), bound_vars)))
         # DAQP constraint k is row order[k] of A, scaled by scale[k].
         self._order = np.concatenate((bound_rows, general))
+        self._unpermute = np.argsort(self._perm)
+        self._unorder = np.argsort(self._order)[: self.m]  # not the free row added for m = 0
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
         # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
@@ -159,6 +161,7 @@ class DaqpBackend(QPBackend):
             raise BackendError(f"daqp: setup failed with exit flag {flag}")
         self._model = model
         self._pattern = b""  # the update below passes the sense flags
+        self._key = -1
         self.setup_calls += 1
         self._update(q, l, u)
 
@@ -188,10 +191,45 @@ class DaqpBackend(QPBackend):
             sense[lower] = _ACTIVE | _LOWER
         return sense
 
+    def _native(self) -> bool:
+        """Whether :meth:`update_vectors` takes DAQP's own vectors (no residual check to feed)."""
+        return self.m > 0 and not self.verify_residuals
+
+    def layout(self) -> tuple[np.ndarray, FloatArray]:
+        """DAQP's ``[f; bupper; blower]``: ``q`` permuted, the bounds gathered and scaled."""
+        if not self._native():
+            return super().layout()
+        n = self.n
+        return (
+            np.concatenate((self._perm, n + self._source)),
+            np.concatenate((np.ones(n), self._scale2)),
+        )
+
+    def update_vectors(self, vectors: FloatArray, key: int) -> None:
+        """DAQP's vectors handed over as views; the row types re-derived only on a new ``key``."""
+        if not self._native():
+            super().update_vectors(vectors, key)
+            return
+        n, m = self.n, self.m
+        f, upper, lower = vectors[:n], vectors[n : n + m], vectors[n + m :]
+        self._call_s = 0.0
+        if key == self._key:
+            self._update_flag = self._call(self._model.update, f=f, bupper=upper, blower=lower)
+            return
+        self._key = key
+        np.copyto(self._f, f)
+        np.copyto(self._bounds, vectors[n:])
+        self._update_types()
+
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         if self.m == 0:
             l, u = self._free
         self._fill(q, l, u)
+        self._key = -1  # the next update_vectors re-derives the row types
+        self._update_types()
+
+    def _update_types(self) -> None:
+        """Pass the filled buffers to DAQP, with new sense flags when the row types changed."""
         pattern = self._row_pattern()
         if pattern == self._pattern:
             self._update_flag = self._call(
@@ -213,16 +251,15 @@ class DaqpBackend(QPBackend):
                 _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR),
                 update_flag=self._update_flag,
             )
-        x_daqp, _, flag, info = self._call(self._model.solve)
-        x = np.empty(self.n)
-        x[self._perm] = x_daqp
-        y = np.empty(self._order.size)
-        y[self._order] = info["lam"] * self._scale
+        x_daqp, objective, flag, info = self._call(self._model.solve)
+        x = x_daqp.take(self._unpermute)
+        y = (info["lam"] * self._scale).take(self._unorder)
         return self._result(
             _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
             x,
-            y[: self.m],
+            y,
             int(info["iterations"]),
             float(info["solve_time"]),
+            objective=None if self.verify_residuals else float(objective),
             raw_status=int(flag),
         )

@@ -10,10 +10,10 @@ and the QP becomes dense in ``w``:
     min 1/2 w'Hw + f'w   s.t.  lo <= G w <= hi,
     f = f0 + F_theta theta,  lo = lo0 + Lo_theta theta,  hi = hi0 + Hi_theta theta.
 
-Per step, ``f``, ``lo``, ``hi`` and the offset ``t0 + T_theta theta`` of ``x``
-come from one product: the schedule's
-:class:`~hybrid_deepc.compile.sparse.VectorMap` stacks the four maps
-(``T_theta`` is a view of its matrix).
+Per step, ``f``, ``lo``, ``hi`` come from one product: the schedule's
+:class:`~hybrid_deepc.compile.sparse.VectorMap` stacks their maps and, in its
+last rows, ``T_theta`` (:attr:`CondensedQP.T_theta`, a view), which
+:meth:`CondensedQP.expand` multiplies when ``x`` is read.
 
 Elimination through the dynamics: when the non-input variables form a square
 block ``E_B`` of the equalities (the usual MPC case: states and auxiliary
@@ -40,11 +40,12 @@ distinct schedule and cached.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.sparse import CompiledQP, VectorMap, compact_map
@@ -100,6 +101,9 @@ class CondensedQP:
     check_U_theta: FloatArray
     method: Literal["inputs", "nullspace"]
     vector_map: VectorMap
+    _expansions: dict[tuple[int | None, int | None], tuple] = field(
+        default_factory=dict, init=False, repr=False
+    )
 
     @property
     def n(self) -> int:
@@ -116,16 +120,44 @@ class CondensedQP:
         """
         return self.vector_map.vectors(self.vector_map.products(theta))
 
-    def expand(self, w: FloatArray, theta: FloatArray) -> FloatArray:
-        """The full decision vector ``x`` for condensed variables ``w``."""
-        return self.expand_from(w, self.vector_map.products(theta))
+    @property
+    def T_theta(self) -> FloatArray:
+        """The map of ``theta`` into the offset of ``x``, shape (n, n_theta) (a view)."""
+        matrix = self.vector_map.matrix
+        return matrix[matrix.shape[0] - self.T.shape[0] :]
 
-    def expand_from(self, w: FloatArray, products: FloatArray) -> FloatArray:
-        """``x`` for ``w`` and the :meth:`VectorMap.products` of the same ``theta``."""
-        x = self.T @ w
-        x += self.t0
-        x += products[products.size - x.size :]
+    def expand(self, w: FloatArray, theta: FloatArray, rows: slice | None = None) -> FloatArray:
+        """The full decision vector ``x`` for condensed variables ``w`` (or its ``rows``).
+
+        ``theta`` is the parameter vector the vectors of the solve came from
+        (already checked by them). The pieces of a slice of rows are kept
+        after its first expansion, the parts that are zero left out (a
+        controller's inputs are, when the inputs are kept, a selection of
+        ``w`` and nothing else).
+        """
+        key = (None, None) if rows is None else (rows.start, rows.stop)
+        pieces = self._expansions.get(key)
+        if pieces is None:
+            pieces = self._expansions[key] = self._expansion(slice(*key))
+        T, t0, T_theta = pieces
+        x = T @ w
+        if t0 is not None:
+            x += t0
+        if T_theta is not None:
+            x += T_theta @ theta
         return x
+
+    def _expansion(
+        self, rows: slice
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray | sp.csr_matrix | None]:
+        """``T``, ``t0``, ``T_theta`` restricted to ``rows`` (``None`` for zero parts)."""
+        t0, T_theta = self.t0[rows], self.T_theta[rows]
+        nonzero = T_theta.nnz if sp.issparse(T_theta) else np.count_nonzero(T_theta)
+        return (
+            np.ascontiguousarray(self.T[rows]),
+            t0.copy() if t0.any() else None,
+            T_theta.copy() if nonzero else None,
+        )
 
     def satisfies_checked_rows(self, x: FloatArray, theta: FloatArray, rtol: float) -> bool:
         """Whether ``x`` satisfies the rows in ``check_rows`` (tolerance relative to the bounds)."""

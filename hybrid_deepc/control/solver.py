@@ -31,7 +31,9 @@ the solve, and in the condensed form one product back to ``x``.
 
 from __future__ import annotations
 
+import math
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -45,9 +47,15 @@ from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, condense
-from hybrid_deepc.compile.sparse import CompiledQP, ParameterError, VectorMap
+from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
+from hybrid_deepc.control.plan import StepPlan
 
 Form = Literal["auto", "sparse", "condensed"]
+
+
+class CacheThrashWarning(RuntimeWarning):
+    """Schedules are evicted from :class:`MPCSolver`'s cache as fast as it fills."""
+
 
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
@@ -56,28 +64,35 @@ CONDENSED_CHECK_TOL = 1e-6
 
 @dataclass(frozen=True)
 class _Scheduled:
-    """What the solves under one schedule need: its vector map, backend and condensation."""
+    """What the solves under one schedule need: its plan, backend and condensation.
 
-    vector_map: VectorMap
+    ``key`` tells the backend which schedule's vectors it gets
+    (:meth:`QPBackend.update_vectors <hybrid_deepc.backends.QPBackend.update_vectors>`).
+    """
+
+    plan: StepPlan
     backend: QPBackend
     condensed: CondensedQP | None
+    key: int
 
 
 @dataclass
 class MPCSolution:
     """Result of :meth:`MPCSolver.solve`.
 
+    The decision vector is computed when read: in the condensed form
+    :attr:`x` expands the solver's ``w`` on first access, and a signal read
+    by name before that (``solution["u"]``) expands only its own rows.
+
     Attributes
     ----------
     status : SolveStatus
-    x : numpy.ndarray or None
-        Full decision vector; ``None`` unless ``found``.
     iterations : int
     solver_time : float
         Solver's own reported time (s).
     total_time : float
         Wall time of the whole solve call (s): parameter update, vectors,
-        backend update and solve, unpacking.
+        backend update and solve (values are expanded when read, outside it).
     schedule : numpy.ndarray of int
         The encoded mode schedule.
     raw : QPSolution
@@ -89,7 +104,6 @@ class MPCSolution:
     """
 
     status: SolveStatus
-    x: FloatArray | None
     iterations: int
     solver_time: float
     total_time: float
@@ -97,7 +111,18 @@ class MPCSolution:
     raw: QPSolution
     _compiled: CompiledQP = field(repr=False)
     _theta: FloatArray = field(repr=False)
+    _condensed: CondensedQP | None = field(default=None, repr=False)
+    _expanded: FloatArray | None = field(default=None, repr=False)
     call_time: float = float("nan")
+
+    @cached_property
+    def x(self) -> FloatArray | None:
+        """Full decision vector, shape ``(n,)``; ``None`` unless ``found``."""
+        if self._expanded is not None or not self.found:
+            return self._expanded
+        if self._condensed is None:
+            return self.raw.x
+        return self._condensed.expand(self.raw.x, self._theta)
 
     @cached_property
     def objective(self) -> float:
@@ -112,15 +137,18 @@ class MPCSolution:
     @property
     def found(self) -> bool:
         """True when the QP was solved."""
-        return self.status.found and self.x is not None
+        return self.status.found and self.raw.x is not None
 
     def __getitem__(self, name: str) -> FloatArray:
         """Values of signal ``name``, shape ``(steps, dim)``."""
-        if self.x is None:
+        if not self.found:
             raise KeyError(f"no values: the solve ended with status '{self.status}'")
         block = self._compiled.variables.get(name)
         if block is None:
             raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
+        if self._condensed is not None and "x" not in self.__dict__:
+            values = self._condensed.expand(self.raw.x, self._theta, block.indices)
+            return values.reshape(block.shape)
         return self.x[block.indices].reshape(block.shape)
 
     def values(self) -> dict[str, FloatArray]:
@@ -168,8 +196,14 @@ class MPCSolver:
         self._prototype: QPBackend | None = prototype
         self._sparse_backend: QPBackend | None = None
         self._cache: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
+        self._keys = 0
         self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
+        self._backup = np.zeros(compiled.n_theta)
+        self._views = {
+            name: self.theta[block.indices].reshape(block.shape)
+            for name, block in compiled.parameters.items()
+        }
         self._unset = set(compiled.parameters)
         self.solves = 0
 
@@ -227,9 +261,39 @@ class MPCSolver:
             call is stored (the solver is as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        self.compiled.pack_parameters(items, self.theta)
+        views, staged = self._views, []
+        for name, value in items.items():
+            view = views.get(name)
+            if not (
+                view is not None
+                and type(value) is np.ndarray
+                and value.dtype == np.float64
+                and value.shape == view.shape
+            ):  # anything but an exactly shaped float array is checked (and converted) here
+                view = self.theta[self._block(name).indices]
+                value = self.compiled.check_parameter(name, value)
+            staged.append((view, value))
+        theta = self.theta
+        np.copyto(self._backup, theta)
+        for view, value in staged:
+            view[...] = value
+        if not math.isfinite(theta @ theta):  # one reduction for every value written
+            np.copyto(theta, self._backup)
+            for name, value in items.items():
+                self.compiled.check_parameter(name, value)  # raises, naming the parameter
+            for view, value in staged:  # the values are finite: theta was not (a view's write)
+                view[...] = value
         if self._unset:
             self._unset.difference_update(items)
+
+    def _block(self, name: str) -> Block:
+        """The block of parameter ``name``; a :class:`ParameterError` for an unknown name."""
+        block = self.compiled.parameters.get(name)
+        if block is None:
+            raise ParameterError(
+                f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
+            )
+        return block
 
     def parameter_view(self, name: str) -> FloatArray:
         """Writable view, shape ``(steps, dim)``, of parameter ``name`` in the parameter vector.
@@ -246,11 +310,7 @@ class MPCSolver:
         ParameterError
             On an unknown name.
         """
-        block = self.compiled.parameters.get(name)
-        if block is None:
-            raise ParameterError(
-                f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
-            )
+        block = self._block(name)
         self._unset.discard(name)
         return self.theta[block.indices].reshape(block.shape)
 
@@ -299,17 +359,17 @@ class MPCSolver:
             missing = [name for name in self.compiled.parameters if name in self._unset]
             raise ParameterError(f"parameters never set: {missing}")
         entry, codes = self._lookup(schedule)
-        vector_map, backend = entry.vector_map, entry.backend
-        products = vector_map.products(self.theta)
-        backend.update(*vector_map.vectors(products), validate=False)
+        backend = entry.backend
+        backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
         if warm_start:
             raw = backend.solve()
         else:
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
-        x = raw.x if raw.status.found else None
-        if x is not None and entry.condensed is not None:
-            x = entry.condensed.expand_from(x, products)
-            if not entry.condensed.satisfies_checked_rows(x, self.theta, CONDENSED_CHECK_TOL):
+        theta = self.theta.copy()
+        condensed, expanded = entry.condensed, None
+        if raw.status.found and condensed is not None and condensed.check_rows.size:
+            expanded = condensed.expand(raw.x, theta)
+            if not condensed.satisfies_checked_rows(expanded, theta, CONDENSED_CHECK_TOL):
                 call_time = raw.call_time
                 raw = QPSolution.failed(
                     SolveStatus.PRIMAL_INFEASIBLE,
@@ -317,11 +377,10 @@ class MPCSolver:
                     raw.solver_time,
                     reason="a row the condensed QP cannot enforce is violated",
                 )
-                raw.call_time, x = call_time, None
+                raw.call_time, expanded = call_time, None
         self.solves += 1
         return MPCSolution(
             status=raw.status,
-            x=x,
             iterations=raw.iterations,
             solver_time=raw.solver_time,
             call_time=raw.call_time,
@@ -329,7 +388,9 @@ class MPCSolver:
             schedule=codes,
             raw=raw,
             _compiled=self.compiled,
-            _theta=self.theta.copy(),
+            _theta=theta,
+            _condensed=condensed,
+            _expanded=expanded,
         )
 
     def _lookup(
@@ -364,10 +425,23 @@ class MPCSolver:
                 self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
             else:
                 self._sparse_backend.update(q, l, u)
-            entry = _Scheduled(vector_map, self._sparse_backend, None)
+            backend, condensed = self._sparse_backend, None
         else:
             condensed = condense(self.compiled, codes)
-            f, lo, hi = condensed.vectors(self.theta)
+            vector_map = condensed.vector_map
+            f, lo, hi = vector_map.vectors(vector_map.products(self.theta))
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
-            entry = _Scheduled(condensed.vector_map, backend, condensed)
-        return self._cache.store(codes.copy(), entry)
+        plan = StepPlan(vector_map, *backend.layout(), fuse=condensed is not None)
+        self._keys += 1
+        entry = _Scheduled(plan, backend, condensed, self._keys)
+        evictions = self._cache.evictions
+        self._cache.store(codes.copy(), entry)
+        if self._cache.evictions > evictions and self._cache.evictions % self._cache.capacity == 0:
+            warnings.warn(
+                f"MPCSolver: {self._cache.evictions} schedules evicted from a cache of "
+                f"{self._cache.capacity} (max_cached_schedules): each one returning is "
+                f"condensed and set up again; raise max_cached_schedules",
+                CacheThrashWarning,
+                stacklevel=3,
+            )
+        return entry
