@@ -175,105 +175,140 @@ class CondensedQP:
         )
 
 
-def _elimination(
-    qp: CompiledQP, rows: IntArray
-) -> tuple[FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
-    """``T``, ``S`` with ``t(theta) = S e(theta)``, and whether ``E`` is rank deficient.
+class Condenser:
+    """Condenses one compiled QP for any schedule; its dense matrices are made once and shared.
 
-    When deficient, ``S e`` satisfies a maximal independent subset of the rows
-    (the others are checked after each solve, see :attr:`CondensedQP.check_rows`).
+    Every schedule's elimination uses the same dense copies of ``A``, ``P``
+    and the parameter maps, and solves for ``T``, ``t0`` and ``T_theta``
+    together (one factorisation, one solve with every right-hand side):
+    a few milliseconds per schedule for problems of a few hundred variables.
+
+    Parameters
+    ----------
+    qp : CompiledQP
     """
-    n = qp.n
-    if rows.size == 0:  # no equality row under this schedule: every variable stays free
-        return np.eye(n), np.zeros((n, 0)), False, "inputs"
-    E = qp.A[rows].toarray()
-    inputs = np.zeros(n, dtype=bool)
-    for name, block in qp.variables.items():
-        if qp.variable_kinds[name] == "input":
-            inputs[block.indices] = True
-    free, basic = np.flatnonzero(inputs), np.flatnonzero(~inputs)
-    if basic.size == rows.size and free.size:
-        E_B = E[:, basic]
-        lu = scipy.linalg.lu_factor(E_B, check_finite=False)
-        norm = np.abs(E_B).sum(axis=0).max()
-        rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
-        if rcond >= ELIMINATION_MIN_RCOND:
-            T = np.zeros((n, free.size))
-            T[free, np.arange(free.size)] = 1.0
-            T[basic] = -scipy.linalg.lu_solve(lu, E[:, free], check_finite=False)
-            if np.linalg.cond(T) <= ELIMINATION_MAX_COND:
-                S = np.zeros((n, rows.size))
-                S[basic] = scipy.linalg.lu_solve(lu, np.eye(rows.size), check_finite=False)
-                return T, S, False, "inputs"
-    # E' [:, pivots] = Q R: the first `rank` pivoted rows of E are independent, and
-    # t = Q_r R_r^-T e[pivots[:rank]] solves them with the least norm (t in range(E'))
-    Q, R, pivots = scipy.linalg.qr(E.T, pivoting=True)
-    diagonal = np.abs(np.diag(R)) if R.size else np.zeros(0)
-    rank = int(np.count_nonzero(diagonal > diagonal.max(initial=0.0) * max(E.shape) * 1e-14))
-    S = np.zeros((n, rows.size))
-    S[:, pivots[:rank]] = Q[:, :rank] @ scipy.linalg.solve_triangular(
-        R[:rank, :rank], np.eye(rank), trans="T", check_finite=False
-    )
-    return Q[:, rank:], S, rank < rows.size, "nullspace"
+
+    def __init__(self, qp: CompiledQP) -> None:
+        self.qp = qp
+        self.A = qp.A.toarray()
+        self.P = qp.P.toarray()
+        self.Q_theta = qp.Q_theta.toarray()
+        self.L_theta = qp.L_theta.toarray()
+        self.U_theta = qp.U_theta.toarray()
+        inputs = np.zeros(qp.n, dtype=bool)
+        for name, block in qp.variables.items():
+            if qp.variable_kinds[name] == "input":
+                inputs[block.indices] = True
+        self.free, self.basic = np.flatnonzero(inputs), np.flatnonzero(~inputs)
+
+    def _elimination(
+        self, rows: IntArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
+        """``T``, ``t0``, ``T_theta`` (``x = T w + t0 + T_theta theta``), whether E is deficient.
+
+        When deficient, ``t0 + T_theta theta`` satisfies a maximal independent
+        subset of the rows (the others are checked after each solve, see
+        :attr:`CondensedQP.check_rows`).
+        """
+        qp, n = self.qp, self.qp.n
+        if rows.size == 0:  # no equality row under this schedule: every variable stays free
+            return np.eye(n), np.zeros(n), np.zeros((n, qp.n_theta)), False, "inputs"
+        E = self.A[rows]
+        # the right-hand sides e(theta) = l0 + L_theta theta, as one block [l0, L_theta]
+        e = np.hstack([qp.l0[rows, None], self.L_theta[rows]])
+        free, basic = self.free, self.basic
+        if basic.size == rows.size and free.size:
+            E_B = E[:, basic]
+            lu = scipy.linalg.lu_factor(E_B, check_finite=False)
+            norm = np.abs(E_B).sum(axis=0).max()
+            rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
+            if rcond >= ELIMINATION_MIN_RCOND:
+                k = free.size
+                solved = scipy.linalg.lu_solve(lu, np.hstack([E[:, free], e]), check_finite=False)
+                T = np.zeros((n, k))
+                T[free, np.arange(k)] = 1.0
+                T[basic] = -solved[:, :k]
+                # cond(T)^2 = cond(T'T), T'T = I + B'B: eigenvalues of a small matrix, no SVD
+                eigenvalues = np.linalg.eigvalsh(np.eye(k) + solved[:, :k].T @ solved[:, :k])
+                if eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0]:
+                    offset = np.zeros((n, e.shape[1]))
+                    offset[basic] = solved[:, k:]
+                    return T, offset[:, 0], offset[:, 1:], False, "inputs"
+        # E' [:, pivots] = Q R: the first `rank` pivoted rows of E are independent, and
+        # t = Q_r R_r^-T e[pivots[:rank]] solves them with the least norm (t in range(E'))
+        Q, R, pivots = scipy.linalg.qr(E.T, pivoting=True, check_finite=False)
+        diagonal = np.abs(np.diag(R)) if R.size else np.zeros(0)
+        rank = int(np.count_nonzero(diagonal > diagonal.max(initial=0.0) * max(E.shape) * 1e-14))
+        offset = Q[:, :rank] @ scipy.linalg.solve_triangular(
+            R[:rank, :rank], e[pivots[:rank]], trans="T", check_finite=False
+        )
+        return Q[:, rank:], offset[:, 0], offset[:, 1:], rank < rows.size, "nullspace"
+
+    def condense(self, codes: IntArray) -> CondensedQP:
+        """The condensed QP for the encoded schedule ``codes`` (shape ``(horizon,)``)."""
+        qp = self.qp
+        active = np.ones(qp.m, dtype=bool)
+        active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
+        equality_rows = np.flatnonzero(active & qp.equality)
+        inequality_rows = np.flatnonzero(active & ~qp.equality)
+        T, t0, T_theta, deficient, method = self._elimination(equality_rows)
+        P = self.P
+        PT = P @ T
+        H = T.T @ PT
+        H = 0.5 * (H + H.T)
+        f0 = PT.T @ t0 + T.T @ qp.q0
+        F_theta = PT.T @ T_theta + T.T @ self.Q_theta
+        A_in = self.A[inequality_rows]
+        G = A_in @ T
+        norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(inequality_rows.size)
+        fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
+        kept = inequality_rows[~fixed]
+        A_kept = self.A[kept]
+        shift0 = A_kept @ t0
+        shift_theta = A_kept @ T_theta
+
+        def bound(constant: FloatArray, theta_map: FloatArray) -> tuple[FloatArray, FloatArray]:
+            finite = np.isfinite(constant[kept])
+            offset = np.where(finite, constant[kept] - shift0, constant[kept])
+            mapping = np.where(finite[:, None], theta_map[kept] - shift_theta, 0.0)
+            return offset, mapping
+
+        lo0, Lo_theta = bound(qp.l0, self.L_theta)
+        hi0, Hi_theta = bound(qp.u0, self.U_theta)
+        check = inequality_rows[fixed]
+        if deficient:
+            check = np.concatenate([equality_rows, check])
+        k, r = T.shape[1], lo0.size
+        # one stacked map for f, lo, hi and, in its last rows, the offset of x
+        matrix, index = compact_map(np.vstack([F_theta, Lo_theta, Hi_theta, T_theta]), k + 2 * r)
+        vector_map = VectorMap.build(
+            matrix,
+            index,
+            np.concatenate([f0, lo0, hi0]),
+            k,
+            np.isfinite(lo0),
+            np.isfinite(hi0),
+            qp.parameters,
+        )
+        return CondensedQP(
+            H=H,
+            G=G[~fixed],
+            T=T,
+            t0=t0,
+            check_rows=check,
+            check_A=self.A[check],
+            check_l0=qp.l0[check],
+            check_L_theta=self.L_theta[check],
+            check_u0=qp.u0[check],
+            check_U_theta=self.U_theta[check],
+            method=method,
+            vector_map=vector_map,
+        )
 
 
 def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:
-    """Condense the compiled QP for the encoded schedule ``codes`` (shape ``(horizon,)``)."""
-    active = np.ones(qp.m, dtype=bool)
-    active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
-    equality_rows = np.flatnonzero(active & qp.equality)
-    inequality_rows = np.flatnonzero(active & ~qp.equality)
-    T, S, deficient, method = _elimination(qp, equality_rows)
-    # t(theta) = S e(theta) with e = l0 + L_theta theta on the equality rows
-    t0 = S @ qp.l0[equality_rows]
-    T_theta = S @ qp.L_theta[equality_rows].toarray()
-    P = qp.P.toarray()
-    H = T.T @ P @ T
-    H = 0.5 * (H + H.T)
-    f0 = T.T @ (P @ t0 + qp.q0)
-    F_theta = T.T @ (P @ T_theta + qp.Q_theta.toarray())
-    A_in = qp.A[inequality_rows].toarray()
-    G = A_in @ T
-    norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(inequality_rows.size)
-    fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
-    kept = ~fixed
-    shift0 = A_in @ t0
-    shift_theta = A_in @ T_theta
+    """Condense the compiled QP for the encoded schedule ``codes`` (shape ``(horizon,)``).
 
-    def bound(constant: FloatArray, theta_map: FloatArray) -> tuple[FloatArray, FloatArray]:
-        finite = np.isfinite(constant[inequality_rows])
-        offset = np.where(finite, constant[inequality_rows] - shift0, constant[inequality_rows])
-        mapping = np.where(finite[:, None], theta_map - shift_theta, 0.0)
-        return offset[kept], mapping[kept]
-
-    lo0, Lo_theta = bound(qp.l0, qp.L_theta[inequality_rows].toarray())
-    hi0, Hi_theta = bound(qp.u0, qp.U_theta[inequality_rows].toarray())
-    check = inequality_rows[fixed]
-    if deficient:
-        check = np.concatenate([equality_rows, check])
-    k, r = T.shape[1], lo0.size
-    # one stacked map for f, lo, hi and, in its last rows, the offset of x
-    matrix, index = compact_map(np.vstack([F_theta, Lo_theta, Hi_theta, T_theta]), k + 2 * r)
-    vector_map = VectorMap.build(
-        matrix,
-        index,
-        np.concatenate([f0, lo0, hi0]),
-        k,
-        np.isfinite(lo0),
-        np.isfinite(hi0),
-        qp.parameters,
-    )
-    return CondensedQP(
-        H=H,
-        G=G[kept],
-        T=T,
-        t0=t0,
-        check_rows=check,
-        check_A=qp.A[check].toarray(),
-        check_l0=qp.l0[check],
-        check_L_theta=qp.L_theta[check].toarray(),
-        check_u0=qp.u0[check],
-        check_U_theta=qp.U_theta[check].toarray(),
-        method=method,
-        vector_map=vector_map,
-    )
+    For many schedules of one problem, :class:`Condenser` shares the work.
+    """
+    return Condenser(qp).condense(codes)

@@ -46,7 +46,7 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
-from hybrid_deepc.compile.condensed import CondensedQP, condense
+from hybrid_deepc.compile.condensed import CondensedQP, Condenser
 from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
 from hybrid_deepc.control.plan import StepPlan
 
@@ -197,6 +197,7 @@ class MPCSolver:
         self._sparse_backend: QPBackend | None = None
         self._cache: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
         self._keys = 0
+        self._condenser: Condenser | None = None
         self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
         self._backup = np.zeros(compiled.n_theta)
@@ -427,7 +428,9 @@ class MPCSolver:
                 self._sparse_backend.update(q, l, u)
             backend, condensed = self._sparse_backend, None
         else:
-            condensed = condense(self.compiled, codes)
+            if self._condenser is None:
+                self._condenser = Condenser(self.compiled)
+            condensed = self._condenser.condense(codes)
             vector_map = condensed.vector_map
             f, lo, hi = vector_map.vectors(vector_map.products(self.theta))
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
