@@ -45,7 +45,6 @@ from typing import Literal
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.sparse import CompiledQP, VectorMap, compact_map
@@ -147,16 +146,13 @@ class CondensedQP:
             x += T_theta @ theta
         return x
 
-    def _expansion(
-        self, rows: slice
-    ) -> tuple[FloatArray, FloatArray | None, FloatArray | sp.csr_matrix | None]:
+    def _expansion(self, rows: slice) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
         """``T``, ``t0``, ``T_theta`` restricted to ``rows`` (``None`` for zero parts)."""
         t0, T_theta = self.t0[rows], self.T_theta[rows]
-        nonzero = T_theta.nnz if sp.issparse(T_theta) else np.count_nonzero(T_theta)
         return (
             np.ascontiguousarray(self.T[rows]),
             t0.copy() if t0.any() else None,
-            T_theta.copy() if nonzero else None,
+            T_theta.copy() if T_theta.any() else None,
         )
 
     def satisfies_checked_rows(self, x: FloatArray, theta: FloatArray, rtol: float) -> bool:

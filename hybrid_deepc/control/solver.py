@@ -35,6 +35,7 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, Literal
@@ -101,6 +102,9 @@ class MPCSolution:
         Wall time (s) inside the solver library's calls of this solve's backend
         update and solve
         (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
+    form : {"sparse", "condensed"}
+        The form that solved it (a schedule condensing in the background is
+        solved on the sparse form, see :class:`MPCSolver`).
     """
 
     status: SolveStatus
@@ -115,14 +119,20 @@ class MPCSolution:
     _expanded: FloatArray | None = field(default=None, repr=False)
     call_time: float = float("nan")
 
+    @property
+    def form(self) -> Literal["sparse", "condensed"]:
+        """The form that solved it."""
+        return "sparse" if self._condensed is None else "condensed"
+
     @cached_property
     def x(self) -> FloatArray | None:
         """Full decision vector, shape ``(n,)``; ``None`` unless ``found``."""
-        if self._expanded is not None or not self.found:
+        w = self.raw.x
+        if self._expanded is not None or w is None or not self.status.found:
             return self._expanded
         if self._condensed is None:
-            return self.raw.x
-        return self._condensed.expand(self.raw.x, self._theta)
+            return w
+        return self._condensed.expand(w, self._theta)
 
     @cached_property
     def objective(self) -> float:
@@ -141,15 +151,16 @@ class MPCSolution:
 
     def __getitem__(self, name: str) -> FloatArray:
         """Values of signal ``name``, shape ``(steps, dim)``."""
-        if not self.found:
+        w = self.raw.x
+        if w is None or not self.status.found:
             raise KeyError(f"no values: the solve ended with status '{self.status}'")
         block = self._compiled.variables.get(name)
         if block is None:
             raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
-        if self._condensed is not None and "x" not in self.__dict__:
-            values = self._condensed.expand(self.raw.x, self._theta, block.indices)
-            return values.reshape(block.shape)
-        return self.x[block.indices].reshape(block.shape)
+        x = self.__dict__.get("x")
+        if x is None and self._condensed is not None:
+            return self._condensed.expand(w, self._theta, block.indices).reshape(block.shape)
+        return (w if x is None else x)[block.indices].reshape(block.shape)
 
     def values(self) -> dict[str, FloatArray]:
         """All signals by name, each ``(steps, dim)``."""
@@ -170,7 +181,17 @@ class MPCSolver:
     form : {"auto", "sparse", "condensed"}
     max_cached_schedules : int
         How many schedules keep their vector map (and, in the condensed form,
-        their condensation and backend).
+        their condensation and backend), least recently used evicted. Each
+        eviction is counted (:attr:`evictions`); a :class:`CacheThrashWarning`
+        says when a whole cache's worth has been evicted (a loop that cycles
+        through more schedules than the cache holds sets each one up again).
+    new_schedules : {"wait", "background"}
+        Condensed form: what a solve does with a schedule that was neither
+        prepared nor seen. ``"wait"`` condenses it and sets its backend up
+        first (milliseconds). ``"background"`` solves it on the sparse form
+        (one shared sparse backend of the same solver) while a worker thread
+        condenses it and sets it up; the solves after that use it
+        (:attr:`MPCSolution.form` says which form solved). Needs a solver name.
     **settings
         Passed to the backend (solver settings, names as the solver spells them).
     """
@@ -181,10 +202,20 @@ class MPCSolver:
         solver: str | QPBackend = "osqp",
         form: Form = "auto",
         max_cached_schedules: int = 128,
+        new_schedules: Literal["wait", "background"] = "wait",
         **settings: Any,
     ) -> None:
         if form not in ("auto", "sparse", "condensed"):
             raise BackendError(f"form must be 'auto', 'sparse' or 'condensed', got {form!r}")
+        if new_schedules not in ("wait", "background"):
+            raise BackendError(
+                f"new_schedules must be 'wait' or 'background', got {new_schedules!r}"
+            )
+        if new_schedules == "background" and isinstance(solver, QPBackend):
+            raise BackendError(
+                "new_schedules='background' sets backends up in a worker thread: pass the "
+                f"solver name '{solver.name}' (and its settings) instead of a backend instance"
+            )
         self.compiled = compiled
         self._solver_name = solver if isinstance(solver, str) else solver.name
         self._given_instance = isinstance(solver, QPBackend)
@@ -198,6 +229,10 @@ class MPCSolver:
         self._cache: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
         self._keys = 0
         self._condenser: Condenser | None = None
+        self._background = new_schedules == "background" and form == "condensed"
+        self._worker: ThreadPoolExecutor | None = None
+        self._pending: dict[bytes, Future[_Scheduled]] = {}
+        self._sparse_entries: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
         self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
         self._backup = np.zeros(compiled.n_theta)
@@ -368,7 +403,7 @@ class MPCSolver:
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
         theta = self.theta.copy()
         condensed, expanded = entry.condensed, None
-        if raw.status.found and condensed is not None and condensed.check_rows.size:
+        if raw.x is not None and condensed is not None and condensed.check_rows.size:
             expanded = condensed.expand(raw.x, theta)
             if not condensed.satisfies_checked_rows(expanded, theta, CONDENSED_CHECK_TOL):
                 call_time = raw.call_time
@@ -407,7 +442,41 @@ class MPCSolver:
             if entry is not None:
                 return entry, schedule
         codes = self.compiled.encode_schedule(schedule)
+        if self._background:
+            return self._without_waiting(codes), codes
         return self._scheduled(codes), codes
+
+    @property
+    def evictions(self) -> int:
+        """How many schedules were evicted from the cache so far."""
+        return self._cache.evictions
+
+    def wait_for_schedules(self) -> None:
+        """Block until every schedule condensing in the background is ready (``"background"``)."""
+        for future in list(self._pending.values()):
+            future.result()
+
+    def _without_waiting(self, codes: IntArray) -> _Scheduled:
+        """The condensed entry if ready, else the sparse form's while a worker condenses it."""
+        entry = self._cache.lookup(codes)
+        if entry is not None:
+            return entry
+        key = codes.tobytes()
+        future = self._pending.get(key)
+        if future is None:
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
+            self._keys += 1
+            self._pending[key] = self._worker.submit(
+                self._condensed_entry, codes.copy(), self.theta.copy(), self._keys, False
+            )
+        elif future.done():
+            del self._pending[key]
+            return self._store(codes, future.result())  # a failed setup raises here
+        entry = self._sparse_entries.lookup(codes)
+        if entry is None:
+            entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
+        return entry
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
         """The entry of the encoded schedule ``codes``, made on first sight.
@@ -420,23 +489,54 @@ class MPCSolver:
         if entry is not None:
             return entry
         if self.form == "sparse":
-            vector_map = self.compiled.vector_map(codes)
-            q, l, u = vector_map.vectors(vector_map.products(self.theta))
-            if self._sparse_backend is None:
-                self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
-            else:
-                self._sparse_backend.update(q, l, u)
-            backend, condensed = self._sparse_backend, None
+            entry = self._sparse_entry(codes)
         else:
-            if self._condenser is None:
-                self._condenser = Condenser(self.compiled)
-            condensed = self._condenser.condense(codes)
-            vector_map = condensed.vector_map
-            f, lo, hi = vector_map.vectors(vector_map.products(self.theta))
-            backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
-        plan = StepPlan(vector_map, *backend.layout(), fuse=condensed is not None)
+            self._keys += 1
+            entry = self._condensed_entry(codes, self.theta, self._keys, True)
+        return self._store(codes, entry)
+
+    def _sparse_entry(self, codes: IntArray) -> _Scheduled:
+        """A sparse-form entry; the shared backend gets the first vectors through its checks."""
+        vector_map = self.compiled.vector_map(codes)
+        q, l, u = vector_map.vectors(vector_map.products(self.theta))
+        if self._sparse_backend is None:
+            if self.form == "sparse":
+                self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
+            else:  # the background's stand-in: a backend of its own
+                self._sparse_backend = make_backend(self._solver_name, **self._settings)
+                self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+        else:
+            self._sparse_backend.update(q, l, u)
+        backend = self._sparse_backend
         self._keys += 1
-        entry = _Scheduled(plan, backend, condensed, self._keys)
+        return _Scheduled(
+            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._keys
+        )
+
+    def _condensed_entry(
+        self, codes: IntArray, theta: FloatArray, key: int, reuse: bool
+    ) -> _Scheduled:
+        """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
+
+        ``reuse``: take the kept backend instance if there is one (not from a
+        worker thread, which only makes new ones).
+        """
+        if self._condenser is None:
+            self._condenser = Condenser(self.compiled)
+        condensed = self._condenser.condense(codes)
+        vector_map = condensed.vector_map
+        f, lo, hi = vector_map.vectors(vector_map.products(theta))
+        if reuse:
+            backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
+        else:
+            backend = make_backend(self._solver_name, **self._settings)
+            backend.setup(condensed.H, f, condensed.G, lo, hi)
+        return _Scheduled(
+            StepPlan(vector_map, *backend.layout(), fuse=True), backend, condensed, key
+        )
+
+    def _store(self, codes: IntArray, entry: _Scheduled) -> _Scheduled:
+        """Cache ``entry``, warning when evictions have turned a whole cache over."""
         evictions = self._cache.evictions
         self._cache.store(codes.copy(), entry)
         if self._cache.evictions > evictions and self._cache.evictions % self._cache.capacity == 0:
@@ -445,6 +545,6 @@ class MPCSolver:
                 f"{self._cache.capacity} (max_cached_schedules): each one returning is "
                 f"condensed and set up again; raise max_cached_schedules",
                 CacheThrashWarning,
-                stacklevel=3,
+                stacklevel=4,
             )
         return entry

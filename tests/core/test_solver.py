@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile import ParameterError, compile_problem
+from hybrid_deepc.control import CacheThrashWarning
 from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
 from tests.core.hybrid_problems import RandomHybrid
@@ -68,6 +69,55 @@ def test_switching_schedules_does_not_set_the_solver_up_again(
         objective, _ = case.reference(schedule)
         assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
     assert mpc_solver.setup_calls == expected_setups
+
+
+def test_daqp_on_the_sparse_form_takes_each_schedules_row_types_when_it_changes() -> None:
+    case = RandomHybrid.draw(14)
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp", form="sparse")
+    mpc_solver.set(case.values)
+    for switch in [0, 3, 6, 3, 3, 0, 6]:  # the row types change with the schedule
+        schedule = ["free"] * switch + ["coupled"] * (case.horizon - switch)
+        solution = mpc_solver.solve(schedule=schedule)
+        objective, u = case.reference(schedule)
+        assert solution.form == "sparse"
+        assert solution.objective == pytest.approx(objective, rel=1e-6, abs=1e-7)
+        np.testing.assert_allclose(solution["u"], u, rtol=1e-5, atol=1e-5)
+
+
+def test_new_schedules_are_solved_on_the_sparse_form_while_condensing_in_the_background() -> None:
+    case = RandomHybrid.draw(15)
+    compiled = compile_problem(case.declare())
+    mpc_solver = MPCSolver(compiled, "daqp", new_schedules="background")
+    mpc_solver.set(case.values)
+    for switch in [0, 4, 2]:
+        schedule = ["free"] * switch + ["coupled"] * (case.horizon - switch)
+        objective, u = case.reference(schedule)
+        first = mpc_solver.solve(schedule=schedule)  # not condensed yet: never waits for it
+        assert first.form == "sparse" and first.found
+        assert first.objective == pytest.approx(objective, rel=1e-6, abs=1e-7)
+        mpc_solver.wait_for_schedules()
+        ready = mpc_solver.solve(schedule=schedule)
+        assert ready.form == "condensed"
+        assert ready.objective == pytest.approx(objective, rel=1e-6, abs=1e-7)
+        np.testing.assert_allclose(ready["u"], u, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(ready.x, first.x, rtol=1e-6, atol=1e-6)
+    with pytest.raises(BackendError, match="pass the solver name"):
+        MPCSolver(compiled, make_backend("daqp"), new_schedules="background")
+
+
+def test_schedule_evictions_are_counted_and_a_thrashing_cache_is_warned_about() -> None:
+    case = RandomHybrid.draw(16)
+    mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp", max_cached_schedules=2)
+    mpc_solver.set(case.values)
+    cycle = [["free"] * k + ["coupled"] * (case.horizon - k) for k in (0, 2, 4)]
+    for schedule in cycle:
+        mpc_solver.solve(schedule=schedule)
+    assert mpc_solver.evictions == 1
+    with pytest.warns(CacheThrashWarning, match="2 schedules evicted from a cache of 2"):
+        mpc_solver.solve(schedule=cycle[0])  # least recently used: evicted, set up again
+    assert mpc_solver.evictions == 2
+    mpc_solver.solve(schedule=cycle[2])  # kept: no eviction
+    assert mpc_solver.evictions == 2
 
 
 def test_condensed_form_sets_up_once_per_distinct_schedule() -> None:
