@@ -25,6 +25,12 @@ inner time, and that over the inner time's median:
   NaN for the usual ways, which are not measured): ``call_overhead_us`` and
   ``call_overhead_ratio``. The framework's own cost alone: what a hand-written
   loop calling the same library directly would also pay is left out.
+
+The anchors (``hand:daqp``, ``hand:osqp``, :mod:`solvers_bench.contenders.hand`)
+add ``anchors`` (the contender they measure), ``anchor_ratio`` (its p50 over
+the anchor's, same interleaved run), ``anchor_readout_diff`` and
+``anchor_x_diff`` (the largest absolute difference of the read-out signal and
+of the whole decision vector over the steps both solved).
 """
 
 from __future__ import annotations
@@ -84,6 +90,7 @@ def summarise(rows: Sequence[dict[str, Any]], cases: Sequence[Case]) -> list[dic
                 "family": row["family"],
                 "settings": row["settings"],
                 "scale": scale.get(row["case"]),
+                **{key: value for key, value in row.items() if key.startswith("anchor")},
             }
         )
     for case in cases:
@@ -233,9 +240,33 @@ def goals(entries: Sequence[dict[str, Any]]) -> list[str]:
     return lines
 
 
+#: Largest p50 of a hybrid_deepc contender over its hand-written anchor's (same run).
+ANCHOR_GOALS = {"hand:daqp": 1.5, "hand:osqp": 1.1}
+
+
+def anchor_lines(entries: Sequence[dict[str, Any]]) -> list[str]:
+    """Each anchor's ratio and answer differences, against its goal, in every case."""
+    lines = []
+    for entry in entries:
+        if "anchor_ratio" not in entry:
+            continue
+        goal = ANCHOR_GOALS.get(entry["contender"], math.nan)
+        verdict = "met" if entry["anchor_ratio"] <= goal else "NOT met"
+        lines.append(
+            f"- {entry['case']}: {entry['anchors']} p50 / {entry['contender']} p50 = "
+            f"{entry['anchor_ratio']:.2f} (goal {goal:g}: {verdict}); answers: read-out "
+            f"differs by at most {entry['anchor_readout_diff']:.1e}, x by "
+            f"{entry['anchor_x_diff']:.1e} over {entry['anchor_compared']} steps"
+        )
+    return lines
+
+
 def markdown(cases: Sequence[Case], entries: Sequence[dict[str, Any]], header: str) -> str:
     """The whole report: goals, one table per case, scaling tables."""
     parts = [header, "", "## Goals (PogoX DAPC sequential case)", "", *goals(entries), ""]
+    anchors = anchor_lines(entries)
+    if anchors:
+        parts += ["## Against hand-written loops (interleaved in the same run)", "", *anchors, ""]
     groups = list(dict.fromkeys(case.group for case in cases if case.group))
     for group in groups:
         parts += [scaling_table(group, entries, cases), ""]

@@ -207,17 +207,18 @@ class DaqpBackend(QPBackend):
 
     def update_vectors(self, vectors: FloatArray, key: int) -> None:
         """DAQP's vectors handed over as views; the row types re-derived only on a new ``key``."""
+        if key == self._key:  # the same schedule's buffer as the last call: its views
+            self._call_s = 0.0
+            self._update_flag = self._call(self._model.update, **self._views)
+            return
         if not self._native():
             super().update_vectors(vectors, key)
             return
         n, m = self.n, self.m
-        f, upper, lower = vectors[:n], vectors[n : n + m], vectors[n + m :]
-        self._call_s = 0.0
-        if key == self._key:
-            self._update_flag = self._call(self._model.update, f=f, bupper=upper, blower=lower)
-            return
         self._key = key
-        np.copyto(self._f, f)
+        self._views = {"f": vectors[:n], "bupper": vectors[n : n + m], "blower": vectors[n + m :]}
+        self._call_s = 0.0
+        np.copyto(self._f, vectors[:n])
         np.copyto(self._bounds, vectors[n:])
         self._update_types()
 
@@ -225,7 +226,7 @@ class DaqpBackend(QPBackend):
         if self.m == 0:
             l, u = self._free
         self._fill(q, l, u)
-        self._key = -1  # the next update_vectors re-derives the row types
+        self._key = -1  # the next update_vectors re-derives the row types and views
         self._update_types()
 
     def _update_types(self) -> None:

@@ -31,7 +31,6 @@ the solve, and in the condensed form one product back to ``x``.
 
 from __future__ import annotations
 
-import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -235,7 +234,6 @@ class MPCSolver:
         self._sparse_entries: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
         self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
-        self._backup = np.zeros(compiled.n_theta)
         self._views = {
             name: self.theta[block.indices].reshape(block.shape)
             for name, block in compiled.parameters.items()
@@ -290,35 +288,42 @@ class MPCSolver:
     def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
         """Set parameter values by name (``solver.set(z0=..., ref=...)`` or a mapping).
 
+        A float64 array of exactly the parameter's shape ``(steps, dim)`` is
+        written as it is (the per-step fast path); its finiteness is checked
+        with everything else in the next solve's one reduction over the
+        vectors, which raises :class:`ParameterError` naming the parameter,
+        step and channel (as for a :meth:`parameter_view` write). Any other
+        value (lists, scalars, other shapes or types) is checked here, shape
+        and finiteness, and converted.
+
         Raises
         ------
         ParameterError
-            On an unknown name, a wrong shape or NaN/inf; then no value of the
-            call is stored (the solver is as it was).
+            On an unknown name, a wrong shape, or NaN/inf in a value that is
+            checked here; then no value of the call is stored (the solver is
+            as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        views, staged = self._views, []
+        views = self._views
+        staged = None
         for name, value in items.items():
             view = views.get(name)
-            if not (
+            if (
                 view is not None
                 and type(value) is np.ndarray
                 and value.dtype == np.float64
                 and value.shape == view.shape
-            ):  # anything but an exactly shaped float array is checked (and converted) here
-                view = self.theta[self._block(name).indices]
-                value = self.compiled.check_parameter(name, value)
-            staged.append((view, value))
-        theta = self.theta
-        np.copyto(self._backup, theta)
-        for view, value in staged:
-            view[...] = value
-        if not math.isfinite(theta @ theta):  # one reduction for every value written
-            np.copyto(theta, self._backup)
-            for name, value in items.items():
-                self.compiled.check_parameter(name, value)  # raises, naming the parameter
-            for view, value in staged:  # the values are finite: theta was not (a view's write)
-                view[...] = value
+            ):
+                continue
+            if staged is None:
+                staged = {}
+            staged[name] = (self._block(name).indices, self.compiled.check_parameter(name, value))
+        for name, value in items.items():
+            if staged is not None and name in staged:
+                indices, flat = staged[name]
+                self.theta[indices] = flat
+            else:
+                views[name][...] = value
         if self._unset:
             self._unset.difference_update(items)
 

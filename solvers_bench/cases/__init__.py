@@ -94,7 +94,7 @@ def deepc(options: Options) -> list[Case]:
 def mhe(options: Options) -> list[Case]:
     """The PogoX MHE."""
     contenders = (
-        ["hd:daqp/condensed", "hd:piqp/sparse", "hand:daqp"]
+        ["hd:daqp/condensed", "hd:piqp/sparse", "hd:osqp/sparse", *ANCHORS]
         if options.quick
         else [*HYBRID, *ANCHORS, *ACCURATE_USUAL]
     )
