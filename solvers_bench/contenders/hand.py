@@ -278,7 +278,7 @@ class HandOsqp(Contender):
             self.solver.setup(P, q, compiled.A, l, u, verbose=False, **self.settings)
         else:
             self.solver.update(q=q, l=l, u=u)
-        result = self.solver.solve()
+        result = self.solver.solve(raise_error=False)
         solved = result.info.status_val == osqp.SolverStatus.OSQP_SOLVED
         readout = result.x[self.readout_rows]
         return Outcome(

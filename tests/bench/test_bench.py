@@ -178,3 +178,36 @@ def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
     assert answer.solved
     assert answer.objective == pytest.approx(solution.objective, rel=1e-6)
     np.testing.assert_allclose(answer.values["x"], solution["x"].ravel(), atol=1e-5)
+
+
+def test_hand_written_anchors_give_the_answers_of_the_contenders_they_measure() -> None:
+    from hybrid_deepc.backends.residuals import Tier as ResidualTier
+    from solvers_bench.contenders import make_contender
+    from solvers_bench.runner import Case, Reference, Step, compare_anchors, run_contenders
+    from tests.core.hybrid_problems import RandomHybrid
+
+    problem = RandomHybrid.draw(23, horizon=5)
+    compiled = compile_problem(problem.declare())
+    rng = np.random.default_rng(23)
+    steps = []
+    for k in range(40):  # a closed loop's drift of x0 and x_ref, schedules switching
+        values = {name: np.asarray(value, dtype=float) for name, value in problem.values.items()}
+        values["x0"] = values["x0"] + 0.05 * rng.standard_normal(values["x0"].shape)
+        values["x_ref"] = values["x_ref"] + 0.02 * k
+        switch = int(rng.integers(0, problem.horizon + 1))
+        schedule = ["free"] * switch + ["coupled"] * (problem.horizon - switch)
+        steps.append(Step(values, compiled.encode_schedule(schedule)))
+    names = ["hd:daqp/condensed", "hand:daqp", "hd:osqp/sparse", "hand:osqp"]
+    case = Case("anchors", "", compiled, steps, None, None, names, warmup=5, readout="u")
+    contenders = [make_contender(name) for name in names]
+    reference = Reference(np.zeros(len(steps)), 0.0)
+    rows = run_contenders(case, contenders, reference, ResidualTier(), 0)
+    compare_anchors(rows, {c.name: c.anchors for c in contenders if c.anchors})
+    by_name = {row["contender"]: row for row in rows}
+    for anchor in ("hand:daqp", "hand:osqp"):
+        row = by_name[anchor]
+        assert row["success_rate"] == 1.0 and by_name[row["anchors"]]["success_rate"] == 1.0
+        assert row["anchor_compared"] == len(steps)
+        assert row["anchor_readout_diff"] < 1e-8, anchor
+        assert row["anchor_x_diff"] < 1e-8, anchor
+        assert math.isfinite(row["anchor_ratio"]) and row["anchor_ratio"] > 0
