@@ -162,6 +162,7 @@ class DaqpBackend(QPBackend):
         self._model = model
         self._pattern = b""  # the update below passes the sense flags
         self._key = -1
+        self._views: dict[str, FloatArray] = {}
         self.setup_calls += 1
         self._update(q, l, u)
 
@@ -253,14 +254,24 @@ class DaqpBackend(QPBackend):
                 update_flag=self._update_flag,
             )
         x_daqp, objective, flag, info = self._call(self._model.solve)
-        x = x_daqp.take(self._unpermute)
-        y = (info["lam"] * self._scale).take(self._unorder)
+        if self.verify_residuals:  # the residuals are computed in the QP's order
+            x = x_daqp.take(self._unpermute)
+            y = (info["lam"] * self._scale).take(self._unorder)
+            return self._result(
+                _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+                x,
+                y,
+                int(info["iterations"]),
+                float(info["solve_time"]),
+                raw_status=int(flag),
+            )
+        # x and y stay in DAQP's order until read; the objective is DAQP's own
         return self._result(
             _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
-            x,
-            y,
+            x_daqp,
+            info["lam"],
             int(info["iterations"]),
             float(info["solve_time"]),
-            objective=None if self.verify_residuals else float(objective),
+            objective=float(objective),
             raw_status=int(flag),
-        )
+        ).reorder(self._unpermute, self._unorder, self._scale)

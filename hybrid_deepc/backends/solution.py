@@ -11,11 +11,10 @@ from __future__ import annotations
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.errors import HybridDeepcError
 
 
@@ -41,7 +40,6 @@ class SolveStatus(StrEnum):
         return self is SolveStatus.SOLVED
 
 
-@dataclass
 class QPSolution:
     """Result of one backend solve.
 
@@ -72,16 +70,73 @@ class QPSolution:
         ``solver_time`` is what the solver reports for its solve; ``call_time``
         adds the update and the crossing into the library (argument
         conversion, result objects).
+
+    A backend that solves in its own variable and row order may hand ``x``
+    and ``y`` over in that order (:meth:`reorder`): each is put in the QP's
+    order when first read.
     """
 
-    status: SolveStatus
-    x: FloatArray | None
-    y: FloatArray | None
-    objective: float
-    iterations: int
-    solver_time: float
-    info: dict[str, Any] = field(default_factory=dict)
-    call_time: float = float("nan")
+    def __init__(
+        self,
+        status: SolveStatus,
+        x: FloatArray | None,
+        y: FloatArray | None,
+        objective: float,
+        iterations: int,
+        solver_time: float,
+        info: dict[str, Any] | None = None,
+        call_time: float = float("nan"),
+    ) -> None:
+        self.status = status
+        self._x, self._y = x, y
+        self.objective = objective
+        self.iterations = iterations
+        self.solver_time = solver_time
+        self.info = {} if info is None else info
+        self.call_time = call_time
+        self._x_index: IntArray | None = None
+        self._y_order: tuple[IntArray, FloatArray] | None = None
+
+    def reorder(self, x_index: IntArray, y_index: IntArray, s: FloatArray) -> QPSolution:
+        """Take ``x``, ``y`` in a solver's order: the QP's are ``x[x_index]``, ``(y * s)[y_index]``.
+
+        Each is put in the QP's order when first read. Returns this solution.
+        """
+        self._x_index, self._y_order = x_index, (y_index, s)
+        return self
+
+    @property
+    def x(self) -> FloatArray | None:
+        """Primal solution, shape ``(n,)``; ``None`` unless ``status.found``."""
+        if self._x_index is not None:
+            if self._x is not None:
+                self._x = self._x.take(self._x_index)
+            self._x_index = None
+        return self._x
+
+    @x.setter
+    def x(self, value: FloatArray | None) -> None:
+        self._x, self._x_index = value, None
+
+    @property
+    def y(self) -> FloatArray | None:
+        """Row multipliers, shape ``(m,)``; ``None`` when unavailable or not found."""
+        if self._y_order is not None:
+            if self._y is not None:
+                index, scale = self._y_order
+                self._y = (self._y * scale).take(index)
+            self._y_order = None
+        return self._y
+
+    @y.setter
+    def y(self, value: FloatArray | None) -> None:
+        self._y, self._y_order = value, None
+
+    def __repr__(self) -> str:
+        return (
+            f"QPSolution(status={self.status!r}, objective={self.objective!r}, "
+            f"iterations={self.iterations!r}, solver_time={self.solver_time!r})"
+        )
 
     @classmethod
     def failed(
