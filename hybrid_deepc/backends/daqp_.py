@@ -162,7 +162,7 @@ class DaqpBackend(QPBackend):
         self._model = model
         self._pattern = b""  # the update below passes the sense flags
         self._key = -1
-        self._views: dict[str, FloatArray] = {}
+        self._views: tuple[FloatArray | None, ...] = ()
         self.setup_calls += 1
         self._update(q, l, u)
 
@@ -210,14 +210,15 @@ class DaqpBackend(QPBackend):
         """DAQP's vectors handed over as views; the row types re-derived only on a new ``key``."""
         if key == self._key:  # the same schedule's buffer as the last call: its views
             self._call_s = 0.0
-            self._update_flag = self._call(self._model.update, **self._views)
+            self._update_flag = self._call(self._model.update, *self._views)
             return
         if not self._native():
             super().update_vectors(vectors, key)
             return
         n, m = self.n, self.m
         self._key = key
-        self._views = {"f": vectors[:n], "bupper": vectors[n : n + m], "blower": vectors[n + m :]}
+        # Model.update(H, f, A, bupper, blower), positionally
+        self._views = (None, vectors[:n], None, vectors[n : n + m], vectors[n + m :])
         self._call_s = 0.0
         np.copyto(self._f, vectors[:n])
         np.copyto(self._bounds, vectors[n:])
