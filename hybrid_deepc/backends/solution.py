@@ -46,11 +46,6 @@ class QPSolution:
     Attributes
     ----------
     status : SolveStatus
-    x : numpy.ndarray or None, shape (n,)
-        Primal solution; ``None`` unless ``status.found``.
-    y : numpy.ndarray or None, shape (m,)
-        Multipliers of the rows of ``A`` (OSQP sign convention: positive on an
-        active upper bound); ``None`` when unavailable or not found.
     objective : float
         ``1/2 x'Px + q'x`` at ``x`` (NaN when not found).
     iterations : int
@@ -120,7 +115,10 @@ class QPSolution:
 
     @property
     def y(self) -> FloatArray | None:
-        """Row multipliers, shape ``(m,)``; ``None`` when unavailable or not found."""
+        """Multipliers of the rows of ``A``, shape ``(m,)``; ``None`` when unavailable or not found.
+
+        OSQP's sign convention: positive on an active upper bound.
+        """
         if self._y_order is not None:
             if self._y is not None:
                 index, scale = self._y_order

@@ -101,9 +101,6 @@ class MPCSolution:
         Wall time (s) inside the solver library's calls of this solve's backend
         update and solve
         (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
-    form : {"sparse", "condensed"}
-        The form that solved it (a schedule condensing in the background is
-        solved on the sparse form, see :class:`MPCSolver`).
     """
 
     status: SolveStatus
@@ -120,7 +117,11 @@ class MPCSolution:
 
     @property
     def form(self) -> Literal["sparse", "condensed"]:
-        """The form that solved it."""
+        """``"sparse"`` or ``"condensed"``: the form that solved it.
+
+        A schedule condensing in the background is solved on the sparse form
+        (see :class:`MPCSolver`).
+        """
         return "sparse" if self._condensed is None else "condensed"
 
     @cached_property
