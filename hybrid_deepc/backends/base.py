@@ -236,6 +236,14 @@ class QPBackend(ABC):
         n, m = self.n, self.m
         self.update(vectors[:n], vectors[n : n + m], vectors[n + m :], validate=False)
 
+    def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
+        """:meth:`update_vectors` then :meth:`solve` (warm-started): one step of a plan.
+
+        Backends whose step is a pair of library calls may fuse them.
+        """
+        self.update_vectors(vectors, key)
+        return self.solve()
+
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
         """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
         start = time.perf_counter()

@@ -45,6 +45,7 @@ unless ``verify_residuals`` was given explicitly.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import daqp
@@ -223,6 +224,30 @@ class DaqpBackend(QPBackend):
         np.copyto(self._f, vectors[:n])
         np.copyto(self._bounds, vectors[n:])
         self._update_types()
+
+    def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
+        """A schedule seen last: ``Model.update`` on its views, ``Model.solve``, timed together."""
+        if key != self._key:
+            return super().solve_vectors(vectors, key)
+        model = self._model
+        start = time.perf_counter()
+        self._update_flag = model.update(*self._views)
+        if self._update_flag < 0:
+            self._call_s = time.perf_counter() - start
+            return self.solve()  # reports the failed update
+        x_daqp, objective, flag, info = model.solve()
+        call_time = time.perf_counter() - start
+        solution = self._result(
+            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+            x_daqp,
+            info["lam"],
+            int(info["iterations"]),
+            float(info["solve_time"]),
+            objective=float(objective),
+            raw_status=int(flag),
+        ).reorder(self._unpermute, self._unorder, self._scale)
+        solution.call_time, self._call_s = call_time, 0.0
+        return solution
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         if self.m == 0:

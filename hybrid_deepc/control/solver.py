@@ -402,10 +402,10 @@ class MPCSolver:
             raise ParameterError(f"parameters never set: {missing}")
         entry, codes = self._lookup(schedule)
         backend = entry.backend
-        backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
         if warm_start:
-            raw = backend.solve()
+            raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
         else:
+            backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
         theta = self.theta.copy()
         condensed, expanded = entry.condensed, None
