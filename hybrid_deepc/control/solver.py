@@ -18,15 +18,21 @@ Two forms:
 A solve never raises for a failed or infeasible QP: the solution's ``status``
 says so and it carries no values.
 
-The per-step path: :meth:`MPCSolver.set` checks the values it writes into the
-parameter vector (shape, finiteness); :meth:`MPCSolver.solve` looks the
-schedule up (an encoded ``int64`` schedule already seen skips its checks) and
-takes its :class:`~hybrid_deepc.compile.sparse.VectorMap`: one product gives
-every vector, checked finite (which also catches non-finite values written
-through a :meth:`~MPCSolver.parameter_view`; ``l <= u`` holds by
-construction), then the backend's update without its own checks (the first
-vectors of every schedule go through them, at setup or in a checked update),
-the solve, and in the condensed form one product back to ``x``.
+The per-step path: :meth:`MPCSolver.set` writes exactly shaped float arrays
+as they are (anything else is checked and converted); :meth:`MPCSolver.solve`
+looks the schedule up (an encoded ``int64`` schedule already seen skips its
+checks; least recently used schedules are evicted) and runs the schedule's
+:class:`~hybrid_deepc.control.plan.StepPlan`: one product of a map folded
+into the backend's own variable and row order
+(:meth:`QPBackend.layout <hybrid_deepc.backends.QPBackend.layout>`) into a
+buffer the backend reads, one finiteness reduction of it (which catches a
+non-finite value written by :meth:`~MPCSolver.set` or through a
+:meth:`~MPCSolver.parameter_view` and names it; ``l <= u`` holds by
+construction), then the backend's update and solve without its own checks
+(the first vectors of every schedule go through them, at setup or in a
+checked update). Values are expanded when read: in the condensed form
+``x = T w + t0 + T_theta theta`` on first access, a signal read by name
+only its own rows.
 """
 
 from __future__ import annotations

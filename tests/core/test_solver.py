@@ -241,6 +241,26 @@ def test_non_finite_values_never_reach_the_solver(solver: str, form: str) -> Non
     assert mpc_solver.solve(schedule="coupled").found
 
 
+@pytest.mark.parametrize(("solver", "form"), [("osqp", "sparse"), ("daqp", "condensed")])
+def test_a_non_finite_float_array_given_to_set_is_named_by_the_next_solve(
+    solver: str, form: str
+) -> None:
+    case = RandomHybrid.draw(20)
+    mpc_solver = MPCSolver(compile_problem(case.declare()), solver, form=form, **TIGHT[solver])
+    mpc_solver.set(case.values)
+    expected = mpc_solver.solve(schedule="coupled")["u"]
+    x_ref = np.array(mpc_solver.parameter_view("x_ref"))
+    bad = x_ref.copy()
+    bad[2, 1] = np.inf
+    mpc_solver.set(x_ref=bad)  # an exactly shaped float array: written as it is
+    with pytest.raises(ParameterError, match="'x_ref' has a non-finite value at step 2, channel 1"):
+        mpc_solver.solve(schedule="coupled")
+    with pytest.raises(ParameterError, match="'x_ref' has a non-finite value at step 2, channel 1"):
+        mpc_solver.set(x_ref=bad.tolist())  # anything else is checked by set() itself
+    mpc_solver.set(x_ref=x_ref)
+    np.testing.assert_allclose(mpc_solver.solve(schedule="coupled")["u"], expected, atol=1e-6)
+
+
 def test_an_encoded_schedule_of_any_integer_type_is_one_schedule() -> None:
     case = RandomHybrid.draw(19)
     mpc_solver = MPCSolver(compile_problem(case.declare()), "daqp")
