@@ -34,6 +34,9 @@ class PatternCache(Generic[Entry]):
     ----------
     evictions : int
         How many instances were dropped to make room so far.
+    returns : int
+        How many of the patterns stored were among the last ``capacity``
+        evicted ones: set up again after an eviction (a cache that thrashes).
     """
 
     def __init__(self, capacity: int) -> None:
@@ -44,6 +47,8 @@ class PatternCache(Generic[Entry]):
             )
         self.capacity = capacity
         self.evictions = 0
+        self.returns = 0
+        self._evicted: OrderedDict[bytes, None] = OrderedDict()
         self._entries: OrderedDict[bytes, Entry] = OrderedDict()
 
     def __len__(self) -> int:
@@ -63,12 +68,19 @@ class PatternCache(Generic[Entry]):
 
     def store(self, pattern: NDArray[np.integer], entry: Entry) -> Entry:
         """Keep ``entry`` for ``pattern`` (evicting the oldest beyond capacity) and return it."""
-        self._entries[pattern.tobytes()] = entry
+        key = pattern.tobytes()
+        self._entries[key] = entry
+        if self._evicted.pop(key, False) is None:
+            self.returns += 1
         if len(self._entries) > self.capacity:
-            self._entries.popitem(last=False)
+            evicted, _ = self._entries.popitem(last=False)
             self.evictions += 1
+            self._evicted[evicted] = None
+            if len(self._evicted) > self.capacity:
+                self._evicted.popitem(last=False)
         return entry
 
     def clear(self) -> None:
         """Forget every instance (on a new :meth:`~hybrid_deepc.backends.QPBackend.setup`)."""
         self._entries.clear()
+        self._evicted.clear()

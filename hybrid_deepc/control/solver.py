@@ -189,8 +189,9 @@ class MPCSolver:
         How many schedules keep their vector map (and, in the condensed form,
         their condensation and backend), least recently used evicted. Each
         eviction is counted (:attr:`evictions`); a :class:`CacheThrashWarning`
-        says when a whole cache's worth has been evicted (a loop that cycles
-        through more schedules than the cache holds sets each one up again).
+        says each time a whole cache's worth of evicted schedules has come
+        back and been set up again (a loop that cycles through more
+        schedules than the cache holds).
     new_schedules : {"wait", "background"}
         Condensed form: what a solve does with a schedule that was neither
         prepared nor seen. ``"wait"`` condenses it and sets its backend up
@@ -463,6 +464,11 @@ class MPCSolver:
         """How many schedules were evicted from the cache so far."""
         return self._cache.evictions
 
+    @property
+    def returns(self) -> int:
+        """How many evicted schedules came back and were set up again."""
+        return self._cache.returns
+
     def wait_for_schedules(self) -> None:
         """Block until every schedule condensing in the background is ready (``"background"``)."""
         for future in list(self._pending.values()):
@@ -549,13 +555,14 @@ class MPCSolver:
 
     def _store(self, codes: IntArray, entry: _Scheduled) -> _Scheduled:
         """Cache ``entry``, warning when evictions have turned a whole cache over."""
-        evictions = self._cache.evictions
+        returns = self._cache.returns
         self._cache.store(codes.copy(), entry)
-        if self._cache.evictions > evictions and self._cache.evictions % self._cache.capacity == 0:
+        if self._cache.returns > returns and self._cache.returns % self._cache.capacity == 0:
             warnings.warn(
-                f"MPCSolver: {self._cache.evictions} schedules evicted from a cache of "
-                f"{self._cache.capacity} (max_cached_schedules): each one returning is "
-                f"condensed and set up again; raise max_cached_schedules",
+                f"MPCSolver: {self._cache.returns} schedules condensed and set up again after "
+                f"their eviction from a cache of {self._cache.capacity} "
+                f"(max_cached_schedules; {self._cache.evictions} evictions): the loop cycles "
+                f"through more schedules than the cache holds; raise max_cached_schedules",
                 CacheThrashWarning,
                 stacklevel=4,
             )

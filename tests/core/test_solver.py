@@ -112,12 +112,17 @@ def test_schedule_evictions_are_counted_and_a_thrashing_cache_is_warned_about() 
     cycle = [["free"] * k + ["coupled"] * (case.horizon - k) for k in (0, 2, 4)]
     for schedule in cycle:
         mpc_solver.solve(schedule=schedule)
-    assert mpc_solver.evictions == 1
-    with pytest.warns(CacheThrashWarning, match="2 schedules evicted from a cache of 2"):
-        mpc_solver.solve(schedule=cycle[0])  # least recently used: evicted, set up again
-    assert mpc_solver.evictions == 2
-    mpc_solver.solve(schedule=cycle[2])  # kept: no eviction
-    assert mpc_solver.evictions == 2
+    assert (mpc_solver.evictions, mpc_solver.returns) == (1, 0)
+    mpc_solver.solve(schedule=cycle[0])  # evicted, back: set up again
+    assert (mpc_solver.evictions, mpc_solver.returns) == (2, 1)
+    mpc_solver.solve(schedule=cycle[0])  # kept: nothing evicted
+    assert (mpc_solver.evictions, mpc_solver.returns) == (2, 1)
+    with pytest.warns(CacheThrashWarning, match="2 schedules condensed and set up again"):
+        mpc_solver.solve(schedule=cycle[1])  # the second to come back: a cache's worth
+    assert (mpc_solver.evictions, mpc_solver.returns) == (3, 2)
+    new = ["coupled"] * 3 + ["free"] * (case.horizon - 3)
+    mpc_solver.solve(schedule=new)  # a new schedule evicts, but nothing came back
+    assert (mpc_solver.evictions, mpc_solver.returns) == (4, 2)
 
 
 def test_condensed_form_sets_up_once_per_distinct_schedule() -> None:
