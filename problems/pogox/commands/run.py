@@ -237,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``pogox run``."""
     result, reference, out = execute(args)
     plots = [out / f"{args.controller}_tracking.png", out / f"{args.controller}_step_times.png"]
-    plot_tracking([result], {plan: reference}, plots[0])
+    plot_tracking([result], {str(result.metrics["plan"]): reference}, plots[0])
     plot_step_times([result], SimulationParams().dt * 1e3, plots[1])
     if plot_force_predictions([result], out / f"{args.controller}_force_prediction.png"):
         plots.append(out / f"{args.controller}_force_prediction.png")
