@@ -20,20 +20,20 @@ Exit status: 1 when a critical verdict was found, else 0.
 from __future__ import annotations
 
 import argparse
-import random
-import shutil
+import pickle
 import sys
 import time
 import unittest
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, Phase, given, seed, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis.database import DirectoryBasedExampleDatabase
 
-from tests.differential.judge import CRITICAL, GENERIC, NATIVE, Backend, run_spec
+from tests.differential.judge import CRITICAL, GENERIC, NATIVE, Backend, Outcome, Verdict, run_spec
 from tests.differential.spec import ProblemSpec, problem_specs
 
 #: Examples per hypothesis run; a run ends early at its first failure (then shrinks).
@@ -97,18 +97,47 @@ def summary(tally: Tally, elapsed: float) -> str:
     return "\n".join(lines)
 
 
-def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
-    """Fuzz for ``seconds``; returns the tally."""
+def _write_spec(path: Path, spec: ProblemSpec, failures: list[Verdict]) -> None:
+    """``spec`` as text (summary, verdicts, full-precision repr) and as a pickle next to it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with np.printoptions(precision=17, threshold=100000):
+        lines = [f"--- {spec.describe()}"]
+        lines += [
+            f"  {v.backend}/{v.form} schedule {v.schedule} {v.kind}: {v.detail}" for v in failures
+        ]
+        lines.append(f"  spec: {spec!r}")
+    path.with_suffix(".txt").write_text("\n".join(lines) + "\n")
+    path.with_suffix(".pickle").write_bytes(pickle.dumps(spec))
+
+
+def run(
+    seconds: float,
+    backends: tuple[Backend, ...],
+    folder: str | Path,
+    check: Callable[[ProblemSpec, tuple[Backend, ...]], Outcome] = run_spec,
+    max_rounds: int | None = None,
+) -> Tally:
+    """Fuzz for ``seconds``; returns the tally.
+
+    ``folder`` receives the example database (``database/``) and every failure
+    (``failures/NNN-first.*``: the spec as first drawn, written before
+    shrinking; ``failures/NNN-shrunk.*``: after). ``check`` judges one spec
+    (the differential judge; replaceable for testing the harness). At most
+    ``max_rounds`` hypothesis runs after the replay of the database (no limit
+    by default).
+    """
+    folder = Path(folder)
+    database = DirectoryBasedExampleDatabase(str(folder / "database"))
     tally = Tally()
     start = time.monotonic()
     deadline = start + seconds
     last_report = [start]
-    state = {"shrinking": False, "failed": None}
+    state: dict = {"shrinking": False, "failed": None, "found": 0, "replaying": True}
 
     def body(spec: ProblemSpec) -> None:
-        if time.monotonic() > deadline and not state["shrinking"]:
+        if time.monotonic() > deadline and not (state["shrinking"] or state["replaying"]):
             return
-        outcome = run_spec(spec, backends)
+        outcome = check(spec, backends)
         failures = [verdict for verdict in outcome.verdicts if verdict.kind in CRITICAL]
         if not state["shrinking"]:
             tally.problems += 1
@@ -124,35 +153,31 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
                 print(tally.line(now - start), flush=True)
         if failures:
             if not state["shrinking"]:
-                print(f"failure found, shrinking: {spec.describe()}", flush=True)
+                state["found"] += 1
+                first = folder / "failures" / f"{state['found']:03d}-first"
+                _write_spec(first, spec, failures)
+                print(f"failure found ({first}.txt), shrinking: {spec.describe()}", flush=True)
                 for verdict in failures:
                     print(f"  {verdict.backend}/{verdict.form} {verdict.kind}: {verdict.detail}")
             state["shrinking"] = True
             state["failed"] = (spec, failures)
-            with open(f"{database}.last-failure.txt", "w") as last:
-                with np.printoptions(precision=17, threshold=100000):
-                    last.write(f"{spec.describe()}\n{spec!r}\n")
             raise AssertionError("differential failure")
 
-    scratch = f"{database}.scratch"
-
-    def round_(phases: list[Phase], number: int | None) -> None:
-        # hypothesis saves failures only with its reuse phase, which would replay
-        # them in every round: each round saves to a fresh scratch database, and
-        # what it saved (a failure and its shrinking) is merged into `database`
+    def round_(phases: list[Phase]) -> None:
+        # hypothesis writes a database only without a fixed seed (seed() switches
+        # it off); the rounds leave out the reuse phase, which would replay the
+        # stored failures in every round: the first call below replays them once
         state["shrinking"], state["failed"] = False, None
-        shutil.rmtree(scratch, ignore_errors=True)
         test = settings(
             max_examples=EXAMPLES_PER_ROUND,
             deadline=None,
             derandomize=False,
-            database=DirectoryBasedExampleDatabase(database if number is None else scratch),
+            database=database,
             phases=phases,
             suppress_health_check=list(HealthCheck),
+            report_multiple_bugs=False,
             print_blob=False,
         )(given(problem_specs())(body))
-        if number is not None:
-            test = seed(number)(test)
         try:
             test()
         except AssertionError:
@@ -160,33 +185,35 @@ def run(seconds: float, backends: tuple[Backend, ...], database: str) -> Tally:
             if spec is None:
                 tally.harness_errors += 1
                 return
-            with np.printoptions(precision=17, threshold=100000):
-                text = "\n".join(
-                    [f"--- {spec.describe()}"]
-                    + [
-                        f"  {v.backend}/{v.form} schedule {v.schedule} {v.kind}: {v.detail}"
-                        for v in failures
-                    ]
-                    + [f"  spec: {spec!r}"]
-                )
+            shrunk = folder / "failures" / f"{state['found']:03d}-shrunk"
+            _write_spec(shrunk, spec, failures)
+            text = shrunk.with_suffix(".txt").read_text().rstrip()
             tally.failures.append(text)
             print(text, flush=True)
-            if number is not None and Path(scratch).is_dir():
-                shutil.copytree(scratch, database, dirs_exist_ok=True)
         except unittest.SkipTest:  # the database holds nothing to replay
             return
         except Exception as error:  # the harness itself (reference model, generator)
             tally.harness_errors += 1
             print(f"harness error: {type(error).__name__}: {error}", flush=True)
 
-    round_([Phase.explicit, Phase.reuse, Phase.shrink], None)  # replay stored failures
+    round_([Phase.explicit, Phase.reuse, Phase.shrink])  # replay stored failures
+    state["replaying"] = False
     rounds = 0
-    while time.monotonic() < deadline:
-        round_([Phase.reuse, Phase.generate, Phase.target, Phase.shrink], random.getrandbits(64))
+    while time.monotonic() < deadline and (max_rounds is None or rounds < max_rounds):
+        round_([Phase.generate, Phase.target, Phase.shrink])
         rounds += 1
-    shutil.rmtree(scratch, ignore_errors=True)
     print(f"{rounds} hypothesis runs of up to {EXAMPLES_PER_ROUND} examples", flush=True)
     return tally
+
+
+def replay(path: str | Path, backends: tuple[Backend, ...]) -> Outcome:
+    """Judge a saved spec (a ``failures/*.pickle`` file) again and print the verdicts."""
+    spec = pickle.loads(Path(path).read_bytes())
+    outcome = run_spec(spec, backends)
+    print(spec.describe())
+    for v in outcome.verdicts:
+        print(f"  {v.backend}/{v.form} schedule {v.schedule} {v.kind}: {v.detail}")
+    return outcome
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -200,15 +227,22 @@ def main(argv: list[str] | None = None) -> int:
         default="all",
         help="native: OSQP, Clarabel, PIQP, DAQP in both forms; generic: CVXPY and qpsolvers",
     )
-    parser.add_argument("--database", default=".hypothesis/fuzz", help="example database folder")
+    parser.add_argument(
+        "--folder",
+        default=".hypothesis/fuzz",
+        help="where the example database and the failing specs go (default git-ignored)",
+    )
+    parser.add_argument("--replay", help="judge a saved failures/*.pickle spec again and exit")
     args = parser.parse_args(argv)
     backends = {"all": NATIVE + GENERIC, "native": NATIVE, "generic": GENERIC}[args.backends]
+    if args.replay:
+        return 1 if replay(args.replay, backends).failures else 0
     start = time.monotonic()
     print(
         f"fuzzing {args.seconds:.0f} s on {', '.join(b.name for b in backends)}",
         flush=True,
     )
-    tally = run(args.seconds, backends, args.database)
+    tally = run(args.seconds, backends, args.folder)
     print(summary(tally, time.monotonic() - start), flush=True)
     failed = any(kind in CRITICAL for (_, _, kind) in tally.verdicts) or tally.failures
     return 1 if failed else 0

@@ -44,7 +44,7 @@ from hybrid_deepc.backends.checks import (
     check_vectors,
     check_warm_start,
 )
-from hybrid_deepc.backends.residuals import Tier, residuals
+from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
@@ -108,6 +108,7 @@ class QPBackend(ABC):
         self.verify_residuals = self._verify_choice
         self.residual_tier = residual_tier or Tier()
         self._A_product: sp.csc_matrix | FloatArray | None = None
+        self._curvature: Curvature | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
         self.settings = dict(settings)
         self.setup_calls = 0
@@ -163,6 +164,7 @@ class QPBackend(ABC):
         self.P = P
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self.verify_residuals else None
+        self._curvature = Curvature.of(P) if self.verify_residuals else None
         self._call_s = 0.0
 
     def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:
@@ -273,7 +275,9 @@ class QPBackend(ABC):
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
         if self.verify_residuals:
-            found = residuals(self._P_product, self._q, self._A_product, *self._kept_bounds, x)
+            found = residuals(
+                self._P_product, self._q, self._A_product, *self._kept_bounds, x, self._curvature
+            )
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
                 return QPSolution.failed(

@@ -16,7 +16,11 @@ start from the previous solution of the same pattern); ``x0`` sets the
 variable's value before solving; ``y0`` is ignored.
 
 Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
-variants) are certificates of the underlying solver; ``user_limit`` maps to
+variants) are certificates of the underlying solver, except ``unbounded``
+from the first-order solvers of :data:`UNCERTIFIED_UNBOUNDED` (OSQP, SCS),
+whose dual infeasibility tests fire on bounded problems with a singular cost
+(seen with OSQP through CVXPY): that is ``numerical_error``
+(``info["reported"] = "dual_infeasible"``); ``user_limit`` maps to
 ``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
 warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
 A solved point is residual-checked (:mod:`hybrid_deepc.backends.residuals`,
@@ -57,6 +61,9 @@ _STATUS = {
     cp.USER_LIMIT: SolveStatus.MAX_ITERATIONS,
     cp.SOLVER_ERROR: SolveStatus.SOLVER_ERROR,
 }
+
+#: CVXPY solvers whose ``unbounded`` is not reported as ``dual_infeasible`` (see above).
+UNCERTIFIED_UNBOUNDED = frozenset({"OSQP", "SCS"})
 
 
 def qp_solvers() -> list[str]:
@@ -168,6 +175,15 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         iterations = -1 if stats.num_iters is None else int(stats.num_iters)
         solver_time = float("nan") if stats.solve_time is None else float(stats.solve_time)
         status = _STATUS.get(instance.problem.status, SolveStatus.SOLVER_ERROR)
+        if status is SolveStatus.DUAL_INFEASIBLE and self.solver in UNCERTIFIED_UNBOUNDED:
+            return QPSolution.failed(
+                SolveStatus.NUMERICAL_ERROR,
+                iterations,
+                solver_time,
+                reported=status.value,
+                raw_status=instance.problem.status,
+                warnings=messages,
+            )
         if not status.found:
             return QPSolution.failed(
                 status,

@@ -8,9 +8,17 @@ as they are, so equality, inequality and free rows are switched by
 Warm start: from the previous solution by default (OSQP's ``warm_starting``);
 ``solve(x0, y0)`` starts from the given primal/dual point instead.
 
-Statuses: OSQP certifies primal and dual infeasibility; its ``*_inaccurate``
+Statuses: OSQP certifies primal infeasibility; its ``*_inaccurate``
 infeasibility verdicts are reported as the plain ones (the raw status is in
-``info["raw_status"]``).
+``info["raw_status"]``). Its dual infeasibility test (a direction ``d`` with
+``Pd``, ``q'd < 0`` and ``Ad`` in the recession cone of the bounds, to
+``eps_dual_inf``, default 1e-4) fires on bounded problems with a singular
+cost, so its certificate is checked here at :data:`CERTIFICATE_RTOL`
+(:func:`certifies_unboundedness`): ``dual_infeasible`` only when it passes,
+else ``numerical_error`` (``info["reported"] = "dual_infeasible"``,
+``info["certificate"]`` its residuals). A bounded problem is never reported
+unbounded; a true certificate that OSQP found only to its tolerance is
+reported ``numerical_error`` too.
 """
 
 from __future__ import annotations
@@ -36,6 +44,43 @@ _STATUS = {
     osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED: SolveStatus.TIME_LIMIT,
     osqp.SolverStatus.OSQP_NON_CVX: SolveStatus.NUMERICAL_ERROR,
 }
+
+
+#: A dual infeasibility certificate ``d`` (``||d||_inf = 1``) is accepted when
+#: ``||Pd||_inf`` and the recession-cone violation of ``Ad`` are at most this
+#: times the largest entry of ``P``, resp. of the row of ``A`` (and at least 1),
+#: and ``q'd`` is negative by more than that times ``max(1, ||q||_inf)``.
+CERTIFICATE_RTOL = 1e-9
+
+
+def certifies_unboundedness(
+    d: FloatArray, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
+) -> tuple[bool, dict[str, float]]:
+    """Whether ``d`` proves ``min 1/2 x'Px + q'x, l <= Ax <= u`` unbounded.
+
+    See :data:`CERTIFICATE_RTOL`; ``l``, ``u`` are ``-inf``/``+inf`` where absent.
+    Returns the verdict and the residuals of ``d`` (normalised to ``||d||_inf = 1``):
+    ``curvature`` (``||Pd||_inf``), ``recession`` (largest ``(Ad)_i`` past a finite
+    bound, relative to the row's largest entry), ``descent`` (``q'd``).
+    """
+    size = float(np.abs(d).max(initial=0.0))
+    if not np.isfinite(size) or size == 0.0:
+        return False, {"curvature": float("nan"), "recession": float("nan"), "descent": 0.0}
+    d = d / size
+    Ad = A @ d
+    row_size = np.maximum(1.0, abs(A).max(axis=1).toarray().ravel()) if A.shape[0] else Ad
+    recession = np.maximum(np.where(u < np.inf, Ad, 0.0), np.where(l > -np.inf, -Ad, 0.0))
+    found = {
+        "curvature": float(np.abs(P @ d).max(initial=0.0)) / max(1.0, float(abs(P).max())),
+        "recession": float((recession / row_size).max(initial=0.0)),
+        "descent": float(q @ d),
+    }
+    proved = (
+        found["curvature"] <= CERTIFICATE_RTOL
+        and found["recession"] <= CERTIFICATE_RTOL
+        and found["descent"] < -CERTIFICATE_RTOL * max(1.0, float(np.abs(q).max(initial=0.0)))
+    )
+    return proved, found
 
 
 class OsqpBackend(QPBackend):
@@ -70,8 +115,9 @@ class OsqpBackend(QPBackend):
         except (ValueError, osqp.OSQPException) as error:
             raise BackendError(f"OSQP rejected the problem or settings: {error!r}") from error
         self._infinity = interface.constant("OSQP_INFTY")
-        self._l = np.empty(self.m)
-        self._u = np.empty(self.m)
+        self._P, self._A = P, A  # for checking dual infeasibility certificates
+        self._l = np.maximum(l, -self._infinity)
+        self._u = np.minimum(u, self._infinity)
         self._solver = interface._solver
         self.setup_calls += 1
 
@@ -87,8 +133,27 @@ class OsqpBackend(QPBackend):
         self._call(self._solver.solve)
         info = self._solver.info
         solution = self._solver.solution  # each access of .x / .y returns a new array
+        status = _STATUS.get(info.status_val, SolveStatus.SOLVER_ERROR)
+        if status is SolveStatus.DUAL_INFEASIBLE:
+            proved, found = certifies_unboundedness(
+                np.array(solution.dual_inf_cert),
+                self._P,
+                self._q,
+                self._A,
+                np.where(self._l <= -self._infinity, -np.inf, self._l),
+                np.where(self._u >= self._infinity, np.inf, self._u),
+            )
+            if not proved:
+                return QPSolution.failed(
+                    SolveStatus.NUMERICAL_ERROR,
+                    info.iter,
+                    info.solve_time,
+                    reported=SolveStatus.DUAL_INFEASIBLE.value,
+                    certificate=found,
+                    raw_status=info.status,
+                )
         return self._result(
-            _STATUS.get(info.status_val, SolveStatus.SOLVER_ERROR),
+            status,
             solution.x,
             solution.y,
             info.iter,

@@ -7,31 +7,52 @@ the accuracy a caller expects (:attr:`QPBackend.certifies
 solver says solved *and* the residuals of the returned point are below a
 tolerance tier.
 
-* primal residual ``r_p = ||max(l - Ax, Ax - u, 0)||_inf`` relative to
-  ``s_p = max(1, ||Ax||_inf, ||finite bounds||_inf)``;
-* dual residual: multipliers are *recovered* from ``x`` (solvers report duals
-  in their own layouts, or not at all): the rows near-active at ``x``
-  (equalities, and inequalities within :data:`NEAR_ACTIVE` ``* s_p`` of a
-  bound) get the least-squares multipliers of ``Px + q + A_S' y_S = 0``;
-  ``r_d`` is the infinity norm of that residual or the largest multiplier of
-  the wrong sign, relative to ``s_d = max(1, ||Px||_inf, ||q||_inf, ||A_S' y_S||_inf)``;
+* primal residual: the largest violation of a row, ``v_i = max(l_i - a_i x,
+  a_i x - u_i, 0)``, relative to that row's own data, ``v_i / (1 + s_i)`` with
+  ``s_i = max(|a_i x|, |finite bounds of row i|)`` (absolute for rows of
+  small data; never relative to the largest value of another row, which
+  let SCS break rows of unit data by 1e-5 to 1e-3 where other rows held 1e3);
+* multipliers are *recovered* from ``x`` (solvers report duals in their own
+  layouts, or not at all): the rows near-active at ``x`` (equalities, and
+  inequalities within :data:`NEAR_ACTIVE` ``(1 + s_i)`` of a bound) get the
+  multipliers ``y_S`` of least squares on ``Px + q + A_S' y_S = 0``, weighted
+  by the inverse curvature (below), with the sign of their bound (a row whose
+  multiplier comes out with the wrong sign is dropped and the rest refitted);
+  ``r = Px + q + A_S' y_S`` is the stationarity residual;
+* dual residual ``||r||_inf`` relative to ``max(1, ||Px||_inf, ||q||_inf,
+  ||A_S' y_S||_inf)``;
 * duality gap of that dual point: ``sum_i |y_i| |a_i x - b_i|`` over the
-  near-active inequality rows (zero for a point exactly on its bounds),
-  relative to ``max(1, |x'Px|, |q'x|)``.
+  near-active rows (``b_i`` the bound it is near; equalities included, so a
+  broken equality is priced by its multiplier), relative to
+  ``max(1, |x'Px|, |q'x|)``;
+* objective bound and null-space stationarity, from the curvature of ``P``.
 
-The recovered multipliers give the smallest dual residual any multipliers of
-that active set could; the gap catches a row counted active that the point
-does not touch.
+The objective bound is sound on a convex QP. With sign-correct multipliers,
+for the optimum ``x*`` and ``d = x* - x``:
+``f(x) - f* <= -r'd - 1/2 d'Pd + gap``. Split ``r = r_R + r_N`` along the
+eigenvectors of ``P`` (:class:`Curvature`, per connected block of ``P``;
+eigenvalues below :data:`NULL_RTOL` times the largest are its null space).
+The range part is bounded for every ``d``,
+``-r_R'd - 1/2 d'Pd <= 1/2 r_R' P^+ r_R``, so
+:attr:`Residuals.objective` is ``(1/2 r_R' P^+ r_R + gap) / max(1, |f(x)|)``,
+with no distance to the optimum in it. The null part is not: along a direction
+without curvature ``f`` is linear and the optimum can be arbitrarily far (a
+data-block output without a cost driven by a predictor with a singular value
+of 2e-5 put it at ``|u| ~ 1e4`` while a solver stopped near the origin with
+``|r|`` of 1e-7: objective off by 3.6e-5 relative, the residuals of the old
+measure, which priced ``r`` by ``||x||_1``, within 1e-6). Only a null-space
+component that vanishes certifies: :attr:`Residuals.null_space` is
+``||r_N||_inf / max(1, ||q||_inf, ||A_S' y_S||_inf)`` (``r_N`` does not depend
+on ``x``: ``Px`` has none, so it measures how well the active set and its
+multipliers balance ``q`` where ``P`` does not curve), and
+:meth:`Residuals.within` requires it below ``Tier.null_space`` (1e-9: a
+rounding-level residual of the data). The weights of the least squares are
+those of the bound (``1 / lambda_i`` along eigenvalue ``lambda_i``, the null
+directions at ``1 / (NULL_RTOL lambda_max)``), so the multipliers are the ones
+that make the bound and the null-space residual smallest.
 
-A dual residual small relative to large gradient terms (costs of 1e3 around an
-optimum of 15) can still leave the objective far from optimal (cvxpy:OSQP at
-its defaults: 0.6 % above the optimum within the 1e-6 tier). For a feasible
-point and exact multipliers, ``f(x) - f* <= |r|_inf |x - x*|_1 + gap``, so
-:attr:`Residuals.objective` measures the absolute dual residual and gap in
-objective units, ``(|r|_inf ||x||_1 + gap) / max(1, |f(x)|)`` (with ``||x||_1``
-for ``||x - x*||_1``); :meth:`Residuals.within` checks it against the tier's
-``dual`` tolerance too. The default :class:`Tier` is qpbenchmark's *mid accuracy*
-(1e-6) made relative, as OSQP's stopping test is.
+The default :class:`Tier` is qpbenchmark's *mid accuracy* (1e-6) made
+relative, as OSQP's stopping test is, and 1e-9 in the null space of ``P``.
 """
 
 from __future__ import annotations
@@ -41,39 +62,57 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
+import scipy.sparse.csgraph
 
 from hybrid_deepc.arrays import FloatArray
 
-#: Inequality rows this close to a bound (relative to ``s_p``) may carry a multiplier.
+#: Inequality rows this close to a bound (relative to ``1 + s_i``) may carry a multiplier.
 NEAR_ACTIVE = 1e-4
+#: Eigenvalues of ``P`` at most this times its largest are its null space.
+NULL_RTOL = 1e-10
+#: Refits of the multipliers after dropping the rows whose sign is wrong.
+SIGN_REFITS = 3
 
 
 @dataclass(frozen=True)
 class Tier:
-    """Relative tolerances of an accepted solution (see the module docstring)."""
+    """Tolerances of an accepted solution (see the module docstring)."""
 
     name: str = "mid accuracy, relative"
     primal: float = 1e-6
     dual: float = 1e-6
     gap: float = 1e-6
+    null_space: float = 1e-9
 
 
 @dataclass(frozen=True)
 class Residuals:
-    """Relative primal and dual residuals and duality gap of one point."""
+    """Relative residuals of one point (see the module docstring).
+
+    Attributes
+    ----------
+    primal, dual, gap : float
+    objective : float
+        Bound on ``(f(x) - f*) / max(1, |f(x)|)`` from the part of the
+        stationarity residual that ``P`` curves, and the gap.
+    null_space : float
+        The stationarity residual in the null space of ``P``, relative.
+    """
 
     primal: float
     dual: float
     gap: float
     objective: float = 0.0
+    null_space: float = 0.0
 
     def within(self, tier: Tier) -> bool:
-        """Whether every residual is at most the tier's tolerance (``objective``: ``dual``)."""
+        """Whether every residual is within the tier (``objective`` against ``dual``)."""
         return (
             self.primal <= tier.primal
             and self.dual <= tier.dual
             and self.gap <= tier.gap
             and self.objective <= tier.dual
+            and self.null_space <= tier.null_space
         )
 
     def as_dict(self) -> dict[str, float]:
@@ -83,7 +122,65 @@ class Residuals:
             "dual": self.dual,
             "gap": self.gap,
             "objective": self.objective,
+            "null_space": self.null_space,
         }
+
+
+@dataclass(frozen=True)
+class Curvature:
+    """``P = Q diag(eigenvalues) Q'``, from one eigendecomposition per connected block of ``P``.
+
+    Attributes
+    ----------
+    basis : scipy.sparse.csc_matrix, shape (n, n)
+        ``Q``: orthonormal eigenvectors (block diagonal up to a permutation).
+    eigenvalues : numpy.ndarray, shape (n,)
+        Zero where at most :data:`NULL_RTOL` times the largest (the null space).
+    null : numpy.ndarray of bool, shape (n,)
+        Which eigenvectors span the null space.
+    weights : numpy.ndarray, shape (n,)
+        ``1 / sqrt(lambda_i)`` of the least squares, ``1 / sqrt(NULL_RTOL
+        lambda_max)`` (or 1 for ``P = 0``) in the null space.
+    """
+
+    basis: sp.csc_matrix
+    eigenvalues: FloatArray
+    null: np.ndarray
+    weights: FloatArray
+
+    @classmethod
+    def of(cls, P: sp.spmatrix | sp.sparray | FloatArray) -> Curvature:
+        """The curvature of the symmetric positive semi-definite ``P``, shape (n, n)."""
+        matrix = sp.csr_matrix(P)
+        n = matrix.shape[0]
+        count, labels = scipy.sparse.csgraph.connected_components(matrix, directed=False)
+        rows: list[np.ndarray] = [np.zeros(0, dtype=int)]
+        columns: list[np.ndarray] = [np.zeros(0, dtype=int)]
+        values: list[np.ndarray] = [np.zeros(0)]
+        eigenvalues = np.empty(n)
+        order = np.argsort(labels, kind="stable")
+        starts = np.searchsorted(labels[order], np.arange(count + 1))
+        for label in range(count):
+            indices = order[starts[label] : starts[label + 1]]
+            if indices.size == 1:
+                eigenvalues[indices] = matrix[indices[0], indices[0]]
+                rows.append(indices)
+                columns.append(indices)
+                values.append(np.ones(1))
+                continue
+            lam, vectors = scipy.linalg.eigh(matrix[indices][:, indices].toarray())
+            eigenvalues[indices] = lam
+            rows.append(np.repeat(indices, indices.size))
+            columns.append(np.tile(indices, indices.size))
+            values.append(vectors.ravel())
+        largest = float(eigenvalues.max(initial=0.0))
+        null = eigenvalues <= NULL_RTOL * largest
+        floor = NULL_RTOL * largest if largest > 0 else 1.0
+        basis = sp.csc_matrix(
+            (np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))), (n, n)
+        )
+        eigenvalues = np.where(null, 0.0, eigenvalues)
+        return cls(basis, eigenvalues, null, 1.0 / np.sqrt(np.where(null, floor, eigenvalues)))
 
 
 def residuals(
@@ -93,6 +190,7 @@ def residuals(
     l: FloatArray,
     u: FloatArray,
     x: FloatArray,
+    curvature: Curvature | None = None,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
 
@@ -104,39 +202,73 @@ def residuals(
     l, u : numpy.ndarray, shape (m,)
         Bounds, ``-inf``/``+inf`` where absent.
     x : numpy.ndarray, shape (n,)
+    curvature : Curvature, optional
+        ``Curvature.of(P)``, computed here when not given (pass it when
+        checking many points on one ``P``).
     """
+    curvature = curvature or Curvature.of(P)
     Ax = np.asarray(A @ x).ravel()
     finite_l, finite_u = np.isfinite(l), np.isfinite(u)
-    bounds = np.concatenate([np.abs(l[finite_l]), np.abs(u[finite_u]), [1.0]])
-    scale_p = max(float(np.abs(Ax).max(initial=0.0)), float(bounds.max()))
+    bounds = np.maximum(np.where(finite_l, np.abs(l), 0.0), np.where(finite_u, np.abs(u), 0.0))
+    row_scale = 1.0 + np.maximum(np.abs(Ax), bounds)
     violation = np.maximum(np.where(finite_l, l - Ax, 0.0), np.where(finite_u, Ax - u, 0.0))
-    primal = float(violation.max(initial=0.0)) / scale_p
-    near = NEAR_ACTIVE * scale_p
+    primal = float((violation / row_scale).max(initial=0.0))
+    near = NEAR_ACTIVE * row_scale
     equal = finite_l & finite_u & (l == u)
     at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
     at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
-    active = np.flatnonzero(equal | at_upper | at_lower)
     Px = np.asarray(P @ x).ravel()
     gradient = Px + q
-    dual_scale = max(1.0, float(np.abs(Px).max(initial=0.0)), float(np.abs(q).max(initial=0.0)))
-    residual = float(np.abs(gradient).max(initial=0.0))
-    gap = 0.0
-    if active.size:
-        rows = A[active]
-        A_active = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
-        y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[0]
-        pull = A_active @ y
-        wrong_sign = np.concatenate(
-            [np.minimum(y[at_upper[active]], 0.0), np.maximum(y[at_lower[active]], 0.0)]
-        )
-        residual = max(
-            float(np.abs(gradient + pull).max(initial=0.0)),
-            float(np.abs(wrong_sign).max(initial=0.0)),
-        )
-        dual_scale = max(dual_scale, float(np.abs(pull).max(initial=0.0)))
-        slack = np.where(at_upper, Ax - u, np.where(at_lower, Ax - l, 0.0))[active]
-        gap = float(np.abs(y * slack).sum())
-    gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
+    active = np.flatnonzero(equal | at_upper | at_lower)
+    y, pull = _multipliers(curvature, gradient, A, active, at_upper, at_lower)
+    r = gradient + pull
+    slack = np.where(at_upper, Ax - u, np.where(finite_l, Ax - l, 0.0))[active]
+    gap = float(np.abs(y * slack).sum())
+    along = curvature.basis.T @ r
+    curved = ~curvature.null
+    bound = 0.5 * float(along[curved] ** 2 @ (1.0 / curvature.eigenvalues[curved])) + gap
+    balance = max(1.0, float(np.abs(q).max(initial=0.0)), float(np.abs(pull).max(initial=0.0)))
+    dual_scale = max(balance, float(np.abs(Px).max(initial=0.0)))
     value = 0.5 * float(x @ Px) + float(q @ x)
-    bound = residual * float(np.abs(x).sum()) + gap
-    return Residuals(primal, residual / dual_scale, gap / gap_scale, bound / max(1.0, abs(value)))
+    return Residuals(
+        primal=primal,
+        dual=float(np.abs(r).max(initial=0.0)) / dual_scale,
+        gap=gap / max(1.0, abs(float(x @ Px)), abs(float(q @ x))),
+        objective=bound / max(1.0, abs(value)),
+        null_space=float(np.abs(along[curvature.null]).max(initial=0.0)) / balance,
+    )
+
+
+def _multipliers(
+    curvature: Curvature,
+    gradient: FloatArray,
+    A: sp.spmatrix | FloatArray,
+    active: np.ndarray,
+    at_upper: np.ndarray,
+    at_lower: np.ndarray,
+) -> tuple[FloatArray, FloatArray]:
+    """Sign-correct multipliers of the ``active`` rows and ``A_S' y_S`` (see the module docstring).
+
+    Returns ``y`` (shape ``(len(active),)``, zero for dropped rows) and ``A_S' y``.
+    """
+    y = np.zeros(active.size)
+    if not active.size:
+        return y, np.zeros_like(gradient)
+    rows = A[active]
+    columns = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
+    weighted = curvature.weights[:, None] * (curvature.basis.T @ columns)
+    target = -curvature.weights * (curvature.basis.T @ gradient)
+    upper, lower = at_upper[active], at_lower[active]
+    kept = np.ones(active.size, dtype=bool)
+    for _ in range(SIGN_REFITS + 1):
+        y[:] = 0.0
+        if kept.any():
+            y[kept] = scipy.linalg.lstsq(
+                weighted[:, kept], target, lapack_driver="gelsy", check_finite=False
+            )[0]
+        wrong = (upper & (y < 0)) | (lower & (y > 0))
+        if not wrong.any():
+            break
+        kept &= ~wrong
+    y[(upper & (y < 0)) | (lower & (y > 0))] = 0.0  # still wrong after the refits
+    return y, columns @ y

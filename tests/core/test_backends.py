@@ -288,11 +288,18 @@ def test_infeasibility_is_certified(name: str) -> None:
     assert solution.x is None and np.isnan(solution.objective)
 
 
-@pytest.mark.parametrize("name", CERTIFYING)
+@pytest.mark.parametrize("name", [name for name in CERTIFYING if name != "cvxpy:OSQP"])
 def test_unboundedness_is_certified(name: str) -> None:
     _, solution = solved_by(name, unbounded_qp())
     assert solution.status is SolveStatus.DUAL_INFEASIBLE
     assert solution.x is None
+
+
+def test_unbounded_from_osqp_through_cvxpy_is_not_a_certificate() -> None:
+    """CVXPY does not pass OSQP's certificate on, so it cannot be checked."""
+    _, solution = solved_by("cvxpy:OSQP", unbounded_qp())
+    assert solution.status is SolveStatus.NUMERICAL_ERROR
+    assert solution.info["reported"] == "dual_infeasible" and solution.x is None
 
 
 @pytest.mark.parametrize("name", NOT_CERTIFYING)

@@ -99,13 +99,14 @@ class Backend:
 NATIVE = (
     # OSQP: ADMM at eps_abs = eps_rel = 1e-9; a first-order method
     # may stop at max_iter or solved_inaccurate first (documented).
-    # Its dual infeasibility certificate (eps_dual_inf 1e-4) can be spurious with
-    # a singular cost (seen: condensed form, optima 0 and 0.48).
+    # Its dual infeasibility test (eps_dual_inf 1e-4) fires on bounded problems
+    # with a singular cost (seen: condensed form, optima 0 and 0.48): the backend
+    # checks the certificate and reports numerical_error when it fails.
     Backend(
         "osqp",
         {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
         rtol=1e-5,
-        limits=frozenset({"max_iterations", "solved_inaccurate", "dual_infeasible"}),
+        limits=frozenset({"max_iterations", "solved_inaccurate", "numerical_error"}),
     ),
     # Clarabel: defaults tol_gap_abs = tol_gap_rel = tol_feas = 1e-8.
     Backend("clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
@@ -118,17 +119,18 @@ NATIVE = (
 #: The generic wrappers (sparse form; their answers are residual-checked).
 GENERIC = (
     Backend("cvxpy", rtol=1e-5, limits=frozenset({"solved_inaccurate"}), forms=("sparse",)),
+    # OSQP and SCS through CVXPY: "unbounded" is not a certificate (numerical_error).
     Backend(
         "cvxpy:OSQP",
         rtol=1e-5,
-        limits=frozenset({"solved_inaccurate", "max_iterations"}),
+        limits=frozenset({"solved_inaccurate", "max_iterations", "numerical_error"}),
         forms=("sparse",),
     ),
     # SCS at its defaults (eps 1e-4): its answers fail the residual check.
     Backend(
         "cvxpy:SCS",
         rtol=1e-5,
-        limits=frozenset({"solved_inaccurate", "max_iterations"}),
+        limits=frozenset({"solved_inaccurate", "max_iterations", "numerical_error"}),
         forms=("sparse",),
     ),
     Backend(
@@ -193,8 +195,6 @@ def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> 
                 "false_infeasible",
                 f"{result.status}, reference optimum {reference.objective:.9g}",
             )
-        if result.status in backend.limits:
-            return "limit", result.status
         return "unexpected_status", result.status
     point = reference.evaluate(result.values)
     objective, violation = point.objective, point.violation

@@ -1,0 +1,52 @@
+"""The fuzzing harness (``python -m tests.fuzz``) keeps what it finds.
+
+A stand-in judge calls every drawn problem with a horizon of 3 or more a wrong
+optimum; no solver runs. Was: the spec of a failure was overwritten by each
+shrinking step (the one first found was lost), and the example database was
+never written (hypothesis switches it off under a fixed ``seed``).
+"""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+from tests import fuzz
+from tests.differential.judge import Backend, Outcome, Verdict
+from tests.differential.spec import ProblemSpec
+
+#: The stand-in judge's failure: horizons from this one on.
+FAILING_HORIZON = 3
+
+
+def _judge(spec: ProblemSpec, backends: tuple[Backend, ...]) -> Outcome:
+    verdicts = [Verdict("stand-in", "sparse", 0, "agree")]
+    if spec.horizon >= FAILING_HORIZON:
+        verdicts.append(Verdict("stand-in", "sparse", 0, "wrong_optimum", "stand-in"))
+    return Outcome(spec, verdicts=verdicts)
+
+
+def _load(path: Path) -> ProblemSpec:
+    return pickle.loads(path.read_bytes())
+
+
+def test_the_first_failing_spec_is_saved_before_shrinking_and_the_shrunk_one_after(
+    tmp_path: Path,
+) -> None:
+    tally = fuzz.run(3600, (), tmp_path, check=_judge, max_rounds=1)
+    failures = tmp_path / "failures"
+    first, shrunk = _load(failures / "001-first.pickle"), _load(failures / "001-shrunk.pickle")
+    assert first.horizon >= FAILING_HORIZON
+    assert shrunk.horizon == FAILING_HORIZON and shrunk.nx == 1 and len(shrunk.modes) == 2
+    assert "wrong_optimum" in (failures / "001-first.txt").read_text()
+    assert len(tally.failures) >= 1 and tally.verdicts[("stand-in", "sparse", "wrong_optimum")]
+
+
+def test_failures_go_to_the_example_database_and_the_next_run_replays_them(
+    tmp_path: Path,
+) -> None:
+    fuzz.run(3600, (), tmp_path, check=_judge, max_rounds=1)
+    assert any(path.is_file() for path in (tmp_path / "database").rglob("*"))
+    replayed = fuzz.run(0.0, (), tmp_path, check=_judge)  # no time for new examples
+    assert replayed.failures
+    assert _load(tmp_path / "failures" / "001-shrunk.pickle").horizon == FAILING_HORIZON
