@@ -66,7 +66,8 @@ class QPBackend(ABC):
         Check the residuals of every point the solver calls solved
         (:mod:`~hybrid_deepc.backends.residuals`) and report
         ``solved_inaccurate`` (without values) outside ``residual_tier``.
-        Defaults to ``not certifies``.
+        Defaults to ``not certifies``, or ``P`` singular where
+        ``not certifies_singular``.
     residual_tier : Tier, optional
         Tolerances of that check (default: relative 1e-6).
     **settings
@@ -80,6 +81,14 @@ class QPBackend(ABC):
         backend sets or documents). False for the generic wrappers (CVXPY,
         qpsolvers), whose solvers' tolerances and scalings vary: their
         answers are residual-checked by default.
+    certifies_singular : bool
+        Class constant: whether that guarantee holds when ``P`` is singular
+        (:attr:`Curvature.singular <hybrid_deepc.backends.residuals.Curvature>`:
+        signals without a cost). False for DAQP (proximal iterations) and
+        Clarabel (seen: ``solved`` 42 % and 0.5 % above the optimum, where the
+        optimum lay at values of 1e8 along costless directions): with such a
+        ``P`` their answers are residual-checked unless ``verify_residuals``
+        was given explicitly.
     name : str
         Backend name as accepted by :func:`hybrid_deepc.backends.make_backend`.
     form : {"sparse", "dense"}
@@ -95,6 +104,7 @@ class QPBackend(ABC):
     name: str = ""
     form: Literal["sparse", "dense"] = "sparse"
     certifies: ClassVar[bool] = True
+    certifies_singular: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -158,13 +168,17 @@ class QPBackend(ABC):
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
+        curvature = None
+        if self.verify_residuals or not (self._verify_forced or self.certifies_singular):
+            curvature = Curvature.of(P)
+            self.verify_residuals = self.verify_residuals or curvature.singular
         if n:
-            self._setup(P, self._q, A, l, u)  # may switch the residual check on (DAQP)
+            self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self.verify_residuals else None
-        self._curvature = Curvature.of(P) if self.verify_residuals else None
+        self._curvature = curvature if self.verify_residuals else None
         self._call_s = 0.0
 
     def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:

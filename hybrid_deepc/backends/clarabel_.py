@@ -14,7 +14,14 @@ Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
 Statuses: Clarabel certifies primal and dual infeasibility; its
 ``Almost*`` infeasibility verdicts are reported as the plain ones (the raw
-status is in ``info["raw_status"]``).
+status is in ``info["raw_status"]``). Its ``Solved`` is no certificate when
+``P`` is singular (seen: 22.52 for an optimum of 15.79, and 5.4e-3 for 0,
+where the optimum lay at values of 1e8 along costless directions and its
+multipliers were large enough to hide the residual):
+:attr:`~hybrid_deepc.backends.QPBackend.certifies_singular` is False, so with
+such a ``P`` every solved point is residual-checked
+(:mod:`~hybrid_deepc.backends.residuals`) and ``solved_inaccurate`` outside
+the tier, unless ``verify_residuals`` was given explicitly.
 
 Timing: Clarabel's own ``solve_time`` of an updated solver also counts earlier
 work of that instance (its setup at least; oxfordcontrol/Clarabel.rs#233, seen
@@ -28,7 +35,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import clarabel
 import numpy as np
@@ -75,6 +82,8 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
         ``verbose`` defaults to False. ``presolve_enable=True`` is refused
         (it disables data updates).
     """
+
+    certifies_singular: ClassVar[bool] = False  # see the module docstring
 
     name = "clarabel"
     form = "sparse"

@@ -37,19 +37,20 @@ a positive definite ``H`` its ``solved`` is the exact optimum of the final
 working set. A singular ``H`` (signals without a cost) is solved by DAQP's
 proximal-point iterations (the default ``eps_prox < 0`` switches them on),
 which can stop far from the optimum and still report it optimal (seen: 63.3
-for an optimum of 34.4): for such an ``H`` every solved point is
-residual-checked (:mod:`~hybrid_deepc.backends.residuals`, as for the
-non-certifying backends) and reported ``solved_inaccurate`` outside the tier,
-unless ``verify_residuals`` was given explicitly.
+for an optimum of 34.4; 0.2007 for 0.1797 at a point whose gradient in the
+null space of ``H`` was 1e-8): for such an ``H``
+(:attr:`~hybrid_deepc.backends.QPBackend.certifies_singular` is False) every
+solved point is residual-checked (:mod:`~hybrid_deepc.backends.residuals`,
+as for the non-certifying backends) and reported ``solved_inaccurate``
+outside the tier, unless ``verify_residuals`` was given explicitly.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import daqp
 import numpy as np
-import scipy.linalg
 import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray
@@ -71,23 +72,6 @@ _STATUS = {
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 
 
-#: ``H`` counts as positive definite when its Cholesky factor has a reciprocal
-#: condition number above this (DAQP's own singularity test is ``sing_tol``).
-DEFINITE_MIN_RCOND = 1e-10
-
-
-def _positive_definite(H: FloatArray) -> bool:
-    """Whether the dense symmetric ``H`` has a well-conditioned Cholesky factor."""
-    if H.size == 0:
-        return True
-    factor, info = scipy.linalg.lapack.dpotrf(H, lower=False, clean=False)
-    if info != 0:
-        return False
-    norm = float(np.abs(H).sum(axis=0).max())
-    rcond, _ = scipy.linalg.lapack.dpocon(factor, norm, uplo="U")
-    return rcond >= DEFINITE_MIN_RCOND
-
-
 class DaqpBackend(QPBackend):
     """DAQP (``daqp.Model``) on the dense problem, unit rows as simple bounds.
 
@@ -101,6 +85,7 @@ class DaqpBackend(QPBackend):
 
     name = "daqp"
     form = "dense"
+    certifies_singular: ClassVar[bool] = False  # proximal iterations (module docstring)
     _model: daqp.Model  # set by setup
 
     def __init__(self, **settings: Any) -> None:
@@ -145,8 +130,6 @@ class DaqpBackend(QPBackend):
             raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
         model.settings = self.settings
         H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
-        if not self._verify_forced and not _positive_definite(H):
-            self.verify_residuals = True  # proximal iterations: check what they return
         flag, _ = model.setup(
             H,
             np.zeros(n),

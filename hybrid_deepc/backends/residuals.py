@@ -70,6 +70,12 @@ from hybrid_deepc.arrays import FloatArray
 NEAR_ACTIVE = 1e-4
 #: Eigenvalues of ``P`` at most this times its largest are its null space.
 NULL_RTOL = 1e-10
+#: ``P`` counts as singular (:attr:`Curvature.singular`) below this ratio of its
+#: smallest to its largest eigenvalue.
+SINGULAR_RTOL = 1e-10
+#: Singular values of ``Z' A_S'`` (the active rows seen in the null space of ``P``)
+#: above this times the largest (and 1) cancel the null-space residual exactly.
+CANCEL_RTOL = 1e-12
 #: Refits of the multipliers after dropping the rows whose sign is wrong.
 SIGN_REFITS = 3
 
@@ -147,6 +153,14 @@ class Curvature:
     eigenvalues: FloatArray
     null: np.ndarray
     weights: FloatArray
+
+    @property
+    def singular(self) -> bool:
+        """Whether ``P`` is singular or nearly so (smallest eigenvalue at most
+        :data:`SINGULAR_RTOL` times the largest): costless directions."""
+        if self.eigenvalues.size == 0:
+            return False
+        return bool(self.eigenvalues.min() <= SINGULAR_RTOL * self.eigenvalues.max())
 
     @classmethod
     def of(cls, P: sp.spmatrix | sp.sparray | FloatArray) -> Curvature:
@@ -247,8 +261,12 @@ def _multipliers(
     at_upper: np.ndarray,
     at_lower: np.ndarray,
 ) -> tuple[FloatArray, FloatArray]:
-    """Sign-correct multipliers of the ``active`` rows and ``A_S' y_S`` (see the module docstring).
+    """Sign-correct multipliers of the ``active`` rows and ``A_S' y`` (see the module docstring).
 
+    Two stages: the null-space part of ``Px + q + A_S' y`` is cancelled exactly
+    where the active rows can (minimum-norm solution over the singular values
+    of ``Z' A_S'`` above :data:`CANCEL_RTOL`), and the remaining freedom in
+    ``y`` minimises the curvature-weighted range part (the objective bound).
     Returns ``y`` (shape ``(len(active),)``, zero for dropped rows) and ``A_S' y``.
     """
     y = np.zeros(active.size)
@@ -256,19 +274,37 @@ def _multipliers(
         return y, np.zeros_like(gradient)
     rows = A[active]
     columns = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
-    weighted = curvature.weights[:, None] * (curvature.basis.T @ columns)
-    target = -curvature.weights * (curvature.basis.T @ gradient)
+    along = curvature.basis.T @ columns
+    toward = curvature.basis.T @ gradient
+    null, curved = curvature.null, ~curvature.null
+    cancel, cancel_target = along[null], -toward[null]
+    weights = curvature.weights[curved]
+    weighted, weighted_target = weights[:, None] * along[curved], -weights * toward[curved]
     upper, lower = at_upper[active], at_lower[active]
     kept = np.ones(active.size, dtype=bool)
     for _ in range(SIGN_REFITS + 1):
         y[:] = 0.0
         if kept.any():
-            y[kept] = scipy.linalg.lstsq(
-                weighted[:, kept], target, lapack_driver="gelsy", check_finite=False
-            )[0]
+            y[kept] = _fit(cancel[:, kept], cancel_target, weighted[:, kept], weighted_target)
         wrong = (upper & (y < 0)) | (lower & (y > 0))
         if not wrong.any():
             break
         kept &= ~wrong
     y[(upper & (y < 0)) | (lower & (y > 0))] = 0.0  # still wrong after the refits
     return y, columns @ y
+
+
+def _fit(M: FloatArray, b: FloatArray, W: FloatArray, c: FloatArray) -> FloatArray:
+    """``y`` with ``M y = b`` in the least-squares sense and, of those, ``||W y - c||`` least."""
+    if M.shape[0] == 0:
+        return scipy.linalg.lstsq(W, c, lapack_driver="gelsy", check_finite=False)[0]
+    U, sigma, Vt = scipy.linalg.svd(M, full_matrices=True, check_finite=False)
+    rank = int(np.count_nonzero(sigma > CANCEL_RTOL * max(1.0, float(sigma.max(initial=0.0)))))
+    particular = Vt[:rank].T @ ((U[:, :rank].T @ b) / sigma[:rank])
+    free = Vt[rank:].T
+    if free.shape[1] == 0 or W.shape[0] == 0:
+        return particular
+    step = scipy.linalg.lstsq(
+        W @ free, c - W @ particular, lapack_driver="gelsy", check_finite=False
+    )[0]
+    return particular + free @ step
