@@ -1,0 +1,154 @@
+"""A backend says ``solved`` only for a point the library can vouch for.
+
+Regression tests of the residual check (:mod:`hybrid_deepc.backends.residuals`)
+and of the certificates the backends pass on. Each fails on the code before
+its fix: a residual check whose objective bound priced the stationarity
+residual by ``||x||_1`` (unsound when ``P`` is singular) and whose primal
+tolerance was relative to the largest value of any row, Clarabel's ``solved``
+taken as it came on singular costs, and OSQP's dual infeasibility verdict
+reported as a certificate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from hybrid_deepc.backends import SolveStatus, make_backend
+from hybrid_deepc.backends.residuals import Tier, residuals
+from tests.core import fuzz_cases
+from tests.differential.judge import CRITICAL, GENERIC, NATIVE, run_spec
+
+#: Settings of the reference solves (Clarabel far below the backends' tolerances).
+TIGHT = {"tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
+
+
+def _predictor_qp(seed: int) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray]:
+    """A predictor output ``w = G u`` tracked, the inputs ``u`` free and costless.
+
+    ``G`` (2 x 4) has singular values 1 and 2e-5, as a data transition matrix
+    fitted on barely exciting data: ``P = 2 G'G`` has two null directions and
+    one eigenvalue of 8e-10; two rows ``a_i u <= 1``. The optimum has
+    ``|u|`` of 1e3 to 1e4 (returns ``P, q, A, u_bound``; no lower bounds).
+    """
+    rng = np.random.default_rng(seed)
+    U, _, Vt = np.linalg.svd(rng.standard_normal((4, 4)))
+    G = (U[:2, :2] * [2e-5, 1.0]) @ Vt[:2]
+    target = rng.standard_normal(2)
+    P = 2.0 * G.T @ G
+    P = 0.5 * (P + P.T)
+    return sp.csc_matrix(P), -2.0 * G.T @ target, sp.csc_matrix(rng.standard_normal((2, 4))), 1.0
+
+
+def _optimum(P, q, A, l, u) -> tuple[float, np.ndarray]:
+    reference = make_backend("clarabel", verify_residuals=False, **TIGHT)
+    reference.setup(P, q, A, l, u)
+    solution = reference.solve()
+    assert solution.status is SolveStatus.SOLVED
+    return solution.objective, solution.x
+
+
+@pytest.mark.parametrize("seed", [49, 144, 211, 268, 368])
+def test_daqp_on_a_singular_cost_does_not_call_a_point_short_of_the_optimum_solved(
+    seed: int,
+) -> None:
+    """Was: DAQP stopped at |u| ~ 1 for an optimum at |u| ~ 1e3-1e4 and passed the check."""
+    P, q, A, bound = _predictor_qp(seed)
+    l, u = np.full(2, -np.inf), np.full(2, bound)
+    optimum, x_star = _optimum(P, q, A, l, u)
+    assert np.abs(x_star).max() > 1e3
+    unchecked = make_backend("daqp", verify_residuals=False)
+    unchecked.setup(P, q, A, l, u)
+    raw = unchecked.solve()
+    assert raw.status is SolveStatus.SOLVED and np.abs(raw.x).max() < 2.0  # the case is real
+    assert raw.objective - optimum > 1e-5 * max(1.0, abs(optimum))
+    checked = make_backend("daqp")
+    checked.setup(P, q, A, l, u)
+    solution = checked.solve()
+    assert solution.status is SolveStatus.SOLVED_INACCURATE and solution.x is None
+    assert residuals(P, q, A, l, u, x_star).within(Tier())  # the optimum passes
+
+
+def test_the_objective_bound_holds_with_no_distance_to_the_optimum() -> None:
+    """``f(x) - f* <= 1/2 r' P^+ r + gap`` on a positive definite cost, any distance."""
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((6, 6))
+    P = sp.csc_matrix(M @ M.T + 0.1 * np.eye(6))
+    q = rng.standard_normal(6) * 10
+    A = sp.csc_matrix(rng.standard_normal((3, 6)))
+    l, u = np.full(3, -np.inf), np.ones(3)
+    optimum, x_star = _optimum(P, q, A, l, u)
+    for scale in (1e-3, 1e-1, 1.0, 10.0):
+        x = x_star + scale * rng.standard_normal(6)
+        x -= np.linalg.lstsq(A.toarray(), np.maximum(A @ x - u, 0.0), rcond=None)[0]
+        if (A @ x > u + 1e-12).any():
+            continue
+        found = residuals(P, q, A, l, u, x)
+        value = 0.5 * x @ (P @ x) + q @ x
+        assert value - optimum <= found.objective * max(1.0, abs(value)) * (1 + 1e-9) + 1e-12
+
+
+def test_a_unit_row_broken_beside_a_large_row_is_outside_the_tier() -> None:
+    """Was: the primal tolerance was relative to the largest value of any row (1e4 here)."""
+    P = sp.identity(2, format="csc")
+    q = np.array([-1e4, 0.0])
+    A = sp.csc_matrix(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    l = u = np.array([1e4, 1.0])
+    x = np.array([1e4, 1.0 + 5e-5])  # the unit row broken by 5e-5
+    found = residuals(P, q, A, l, u, x)
+    assert found.primal == pytest.approx(5e-5 / (2.0 + 5e-5))  # relative to 1 + its own data
+    assert not found.within(Tier())
+    assert residuals(P, q, A, l, u, np.array([1e4, 1.0])).within(Tier())
+
+
+def test_a_broken_equality_is_priced_by_its_multiplier_in_the_objective_bound() -> None:
+    """A point below the optimum through a broken equality: the gap counts it."""
+    P = sp.csc_matrix(np.diag([1.0, 0.0]))
+    q = np.array([0.0, -1e3])
+    A = sp.csc_matrix(np.array([[1.0, 1.0]]))
+    l = u = np.array([0.0])
+    optimum, x_star = _optimum(P, q, A, l, u)
+    x = x_star + np.array([0.0, 1e-5])  # objective below the optimum by 1e-2
+    assert 0.5 * x @ (P @ x) + q @ x < optimum
+    found = residuals(P, q, A, l, u, x)
+    assert found.gap * max(1.0, abs(x @ (P @ x)), abs(q @ x)) == pytest.approx(1e-2, rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "case", ["CLARABEL_CONDENSED_42_PERCENT", "NULL_SPACE_RESIDUAL_PRICED"], ids=str
+)
+def test_problems_the_fuzzer_found_get_no_wrong_optimum_reported_solved(case: str) -> None:
+    """Was: Clarabel condensed solved at 22.52 for 15.79 (a certifying backend, unchecked);
+    DAQP, cvxpy:OSQP and qpsolvers:osqp solved at 84.367 for 84.273 (null-space residual
+    within the tier, the optimum far along it)."""
+    spec = getattr(fuzz_cases, case)
+    outcome = run_spec(spec, NATIVE + GENERIC)
+    assert outcome.references[1].feasible
+    critical = [v for v in outcome.verdicts if v.kind in CRITICAL]
+    assert not critical, [(v.backend, v.form, v.schedule, v.kind, v.detail) for v in critical]
+    agreeing = {(v.backend, v.form) for v in outcome.verdicts if v.kind == "agree"}
+    assert ("clarabel", "sparse") in agreeing  # the check does not reject everything
+
+
+def test_osqp_dual_infeasible_on_a_bounded_problem_is_not_reported_as_a_certificate() -> None:
+    """Was: ``dual_infeasible``. The row bounds ``x1`` at 1e5 through a coefficient of 1e-5,
+    below OSQP's ``eps_dual_inf``: its certificate's ``Ad`` is 1e-5, not 0."""
+    P = sp.csc_matrix(np.diag([1.0, 0.0]))
+    q = np.array([0.0, -1.0])
+    A = sp.csc_matrix(np.array([[0.0, 1e-5]]))
+    l, u = np.array([-np.inf]), np.array([1.0])
+    _optimum(P, q, A, l, u)  # bounded: Clarabel finds x1 = 1e5
+    backend = make_backend("osqp")
+    backend.setup(P, q, A, l, u)
+    solution = backend.solve()
+    assert solution.status is SolveStatus.NUMERICAL_ERROR
+    assert solution.info["reported"] == "dual_infeasible"
+    assert solution.info["certificate"]["recession"] == pytest.approx(1e-5)
+
+
+def test_osqp_still_certifies_a_truly_unbounded_problem() -> None:
+    P = sp.csc_matrix(np.diag([1.0, 0.0]))
+    backend = make_backend("osqp")
+    backend.setup(P, np.array([0.0, -1.0]), sp.csc_matrix(np.array([[1.0, 0.0]])), [-1.0], [1.0])
+    assert backend.solve().status is SolveStatus.DUAL_INFEASIBLE
