@@ -22,31 +22,35 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
 ``osqp``
     ``solved``: OSQP's residual test at ``eps_abs``/``eps_rel`` (default 1e-3,
     loose: objective errors of several per cent on PogoX-sized problems; use
-    1e-6 to 1e-9). ``primal_infeasible``/``dual_infeasible``: OSQP's
-    certificates (``eps_prim_inf``, ``eps_dual_inf``). ADMM converges slowly on
-    badly scaled problems: an infeasible problem may end at ``max_iterations``
-    (default 4000) before a certificate, and at tight ``eps`` a feasible one
-    may end at ``max_iterations`` or ``solved_inaccurate``; its dual
-    infeasibility test can fire on a bounded problem with a singular cost
-    (``dual_infeasible`` from OSQP is no proof of unboundedness).
+    1e-6 to 1e-9). ``primal_infeasible``: OSQP's certificate. ADMM converges
+    slowly on badly scaled problems: an infeasible problem may end at
+    ``max_iterations`` (default 4000) before a certificate, and at tight
+    ``eps`` a feasible one may end at ``max_iterations`` or
+    ``solved_inaccurate``. ``dual_infeasible`` only when OSQP's certificate
+    passes the backend's own test at 1e-9 (its own test fires on bounded
+    problems with a singular cost); otherwise ``numerical_error``.
 ``clarabel``
     ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel``/``tol_feas``
     (1e-8); infeasibility certified (its "almost" verdicts reported as the
     plain ones); ``solved_inaccurate`` when it stops at its reduced tolerances.
+    With a singular ``P`` every solved point is residual-checked (as below).
 ``piqp``
     ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9; infeasibility certified.
 ``daqp``
     ``solved``: the exact optimum of the final working set, feasible to
-    ``primal_tol`` (1e-6 absolute); infeasibility certified (also when an
-    update's vectors already are, then without a solve); unboundedness reported.
+    ``primal_tol`` (1e-6 absolute); with a singular ``H`` residual-checked
+    (as below); infeasibility certified (also when an update's vectors
+    already are, then without a solve); unboundedness reported.
 ``cvxpy``, ``cvxpy:<SOLVER>``, ``qpsolvers:<solver>``
     Not certifying (``QPBackend.certifies`` is False): their solvers stop at
     their own, differently scaled tolerances (SCS at eps 1e-4). Every point
     a solver calls optimal is residual-checked on the QP the backend was given
-    (:mod:`.residuals`, relative 1e-6 by default: ``residual_tier``); outside
-    the tier the status is ``solved_inaccurate`` without values. CVXPY's
-    infeasibility verdicts are the solver's; qpsolvers reports none
-    (``solver_error`` for anything not found).
+    (:mod:`.residuals`: per-row primal, stationarity, a distance-free bound on
+    the objective error at 1e-6, the null-space residual of ``P`` at 1e-9;
+    ``residual_tier``); outside the tier the status is ``solved_inaccurate``
+    without values. CVXPY's infeasibility verdicts are the solver's, except
+    ``unbounded`` from OSQP or SCS (``numerical_error``); qpsolvers reports
+    none (``solver_error`` for anything not found).
 
 In :class:`~hybrid_deepc.control.MPCSolver`'s condensed form the statuses are
 the backend's on the condensed QP, whose elimination is kept well conditioned
