@@ -38,6 +38,8 @@ from tests.differential.spec import ProblemSpec, problem_specs
 
 #: Examples per hypothesis run; a run ends early at its first failure (then shrinks).
 EXAMPLES_PER_ROUND = 40
+#: Details listed per backend, form and kind of non-critical disagreement.
+EXAMPLES_SHOWN = 3
 
 
 @dataclass
@@ -51,6 +53,8 @@ class Tally:
     limits: Counter = field(default_factory=Counter)
     failures: list[str] = field(default_factory=list)
     harness_errors: int = 0
+    #: The first details of each non-critical disagreement (backend, form, kind).
+    examples: dict = field(default_factory=dict)
 
     def line(self, elapsed: float) -> str:
         disagreements = sum(
@@ -81,6 +85,7 @@ def summary(tally: Tally, elapsed: float) -> str:
     for (backend, form, kind), count in sorted(tally.verdicts.items()):
         if kind not in ("agree", "infeasible"):
             lines.append(f"  {backend}/{form} {kind}: {count}")
+            lines.extend(f"      {text}" for text in tally.examples.get((backend, form, kind), []))
     lines.append("documented solver limits (counted, not failures):")
     for (backend, form, status), count in sorted(tally.limits.items()):
         lines.append(f"  {backend}/{form} {status}: {count}")
@@ -147,6 +152,12 @@ def run(
                 tally.verdicts[(verdict.backend, verdict.form, verdict.kind)] += 1
                 if verdict.kind == "limit":
                     tally.limits[(verdict.backend, verdict.form, verdict.detail)] += 1
+                elif verdict.kind not in ("agree", "infeasible"):
+                    shown = tally.examples.setdefault(
+                        (verdict.backend, verdict.form, verdict.kind), []
+                    )
+                    if len(shown) < EXAMPLES_SHOWN:
+                        shown.append(f"{verdict.detail} ({spec.describe()})")
             now = time.monotonic()
             if now - last_report[0] > 60:
                 last_report[0] = now
