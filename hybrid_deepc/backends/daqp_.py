@@ -47,6 +47,7 @@ outside the tier, unless ``verify_residuals`` was given explicitly.
 
 from __future__ import annotations
 
+import time
 from typing import Any, ClassVar
 
 import daqp
@@ -107,6 +108,8 @@ class DaqpBackend(QPBackend):
         self._perm = np.concatenate((bound_vars, np.setdiff1d(np.arange(n), bound_vars)))
         # DAQP constraint k is row order[k] of A, scaled by scale[k].
         self._order = np.concatenate((bound_rows, general))
+        self._unpermute = np.argsort(self._perm)
+        self._unorder = np.argsort(self._order)[: self.m]  # not the free row added for m = 0
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
         # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
@@ -142,6 +145,8 @@ class DaqpBackend(QPBackend):
             raise BackendError(f"daqp: setup failed with exit flag {flag}")
         self._model = model
         self._pattern = b""  # the update below passes the sense flags
+        self._key = -1
+        self._views: tuple[FloatArray | None, ...] = ()
         self.setup_calls += 1
         self._update(q, l, u)
 
@@ -171,10 +176,71 @@ class DaqpBackend(QPBackend):
             sense[lower] = _ACTIVE | _LOWER
         return sense
 
+    def _native(self) -> bool:
+        """Whether :meth:`update_vectors` takes DAQP's own vectors (no residual check to feed)."""
+        return self.m > 0 and not self.verify_residuals
+
+    def layout(self) -> tuple[np.ndarray, FloatArray]:
+        """DAQP's ``[f; bupper; blower]``: ``q`` permuted, the bounds gathered and scaled."""
+        if not self._native():
+            return super().layout()
+        n = self.n
+        return (
+            np.concatenate((self._perm, n + self._source)),
+            np.concatenate((np.ones(n), self._scale2)),
+        )
+
+    def update_vectors(self, vectors: FloatArray, key: int) -> None:
+        """DAQP's vectors handed over as views; the row types re-derived only on a new ``key``."""
+        if key == self._key:  # the same schedule's buffer as the last call: its views
+            self._call_s = 0.0
+            self._update_flag = self._call(self._model.update, *self._views)
+            return
+        if not self._native():
+            super().update_vectors(vectors, key)
+            return
+        n, m = self.n, self.m
+        self._key = key
+        # Model.update(H, f, A, bupper, blower), positionally
+        self._views = (None, vectors[:n], None, vectors[n : n + m], vectors[n + m :])
+        self._call_s = 0.0
+        np.copyto(self._f, vectors[:n])
+        np.copyto(self._bounds, vectors[n:])
+        self._update_types()
+
+    def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
+        """A schedule seen last: ``Model.update`` on its views, ``Model.solve``, timed together."""
+        if key != self._key:
+            return super().solve_vectors(vectors, key)
+        model = self._model
+        start = time.perf_counter()
+        self._update_flag = model.update(*self._views)
+        if self._update_flag < 0:
+            self._call_s = time.perf_counter() - start
+            return self.solve()  # reports the failed update
+        x_daqp, objective, flag, info = model.solve()
+        call_time = time.perf_counter() - start
+        solution = self._result(
+            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+            x_daqp,
+            info["lam"],
+            int(info["iterations"]),
+            float(info["solve_time"]),
+            objective=float(objective),
+            raw_status=int(flag),
+        ).reorder(self._unpermute, self._unorder, self._scale)
+        solution.call_time, self._call_s = call_time, 0.0
+        return solution
+
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         if self.m == 0:
             l, u = self._free
         self._fill(q, l, u)
+        self._key = -1  # the next update_vectors re-derives the row types and views
+        self._update_types()
+
+    def _update_types(self) -> None:
+        """Pass the filled buffers to DAQP, with new sense flags when the row types changed."""
         pattern = self._row_pattern()
         if pattern == self._pattern:
             self._update_flag = self._call(
@@ -196,16 +262,25 @@ class DaqpBackend(QPBackend):
                 _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR),
                 update_flag=self._update_flag,
             )
-        x_daqp, _, flag, info = self._call(self._model.solve)
-        x = np.empty(self.n)
-        x[self._perm] = x_daqp
-        y = np.empty(self._order.size)
-        y[self._order] = info["lam"] * self._scale
+        x_daqp, objective, flag, info = self._call(self._model.solve)
+        if self.verify_residuals:  # the residuals are computed in the QP's order
+            x = x_daqp.take(self._unpermute)
+            y = (info["lam"] * self._scale).take(self._unorder)
+            return self._result(
+                _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+                x,
+                y,
+                int(info["iterations"]),
+                float(info["solve_time"]),
+                raw_status=int(flag),
+            )
+        # x and y stay in DAQP's order until read; the objective is DAQP's own
         return self._result(
             _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
-            x,
-            y[: self.m],
+            x_daqp,
+            info["lam"],
             int(info["iterations"]),
             float(info["solve_time"]),
+            objective=float(objective),
             raw_status=int(flag),
-        )
+        ).reorder(self._unpermute, self._unorder, self._scale)
