@@ -12,6 +12,12 @@ A command's module is imported, and its handler run, under
 that extra installed the command stays listed and fails with
 :class:`~hybrid_deepc.errors.MissingExtraError`, one line naming the
 ``pip install`` that provides it.
+
+Only the module of the command being run is imported: the others are listed
+(``hybrid-deepc --help``) with the one-line help their :class:`Command`
+declares, and a missing extra is found without importing anything
+(:func:`~hybrid_deepc.extras.missing_module`). A command declared without a
+help line has its module imported on every call.
 """
 
 from __future__ import annotations
@@ -19,7 +25,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from functools import partial
@@ -27,7 +33,7 @@ from importlib.metadata import entry_points
 
 from hybrid_deepc import __version__
 from hybrid_deepc.errors import HybridDeepcError, MissingExtraError
-from hybrid_deepc.extras import requires_extra
+from hybrid_deepc.extras import missing_module, requires_extra
 
 COMMAND_GROUP = "hybrid_deepc.commands"
 
@@ -42,13 +48,17 @@ class Command:
     ----------
     module : str
         Module with the ``register(subparsers)`` function, imported only when
-        the command line is built.
+        the command is run (or when ``help`` is None).
     extra : str or None
         The extra the command needs beyond the core (``None``: the core only).
+    help : str or None
+        The command's one-line help for ``hybrid-deepc --help``, the same as
+        its sub-parser's; None imports the module on every call to read it.
     """
 
     module: str
     extra: str | None = None
+    help: str | None = None
 
     def guard(self, name: str) -> AbstractContextManager[None]:
         """A context in which a missing package of the extra raises MissingExtraError."""
@@ -63,9 +73,27 @@ class Command:
         register: Register = module.register
         return register
 
+    def missing(self, name: str) -> MissingExtraError | None:
+        """The error running command ``name`` would raise for a missing extra (None: installed).
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every registered subcommand."""
+        Found without importing the module (see :func:`~hybrid_deepc.extras.missing_module`).
+        """
+        if self.extra is None or (module := missing_module(self.extra)) is None:
+            return None
+        return MissingExtraError(self.extra, module, f"hybrid-deepc {name}")
+
+
+def build_parser(commands: Collection[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand.
+
+    Parameters
+    ----------
+    commands : collection of str, optional
+        The commands whose modules are imported and registered in full (the
+        one about to run); the others get a placeholder with their declared
+        help. None: every command in full (the whole command line, e.g. to
+        document it).
+    """
     parser = argparse.ArgumentParser(
         prog="hybrid-deepc",
         description="Hybrid data-driven predictive control: predictors, contact-aware MPC, "
@@ -75,6 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND")
     for entry in sorted(entry_points(group=COMMAND_GROUP), key=lambda e: e.name):
         command: Command = entry.load()
+        if commands is not None and entry.name not in commands and command.help is not None:
+            add_listed(subparsers, entry.name, command.help, command.missing(entry.name))
+            continue
         try:
             register = command.load(entry.name)
         except MissingExtraError as missing:
@@ -85,6 +116,19 @@ def build_parser() -> argparse.ArgumentParser:
         for added in set(subparsers.choices) - known:
             subparsers.choices[added].set_defaults(extra_guard=partial(command.guard, added))
     return parser
+
+
+def add_listed(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
+    name: str,
+    help: str,
+    missing: MissingExtraError | None,
+) -> None:
+    """List command ``name``, not run this time, with its ``help`` (or its missing extra)."""
+    if missing is not None:
+        add_unavailable(subparsers, name, missing)
+    else:
+        subparsers.add_parser(name, help=help, add_help=False)
 
 
 def add_unavailable(
@@ -116,8 +160,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     Library errors (:class:`HybridDeepcError`, a missing extra among them) are
     printed as one line on stderr with exit status 2 instead of a traceback.
     """
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    arguments = sys.argv[1:] if argv is None else list(argv)
+    command = next((argument for argument in arguments if not argument.startswith("-")), None)
+    parser = build_parser([] if command is None else [command])
+    args = parser.parse_args(arguments)
     handler = getattr(args, "handler", None)
     if handler is None:
         parser.print_help()

@@ -13,6 +13,7 @@ every module that imports such a package does so inside
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -65,3 +66,17 @@ def requires_extra(extra: str, feature: str | None = None) -> Iterator[None]:
         if module not in modules:
             raise
         raise MissingExtraError(extra, module, feature) from error
+
+
+def missing_module(extra: str) -> str | None:
+    """The first (alphabetically) of ``extra``'s modules that is not installed; None if none.
+
+    Looked up with :func:`importlib.util.find_spec`, which imports nothing.
+
+    Raises
+    ------
+    KeyError
+        For an unknown ``extra``.
+    """
+    modules = sorted(EXTRA_MODULES[extra])
+    return next((module for module in modules if importlib.util.find_spec(module) is None), None)

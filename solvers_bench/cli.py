@@ -17,15 +17,14 @@ from __future__ import annotations
 
 import argparse
 import platform
-import sys
 import time
-from collections.abc import Sequence
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from solvers_bench.cases import CASES, QUICK_CASES, Options
+from solvers_bench.commands import BENCH
 from solvers_bench.contenders import make_contender
 from solvers_bench.metrics import Tier
 from solvers_bench.reference import high_accuracy_reference, shared_references
@@ -89,17 +88,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench`` subcommand."""
-    add_arguments(
-        subparsers.add_parser("bench", help="benchmark compiled QPs against the usual ways")
-    )
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m solvers_bench``."""
-    parser = argparse.ArgumentParser(prog="python -m solvers_bench", description=__doc__)
-    add_arguments(parser)
-    return parser.parse_args(argv).handler(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    add_arguments(subparsers.add_parser("bench", help=BENCH.help))

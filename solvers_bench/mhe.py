@@ -1,6 +1,6 @@
 """Benchmark of one PogoX MHE update per QP backend.
 
-``python -m solvers_bench.mhe`` (or ``hybrid-deepc bench-mhe``) records one
+``hybrid-deepc bench-mhe`` records one
 run of the estimation check (``pogox estimate``: PD-driven hops on the
 mattress with realistic sensors, lost readings included) and replays its
 thrusts and measurements through a fresh :class:`PogoXEstimator` per
@@ -30,7 +30,6 @@ import argparse
 import dataclasses
 import json
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +47,7 @@ from problems.pogox.checks.estimate import replay as replay_run
 from problems.pogox.estimation.mhe import PogoXEstimator
 from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning
 from problems.pogox.robot.terrains import MattressTerrain
+from solvers_bench.commands import BENCH_MHE
 
 GOAL_US = 300.0
 
@@ -193,16 +193,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench-mhe`` subcommand."""
-    add_arguments(subparsers.add_parser("bench-mhe", help="time one PogoX MHE update per backend"))
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m solvers_bench.mhe``."""
-    parser = argparse.ArgumentParser(prog="python -m solvers_bench.mhe", description=__doc__)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    return args.handler(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    add_arguments(subparsers.add_parser("bench-mhe", help=BENCH_MHE.help))

@@ -1,16 +1,15 @@
 """Benchmark of predictor fitting and online updates.
 
-``python -m solvers_bench.predictors`` (or ``hybrid-deepc bench-predictors``)
-fits the data transition matrix on 1k, 10k and 100k samples (m=2, p=1,
-t_ini=30, horizon=20), times one ``update()`` with a single new sample, prints
-medians and the growth of the fit time with the data length, and saves a plot.
+``hybrid-deepc bench-predictors`` fits the data transition matrix on 1k, 10k
+and 100k samples (m=2, p=1, t_ini=30, horizon=20), times one ``update()`` with
+a single new sample, prints medians and the growth of the fit time with the
+data length, and saves a plot.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -20,6 +19,7 @@ from tqdm import tqdm
 from hybrid_deepc.io import atomic_write
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.lti.system import DiscreteLTI
+from solvers_bench.commands import BENCH_PREDICTORS
 from solvers_bench.timing import TimingSummary, time_calls
 
 T_INI, HORIZON = 30, 20
@@ -123,16 +123,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``bench-predictors`` subcommand."""
-    add_arguments(subparsers.add_parser("bench-predictors", help="time predictor fits/updates"))
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``python -m solvers_bench.predictors``."""
-    parser = argparse.ArgumentParser(prog="python -m solvers_bench.predictors", description=__doc__)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    return args.handler(args)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    add_arguments(subparsers.add_parser("bench-predictors", help=BENCH_PREDICTORS.help))

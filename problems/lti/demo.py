@@ -15,6 +15,7 @@ import numpy as np
 
 from hybrid_deepc.io import atomic_write
 from hybrid_deepc.predictors import DataTransitionMatrix, LeastSquaresPredictor, LinearPredictor
+from problems.commands import LTI_DEMO
 from problems.lti.system import DiscreteLTI
 
 
@@ -91,9 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``lti-demo`` subcommand."""
-    parser = subparsers.add_parser(
-        "lti-demo", help="fit the data-driven predictors on a random LTI system and plot them"
-    )
+    parser = subparsers.add_parser("lti-demo", help=LTI_DEMO.help)
     parser.add_argument("--samples", type=int, default=2000, help="training samples")
     parser.add_argument("--noise", type=float, default=0.01, help="output noise std")
     parser.add_argument("--t-ini", type=int, default=8, help="history length (samples)")

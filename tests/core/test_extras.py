@@ -135,6 +135,52 @@ def test_commands_without_their_extra_fail_with_one_line(
     assert message[1] in EXTRA_MODULES[extra]
 
 
+@pytest.mark.core
+def test_python_m_solvers_bench_is_the_guarded_bench_command() -> None:
+    result = run_without(
+        ["threadpoolctl"],
+        "import runpy\nsys.argv = ['solvers_bench', '--out', 'unused']\n"
+        "runpy.run_module('solvers_bench', run_name='__main__')\n",
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.strip() == (
+        "hybrid-deepc: error: hybrid-deepc bench needs the optional package 'threadpoolctl': "
+        "pip install 'hybrid-deepc[bench]'"
+    )
+
+
+@pytest.mark.core
+def test_help_lists_every_command_without_importing_their_modules() -> None:
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys\nfrom hybrid_deepc.cli import main\ntry:\n    main(['--help'])\n"
+            "except SystemExit:\n    pass\n"
+            "print('imported:', *sorted(m for m in sys.modules if m.split('.')[0] in "
+            "('problems', 'solvers_bench', 'mujoco', 'matplotlib', 'cvxpy') and '.' in m))\n",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert result.returncode == 0, result.stderr
+    for command, words in (
+        ("bench", "benchmark compiled QPs"),
+        ("bench-mhe", "time one PogoX MHE update"),
+        ("lti-demo", "fit the data-driven predictors"),
+        ("pogox", "PogoX in MuJoCo"),
+    ):
+        assert re.search(rf"^    {command}\s+{words}", result.stdout, flags=re.M), command
+    # the entry points' declarations only (problems.commands, solvers_bench.commands)
+    assert result.stdout.splitlines()[-1].split() == [
+        "imported:",
+        "problems.commands",
+        "solvers_bench.commands",
+    ]
+
+
 @pytest.mark.integration
 @pytest.mark.core
 def test_commands_without_their_extra_stay_listed() -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 
+from problems.commands import POGOX
 from problems.pogox.commands import collect, estimate, plan, predict, run, study, terrain
 
 SUBCOMMANDS = (
@@ -25,10 +26,7 @@ SUBCOMMANDS = (
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     """Add the ``pogox`` command and its subcommands (entry point of ``hybrid_deepc.commands``)."""
-    parser = subparsers.add_parser(
-        "pogox",
-        help="PogoX in MuJoCo: data, prediction check, DAMP planning, MHE, DAPC closed loops",
-    )
+    parser = subparsers.add_parser("pogox", help=POGOX.help)
     pogox_subparsers = parser.add_subparsers(title="pogox commands", metavar="COMMAND")
     for add in SUBCOMMANDS:
         add(pogox_subparsers)
