@@ -96,6 +96,6 @@ def score_steps(
 
 
 def shifted_geometric_mean(seconds: FloatArray, success: FloatArray) -> float:
-    """qpbenchmark's shifted geometric mean (s), failures at :data:`FAILURE_PENALTY_S`."""
+    """The shifted geometric mean of qpbenchmark (s), failures at :data:`FAILURE_PENALTY_S`."""
     charged = np.where(success, seconds, np.maximum(seconds, FAILURE_PENALTY_S))
     return float(np.exp(np.mean(np.log(charged + SHIFT_S))) - SHIFT_S)

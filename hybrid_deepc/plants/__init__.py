@@ -7,6 +7,15 @@ from hybrid_deepc.plants.base import (
     Plant,
     PlantError,
     SimulationDiverged,
+    SteppedPlant,
 )
 
-__all__ = ["GroundTruth", "LinkLost", "Measurement", "Plant", "PlantError", "SimulationDiverged"]
+__all__ = [
+    "GroundTruth",
+    "LinkLost",
+    "Measurement",
+    "Plant",
+    "PlantError",
+    "SimulationDiverged",
+    "SteppedPlant",
+]

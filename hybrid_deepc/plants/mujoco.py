@@ -9,10 +9,10 @@ the new state (``mj_forward``), so :meth:`MujocoPlant.observe` and
 :meth:`MujocoPlant.ground_truth` describe the state at ``time`` with the last
 command still applied (zero-order hold).
 
-What a robot could measure (:class:`Measurement`: body height and velocity,
+What a robot could measure (a :class:`Measurement` of the channels
+:data:`~hybrid_deepc.plants.base.VERTICAL_CHANNELS`: body height and velocity,
 a contact switch from a touch sensor, the leg compression, an accelerometer,
-optionally a range sensor)
-is kept apart from simulator-only ground truth (:class:`GroundTruth`: the
+optionally a range sensor) is kept apart from simulator-only ground truth (:class:`GroundTruth`: the
 foot contact force from ``mj_contactForce``, the force the leg exerts on the
 body, the terrain deflection).
 
@@ -55,11 +55,14 @@ import numpy as np
 
 from hybrid_deepc.extras import requires_extra
 from hybrid_deepc.plants.base import (
+    UPRIGHT,
     ClosedOnExit,
     GroundTruth,
     Measurement,
     PlantError,
+    Reading,
     SimulationDiverged,
+    initial_state,
 )
 
 with requires_extra("mujoco", "MujocoPlant"):
@@ -107,8 +110,8 @@ class MujocoBindings:
     terrain_body : str, optional
         Body whose drop below its rest height (at ``qpos0``) is the terrain deflection.
     range_sensor : str, optional
-        MuJoCo ``rangefinder`` sensor on a site; its reading is ``Measurement.range_m``
-        (m; None when the ray hits nothing, which MuJoCo reports as -1). The ray
+        MuJoCo ``rangefinder`` sensor on a site; its reading is the channel ``"range_m"``
+        (m; NaN when the ray hits nothing, which MuJoCo reports as -1). The ray
         runs along the site's +z axis (``zaxis="0 0 -1"`` looks down), ignores the
         geoms of the site's own body but not those of its child bodies, and
         intersects geoms only (not flex elements).
@@ -333,13 +336,16 @@ class MujocoPlant(ClosedOnExit):
 
     # -- Plant protocol -------------------------------------------------------------------
 
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
-        """Reset to ``qpos0`` at rest, with the body centre of mass ``z0`` above the ground.
+    def reset(
+        self, initial: Mapping[str, float] | None = None, seed: int | None = None
+    ) -> Measurement:
+        """Reset to ``qpos0`` at rest, the body's centre of mass ``initial["z"]`` above the ground.
 
         Parameters
         ----------
-        z0 : float, optional
-            Initial body height above the nominal ground (m); default: as in the model.
+        initial : Mapping of str to float, optional
+            ``{"z": height}``: the initial body height above the nominal ground
+            (m); default: as in the model.
         seed : int, optional
             Seed of the measurement-noise generator (white noise, bias walk, dropouts).
 
@@ -351,9 +357,8 @@ class MujocoPlant(ClosedOnExit):
         model, data = self.model, self.data
         mujoco.mj_resetData(model, data)
         mujoco.mj_forward(model, data)
+        z0 = initial_state(initial, ("z",), "MujocoPlant").get("z")
         if z0 is not None:
-            if not np.isfinite(z0):
-                raise PlantError(f"initial height z0 must be finite, got {z0}")
             height = data.xipos[self._body, 2] - self.bindings.ground_height
             data.qpos[model.jnt_qposadr[self._body_joint]] += z0 - height
         self._terrain_rest = data.xpos[self._terrain, 2] if self._terrain >= 0 else 0.0
@@ -467,10 +472,10 @@ class MujocoPlant(ClosedOnExit):
         compression = (
             float(data.qpos[model.jnt_qposadr[self._leg_joint]]) if self._leg_joint >= 0 else 0.0
         )
-        range_m = None
+        channels: dict[str, Reading] = {}
         if self._range >= 0:
             reading = float(data.sensordata[model.sensor_adr[self._range]])
-            range_m = reading if reading >= 0.0 else None
+            channels["range_m"] = reading if reading >= 0.0 else np.nan
         noise, rng = self.noise, self._rng
         draws = rng.standard_normal(3) * (noise.position, noise.velocity, noise.acceleration)
         if noise.accel_bias_walk > 0 and elapsed > 0:
@@ -478,15 +483,15 @@ class MujocoPlant(ClosedOnExit):
         readings = np.array([z, zdot, float(accel[2]) + self._bias]) + draws
         if noise.dropout > 0:
             readings[rng.random(3) < noise.dropout] = np.nan
-        self._measurement = Measurement(
-            time=float(data.time),
-            z=float(readings[0]),
-            zdot=float(readings[1]),
-            contact=contact,
-            leg_compression=compression,
-            accel_z=float(readings[2]),
-            range_m=range_m,
-        )
+        channels |= {
+            "z": float(readings[0]),
+            "zdot": float(readings[1]),
+            "accel_z": float(readings[2]),
+            "contact": float(contact),
+            "leg_compression": compression,
+            "attitude": UPRIGHT,  # the adapter drives a body on a vertical slide joint
+        }
+        self._measurement = Measurement(float(data.time), channels)
         leg_force = self._leg_force() if self._leg_joint >= 0 else 0.0
         deflection = (
             float(self._terrain_rest - data.xpos[self._terrain, 2]) if self._terrain >= 0 else 0.0

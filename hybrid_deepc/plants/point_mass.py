@@ -9,8 +9,9 @@ the ground at ``z = 0`` stops it without bouncing.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
-from hybrid_deepc.plants.base import ClosedOnExit, Measurement, PlantError
+from hybrid_deepc.plants.base import UPRIGHT, ClosedOnExit, Measurement, PlantError, initial_state
 
 
 class VerticalPointMass(ClosedOnExit):
@@ -42,12 +43,14 @@ class VerticalPointMass(ClosedOnExit):
         self.zdot = 0.0
         self._specific_force = gravity
 
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
-        """At rest at height ``z0`` (m, default 0: on the ground); ``seed`` is unused."""
+    def reset(
+        self, initial: Mapping[str, float] | None = None, seed: int | None = None
+    ) -> Measurement:
+        """At rest at height ``initial["z"]`` (m, default 0: on the ground); ``seed`` is unused."""
         del seed
-        z0 = 0.0 if z0 is None else float(z0)
-        if not (math.isfinite(z0) and z0 >= 0.0):
-            raise PlantError(f"VerticalPointMass.reset: z0={z0!r} m must be finite and >= 0")
+        z0 = initial_state(initial, ("z",), "VerticalPointMass").get("z", 0.0)
+        if z0 < 0.0:
+            raise PlantError(f"VerticalPointMass.reset: z={z0!r} m must be >= 0")
         self.time, self.z, self.zdot = 0.0, z0, 0.0
         self._specific_force = self.gravity
         return self.observe()
@@ -69,15 +72,18 @@ class VerticalPointMass(ClosedOnExit):
         self.time += dt
 
     def observe(self) -> Measurement:
-        """Height, velocity, specific force; contact on the ground; range = height."""
+        """The vertical channels: contact on the ground, no leg, range = height."""
         return Measurement(
-            time=self.time,
-            z=self.z,
-            zdot=self.zdot,
-            contact=self.z <= 0.0,
-            leg_compression=0.0,
-            accel_z=self._specific_force,
-            range_m=self.z,
+            self.time,
+            {
+                "z": self.z,
+                "zdot": self.zdot,
+                "accel_z": self._specific_force,
+                "contact": float(self.z <= 0.0),
+                "leg_compression": 0.0,
+                "attitude": UPRIGHT,
+                "range_m": self.z,
+            },
         )
 
     def close(self) -> None:

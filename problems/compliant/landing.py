@@ -10,6 +10,12 @@ from problems.compliant.surface import StandardLinearSolid
 def build_landing_mpc(
     N: int = 25, t_ini: int = 10, dt: float = 0.01, mass: float = 2.0
 ) -> HybridMPC:
+    """The compliant-landing MPC: a mass on a data-driven soft surface, ``N`` steps of ``dt`` (s).
+
+    The surface (a standard linear solid, depth -> force) is learned from 3000
+    excitation samples by a data transition matrix with history ``t_ini``;
+    ``mass`` is the lander's mass (kg).
+    """
     data = StandardLinearSolid().excitation_data(3000, dt)  # depth -> force, measured
     surface = DataTransitionMatrix.fit(data, t_ini, N, lambda_g=1e-3, lambda_y=1.0)
     mpc = HybridMPC(horizon=N, modes=("air", "contact"), dt=dt)

@@ -5,9 +5,11 @@
   a recorded hop, :mod:`problems.pogox.control.reference`);
 * :class:`EstimatedState`: what an estimator gives a controller at one step;
 * :class:`ControlStep`: what a controller returns at one step;
-* :class:`StateEstimator`, :class:`Controller`, :class:`ControlledPlant` and
-  :data:`TruthSource`: what the closed loop
-  (:mod:`problems.pogox.control.loop`) drives.
+* :class:`VerticalMeasurement`: the robot's sensors at one step, read from a
+  plant's :class:`~hybrid_deepc.plants.base.Measurement` by :meth:`VerticalMeasurement.of`;
+* :class:`StateEstimator`, :class:`Controller` and :data:`TruthSource`: what
+  the closed loop (:mod:`problems.pogox.control.loop`) drives, with a
+  :class:`~hybrid_deepc.plants.base.SteppedPlant`.
 """
 
 from __future__ import annotations
@@ -29,17 +31,85 @@ class PogoXError(HybridDeepcError, ValueError):
     """Bad PogoX input: unknown terrain or parameter, malformed or incomplete dataset."""
 
 
+@dataclass(frozen=True)
+class VerticalMeasurement:
+    """What PogoX's sensors report at one control step.
+
+    Attributes
+    ----------
+    time : float
+        Time of the measurement (s).
+    z : float
+        Height of the body's centre of mass above the nominal ground (m, world z-up).
+    zdot : float
+        Vertical velocity of the body (m/s).
+    contact : bool
+        Foot contact switch.
+    leg_compression : float
+        Compression of the leg spring, ``L_max - leg length`` (m, >= 0 when compressed).
+    accel_z : float
+        IMU-like specific force along the world z axis (m/s^2): ``zddot + g``,
+        so it reads about +9.81 at rest (plus the sensor's bias and noise).
+    attitude : tuple of float
+        Body attitude quaternion ``(w, x, y, z)``; identity for the 1-D robot.
+    range_m : float or None
+        Downward range sensor reading (m); None without one or out of its range.
+
+    A reading a sensor lost (a dropout) is NaN in ``z``, ``zdot`` or ``accel_z``.
+    """
+
+    time: float
+    z: float
+    zdot: float
+    contact: bool
+    leg_compression: float
+    accel_z: float
+    attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    range_m: float | None = None
+
+    @classmethod
+    def of(cls, measurement: Measurement) -> VerticalMeasurement:
+        """The vertical channels of a plant's measurement (``VERTICAL_CHANNELS``).
+
+        See :data:`hybrid_deepc.plants.base.VERTICAL_CHANNELS`; ``contact``
+        becomes a bool, a NaN ``range_m`` (or none) None.
+
+        Raises
+        ------
+        PlantError
+            If the measurement lacks one of the channels (``range_m`` may be absent).
+        """
+        w, x, y, z = (float(value) for value in measurement.vector("attitude"))
+        range_m = measurement.channels.get("range_m", np.nan)
+        return cls(
+            time=measurement.time,
+            z=measurement.scalar("z"),
+            zdot=measurement.scalar("zdot"),
+            contact=bool(measurement.scalar("contact")),
+            leg_compression=measurement.scalar("leg_compression"),
+            accel_z=measurement.scalar("accel_z"),
+            attitude=(w, x, y, z),
+            range_m=None if np.isnan(range_m) else float(range_m),
+        )
+
+
 class TrackedHop(Protocol):
     """A periodic hop plan, times in seconds from the apex."""
 
     @property
-    def period(self) -> float: ...
+    def period(self) -> float:
+        """Duration of one hop, apex to apex (s)."""
+        ...
 
     @property
-    def touchdown_time(self) -> float: ...
+    def touchdown_time(self) -> float:
+        """Time of the touchdown after the apex (s)."""
+        ...
 
     @property
-    def liftoff_time(self) -> float: ...
+    def liftoff_time(self) -> float:
+        """Time of the liftoff after the apex (s)."""
+        ...
 
     def state_at(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Height (m) and velocity (m/s) at cycle times ``times`` (s), linearly interpolated."""
@@ -123,21 +193,9 @@ class StateEstimator(Protocol):
 
     name: str
 
-    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
+    def update(self, thrust: float | None, measurement: VerticalMeasurement) -> EstimatedState:
         """Estimate after ``thrust`` (N) was applied and ``measurement`` arrived."""
         ...
-
-
-class ControlledPlant(Protocol):
-    """What the closed loop drives: the stepping half of the Plant protocol."""
-
-    dt: float
-
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement: ...
-
-    def step(self, u: float) -> None: ...
-
-    def observe(self) -> Measurement: ...
 
 
 #: Where the run's ground truth comes from: called once per step, before the command.

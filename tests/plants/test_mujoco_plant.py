@@ -59,10 +59,10 @@ def test_mass_on_spring_period_and_amplitude() -> None:
     with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant:
         assert isinstance(plant, Plant)
         assert plant.substeps == 10
-        first = plant.reset(z0=EQUILIBRIUM + amplitude)
-        assert first.z == pytest.approx(EQUILIBRIUM + amplitude, abs=1e-12)
+        first = plant.reset({"z": EQUILIBRIUM + amplitude})
+        assert first["z"] == pytest.approx(EQUILIBRIUM + amplitude, abs=1e-12)
         # at the top of the swing the specific force is g - omega^2 A (hand-derived)
-        assert first.accel_z == pytest.approx(GRAVITY - OMEGA**2 * amplitude, rel=1e-6)
+        assert first["accel_z"] == pytest.approx(GRAVITY - OMEGA**2 * amplitude, rel=1e-6)
         log = simulate(plant, 1000)
     t, x, v = log[:, 0], log[:, 1] - EQUILIBRIUM, log[:, 2]
     period = np.diff(upward_crossings(t, x)).mean()
@@ -77,7 +77,7 @@ def test_mass_on_spring_period_and_amplitude() -> None:
 def test_constant_thrust_shifts_the_equilibrium() -> None:
     thrust = 10.0
     with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as plant:
-        plant.reset(z0=EQUILIBRIUM)
+        plant.reset({"z": EQUILIBRIUM})
         x = simulate(plant, 400, u=thrust)[:, 1] - EQUILIBRIUM
     # released at the old equilibrium, it swings between 0 and 2 u / k about u / k
     assert x.max() == pytest.approx(2 * thrust / STIFFNESS, rel=1e-2)
@@ -89,12 +89,12 @@ def test_measurement_noise_is_seeded_and_has_the_given_spread() -> None:
 
     def run(seed: int) -> np.ndarray:
         with MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise) as plant:
-            plant.reset(z0=EQUILIBRIUM, seed=seed)
+            plant.reset({"z": EQUILIBRIUM}, seed=seed)
             rows = []
             for _ in range(1000):
                 plant.step(0.0)
                 m, truth = plant.observe(), plant.ground_truth()
-                rows.append((m.z - truth.z, m.zdot - truth.zdot, m.accel_z - GRAVITY))
+                rows.append((m["z"] - truth.z, m["zdot"] - truth.zdot, m["accel_z"] - GRAVITY))
             return np.array(rows)
 
     errors = run(seed=3)
@@ -111,12 +111,12 @@ def test_accelerometer_bias_walk_and_dropouts_are_seeded() -> None:
 
     def run(seed: int, sensors: MeasurementNoise) -> tuple[np.ndarray, np.ndarray]:
         with MujocoPlant(spring_xml(), BINDINGS, dt=dt, noise=sensors) as plant:
-            plant.reset(z0=EQUILIBRIUM + 0.02, seed=seed)
+            plant.reset({"z": EQUILIBRIUM + 0.02}, seed=seed)
             readings, biases = [], []
             for k in range(steps):
                 plant.step(5.0 * np.sin(0.01 * k))
                 m = plant.observe()
-                readings.append((m.z, m.zdot, m.accel_z))
+                readings.append((m["z"], m["zdot"], m["accel_z"]))
                 biases.append(plant.ground_truth().accel_bias)
             return np.array(readings), np.array(biases)
 
@@ -154,13 +154,13 @@ def test_unstable_simulation_raises_instead_of_returning_garbage(
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the cwd
     # omega * timestep = 2.2e2 >> 2: the explicit spring update explodes
     plant = MujocoPlant(spring_xml(stiffness=1e9, timestep=0.01), BINDINGS, dt=0.01)
-    plant.reset(z0=EQUILIBRIUM + 0.01)
+    plant.reset({"z": EQUILIBRIUM + 0.01})
     with pytest.raises(SimulationDiverged, match="diverged at t = "):
         for _ in range(100):
             plant.step(0.0)
     with pytest.raises(PlantError, match="call reset"):
         plant.step(0.0)
-    assert np.isfinite(plant.reset(z0=EQUILIBRIUM).z)
+    assert np.isfinite(plant.reset({"z": EQUILIBRIUM})["z"])
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
@@ -200,14 +200,14 @@ def ranged_xml(look: str) -> str:
 def test_range_sensor_reads_the_distance_along_its_site_axis() -> None:
     bindings = dataclasses.replace(BINDINGS, range_sensor="range")
     with MujocoPlant(ranged_xml("0 0 -1"), bindings, dt=0.005) as plant:
-        assert plant.reset(z0=EQUILIBRIUM).range_m == pytest.approx(EQUILIBRIUM, abs=1e-12)
+        assert plant.reset({"z": EQUILIBRIUM})["range_m"] == pytest.approx(EQUILIBRIUM, abs=1e-12)
         for _ in range(20):
             plant.step(0.0)
-            assert plant.observe().range_m == pytest.approx(plant.ground_truth().z, abs=1e-12)
+            assert plant.observe()["range_m"] == pytest.approx(plant.ground_truth().z, abs=1e-12)
     with MujocoPlant(ranged_xml("0 0 1"), bindings, dt=0.005) as plant:
-        assert plant.observe().range_m is None  # nothing above: MuJoCo reports -1
+        assert np.isnan(plant.observe()["range_m"])  # nothing above: MuJoCo reports -1
     with MujocoPlant(ranged_xml("0 0 -1"), BINDINGS, dt=0.005) as plant:
-        assert plant.observe().range_m is None  # not bound
+        assert "range_m" not in plant.observe().channels  # not bound
     with pytest.raises(PlantError, match="'acc' is not a rangefinder"):
         MujocoPlant(spring_xml(), dataclasses.replace(BINDINGS, range_sensor="acc"), dt=0.005)
 
@@ -220,11 +220,11 @@ def free_slide_xml(gravity: float = 0.0) -> str:
 
 def test_a_linear_passive_law_matches_the_native_joint_spring() -> None:
     with MujocoPlant(spring_xml(), BINDINGS, dt=0.005) as native:
-        native.reset(z0=EQUILIBRIUM + 0.05)
+        native.reset({"z": EQUILIBRIUM + 0.05})
         expected = simulate(native, 300)
     laws = {"z": lambda q, qdot: -STIFFNESS * q}
     with MujocoPlant(spring_xml(stiffness=0.0), BINDINGS, dt=0.005, passive_forces=laws) as plant:
-        plant.reset(z0=EQUILIBRIUM + 0.05)
+        plant.reset({"z": EQUILIBRIUM + 0.05})
         np.testing.assert_allclose(simulate(plant, 300), expected, rtol=0, atol=1e-9)
 
 
@@ -241,7 +241,7 @@ def test_a_cubic_passive_law_oscillates_with_the_duffing_period(hardening: float
     period = 4 * scipy.integrate.quad(integrand, 0.0, np.pi / 2)[0]
     laws = {"z": lambda q, qdot: -STIFFNESS * q - hardening * q**3}
     with MujocoPlant(free_slide_xml(), BINDINGS, dt=0.005, passive_forces=laws) as plant:
-        plant.reset(z0=REST_HEIGHT + amplitude)
+        plant.reset({"z": REST_HEIGHT + amplitude})
         log = simulate(plant, 1000)
     t, x = log[:, 0], log[:, 1] - REST_HEIGHT
     assert np.diff(upward_crossings(t, x)).mean() == pytest.approx(period, rel=2e-3)

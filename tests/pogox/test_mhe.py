@@ -13,7 +13,6 @@ import scipy.integrate
 
 from hybrid_deepc.cli import main
 from hybrid_deepc.estimation import MovingHorizonEstimator
-from hybrid_deepc.plants.base import Measurement
 from problems.pogox.checks.estimate import (
     BIAS_TOLERANCE,
     EstimationConfig,
@@ -27,7 +26,7 @@ from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning, pogox_model
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import MattressTerrain, make_terrain
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 SHORT = EstimationConfig(cycles=3, heights=(1.1, 1.1))
@@ -39,7 +38,7 @@ def recorded() -> EstimationRun:
     return run_estimation(MattressTerrain(), SHORT, progress=False)
 
 
-def lost_readings(measurement: Measurement) -> int:
+def lost_readings(measurement: VerticalMeasurement) -> int:
     """The sensor channels of ``measurement`` that are NaN (height, velocity, accelerometer)."""
     return int(np.isnan([measurement.z, measurement.zdot, measurement.accel_z]).sum())
 
@@ -69,7 +68,7 @@ def test_discretisation_matches_an_ode_solve_with_a_linear_force() -> None:
 
 def synthetic_hops(
     steps: int, seed: int, constant_thrust: float | None = None
-) -> tuple[list[float | None], list[Measurement], dict]:
+) -> tuple[list[float | None], list[VerticalMeasurement], dict]:
     """Noiseless data of the estimator's own linear model: flights and half-sine stances.
 
     The interval into step ``k`` uses the contact of step ``k`` (as the estimator does);
@@ -99,7 +98,9 @@ def synthetic_hops(
         applied = thrusts[-1] or 0.0
         accel = x[FORCE] / ROBOT.body_mass + x[BIAS] + applied / m_eff
         measurements.append(
-            Measurement(j * SIM.dt, x[0], x[1] / ROBOT.body_mass, bool(contact[j]), 0.0, accel)
+            VerticalMeasurement(
+                j * SIM.dt, x[0], x[1] / ROBOT.body_mass, bool(contact[j]), 0.0, accel
+            )
         )
     return thrusts, measurements, {"x": np.array(states), "force": force, "contact": contact}
 
@@ -290,7 +291,7 @@ def test_runs_are_reproducible_from_the_seed(recorded: EstimationRun) -> None:
 
 def test_update_arguments_are_checked() -> None:
     estimator = PogoXEstimator()
-    first = Measurement(0.0, 1.0, 0.0, False, 0.0, 0.0)
+    first = VerticalMeasurement(0.0, 1.0, 0.0, False, 0.0, 0.0)
     with pytest.raises(PogoXError, match="first measurement after a reset takes thrust=None"):
         estimator.update(5.0, first)
     estimator.update(None, first)
@@ -306,10 +307,8 @@ def test_update_arguments_are_checked() -> None:
 
 @pytest.mark.integration
 def test_benchmark_replays_the_same_run_on_each_backend(tmp_path: Path) -> None:
-    from solvers_bench import mhe as bench
-
     options = ["--cycles", "5", "--warmup", "20", "--repeats", "2", "--out", str(tmp_path)]
-    status = bench.main(["--backends", "osqp", "piqp", *options])
+    status = main(["bench-mhe", "--backends", "osqp", "piqp", *options])
     assert status == 0
     rows = json.loads((tmp_path / "mhe.json").read_text())
     assert [row["backend"] for row in rows] == ["osqp", "piqp"]
@@ -323,11 +322,11 @@ def test_benchmark_replays_the_same_run_on_each_backend(tmp_path: Path) -> None:
 def test_an_estimator_without_history_estimates_the_same() -> None:
     kept, bare = PogoXEstimator(), PogoXEstimator(keep_history=False)
     with make_plant(RobotParams(), make_terrain("rigid"), SimulationParams()) as plant:
-        measurement = plant.reset(z0=1.2, seed=0)
+        measurement = VerticalMeasurement.of(plant.reset({"z": 1.2}, seed=0))
         states = [(kept.update(None, measurement), bare.update(None, measurement))]
         for _ in range(60):
             plant.step(3.0)
-            measurement = plant.observe()
+            measurement = VerticalMeasurement.of(plant.observe())
             states.append((kept.update(3.0, measurement), bare.update(3.0, measurement)))
     assert all(a == b for a, b in states)
     assert len(kept.history().time) == len(states)

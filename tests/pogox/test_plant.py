@@ -13,7 +13,7 @@ from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.response import ringing, terrain_response
 from problems.pogox.robot.terrains import AirMattressTerrain, MattressTerrain, make_terrain
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 ROBOT, SIM = RobotParams(), SimulationParams()
 WEIGHT = ROBOT.mass * SIM.gravity
@@ -28,10 +28,10 @@ def standing_average(terrain: str, settle: int = 1000, periods: int = 4) -> dict
     period = round(2 * np.pi * np.sqrt(ROBOT.body_mass / ROBOT.leg_stiffness) / SIM.dt)
     rows = []
     with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
-        plant.reset(z0=ROBOT.z_nominal)
+        plant.reset({"z": ROBOT.z_nominal})
         for step in range(settle + periods * period):
             plant.step(0.0)
-            measured, truth = plant.observe(), plant.ground_truth()
+            measured, truth = VerticalMeasurement.of(plant.observe()), plant.ground_truth()
             if step >= settle:
                 assert measured.contact
                 rows.append(
@@ -82,7 +82,7 @@ def test_mattress_plate_obeys_the_standard_linear_solid(node_follows: bool) -> N
         ]
     )
     with make_plant(ROBOT, t, SIM) as plant:
-        plant.reset(z0=2.0)
+        plant.reset({"z": 2.0})
         qpos = plant.data.qpos
         qpos[plant.model.joint("mattress_z").qposadr[0]] = -drop
         if node_follows:
@@ -157,11 +157,11 @@ def test_leg_force_obeys_newton_on_the_body_during_a_hop(terrain: str) -> None:
     # body: m_b (zddot + g) = thrust + F, and the accelerometer reads zddot + g
     thrust = 3.0
     with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
-        plant.reset(z0=0.8)
+        plant.reset({"z": 0.8})
         contact, leg, accel, foot = [], [], [], []
         for _ in range(100):
             plant.step(thrust)
-            measured, truth = plant.observe(), plant.ground_truth()
+            measured, truth = VerticalMeasurement.of(plant.observe()), plant.ground_truth()
             contact.append(measured.contact)
             leg.append(truth.leg_force)
             accel.append(measured.accel_z)
@@ -193,11 +193,11 @@ def test_range_sensor_sees_the_surface_beside_the_foot_and_gives_the_contact(
     # by the terrain deflection; the contact from a centimetre reading is the touch contact
     contact_model = RangeContactModel(ROBOT.touchdown_range, contact_threshold_m=0.0)
     with make_plant(ROBOT, make_terrain(terrain), SIM) as plant:
-        plant.reset(z0=0.8)
+        plant.reset({"z": 0.8})
         touch, ranged = [], []
         for _ in range(150):
             plant.step(3.0)
-            measured, truth = plant.observe(), plant.ground_truth()
+            measured, truth = VerticalMeasurement.of(plant.observe()), plant.ground_truth()
             assert measured.range_m is not None
             surface = -truth.terrain_deflection
             assert measured.range_m == pytest.approx(
@@ -211,4 +211,4 @@ def test_range_sensor_sees_the_surface_beside_the_foot_and_gives_the_contact(
 
 def test_flex_is_invisible_to_the_range_sensor() -> None:
     with make_plant(ROBOT, make_terrain("flex"), SIM) as plant:
-        assert plant.reset(z0=0.8).range_m is None
+        assert VerticalMeasurement.of(plant.reset({"z": 0.8})).range_m is None

@@ -132,7 +132,7 @@ def hover(px4: Px4Plant, steps: int, until: Callable[[], bool] | None = None) ->
     """PD height control at TARGET_M for ``steps`` periods (or until ``until()``)."""
     m, log = px4.observe(), []
     for _ in range(steps):
-        px4.step(MASS * (GRAVITY + 16.0 * (TARGET_M - m.z) - 8.0 * m.zdot))
+        px4.step(MASS * (GRAVITY + 16.0 * (TARGET_M - m["z"]) - 8.0 * m["zdot"]))
         m = px4.observe()
         log.append(m)
         if until is not None and until():
@@ -143,8 +143,8 @@ def hover(px4: Px4Plant, steps: int, until: Callable[[], bool] | None = None) ->
 def assert_kept_flying(setup: Rig, log: list[Measurement]) -> None:
     assert setup.px4.link_lost is None
     assert (setup.pilot.mode, setup.pilot.armed) == (OFFBOARD, True)
-    assert all(abs(m.z - TARGET_M) < 0.1 for m in log), min(log, key=lambda m: m.z)
-    assert abs(setup.pilot.measurement.z - TARGET_M) < 0.1  # the body, not the telemetry
+    assert all(abs(m["z"] - TARGET_M) < 0.1 for m in log), min(log, key=lambda m: m["z"])
+    assert abs(setup.pilot.measurement["z"] - TARGET_M) < 0.1  # the body, not the telemetry
 
 
 @pytest.mark.parametrize(

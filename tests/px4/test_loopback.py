@@ -92,7 +92,7 @@ def free_udp_port() -> int:
 
 def pd_height(m: Measurement, target: float) -> float:
     """PD height controller with gravity compensation (N); natural frequency 4 rad/s, zeta 1."""
-    return MASS * (GRAVITY + 16.0 * (target - m.z) - 8.0 * m.zdot)
+    return MASS * (GRAVITY + 16.0 * (target - m["z"]) - 8.0 * m["zdot"])
 
 
 def fly(px4: Px4Plant, seconds: float, target: float = 1.0) -> list[Measurement]:
@@ -111,7 +111,7 @@ def test_handshake_arms_and_enters_offboard(autopilot: Factory) -> None:
         m = px4.reset()
         assert (px4.mode, px4.armed) == (OFFBOARD, True)
         assert (pilot.mode, pilot.armed) == (OFFBOARD, True)
-        assert m.z == pytest.approx(0.0, abs=1e-6) and m.accel_z == pytest.approx(GRAVITY)
+        assert m["z"] == pytest.approx(0.0, abs=1e-6) and m["accel_z"] == pytest.approx(GRAVITY)
         stats = px4.stats
         assert stats.heartbeats_sent >= 1 and stats.setpoints_sent > 0
         assert stats.receive.bad_data == stats.receive.foreign == 0
@@ -206,8 +206,8 @@ def test_pd_height_controller_reaches_and_holds_height_over_mavlink() -> None:
         log += fly(px4, 0.5)
         stats = px4.stats
     final = log[-int(0.5 / config.dt) :]
-    assert all(abs(m.z - 1.0) < 0.03 for m in final), [round(m.z, 3) for m in final]
-    assert abs(pilot.measurement.z - 1.0) < 0.03  # the simulated body, not the telemetry
+    assert all(abs(m["z"] - 1.0) < 0.03 for m in final), [round(m["z"], 3) for m in final]
+    assert abs(pilot.measurement["z"] - 1.0) < 0.03  # the simulated body, not the telemetry
     assert stats.thrust_clamped > 0  # take-off asks for more than the maximum thrust
     gap = pilot.stats.max_setpoint_gap_s
     assert gap < 0.1 and gap == pytest.approx(stalled_from, abs=0.05), gap
@@ -267,8 +267,8 @@ def test_garbage_flood_is_ignored_and_counted(autopilot: Factory) -> None:
     assert sent["garbage"] > 1000 and sent["valid"] > 300
     assert counts.bad_data > 100 and counts.foreign > 100
     assert counts.unexpected > 50 and counts.invalid > 50
-    assert all(-0.01 < m.z < 1.5 for m in log)  # the spoofed z = 100 m never got in
-    assert abs(log[-1].z - 1.0) < 0.05
+    assert all(-0.01 < m["z"] < 1.5 for m in log)  # the spoofed z = 100 m never got in
+    assert abs(log[-1]["z"] - 1.0) < 0.05
     assert pilot.armed or pilot.mode == AUTO_LAND
 
 
@@ -280,17 +280,17 @@ def test_pogox_mujoco_plant_as_physics_core_tracks_like_the_direct_run() -> None
     steps, standing = 400, 0.5  # 2 s of control; z0 = leg length: standing on the foot
 
     def hover(m: Measurement) -> float:
-        return robot.mass * (sim.gravity + 16.0 * (1.0 - m.z) - 8.0 * m.zdot)
+        return robot.mass * (sim.gravity + 16.0 * (1.0 - m["z"]) - 8.0 * m["zdot"])
 
     direct = make_plant(robot, RigidTerrain(), sim)
-    m = direct.reset(z0=standing)
+    m = direct.reset({"z": standing})
     for _ in range(200):  # settle on the leg, as during the loopback handshake
         direct.step(0.0)
     m, direct_z = direct.observe(), []
     for _ in range(steps):
         direct.step(min(max(hover(m), 0.0), thrust.max_thrust_n))
         m = direct.observe()
-        direct_z.append(m.z)
+        direct_z.append(m["z"])
 
     loopback = LoopbackConfig(thrust_model=thrust, initial_height_m=standing, **QUICK_STREAM_RULE)
     config = adapter_config("", thrust_model=thrust, dt=sim.dt, **QUICK_PRESTREAM)
@@ -299,7 +299,7 @@ def test_pogox_mujoco_plant_as_physics_core_tracks_like_the_direct_run() -> None
         for _ in range(steps):
             px4.step(hover(m))
             m = px4.observe()
-            loop_z.append(m.z)
+            loop_z.append(m["z"])
 
     direct_z, loop_z = np.asarray(direct_z), np.asarray(loop_z)
     assert np.all(np.abs(direct_z[-100:] - 1.0) < 0.03)
@@ -320,7 +320,7 @@ def test_held_core_waits_at_its_initial_state_until_armed_in_offboard() -> None:
         assert pilot.held and pilot.stats.physics_steps == 0  # publishing, not stepping
         m = px4.reset()  # 0.4 s of pre-stream at 0 N would have dropped it 0.8 m
         assert not pilot.held
-        assert m.z == pytest.approx(1.0, abs=1e-3) and core.z == pytest.approx(1.0, abs=1e-3)
+        assert m["z"] == pytest.approx(1.0, abs=1e-3) and core.z == pytest.approx(1.0, abs=1e-3)
         assert pilot.stats.physics_steps > 0
         fly(px4, 0.3, target=1.2)
-        assert pilot.measurement.z > 1.01
+        assert pilot.measurement["z"] > 1.01

@@ -162,7 +162,7 @@ def test_mavsdk_arms_flies_offboard_attitude_and_thrust_holds_lands_and_disarms(
     assert all(abs(z - 1.0) < 0.1 for t, z in hover if t > 2.0), hover[-10:]
     assert wait_until(lambda: telemetry.in_air())
     assert telemetry.landed_state() == LandedState.IN_AIR
-    assert abs(pilot.measurement.z - 1.0) < 0.1  # the simulated body, not the telemetry
+    assert abs(pilot.measurement["z"] - 1.0) < 0.1  # the simulated body, not the telemetry
     with pytest.raises(ActionError) as refused:  # PX4 refuses to disarm in the air
         action.disarm()
     assert refused.value.result == ActionResult.COMMAND_DENIED

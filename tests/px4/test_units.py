@@ -139,11 +139,12 @@ def test_local_position_ned_becomes_height_and_upward_velocity() -> None:
     position, attitude, imu = messages(z_ned=-1.5, vz_ned=0.4)
     m = measurement(position, attitude, imu, None, origin_height_m=0.1, contact_model=None)
     assert m.time == pytest.approx(2.5)
-    assert m.z == pytest.approx(1.6)  # 1.5 m above the origin, origin 0.1 m above ground
-    assert m.zdot == pytest.approx(-0.4)  # moving down in NED
-    assert m.accel_z == pytest.approx(9.81, rel=1e-6)  # at rest, FRD z reads -g
-    assert m.attitude == pytest.approx((1.0, 0.0, 0.0, 0.0))
-    assert (m.contact, m.leg_compression, m.range_m) == (False, 0.0, None)
+    assert m["z"] == pytest.approx(1.6)  # 1.5 m above the origin, origin 0.1 m above ground
+    assert m["zdot"] == pytest.approx(-0.4)  # moving down in NED
+    assert m["accel_z"] == pytest.approx(9.81, rel=1e-6)  # at rest, FRD z reads -g
+    assert m["attitude"] == pytest.approx((1.0, 0.0, 0.0, 0.0))
+    assert (m["contact"], m["leg_compression"]) == (0.0, 0.0)
+    assert "range_m" not in m.channels  # no DISTANCE_SENSOR
 
 
 def test_odometry_body_velocity_is_rotated_into_the_world() -> None:
@@ -157,7 +158,7 @@ def test_odometry_body_velocity_is_rotated_into_the_world() -> None:
     )  # fmt: skip
     _, attitude, imu = messages(pitch=pitch)
     m = measurement(odometry, attitude, imu, None, 0.0, None)
-    assert (m.time, m.z, m.zdot) == pytest.approx((3.0, 2.0, 0.5))
+    assert (m.time, m["z"], m["zdot"]) == pytest.approx((3.0, 2.0, 0.5))
 
 
 def test_yaw_east_and_tilted_imu_in_zup() -> None:
@@ -165,11 +166,13 @@ def test_yaw_east_and_tilted_imu_in_zup() -> None:
     _, attitude, imu = messages(yaw=math.pi / 2)
     position, _, _ = messages()
     m = measurement(position, attitude, imu, None, 0.0, None)
-    assert m.attitude == pytest.approx((math.cos(-math.pi / 4), 0.0, 0.0, math.sin(-math.pi / 4)))
+    assert m["attitude"] == pytest.approx(
+        (math.cos(-math.pi / 4), 0.0, 0.0, math.sin(-math.pi / 4))
+    )
     # rolled 90 deg right at rest: "up" is the body -y axis
     _, attitude, imu = messages(roll=math.pi / 2, accel_frd=(0.0, -9.81, 0.0))
     m = measurement(position, attitude, imu, None, 0.0, None)
-    assert m.accel_z == pytest.approx(9.81, rel=1e-6)
+    assert m["accel_z"] == pytest.approx(9.81, rel=1e-6)
 
 
 def test_distance_sensor_gives_range_contact_and_compression() -> None:
@@ -184,11 +187,11 @@ def test_distance_sensor_gives_range_contact_and_compression() -> None:
         return measurement(position, attitude, imu, distance, 0.0, model)
 
     flight = at(45)
-    assert (flight.range_m, flight.contact, flight.leg_compression) == (0.45, False, 0.0)
+    assert (flight["range_m"], flight["contact"], flight["leg_compression"]) == (0.45, 0.0, 0.0)
     stance = at(22)
-    assert stance.contact and stance.leg_compression == pytest.approx(0.08)
-    assert at(3).range_m is None  # below min_distance: invalid reading, no contact guess
-    assert not at(3).contact
+    assert stance["contact"] and stance["leg_compression"] == pytest.approx(0.08)
+    assert math.isnan(at(3)["range_m"])  # below min_distance: invalid reading, no contact guess
+    assert not at(3)["contact"]
 
 
 def test_telemetry_with_nan_is_unusable() -> None:
@@ -251,20 +254,21 @@ def test_monitored_telemetry_follows_the_config() -> None:
 
 def test_point_mass_flies_exactly_and_lands_on_the_ground() -> None:
     body = VerticalPointMass(mass=2.0, dt=0.01)
-    body.reset(z0=1.0)
+    body.reset({"z": 1.0})
     for _ in range(20):  # 0.2 s of free fall with 5 N of thrust
         body.step(5.0)
     accel = 5.0 / 2.0 - 9.81
     m = body.observe()
-    assert m.z == pytest.approx(1.0 + 0.5 * accel * 0.2**2)
-    assert m.zdot == pytest.approx(accel * 0.2)
-    assert m.accel_z == pytest.approx(2.5)
+    assert m["z"] == pytest.approx(1.0 + 0.5 * accel * 0.2**2)
+    assert m["zdot"] == pytest.approx(accel * 0.2)
+    assert m["accel_z"] == pytest.approx(2.5)
     for _ in range(100):
         body.step(0.0)
     m = body.observe()
-    assert (m.z, m.zdot, m.contact, m.accel_z, m.range_m) == (0.0, 0.0, True, 9.81, 0.0)
+    readings = (m["z"], m["zdot"], m["contact"], m["accel_z"], m["range_m"])
+    assert readings == (0.0, 0.0, 1.0, 9.81, 0.0)
     body.step(2.0 * 9.81 + 4.0)  # thrust above weight lifts it off
-    assert body.observe().z > 0.0 and not body.observe().contact
+    assert body.observe()["z"] > 0.0 and not body.observe()["contact"]
     with pytest.raises(PlantError, match="not finite"):
         body.step(math.inf)
 

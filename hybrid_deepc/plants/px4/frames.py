@@ -59,8 +59,10 @@ def euler_to_quaternion(roll: float, pitch: float, yaw: float) -> Quaternion:
 
 
 def quaternion_to_euler(q: Quaternion) -> tuple[float, float, float]:
-    """Z-Y-X Euler angles ``(roll, pitch, yaw)`` (rad) of a unit quaternion; inverse of
-    :func:`euler_to_quaternion` (pitch in [-pi/2, pi/2])."""
+    """Z-Y-X Euler angles ``(roll, pitch, yaw)`` (rad) of a unit quaternion.
+
+    The inverse of :func:`euler_to_quaternion` (pitch in [-pi/2, pi/2]).
+    """
     w, x, y, z = q
     roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))

@@ -60,11 +60,12 @@ stepped at all until it is first armed in OFFBOARD: it hangs at its initial
 state, as if held by hand, so a vehicle that cannot hover by itself (PogoX at
 the apex of its hop) survives the adapter's pre-stream and mode switch.
 
-The physics core is any object with the :class:`~hybrid_deepc.plants.Plant`
-methods ``reset(z0)``, ``step(u)``, ``observe()`` and attribute ``dt``, e.g.
+The physics core is any :class:`~hybrid_deepc.plants.base.SteppedPlant` (the
+methods ``reset(initial)``, ``step(u)``, ``observe()`` and attribute ``dt``)
+that reports the :data:`~hybrid_deepc.plants.base.VERTICAL_CHANNELS`, e.g.
 :class:`~hybrid_deepc.plants.point_mass.VerticalPointMass` or the PogoX
 MuJoCo plant. Its measurement is published in the messages above (NED, origin
-at the nominal ground; DISTANCE_SENSOR only when its ``range_m`` is not None).
+at the nominal ground; DISTANCE_SENSOR only when it has a ``range_m`` reading).
 """
 
 from __future__ import annotations
@@ -77,9 +78,9 @@ from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from types import TracebackType
-from typing import Any, Protocol, Self
+from typing import Any, Self
 
-from hybrid_deepc.plants.base import Measurement, PlantError
+from hybrid_deepc.plants.base import Measurement, PlantError, SteppedPlant
 from hybrid_deepc.plants.px4.link import MavlinkLink, mavlink2
 from hybrid_deepc.plants.px4.loopback_streams import (
     PUBLISHABLE,
@@ -101,18 +102,6 @@ MESSAGE_IDS = {name: message_id for message_id, name in PUBLISHABLE.items()}
 
 #: A physics tick later than this many periods is not caught up but skipped (counted).
 MAX_LAG_TICKS = 5
-
-
-class PhysicsCore(Protocol):
-    """What the loopback needs from its physics: the stepping half of the Plant protocol."""
-
-    dt: float
-
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement: ...
-
-    def step(self, u: float) -> None: ...
-
-    def observe(self) -> Measurement: ...
 
 
 @dataclass(frozen=True)
@@ -149,7 +138,7 @@ class LoopbackConfig:
     idle_thrust_n : float
         Thrust on the core outside OFFBOARD or disarmed (N).
     initial_height_m : float or None
-        ``z0`` for the core's reset at start.
+        The height ``z`` (m) the core is reset to at start (None: the core's own).
     hold_until_offboard : bool
         Hold the core at its initial state, unstepped (no gravity, no thrust,
         its clock stopped), until the first time it is armed in OFFBOARD; from
@@ -220,7 +209,7 @@ class LoopbackAutopilot:
 
     Parameters
     ----------
-    core : PhysicsCore
+    core : SteppedPlant
         The simulated vehicle; reset at :meth:`start` to ``initial_height_m``.
     config : LoopbackConfig
         Connection, timing rules, thrust model.
@@ -232,7 +221,7 @@ class LoopbackAutopilot:
 
     def __init__(
         self,
-        core: PhysicsCore,
+        core: SteppedPlant,
         config: LoopbackConfig,
         on_tick: Callable[[float], None] | None = None,
     ) -> None:
@@ -331,14 +320,15 @@ class LoopbackAutopilot:
         """Reset the core, open the connection and start the thread."""
         if self._link is not None:
             raise PlantError("LoopbackAutopilot.start: already started")
-        self._measurement = self.core.reset(z0=self.config.initial_height_m)
+        height = self.config.initial_height_m
+        self._measurement = self.core.reset(None if height is None else {"z": height})
         config = self.config
         self._link = MavlinkLink(config.connection, config.system_id, config.component_id)
         self._encoder = StreamEncoder(self._link.mav, config.info, config.range_limits_m)
         for name, rate_hz in config.default_streams.items():
             self._set_interval(MESSAGE_IDS[name], 1e6 / rate_hz)
         self._boot = self._sample_time = time.monotonic()
-        if self._measurement.contact:  # PX4 boots landed when it stands on the ground
+        if self._measurement.scalar("contact"):  # PX4 boots landed when it stands on the ground
             self._contact_since = self._landed_since = self._boot
         self._thread.start()
         logger.info("loopback autopilot on %s (port %s)", config.connection, self._link.local_port)
@@ -420,7 +410,7 @@ class LoopbackAutopilot:
     def _detect_landing(self, now: float) -> None:
         assert self._measurement is not None
         config = self.config
-        if not self._measurement.contact:
+        if not self._measurement.scalar("contact"):
             self._contact_since = self._landed_since = None
             self._flown_since_arming |= self._armed
             return
@@ -639,7 +629,7 @@ def command_params(message: Any) -> tuple[float, ...]:
 
 @contextmanager
 def loopback_plant(
-    core: PhysicsCore,
+    core: SteppedPlant,
     loopback: LoopbackConfig,
     adapter: Px4Config,
     on_tick: Callable[[float], None] | None = None,

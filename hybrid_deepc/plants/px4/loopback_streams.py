@@ -156,10 +156,12 @@ class StreamEncoder:
         None: nothing to report (DISTANCE_SENSOR without a range).
         """
         mav, boot_ms, boot_us = self._mav, int(boot_s * 1e3) & 0xFFFFFFFF, int(boot_s * 1e6)
-        q_ned = quaternion_zup_to_ned(m.attitude)
-        velocity_ned = zup_to_ned((0.0, 0.0, m.zdot))
+        z = m.scalar("z")
+        w, x, y, q_z = (float(value) for value in m.vector("attitude"))
+        q_ned = quaternion_zup_to_ned((w, x, y, q_z))
+        velocity_ned = zup_to_ned((0.0, 0.0, m.scalar("zdot")))
         if name == "LOCAL_POSITION_NED":
-            return mav.local_position_ned_encode(boot_ms, 0.0, 0.0, -m.z, *velocity_ned)
+            return mav.local_position_ned_encode(boot_ms, 0.0, 0.0, -z, *velocity_ned)
         if name == "ODOMETRY":
             nan21 = [math.nan] * 21
             return mav.odometry_encode(
@@ -168,7 +170,7 @@ class StreamEncoder:
                 mavlink2.MAV_FRAME_BODY_FRD,
                 0.0,
                 0.0,
-                -m.z,
+                -z,
                 list(q_ned),
                 *rotate(conjugate(q_ned), velocity_ned),
                 0.0,
@@ -182,7 +184,7 @@ class StreamEncoder:
         if name == "ATTITUDE_QUATERNION":
             return mav.attitude_quaternion_encode(boot_ms, *q_ned, 0.0, 0.0, 0.0)
         if name == "HIGHRES_IMU":
-            force_body = rotate(conjugate(q_ned), zup_to_ned((0.0, 0.0, m.accel_z)))
+            force_body = rotate(conjugate(q_ned), zup_to_ned((0.0, 0.0, m.scalar("accel_z"))))
             return mav.highres_imu_encode(
                 boot_us, *force_body, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 20.0, 0b111
             )
@@ -194,8 +196,8 @@ class StreamEncoder:
                 boot_ms,
                 round(lat * 1e7),
                 round(lon * 1e7),
-                round((alt + m.z) * 1e3),
-                round(m.z * 1e3),
+                round((alt + z) * 1e3),
+                round(z * 1e3),
                 *(int16(round(v * 100)) for v in velocity_ned),
                 UINT16_UNKNOWN,
             )
@@ -264,14 +266,15 @@ class StreamEncoder:
         )
 
     def _distance(self, m: Measurement, boot_ms: int) -> Any | None:
-        if m.range_m is None:
+        reading = m.channels.get("range_m", math.nan)
+        if math.isnan(reading):
             return None
         low, high = self._range_limits_m
         return self._mav.distance_sensor_encode(
             boot_ms,
             round(low * 100),
             round(high * 100),
-            round(min(max(m.range_m, 0.0), 655.35) * 100),
+            round(min(max(float(reading), 0.0), 655.35) * 100),
             mavlink2.MAV_DISTANCE_SENSOR_LASER,
             0,
             mavlink2.MAV_SENSOR_ROTATION_PITCH_270,

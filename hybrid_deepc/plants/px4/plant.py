@@ -25,11 +25,12 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Literal, Self
 
-from hybrid_deepc.plants.base import LinkLost, Measurement, PlantError
+from hybrid_deepc.plants.base import LinkLost, Measurement, PlantError, initial_state
 from hybrid_deepc.plants.px4.commands import CommandClient
 from hybrid_deepc.plants.px4.errors import AmbiguousAutopilot, MessageTimeout, Px4Error
 from hybrid_deepc.plants.px4.frames import Quaternion, quaternion_zup_to_ned
@@ -46,7 +47,7 @@ logger = logging.getLogger(__name__)
 #: PX4 leaves OFFBOARD when setpoints come slower than this (Hz).
 PX4_MIN_SETPOINT_RATE_HZ = 2.0
 
-#: :meth:`Px4Plant.reset` warns when the vehicle is farther than this from the ``z0`` asked (m).
+#: :meth:`Px4Plant.reset` warns when the vehicle is farther than this from the height asked (m).
 RESET_HEIGHT_TOLERANCE_M = 0.05
 
 #: The shortest ``heartbeat_timeout_s`` allowed (s): three missed beats of PX4's 1 Hz HEARTBEAT.
@@ -387,13 +388,16 @@ class Px4Plant:
         if len(receiver.candidates) > 1:
             raise AmbiguousAutopilot(tuple(receiver.candidates.values()))
 
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
+    def reset(
+        self, initial: Mapping[str, float] | None = None, seed: int | None = None
+    ) -> Measurement:
         """Connect if needed, then pre-stream setpoints, switch to OFFBOARD and arm.
 
-        A real vehicle starts where it stands: ``z0`` and ``seed`` are ignored
-        (a warning is logged when the measured height is more than
-        :data:`RESET_HEIGHT_TOLERANCE_M` from ``z0``). Calling it again once
-        engaged only restarts the control-period clock.
+        A real vehicle starts where it stands: ``initial`` (only ``{"z": height}``
+        is accepted) and ``seed`` are ignored (a warning is logged when the
+        measured height is more than :data:`RESET_HEIGHT_TOLERANCE_M` from the
+        ``z`` asked). Calling it again once engaged only restarts the
+        control-period clock.
 
         Raises
         ------
@@ -407,16 +411,17 @@ class Px4Plant:
             OFFBOARD and armed.
         """
         del seed
+        z0 = initial_state(initial, ("z",), "Px4Plant").get("z")
         self.open()
         if not self._engaged:
             self._engage()
         self._next_tick = time.monotonic()
         measured = self.observe()
-        if z0 is not None and abs(measured.z - z0) > RESET_HEIGHT_TOLERANCE_M:
+        if z0 is not None and abs(measured.scalar("z") - z0) > RESET_HEIGHT_TOLERANCE_M:
             logger.warning(
-                "Px4Plant.reset: z0=%.3f m asked, the vehicle is at %.3f m (it starts where it is)",
+                "Px4Plant.reset: z=%.3f m asked, the vehicle is at %.3f m (it starts where it is)",
                 z0,
-                measured.z,
+                measured.scalar("z"),
             )
         return measured
 

@@ -1,5 +1,7 @@
 """PX4 telemetry messages -> :class:`~hybrid_deepc.plants.Measurement` (z-up, SI).
 
+The measurement reports the :data:`~hybrid_deepc.plants.base.VERTICAL_CHANNELS`.
+
 Sources: the body's position and velocity from LOCAL_POSITION_NED or ODOMETRY,
 its attitude from ATTITUDE, the specific force from HIGHRES_IMU and the
 downward range from DISTANCE_SENSOR. See :mod:`hybrid_deepc.plants.px4.frames`
@@ -12,7 +14,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from hybrid_deepc.plants.base import Measurement
+import numpy as np
+
+from hybrid_deepc.plants.base import Measurement, Reading
 from hybrid_deepc.plants.px4.frames import (
     Quaternion,
     euler_to_quaternion,
@@ -137,7 +141,7 @@ def measurement(
     origin_height_m: float,
     contact_model: RangeContactModel | None,
 ) -> Measurement:
-    """Assemble a :class:`Measurement` from the newest telemetry messages.
+    """Assemble a :class:`Measurement` (the vertical channels) from the newest telemetry messages.
 
     Parameters
     ----------
@@ -148,11 +152,13 @@ def measurement(
     imu : HIGHRES_IMU message
         Gives ``accel_z``.
     distance : DISTANCE_SENSOR message or None
-        Gives ``range_m``, and contact and leg compression through ``contact_model``.
+        Gives ``range_m`` (NaN outside the sensor's interval; no such channel
+        without the message), and contact and leg compression through
+        ``contact_model``.
     origin_height_m : float
         Height of the local NED origin above the nominal ground (m).
     contact_model : RangeContactModel or None
-        Without one (or without a valid range), ``contact`` is False and
+        Without one (or without a valid range), ``contact`` is 0.0 and
         ``leg_compression`` 0: PX4 itself has no contact sensor.
     """
     time, z, zdot = vertical_state(position, origin_height_m)
@@ -161,13 +167,14 @@ def measurement(
     contact, compression = False, 0.0
     if contact_model is not None and range_m is not None:
         contact, compression = contact_model.leg(range_m)
-    return Measurement(
-        time=time,
-        z=z,
-        zdot=zdot,
-        contact=contact,
-        leg_compression=compression,
-        accel_z=specific_force_z(imu, q_ned),
-        attitude=quaternion_ned_to_zup(q_ned),
-        range_m=range_m,
-    )
+    channels: dict[str, Reading] = {
+        "z": z,
+        "zdot": zdot,
+        "accel_z": specific_force_z(imu, q_ned),
+        "contact": float(contact),
+        "leg_compression": compression,
+        "attitude": np.array(quaternion_ned_to_zup(q_ned)),
+    }
+    if distance is not None:
+        channels["range_m"] = math.nan if range_m is None else range_m
+    return Measurement(time, channels)

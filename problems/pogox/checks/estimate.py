@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.base import GroundTruth
 from hybrid_deepc.plants.mujoco import MeasurementNoise
 from hybrid_deepc.timing import percentiles
 from problems.pogox.control.pd import PDGains, PDHeightController, height_schedule
@@ -37,7 +37,7 @@ from problems.pogox.estimation.model import SENSOR_NOISE, MHETuning
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 #: Largest bias error (m/s^2) allowed over the second half of a run: a sixth
 #: of the sensor's initial bias in :data:`SENSOR_NOISE`.
@@ -145,7 +145,7 @@ class EstimationRun:
     truth : TrueSignals
     thrusts : list of float or None
         Thrust held before each measurement (N); None before the first.
-    measurements : list of Measurement
+    measurements : list of VerticalMeasurement
         What the sensors reported (NaN where a reading was lost).
     update_seconds : numpy.ndarray, shape (T,)
         Wall time of each estimator update (s).
@@ -165,7 +165,7 @@ class EstimationRun:
     estimates: EstimateHistory
     truth: TrueSignals
     thrusts: list[float | None]
-    measurements: list[Measurement]
+    measurements: list[VerticalMeasurement]
     update_seconds: np.ndarray
     bias_error_late: float
     failed_solves: int
@@ -241,7 +241,7 @@ def run_estimation(
     )
     estimator = PogoXEstimator(robot, sim, config.tuning, config.solver)
     thrusts: list[float | None] = []
-    measurements: list[Measurement] = []
+    measurements: list[VerticalMeasurement] = []
     truths: list[GroundTruth] = []
     seconds: list[float] = []
     max_steps = round(config.max_cycle_time / sim.dt)
@@ -251,7 +251,8 @@ def run_estimation(
         total=config.cycles, desc=f"estimate {terrain.name}", unit="cycle", disable=not progress
     )
     with make_plant(robot, terrain, sim, config.noise) as plant, bar:
-        measurement = plant.reset(z0=float(targets[0]), seed=config.seed)
+        first = plant.reset({"z": float(targets[0])}, seed=config.seed)
+        measurement = VerticalMeasurement.of(first)
         while True:
             thrusts.append(thrust)
             measurements.append(measurement)
@@ -276,7 +277,7 @@ def run_estimation(
                 )
             plant.step(output.thrust)
             thrust = output.thrust
-            measurement = plant.observe()
+            measurement = VerticalMeasurement.of(plant.observe())
     return _score(
         terrain.name,
         estimator,
@@ -294,7 +295,7 @@ def _score(
     estimates: EstimateHistory,
     truth: TrueSignals,
     thrusts: list[float | None],
-    measurements: list[Measurement],
+    measurements: list[VerticalMeasurement],
     update_seconds: np.ndarray,
 ) -> EstimationRun:
     bias_error = np.abs(estimates.bias - truth.accel_bias)
@@ -327,7 +328,7 @@ def _score(
 
 
 def replay(
-    estimator: PogoXEstimator, thrusts: list[float | None], measurements: list[Measurement]
+    estimator: PogoXEstimator, thrusts: list[float | None], measurements: list[VerticalMeasurement]
 ) -> np.ndarray:
     """Feed a recorded run to a fresh estimator; the wall time of each update (s).
 

@@ -40,14 +40,13 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.base import GroundTruth, SteppedPlant
 from hybrid_deepc.realtime import CollectorAtSafePoints, resident_mb
 from problems.pogox.control.metrics import RunScore
 from problems.pogox.control.recorder import LogRow, RunRecorder, read_log
 from problems.pogox.control.schedule import HopClock, event_lag, plan_apex
 from problems.pogox.robot.params import RobotParams
 from problems.pogox.types import (
-    ControlledPlant,
     Controller,
     ControlStep,
     EstimatedState,
@@ -55,6 +54,7 @@ from problems.pogox.types import (
     StateEstimator,
     TrackedHop,
     TruthSource,
+    VerticalMeasurement,
 )
 
 
@@ -84,7 +84,7 @@ class RunResult:
 
 def run_closed_loop(
     controller: Controller,
-    plant: ControlledPlant,
+    plant: SteppedPlant,
     estimator: StateEstimator,
     reference: TrackedHop,
     robot: RobotParams,
@@ -99,8 +99,8 @@ def run_closed_loop(
     Parameters
     ----------
     controller : Controller
-    plant : ControlledPlant
-        ``plant.reset(z0=apex)`` starts it (a real vehicle, or the loopback
+    plant : SteppedPlant
+        ``plant.reset({"z": apex})`` starts it (a real vehicle, or the loopback
         autopilot, must already be at the apex).
     estimator : StateEstimator
     reference : TrackedHop
@@ -128,7 +128,7 @@ def run_closed_loop(
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
     guards, _ = reference.state_at(np.array([reference.touchdown_time, reference.liftoff_time]))
-    measurement = plant.reset(z0=apex, seed=seed)
+    measurement = VerticalMeasurement.of(plant.reset({"z": apex}, seed=seed))
     start_time = measurement.time
     measurement = dataclasses.replace(measurement, time=0.0)
     clock.reset(0.0, measurement.contact)
@@ -151,7 +151,7 @@ def run_closed_loop(
             recorder.add(row)
             score.add(row)
             plant.step(out.thrust)
-            raw = plant.observe()
+            raw = VerticalMeasurement.of(plant.observe())
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
             event, cycle_time_before = advance_clock(clock, measurement.contact, state, guards)
@@ -223,7 +223,7 @@ def advance_clock(
     return clock.advance(contact, lag), cycle_time_before
 
 
-def _simulator_truth(plant: ControlledPlant) -> TruthSource:
+def _simulator_truth(plant: SteppedPlant) -> TruthSource:
     """A simulated plant's ``ground_truth`` method.
 
     Raises
@@ -241,7 +241,7 @@ def _simulator_truth(plant: ControlledPlant) -> TruthSource:
 
 
 def log_row(
-    measurement: Measurement,
+    measurement: VerticalMeasurement,
     cycle_time: float,
     actual: GroundTruth,
     out: ControlStep,

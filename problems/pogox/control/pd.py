@@ -28,9 +28,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hybrid_deepc.plants.base import Measurement
 from problems.pogox.control.schedule import HopClock, plan_apex
-from problems.pogox.types import ControlStep, EstimatedState, PogoXError, TrackedHop
+from problems.pogox.types import (
+    ControlStep,
+    EstimatedState,
+    PogoXError,
+    TrackedHop,
+    VerticalMeasurement,
+)
 
 
 class Phase(enum.IntEnum):
@@ -121,7 +126,7 @@ class PDHeightController:
         self.phase = Phase.DESCENT
         self._anchor = (0.0, 0.0, 0.0)  # (t0, z0, v0) of the current reference piece
 
-    def reset(self, measurement: Measurement, target: float) -> None:
+    def reset(self, measurement: VerticalMeasurement, target: float) -> None:
         """Start in descent from the measured state, aiming the next apex at ``target`` (m)."""
         self.phase = Phase.DESCENT
         self._anchor = (measurement.time, measurement.z, min(measurement.zdot, 0.0))
@@ -133,7 +138,7 @@ class PDHeightController:
             raise PogoXError(f"apex target must be finite, got {target}")
         self.target = float(target)
 
-    def update(self, measurement: Measurement) -> ControlOutput:
+    def update(self, measurement: VerticalMeasurement) -> ControlOutput:
         """Process one measurement: detect events, build the reference, compute the thrust."""
         t, z, zdot = measurement.time, measurement.z, measurement.zdot
         apex = False
@@ -243,7 +248,7 @@ class PDTracker:
 
     def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
         """PD thrust from the estimated state; the reference reported is the plan's."""
-        measurement = Measurement(state.time, state.z, state.zdot, state.contact, 0.0, 0.0)
+        measurement = VerticalMeasurement(state.time, state.z, state.zdot, state.contact, 0.0, 0.0)
         if not self._started:
             self.controller.reset(measurement, plan_apex(self.reference))
             self._started = True

@@ -24,14 +24,14 @@ from tqdm import tqdm
 from hybrid_deepc import __version__
 from hybrid_deepc.errors import CacheError
 from hybrid_deepc.io import warn_recompute
-from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.base import GroundTruth
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoPlant
 from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
 from problems.pogox.data.dataset import FIELDS, DatasetWriter, PogoXDataset, load_dataset
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain, terrain_parameters
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,7 @@ class CollectionConfig:
 
 
 def _record(
-    meas: Measurement,
+    meas: VerticalMeasurement,
     truth: GroundTruth,
     out: ControlOutput,
     cycle: int,
@@ -124,11 +124,11 @@ def collection_meta(
 def _hop_cycle(
     plant: MujocoPlant,
     controller: PDHeightController,
-    meas: Measurement,
+    meas: VerticalMeasurement,
     output: ControlOutput,
     cycle: tuple[int, float, float],
     max_cycle_time: float,
-) -> tuple[list[tuple[float, ...]], Measurement, ControlOutput]:
+) -> tuple[list[tuple[float, ...]], VerticalMeasurement, ControlOutput]:
     """Record one cycle, apex to apex, from ``meas`` and the ``output`` computed for it.
 
     ``cycle`` is ``(index, level, target)``. Returns the rows and the last
@@ -150,7 +150,7 @@ def _hop_cycle(
                 f"within {max_cycle_time} s"
             )
         plant.step(output.thrust)
-        meas = plant.observe()
+        meas = VerticalMeasurement.of(plant.observe())
         output = controller.update(meas)
         if output.apex:
             return rows, meas, output
@@ -229,7 +229,8 @@ def collect(
         disable=not progress,
     )
     with make_plant(robot, terrain, sim, config.noise) as plant, writer or nullcontext(), bar:
-        meas = plant.reset(z0=float(targets[0]), seed=int(rng.integers(2**63)))
+        first = plant.reset({"z": float(targets[0])}, seed=int(rng.integers(2**63)))
+        meas = VerticalMeasurement.of(first)
         controller.reset(meas, float(targets[0]))
         output = controller.update(meas)
         for cycle in range(config.cycles):

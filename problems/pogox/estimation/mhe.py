@@ -44,7 +44,6 @@ import numpy as np
 from hybrid_deepc.backends import SolveStatus
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.estimation import MovingHorizonEstimator
-from hybrid_deepc.plants.base import Measurement
 from problems.pogox.estimation.model import (
     ACCEL,
     BIAS,
@@ -55,7 +54,7 @@ from problems.pogox.estimation.model import (
     pogox_model,
 )
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 #: The measurement vector of a period without a measurement: every channel missing.
 _MISSING = np.full(4, np.nan)
@@ -237,7 +236,7 @@ class PogoXEstimator:
         self._rows.clear()
         self._sources.clear()
 
-    def _start(self, measurement: Measurement) -> None:
+    def _start(self, measurement: VerticalMeasurement) -> None:
         """Prior from the first measurement: its height and velocity, zero bias and force."""
         tuning, m_b = self.tuning, self.robot.body_mass
         z, zdot = measurement.z, measurement.zdot
@@ -255,7 +254,7 @@ class PogoXEstimator:
         self.window.reset(x0, np.diag(stds**2))
         self._started = True
 
-    def update(self, thrust: float | None, measurement: Measurement) -> PogoXState:
+    def update(self, thrust: float | None, measurement: VerticalMeasurement) -> PogoXState:
         """Estimate at ``measurement`` after ``thrust`` was held since the previous one.
 
         Parameters
@@ -265,7 +264,7 @@ class PogoXEstimator:
             clipping). ``None`` for the first measurement after a reset: the
             estimator then starts from this measurement and takes the thrust
             held at it as 0 (the plant's state after ``reset``).
-        measurement : Measurement
+        measurement : VerticalMeasurement
             NaN in ``z``, ``zdot`` or ``accel_z`` is a lost reading: skipped and counted.
 
         Returns
@@ -328,7 +327,7 @@ class PogoXEstimator:
             self.window.update((applied * (1.0 - self._stance), applied * self._stance), _MISSING)
             self.missed_periods += 1
 
-    def _measurement_vector(self, applied: float, measurement: Measurement) -> np.ndarray:
+    def _measurement_vector(self, applied: float, measurement: VerticalMeasurement) -> np.ndarray:
         """``(z, zdot, accel_z - u / m_eff, 0 in flight)``, lost and impact readings NaN."""
         robot = self.robot
         stance = self._stance
@@ -357,7 +356,7 @@ class PogoXEstimator:
         self,
         x: np.ndarray,
         applied: float,
-        measurement: Measurement,
+        measurement: VerticalMeasurement,
         source: Literal["mhe", "kalman"],
     ) -> PogoXState:
         """The reported state of the estimate ``x`` (leg force with the foot's load in flight)."""

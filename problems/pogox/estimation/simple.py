@@ -16,10 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from hybrid_deepc.plants.base import Measurement
 from problems.pogox.estimation.mhe import PogoXEstimator
 from problems.pogox.robot.params import RobotParams
-from problems.pogox.types import EstimatedState, PogoXError, StateEstimator
+from problems.pogox.types import EstimatedState, PogoXError, StateEstimator, VerticalMeasurement
 
 #: Estimator names accepted by :func:`make_estimator`.
 ESTIMATORS = ("mhe", "oracle", "newton")
@@ -32,7 +31,7 @@ class OracleEstimator:
     plant: Any
     name: str = "oracle"
 
-    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
+    def update(self, thrust: float | None, measurement: VerticalMeasurement) -> EstimatedState:
         """The measurement with the simulator's leg force (``thrust`` is not needed)."""
         truth = self.plant.ground_truth()
         return EstimatedState(
@@ -62,7 +61,7 @@ class NewtonEstimator:
     body_mass: float
     name: str = "newton"
 
-    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
+    def update(self, thrust: float | None, measurement: VerticalMeasurement) -> EstimatedState:
         """The measurement with ``F = m_b a_z - thrust``; 0 N before any thrust (``None``)."""
         force = 0.0 if thrust is None else self.body_mass * measurement.accel_z - thrust
         return EstimatedState(

@@ -45,10 +45,14 @@ class GroundModel(Protocol):
     """
 
     @property
-    def name(self) -> str: ...
+    def name(self) -> str:
+        """``"data-augmented"`` or ``"spring-damper"``."""
+        ...
 
     @property
-    def history_length(self) -> int: ...
+    def history_length(self) -> int:
+        """Samples of past ``(z - z_nominal, zdot, F)`` the model reads (0: none)."""
+        ...
 
     @property
     def force_offset(self) -> float:

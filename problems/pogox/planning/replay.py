@@ -1,4 +1,4 @@
-"""Open-loop replay of a hop plan in MuJoCo: how physically consistent is the plan?
+"""Open-loop replay of a hop plan in MuJoCo: how physically consistent the plan is.
 
 The plan's thrust is turned into zero-order-hold commands at the control
 period (:meth:`~problems.pogox.planning.hop_plan.HopPlan.thrust_schedule`: the mean
@@ -23,6 +23,7 @@ from problems.pogox.planning.nlp import PlanError
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain
+from problems.pogox.types import VerticalMeasurement
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,7 @@ def replay_open_loop(
     rows: list[tuple[float, float, float, float, float, bool]] = []
     touchdown = liftoff = None
     with make_plant(robot, terrain, sim) as plant:
-        measurement = plant.reset(z0=plan.apex)
+        measurement = VerticalMeasurement.of(plant.reset({"z": plan.apex}))
         for k, command in enumerate(thrust):
             truth = plant.ground_truth()
             contact = measurement.contact
@@ -108,7 +109,7 @@ def replay_open_loop(
             elif liftoff is not None and truth.zdot <= 0:
                 break
             plant.step(command)
-            measurement = plant.observe()
+            measurement = VerticalMeasurement.of(plant.observe())
         else:
             stage = "touch down" if touchdown is None else "lift off" if liftoff is None else "apex"
             raise PlanError(

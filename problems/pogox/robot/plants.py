@@ -35,7 +35,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from hybrid_deepc.plants.base import GroundTruth
+from hybrid_deepc.plants.base import GroundTruth, SteppedPlant
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoPlant
 from hybrid_deepc.plants.px4 import (
     LoopbackAutopilot,
@@ -49,7 +49,7 @@ from hybrid_deepc.plants.px4 import (
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain
-from problems.pogox.types import ControlledPlant, PogoXError, TruthSource
+from problems.pogox.types import PogoXError, TruthSource
 
 #: Plant kinds of :func:`open_plant`.
 PLANTS = ("mujoco", "px4-loopback", "px4")
@@ -70,12 +70,12 @@ class MeasuredTruth:
     terrain deflection are unknown (NaN).
     """
 
-    plant: ControlledPlant
+    plant: SteppedPlant
 
     def __call__(self) -> GroundTruth:
         """The newest measurement as :class:`GroundTruth` (forces NaN)."""
         m = self.plant.observe()
-        return GroundTruth(m.time, m.z, m.zdot, math.nan, math.nan, math.nan)
+        return GroundTruth(m.time, m.scalar("z"), m.scalar("zdot"), math.nan, math.nan, math.nan)
 
 
 def thrust_model(robot: RobotParams, sim: SimulationParams) -> ThrustModel:
@@ -205,7 +205,7 @@ class PlantSession:
 
     Attributes
     ----------
-    plant : ControlledPlant
+    plant : SteppedPlant
         What the loop drives.
     truth : TruthSource
         Ground truth for the log.
@@ -216,7 +216,7 @@ class PlantSession:
         Extra metrics of the run (empty for MuJoCo; :class:`LinkReport` over PX4).
     """
 
-    plant: ControlledPlant
+    plant: SteppedPlant
     truth: TruthSource
     simulator: Any | None
     report: Callable[[], dict[str, object]]

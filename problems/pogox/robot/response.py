@@ -125,13 +125,19 @@ def terrain_response(
     sim = dataclasses.replace(sim or SimulationParams(), dt=(sim or SimulationParams()).timestep)
     steps = round(4 * math.sqrt(2 * apex / sim.gravity) / sim.dt) + round(1 / sim.dt)
     with make_plant(robot, terrain, sim) as plant:
-        plant.reset(z0=apex)
+        plant.reset({"z": apex})
         rows = []
         for _ in range(steps):
             plant.step(0.0)
             truth, measured = plant.ground_truth(), plant.observe()
             rows.append(
-                (truth.time, truth.z, truth.zdot, truth.terrain_deflection, measured.contact)
+                (
+                    truth.time,
+                    truth.z,
+                    truth.zdot,
+                    truth.terrain_deflection,
+                    measured.scalar("contact"),
+                )
             )
     t, z, zdot, deflection, contact = (np.array(column) for column in zip(*rows, strict=True))
     contact = contact.astype(bool)
