@@ -16,3 +16,8 @@ BENCH_MHE = Command(
 BENCH_PREDICTORS = Command(
     "solvers_bench.predictors", extra="bench", help="time predictor fits/updates"
 )
+BENCH_SOAK = Command(
+    "solvers_bench.soak",
+    extra="bench",
+    help="soak: one long PogoX closed loop, its memory and step times early and late",
+)

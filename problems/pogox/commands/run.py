@@ -225,12 +225,26 @@ def link_line(result: RunResult) -> str | None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``pogox run``."""
+def run_tracking(args: argparse.Namespace) -> tuple[RunResult, TrackedHop, Path]:
+    """The closed loop of ``pogox run`` (the options of :func:`add_run_arguments`).
+
+    Returns
+    -------
+    result : RunResult
+    reference : TrackedHop
+        The hop tracked.
+    out : pathlib.Path
+        The output folder.
+    """
     references, models, out = prepare(args)
     plan = args.reference if args.reference == "recorded" else args.plan_model
     reference = references[plan]
-    result = run_one(args.controller, args, reference, models, out, plan)
+    return run_one(args.controller, args, reference, models, out, plan), reference, out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``pogox run``."""
+    result, reference, out = run_tracking(args)
     plots = [out / f"{args.controller}_tracking.png", out / f"{args.controller}_step_times.png"]
     plot_tracking([result], reference, plots[0])
     plot_step_times([result], SimulationParams().dt * 1e3, plots[1])
@@ -369,6 +383,12 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "run", help="closed loop of one controller in MuJoCo or over PX4"
     )
+    add_run_arguments(parser)
+    parser.set_defaults(handler=run)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``pogox run`` (the controller, the plan, :func:`_add_common`'s)."""
     parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
     parser.add_argument(
         "--plan-model",
@@ -377,7 +397,6 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
         help="the plan to track: DAMP's (default) or the spring-damper plan",
     )
     _add_common(parser)
-    parser.set_defaults(handler=run)
 
 
 def register_compare(subparsers: argparse._SubParsersAction) -> None:
