@@ -7,6 +7,18 @@ where a pause costs nothing (for a hopping robot: at the apex, in flight), so
 the cyclic garbage made by the loop is still reclaimed. There is no
 ``gc.collect()`` before the freeze: on a large heap (a test session) it can
 take 100 ms, a pause a real-time link would notice.
+
+The collection at a safe point is of the two younger generations
+(``gc.collect(1)``) by default: everything allocated since the previous one,
+which is where a loop's garbage is. Measured at the apexes of ``pogox run``
+(DAPC with the MHE, 100 hops, Python 3.11, a 2-core machine at load about 10):
+``gc.collect(1)`` p50 0.052 ms, max 0.092 ms; the full ``gc.collect()`` p50
+0.108 ms, max 36 ms (a full collection also empties the interpreter's free
+lists). The full collections freed nothing there (the loop makes no cyclic
+garbage) and the old generation held as many objects after either, so the
+younger collection costs no memory in that loop. A loop whose cycles outlive
+a safe point and die later (they are then in the old generation) needs
+``generation=2``.
 """
 
 from __future__ import annotations
@@ -31,15 +43,29 @@ def resident_mb() -> float:
 class CollectorAtSafePoints:
     """Context manager: the garbage collector frozen and off, collecting only when asked.
 
+    Parameters
+    ----------
+    generation : int
+        The oldest generation a safe-point collection collects: 0, 1 (the
+        default: the young objects) or 2 (a full collection).
+
     Attributes
     ----------
     collections : int
         Collections made at safe points.
     longest_ms : float
         The longest of them (ms).
+
+    Raises
+    ------
+    ValueError
+        For a generation other than 0, 1 or 2.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, generation: int = 1) -> None:
+        if generation not in (0, 1, 2):
+            raise ValueError(f"CollectorAtSafePoints: generation {generation!r} is not 0, 1 or 2")
+        self.generation = generation
         self.collections = 0
         self.longest_ms = 0.0
         self._was_enabled = False
@@ -51,9 +77,9 @@ class CollectorAtSafePoints:
         return self
 
     def collect(self) -> None:
-        """Collect the garbage made since the freeze (call at a safe point of the loop)."""
+        """Collect the young garbage (:attr:`generation`; call at a safe point of the loop)."""
         start = time.perf_counter()
-        gc.collect()
+        gc.collect(self.generation)
         self.longest_ms = max(self.longest_ms, (time.perf_counter() - start) * 1e3)
         self.collections += 1
 

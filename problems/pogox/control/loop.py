@@ -174,7 +174,11 @@ def run_closed_loop(
             "fell": fell,
             "real_time_factor": float(measurement.time / wall) if wall > 0 else float("nan"),
             "rss_mb": {"start": rss_start, "end": resident_mb()},
-            "gc": {"collections": collector.collections, "longest_ms": collector.longest_ms},
+            "gc": {
+                "generation": collector.generation,
+                "collections": collector.collections,
+                "longest_ms": collector.longest_ms,
+            },
         }
     )
     return RunResult(controller.name, metrics, log_path, score.step_ms.copy())
