@@ -11,13 +11,16 @@ take 100 ms, a pause a real-time link would notice.
 The collection at a safe point is of the two younger generations
 (``gc.collect(1)``) by default: everything allocated since the previous one,
 which is where a loop's garbage is. Measured at the apexes of ``pogox run``
-(DAPC with the MHE, 100 hops, Python 3.11, a 2-core machine at load about 10):
-``gc.collect(1)`` p50 0.052 ms, max 0.092 ms; the full ``gc.collect()`` p50
-0.108 ms, max 36 ms (a full collection also empties the interpreter's free
-lists). The full collections freed nothing there (the loop makes no cyclic
-garbage) and the old generation held as many objects after either, so the
-younger collection costs no memory in that loop. A loop whose cycles outlive
-a safe point and die later (they are then in the old generation) needs
+(DAPC with the MHE, 100 hops each, Python 3.11, a 2-core machine at load
+about 10), pause p50 / mean / max: ``gc.collect(0)`` 0.045 / 0.37 / 32 ms,
+``gc.collect(1)`` 0.052 / 0.055 / 0.092 ms, the full ``gc.collect()`` 0.108 /
+2.3 / 36 ms (a full collection also empties the interpreter's free lists;
+the maxima of many milliseconds are the process preempted on the loaded
+machine). No collection freed anything there (the loop makes no cyclic
+garbage); after ``gc.collect(1)`` the old generation held as many objects
+as after full ones (193,942 and 194,018), after ``gc.collect(0)`` 11,000
+more (survivors pile up in the middle generation). A loop whose cycles
+outlive a safe point and die later (in the old generation by then) needs
 ``generation=2``.
 """
 
