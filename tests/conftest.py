@@ -14,18 +14,21 @@ import pytest
 import scipy.signal
 from hypothesis import HealthCheck, settings
 
+from tests.budget import DEFAULT_EXAMPLES
+
 # derandomize: the examples are a fixed function of each test, so CI and every
 # developer run the same cases (no flaky failures from a random draw); no
 # example database, so a local failure cannot replay somewhere else.
 settings.register_profile(
     "default",
     deadline=None,
-    max_examples=40,
+    max_examples=DEFAULT_EXAMPLES,
     derandomize=True,
     database=None,
     suppress_health_check=[HealthCheck.too_slow],
 )
-# `make test-fast` (--hypothesis-profile fast): the same cases, fewer of them
+# `make test-fast` (--hypothesis-profile fast): the same cases, fewer of them (a test's
+# own count is given through tests.budget.examples, which scales it to the profile)
 settings.register_profile("fast", parent=settings.get_profile("default"), max_examples=10)
 settings.load_profile("default")
 

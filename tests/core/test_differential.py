@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from hypothesis import assume, given, settings
 
+from tests.budget import examples
 from tests.differential.judge import GENERIC, NATIVE, Outcome, run_spec
 from tests.differential.spec import ProblemSpec, problem_specs
 
@@ -27,7 +28,7 @@ def _report(outcome: Outcome) -> str:
     return "\n".join(lines)
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 @given(problem_specs(max_schedules=2))
 def test_native_backends_in_both_forms_agree_with_the_reference(spec: ProblemSpec) -> None:
     outcome = run_spec(spec, NATIVE)
@@ -35,7 +36,7 @@ def test_native_backends_in_both_forms_agree_with_the_reference(spec: ProblemSpe
     assert not outcome.failures, _report(outcome)
 
 
-@settings(max_examples=20)
+@settings(max_examples=examples(20))
 @given(problem_specs(horizon=(2, 8), max_schedules=2))
 def test_cvxpy_and_qpsolvers_backends_agree_or_say_inaccurate(spec: ProblemSpec) -> None:
     outcome = run_spec(spec, GENERIC)

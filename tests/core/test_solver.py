@@ -15,6 +15,7 @@ from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile import ParameterError, compile_problem
 from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
+from tests.budget import examples
 from tests.core.hybrid_problems import RandomHybrid
 from tests.core.test_backends import TIGHT
 
@@ -32,7 +33,7 @@ schedules = st.lists(st.sampled_from(["free", "coupled"]), min_size=6, max_size=
 
 
 @pytest.mark.parametrize(("solver", "form"), SOLVERS)
-@settings(max_examples=12)
+@settings(max_examples=examples(12))
 @given(seed=st.integers(0, 2**31), schedule=schedules)
 def test_every_backend_matches_the_direct_cvxpy_model(
     solver: str, form: str, seed: int, schedule: list[str]

@@ -19,6 +19,7 @@ from problems.pogox.checks.predict import nrmse, prediction_check, rolling_forec
 from problems.pogox.data.collect import CollectionConfig, collect
 from problems.pogox.ground.spring_damper import SpringDamperModel
 from problems.pogox.robot.terrains import make_terrain
+from tests.budget import examples
 
 REPORT_KEYS = {
     "terrain",
@@ -31,7 +32,7 @@ REPORT_KEYS = {
 }
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(
     stiffness=st.floats(10.0, 5e3),
     damping=st.floats(0.0, 50.0),

@@ -75,6 +75,7 @@ def uninterrupted() -> dict[str, np.ndarray]:
     return collect(make_terrain("rigid"), KILL_CONFIG, progress=False).samples
 
 
+@pytest.mark.integration  # a `pogox collect` subprocess, stopped and resumed
 @pytest.mark.parametrize("signal_number", [signal.SIGINT, signal.SIGKILL], ids=["INT", "KILL"])
 def test_killed_collect_keeps_its_finished_cycles_and_resumes(
     tmp_path: Path,
@@ -215,6 +216,7 @@ def planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return data, root / "plan"
 
 
+@pytest.mark.integration  # each case runs the DAMP planning pipeline again
 @pytest.mark.parametrize("case", PLAN_DAMAGE)
 def test_damaged_plan_is_named_and_planned_anew(
     planned: tuple[Path, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str

@@ -60,6 +60,9 @@ from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import OFFBOARD
 from tests.px4.faults import HEARTBEAT_ID, NO_FAULTS, SILENCE, FaultProxy, Faults
 
+# PX4 over MAVLink in real time: each case flies seconds of wall time whatever the machine
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
 DT = 0.01

@@ -26,6 +26,9 @@ from mavsdk.plugins.info import Info  # noqa: E402
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+# MAVSDK against the loopback over MAVLink in real time (seconds of wall time)
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY, MAX_THRUST = 1.0, 9.81, 25.0
 THRUST = ThrustModel(MAX_THRUST)
 #: Generous bounds for a loaded machine; every wait returns as soon as its condition holds.
