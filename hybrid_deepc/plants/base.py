@@ -30,6 +30,10 @@ from hybrid_deepc.errors import HybridDeepcError
 #: A channel's reading: a number, or an array for a vector sensor.
 Reading = float | FloatArray
 
+#: The ``"attitude"`` of a body that only moves vertically: the identity quaternion.
+UPRIGHT: FloatArray = np.array([1.0, 0.0, 0.0, 0.0])
+UPRIGHT.setflags(write=False)
+
 #: The channels of a body on the vertical, with their units:
 #:
 #: * ``"z"``: height of the body's centre of mass above the nominal ground (m);
@@ -43,10 +47,6 @@ Reading = float | FloatArray
 #:   (:data:`UPRIGHT` for a body that does not turn);
 #: * ``"range_m"``: a downward range sensor's reading (m; NaN out of range;
 #:   absent without such a sensor).
-#: The ``"attitude"`` of a body that only moves vertically: the identity quaternion.
-UPRIGHT: FloatArray = np.array([1.0, 0.0, 0.0, 0.0])
-UPRIGHT.setflags(write=False)
-
 VERTICAL_CHANNELS = ("z", "zdot", "accel_z", "contact", "leg_compression", "attitude", "range_m")
 
 
