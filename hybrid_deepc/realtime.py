@@ -19,9 +19,12 @@ the maxima of many milliseconds are the process preempted on the loaded
 machine). No collection freed anything there (the loop makes no cyclic
 garbage); after ``gc.collect(1)`` the old generation held as many objects
 as after full ones (193,942 and 194,018), after ``gc.collect(0)`` 11,000
-more (survivors pile up in the middle generation). A loop whose cycles
-outlive a safe point and die later (in the old generation by then) needs
-``generation=2``.
+more (survivors pile up in the middle generation). Over 950 hops (205,360
+steps, ``hybrid-deepc bench-soak``) the loop's resident memory grew 4.10 MB
+with ``gc.collect(1)`` and 3.77 MB with full collections (1.6 MB of either
+the step-time record); the longest apex collection was 40 ms in both runs
+(preemption). A loop whose cycles outlive a safe point and die later (in the
+old generation by then) needs ``generation=2``.
 """
 
 from __future__ import annotations
