@@ -226,7 +226,16 @@ def link_line(result: RunResult) -> str | None:
 
 
 def execute(args: argparse.Namespace) -> tuple[RunResult, TrackedHop, Path]:
-    """The closed loop of ``pogox run``: its result, the hop it tracked and the output folder."""
+    """The closed loop of ``pogox run`` (the options of :func:`add_run_arguments`).
+
+    Returns
+    -------
+    result : RunResult
+    reference : TrackedHop
+        The hop tracked.
+    out : pathlib.Path
+        The output folder.
+    """
     references, models, out = prepare(args)
     plan = args.reference if args.reference == "recorded" else args.plan_model
     reference = references[plan]
@@ -373,6 +382,12 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "run", help="closed loop of one controller in MuJoCo or over PX4"
     )
+    add_run_arguments(parser)
+    parser.set_defaults(handler=run)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``pogox run`` (the controller, the plan, :func:`_add_common`'s)."""
     parser.add_argument("--controller", choices=CONTROLLERS, default="dapc")
     parser.add_argument(
         "--plan-model",
@@ -381,7 +396,6 @@ def register_run(subparsers: argparse._SubParsersAction) -> None:
         help="the plan to track: DAMP's (default) or the spring-damper plan",
     )
     _add_common(parser)
-    parser.set_defaults(handler=run)
 
 
 def register_compare(subparsers: argparse._SubParsersAction) -> None:
