@@ -124,9 +124,9 @@ def add_listed(
     help: str,
     missing: MissingExtraError | None,
 ) -> None:
-    """List command ``name``, not run this time, with its ``help`` (or its missing extra)."""
+    """List command ``name``, not run this time, with its ``help`` (and its missing extra)."""
     if missing is not None:
-        add_unavailable(subparsers, name, missing)
+        add_unavailable(subparsers, name, missing, help)
     else:
         subparsers.add_parser(name, help=help, add_help=False)
 
@@ -135,14 +135,16 @@ def add_unavailable(
     subparsers: argparse._SubParsersAction[argparse.ArgumentParser],
     name: str,
     missing: MissingExtraError,
+    help: str | None = None,
 ) -> None:
     """Add command ``name`` whose module needs an extra that is not installed.
 
-    It takes any arguments and fails with ``missing`` (one line, exit status 2).
+    It is listed with its ``help`` line, when declared, and the missing extra; it
+    takes any arguments and fails with ``missing`` (one line, exit status 2).
     """
     parser = subparsers.add_parser(
         name,
-        help=f"(not installed) {missing}",
+        help=f"(not installed) {missing}" if help is None else f"{help} (not installed: {missing})",
         add_help=False,
         prefix_chars="\0",  # no options: every argument, "--help" included, is taken as is
     )

@@ -191,7 +191,7 @@ def test_commands_without_their_extra_stay_listed() -> None:
     assert result.returncode == 0, result.stderr
     for command in ("bench", "bench-mhe", "bench-predictors", "lti-demo", "pogox"):
         assert re.search(rf"^    {command}\b", result.stdout, flags=re.M), command
-    assert "pip install 'hybrid-deepc[pogox]'" in result.stdout
+    assert "pip install 'hybrid-deepc[pogox]'" in " ".join(result.stdout.split())  # as wrapped
 
 
 def _requirement_names(extra: str, extras: dict[str, list[str]]) -> set[str]:
