@@ -220,15 +220,7 @@ class DaqpBackend(QPBackend):
             return self.solve()  # reports the failed update
         x_daqp, objective, flag, info = model.solve()
         call_time = time.perf_counter() - start
-        solution = self._result(
-            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
-            x_daqp,
-            info["lam"],
-            int(info["iterations"]),
-            float(info["solve_time"]),
-            objective=float(objective),
-            raw_status=int(flag),
-        ).reorder(self._unpermute, self._unorder, self._scale)
+        solution = self._native_result(x_daqp, objective, flag, info)
         solution.call_time, self._call_s = call_time, 0.0
         return solution
 
@@ -274,7 +266,15 @@ class DaqpBackend(QPBackend):
                 float(info["solve_time"]),
                 raw_status=int(flag),
             )
-        # x and y stay in DAQP's order until read; the objective is DAQP's own
+        return self._native_result(x_daqp, objective, flag, info)
+
+    def _native_result(
+        self, x_daqp: FloatArray, objective: float, flag: int, info: dict[str, Any]
+    ) -> QPSolution:
+        """The solution of ``Model.solve``'s outputs: x and y stay in DAQP's order until read.
+
+        The objective is DAQP's own.
+        """
         return self._result(
             _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
             x_daqp,
