@@ -9,9 +9,7 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -34,20 +32,11 @@ from problems.pogox.data.dataset import (
 )
 from problems.pogox.planning import hop_plan
 from problems.pogox.robot.terrains import make_terrain
+from tests.interrupt import interrupt_after
 
 CYCLES = 9
 KILL_CONFIG = CollectionConfig(cycles=CYCLES)
 SMALL = CollectionConfig(cycles=7)
-
-
-def default_interrupt() -> None:
-    """In the child before exec: SIGINT handled by default.
-
-    A shell without job control starts background commands with SIGINT ignored,
-    and a Python started so ignores Ctrl-C for good (no KeyboardInterrupt): a
-    test run from such a job would see the collection finish, not interrupted.
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def committed_cycles(folder: Path) -> int:
@@ -89,37 +78,18 @@ def test_killed_collect_keeps_its_finished_cycles_and_resumes(
     command = [sys.executable, "-m", "hybrid_deepc.cli", "pogox", "collect", "--terrain", "rigid"]
     command += ["--cycles", str(CYCLES), "--out", str(out), "--no-progress"]
     # A rigid-floor cycle can take only milliseconds on a quiet machine: the child is
-    # stopped (SIGSTOP) at a random moment after its commit `after`, then sent the signal.
-    # An attempt in which it had already committed every cycle is not an interruption
-    # and is tried again, with less delay (bounded).
-    for attempt, delay in enumerate([float(rng.uniform(0.0, 0.2)), 0.05, 0.0, 0.0, 0.0]):
-        moment = f"killed {delay:.3f} s after commit {after} (attempt {attempt + 1})"
-        shutil.rmtree(out, ignore_errors=True)
-        process = subprocess.Popen(
-            command,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            preexec_fn=default_interrupt,
-        )
-        try:
-            deadline = time.monotonic() + 300
-            while committed_cycles(out) < after and process.poll() is None:
-                assert time.monotonic() < deadline, "the collection made no progress"
-                time.sleep(0.01)
-            time.sleep(delay)
-            process.send_signal(signal.SIGSTOP)
-            if process.poll() is None and committed_cycles(out) < CYCLES:
-                process.send_signal(signal_number)
-                process.send_signal(signal.SIGCONT)
-                _, stderr = process.communicate(timeout=120)
-                break
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
-    else:
-        pytest.fail("the collection finished every time before it could be interrupted")
-    assert process.returncode == (130 if signal_number == signal.SIGINT else -9), (moment, stderr)
+    # stopped at a random moment after its commit `after`, then signalled (bounded retries).
+    moment, returncode, stderr = interrupt_after(
+        command,
+        lambda: committed_cycles(out),
+        after,
+        CYCLES,
+        signal_number,
+        [float(rng.uniform(0.0, 0.2)), 0.05, 0.0, 0.0, 0.0],
+        lambda: shutil.rmtree(out, ignore_errors=True),
+        "commit",
+    )
+    assert returncode == (130 if signal_number == signal.SIGINT else -9), (moment, stderr)
     kept = assert_consistent(out)
     assert after <= kept < CYCLES, moment
     appended = []

@@ -20,7 +20,7 @@ from hybrid_deepc.sweep import backends
 from hybrid_deepc.sweep.engine import run_sweep
 from hybrid_deepc.sweep.grid import SweepSpec
 from hybrid_deepc.sweep.store import ResultStore, read_table
-from tests.pogox.test_storage import default_interrupt
+from tests.interrupt import default_interrupt
 from tests.sweep.cells import CRASH
 
 pytestmark = pytest.mark.integration

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +13,7 @@ import pytest
 from hybrid_deepc.cli import main
 from hybrid_deepc.sweep.store import ResultStore
 from problems.lti.demo import sweep_cell
-from tests.pogox.test_storage import default_interrupt
+from tests.interrupt import interrupt_after
 
 pytestmark = pytest.mark.integration
 
@@ -33,38 +31,19 @@ def test_killed_sweep_keeps_its_rows_and_the_rerun_runs_only_the_missing_cells(
     out = tmp_path / "out"
     arguments = [*SWEEP, "--out", str(out)]
     store = ResultStore(out)
-    # The child is stopped (SIGSTOP) at a random moment after its row `after`, then
-    # signalled; an attempt in which every row was already written is tried again.
-    for attempt, delay in enumerate([float(rng.uniform(0.0, 0.3)), 0.05, 0.0, 0.0]):
-        moment = f"signalled {delay:.3f} s after row {after} (attempt {attempt + 1})"
-        process = subprocess.Popen(
-            [sys.executable, "-m", "hybrid_deepc.cli", *arguments, "--force", *COMMAND],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            preexec_fn=default_interrupt,
-        )
-        try:
-            deadline = time.monotonic() + 300
-            while len(store.rows()) < after and process.poll() is None:
-                assert time.monotonic() < deadline, "the sweep made no progress"
-                time.sleep(0.01)
-            time.sleep(delay)
-            process.send_signal(signal.SIGSTOP)
-            if process.poll() is None and len(store.rows()) < CELLS:
-                process.send_signal(signal_number)
-                process.send_signal(signal.SIGCONT)
-                _, stderr = process.communicate(timeout=120)
-                break
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
-        for path in store.rows_folder.glob("*.json"):
-            path.unlink()
-    else:
-        pytest.fail("the sweep finished every time before it could be interrupted")
+    # The child is stopped at a random moment after its row `after`, then signalled.
+    moment, returncode, stderr = interrupt_after(
+        [sys.executable, "-m", "hybrid_deepc.cli", *arguments, "--force", *COMMAND],
+        lambda: len(store.rows()),
+        after,
+        CELLS,
+        signal_number,
+        [float(rng.uniform(0.0, 0.3)), 0.05, 0.0, 0.0],
+        lambda: [path.unlink() for path in store.rows_folder.glob("*.json")],
+        "row",
+    )
     expected_status = 130 if signal_number == signal.SIGINT else -signal.SIGKILL
-    assert process.returncode == expected_status, (moment, stderr.decode())
+    assert returncode == expected_status, (moment, stderr)
     kept = store.rows()
     assert after <= len(kept) < CELLS, moment
     assert main([*arguments, "--json", *COMMAND]) == 0
