@@ -49,6 +49,27 @@ def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def fingerprint(value: object, digits: int = 16) -> str:
+    """Content address of a JSON-ready ``value``: the SHA-256 of its canonical JSON.
+
+    Canonical: keys sorted, the default separators, so equal values (dicts in
+    any key order, tuples and lists alike) have equal fingerprints. The key of
+    a sweep cell and the folder of a cached dataset are fingerprints.
+
+    Parameters
+    ----------
+    value : object
+        Anything :func:`json.dumps` writes.
+    digits : int
+        Hex digits kept (the first ones; 16 by default).
+
+    Returns
+    -------
+    str
+    """
+    return sha256_bytes(json.dumps(value, sort_keys=True).encode())[:digits]
+
+
 def sha256_file(path: str | Path) -> str:
     """SHA-256 of the file at ``path`` (hex), read in 1 MiB blocks."""
     digest = hashlib.sha256()

@@ -12,13 +12,13 @@ option wins, so an axis overrides the same option written in the command). A
     controller = ["dapc", "sd-mpc"]
     seed = [0, 1, 2, 3]
 
-Each cell has a fingerprint, the SHA-256 of its command words and repeat
-index: the key of its result row, by which a rerun skips finished cells.
+Each cell has a fingerprint (:func:`~hybrid_deepc.io.fingerprint` of its
+command words and repeat index): the key of its result row, by which a
+rerun skips finished cells.
 """
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import json
 import re
@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hybrid_deepc.errors import SweepError
+from hybrid_deepc.io import fingerprint
 
 #: Axis names: option names without their leading dashes.
 AXIS_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
@@ -58,8 +59,7 @@ class Cell:
     @property
     def key(self) -> str:
         """Fingerprint: the first 16 hex digits of the SHA-256 of the words and repeat."""
-        text = json.dumps({"command": list(self.command), "repeat": self.repeat})
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return fingerprint({"command": list(self.command), "repeat": self.repeat})
 
     def label(self) -> str:
         """The axis values, ``controller=dapc seed=0`` (and the repeat when there are several)."""

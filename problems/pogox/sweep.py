@@ -5,9 +5,11 @@ and returns the JSON object ``pogox run --json`` prints (no plots).
 :func:`run_shared` names what the cell reads from the caches: the terrain's
 dataset (without ``--data``; collected when missing, stage 0) and the DAMP
 and spring-damper plans for its apex (with ``--reference damp``; planned when
-missing or stale, stage 1). Their fingerprints are what the caches check:
-the dataset folder and the terrain with its parameters; the plan folder, the
-dataset folder and the apex (the plan cache itself also checks the data's
+missing or stale, stage 1). Their cache folders are content-addressed by the
+data's settings (the terrain with its parameters and the collection
+settings: :func:`~problems.pogox.data.collect.default_folder`), and their
+fingerprints are what the caches check: the dataset folder; the plan folder,
+the dataset folder and the apex (the plan cache itself also checks the data's
 SHA-256 and the ground models). A ``pogox plan`` cell
 (:func:`plan_cell`: the report ``pogox plan --json`` prints) needs the
 dataset alone.
@@ -26,8 +28,8 @@ from problems.pogox.commands import plan as plan_command
 from problems.pogox.commands import run as run_command
 from problems.pogox.commands.options import dataset_from_args, terrain_from_args
 from problems.pogox.control.reference import default_plan_folder, planned_hops
-from problems.pogox.data.collect import default_folder, ensure_dataset
-from problems.pogox.robot.terrains import DEFAULT_TERRAIN, terrain_parameters
+from problems.pogox.data.collect import collection_key, default_folder, ensure_dataset
+from problems.pogox.data.dataset import load_dataset
 
 
 def parse_run(options: Sequence[str]) -> argparse.Namespace:
@@ -62,9 +64,7 @@ PARSERS = {"run": parse_run, "plan": parse_plan}
 
 def produce_dataset(command: str, options: tuple[str, ...]) -> None:
     """The dataset a ``pogox COMMAND`` with these options reads, collected if missing."""
-    args = PARSERS[command](options)
-    terrain = args.terrain or DEFAULT_TERRAIN
-    ensure_dataset(terrain_from_args(args), default_folder(terrain), progress=False)
+    ensure_dataset(terrain_from_args(PARSERS[command](options)), progress=False)
 
 
 def produce_plans(options: tuple[str, ...]) -> None:
@@ -75,38 +75,52 @@ def produce_plans(options: tuple[str, ...]) -> None:
 
 
 def dataset_work(command: str, options: Sequence[str]) -> list[SharedWork]:
-    """The dataset a ``pogox COMMAND`` cell reads from its default folder (none with ``--data``)."""
+    """The dataset a ``pogox COMMAND`` cell reads from its cache folder (none with ``--data``).
+
+    The folder is content-addressed (:func:`~problems.pogox.data.collect.default_folder`:
+    the terrain and the settings key of the data), so the folder is the fingerprint.
+    """
     args = PARSERS[command](options)
     if args.data is not None:
         return []
-    terrain = args.terrain or DEFAULT_TERRAIN
+    terrain = terrain_from_args(args)
     folder = default_folder(terrain)
-    parameters = terrain_parameters(terrain_from_args(args))
     return [
         SharedWork(
-            "pogox-dataset:" + json.dumps({"folder": str(folder), "terrain": parameters}),
+            f"pogox-dataset:{folder}",
             folder.resolve(),
             0,
-            f"dataset {terrain} ({folder})",
+            f"dataset {terrain.name} ({folder})",
             partial(produce_dataset, command, tuple(options)),
         )
     ]
 
 
 def run_shared(options: Sequence[str]) -> list[SharedWork]:
-    """The dataset (stage 0) and the plans (stage 1) a ``pogox run`` cell needs made first."""
+    """The dataset (stage 0) and the plans (stage 1) a ``pogox run`` cell needs made first.
+
+    The plans' default folder names the settings key of their data: that of
+    the cache folder, or of the ``--data`` dataset (read here).
+    """
     args = parse_run(options)
     works = dataset_work("run", options)
     if args.reference == "damp":
-        data_folder = Path(args.data) if args.data else default_folder(args.terrain)
-        plan_folder = Path(args.plan) if args.plan else default_plan_folder(args.terrain, args.apex)
+        terrain = terrain_from_args(args)
+        data_folder = Path(args.data) if args.data else default_folder(terrain)
+        if args.plan:
+            plan_folder = Path(args.plan)
+        elif args.data:
+            data = load_dataset(data_folder)
+            plan_folder = default_plan_folder(data.terrain, data.settings_key, args.apex)
+        else:
+            plan_folder = default_plan_folder(terrain.name, collection_key(terrain), args.apex)
         fingerprint = {"plan": str(plan_folder), "data": str(data_folder), "apex": args.apex}
         works.append(
             SharedWork(
                 "pogox-plan:" + json.dumps(fingerprint),
                 plan_folder.resolve(),
                 1,
-                f"plans {args.terrain} apex {args.apex} ({plan_folder})",
+                f"plans {terrain.name} apex {args.apex} ({plan_folder})",
                 partial(produce_plans, tuple(options)),
             )
         )

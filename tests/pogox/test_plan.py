@@ -336,7 +336,10 @@ def test_cached_plan_is_reused_only_for_the_same_data(
     both = planned_hops(dataset, data, 1.3, plans, progress=False)
     assert both["spring-damper"].plan.info["ground_model"]["name"] == "spring-damper"
     assert "planned now" not in both["spring-damper"].source
-    assert default_plan_folder("mattress", 1.3) == Path("runs/pogox-plan/mattress/apex-1.30")
+    key = dataset.settings_key
+    assert default_plan_folder("mattress", key, 1.3) == Path(
+        "runs/pogox-plan/mattress", key, "apex-1.30"
+    )
     again = damp_reference(dataset, data, 1.3, plans, progress=False)
     assert "planned now" not in again.source
     np.testing.assert_array_equal(again.plan.z, first.plan.z)

@@ -6,7 +6,10 @@ from pathlib import Path
 
 import pytest
 
-from hybrid_deepc.cli import main
+from hybrid_deepc.sweep.shared import unique
+from problems.pogox.data.collect import CollectionConfig, collect, collection_key
+from problems.pogox.data.dataset import load_dataset
+from problems.pogox.robot.terrains import make_terrain
 from problems.pogox.sweep import plan_shared, run_shared
 
 
@@ -16,8 +19,9 @@ def test_a_run_needs_its_dataset_then_its_plans(
     monkeypatch.chdir(tmp_path)
     dataset, plans = run_shared(["--terrain", "flex", "--apex", "1.0"])
     assert (dataset.stage, plans.stage) == (0, 1)
-    assert dataset.target == tmp_path / "runs" / "pogox" / "flex"
-    assert plans.target == tmp_path / "runs" / "pogox-plan" / "flex" / "apex-1.00"
+    key = collection_key(make_terrain("flex"))
+    assert dataset.target == tmp_path / "runs" / "pogox" / "flex" / key
+    assert plans.target == tmp_path / "runs" / "pogox-plan" / "flex" / key / "apex-1.00"
     assert run_shared(["--terrain", "flex", "--cycles", "3"])[0].key == dataset.key
     assert run_shared(["--terrain", "flex", "--terrain-param", "young=2500"])[0].key != dataset.key
     (recorded,) = run_shared(["--terrain", "flex", "--reference", "recorded"])
@@ -27,11 +31,30 @@ def test_a_run_needs_its_dataset_then_its_plans(
     assert plan_data.key == dataset.key
 
 
-def test_two_stiffnesses_in_one_dataset_folder_are_refused_before_anything_runs(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+def test_two_stiffnesses_get_their_own_dataset_and_plan_folders(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:
-    arguments = ["sweep", "--backend", "serial", "--out", str(tmp_path / "out")]
-    arguments += ["--grid", "terrain-param=stiffness=800,stiffness=900", "--", "pogox", "run"]
-    assert main(arguments) == 2
-    assert "different contents in one cache folder" in capsys.readouterr().err
-    assert not (tmp_path / "out").exists()
+    monkeypatch.chdir(tmp_path)
+    soft, stiff = (
+        run_shared(["--terrain", "mattress", "--terrain-param", f"stiffness={value}"])
+        for value in (800, 900)
+    )
+    assert soft[0].target != stiff[0].target and soft[1].target != stiff[1].target
+    assert soft[1].target.parent.name == soft[0].target.name
+    stages = unique([*soft, *stiff])
+    assert [len(stage) for stage in stages] == [2, 2]
+    same = run_shared(["--terrain", "mattress", "--terrain-param", "stiffness=800.0"])
+    assert [work.key for work in same] == [work.key for work in soft]
+
+
+def test_a_plan_from_named_data_is_keyed_by_its_settings(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    data = tmp_path / "data"
+    collect(
+        make_terrain("rigid"), CollectionConfig(cycles=2, heights=(1.2, 1.3)), data, progress=False
+    )
+    (plans,) = run_shared(["--terrain", "rigid", "--data", str(data)])
+    key = load_dataset(data).settings_key
+    assert plans.target == tmp_path / "runs" / "pogox-plan" / "rigid" / key / "apex-1.30"

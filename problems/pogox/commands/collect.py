@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         noise=MeasurementNoise(args.noise_position, args.noise_velocity, args.noise_acceleration),
     )
-    out = Path(args.out) if args.out else default_folder(terrain.name)
+    out = Path(args.out) if args.out else default_folder(terrain, config)
     start = time.perf_counter()
     try:
         dataset = collect(
@@ -70,7 +70,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--noise-acceleration", type=float, default=0.0, help="accelerometer noise std (m/s^2)"
     )
-    parser.add_argument("--out", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument(
+        "--out",
+        help="dataset folder (default runs/pogox/<terrain>/<key>, <key> the fingerprint of "
+        "every setting that changes the data)",
+    )
     parser.add_argument(
         "--restart",
         action="store_true",

@@ -12,7 +12,13 @@ from pathlib import Path
 
 from problems.pogox.data.collect import default_folder, ensure_dataset
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
-from problems.pogox.robot.terrains import DEFAULT_TERRAIN, TERRAINS, Terrain, make_terrain
+from problems.pogox.robot.terrains import (
+    DEFAULT_TERRAIN,
+    TERRAINS,
+    Terrain,
+    make_terrain,
+    terrain_parameters,
+)
 from problems.pogox.types import PogoXError
 
 
@@ -35,23 +41,25 @@ def add_terrain_arguments(
     )
 
 
-def terrain_from_args(args: argparse.Namespace) -> Terrain:
-    """The terrain selected by :func:`add_terrain_arguments` options (default if none named)."""
+def terrain_from_args(args: argparse.Namespace, default: str = DEFAULT_TERRAIN) -> Terrain:
+    """The terrain selected by :func:`add_terrain_arguments` options (``default`` if none named)."""
     overrides = {}
     for item in args.terrain_param:
         key, sep, value = item.partition("=")
         if not sep:
             raise PogoXError(f"--terrain-param expects KEY=VALUE, got {item!r}")
         overrides[key.strip()] = value.strip()
-    return make_terrain(args.terrain or DEFAULT_TERRAIN, overrides)
+    return make_terrain(args.terrain or default, overrides)
 
 
 def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[PogoXDataset, Path]:
     """The dataset a command's ``--data`` / ``--terrain`` options name, and its folder.
 
-    Without ``--data`` the terrain's default folder is used and collected first
-    if missing (:func:`ensure_dataset`). With ``--data`` the folder must hold a
-    dataset; a ``--terrain`` given as well must match it.
+    Without ``--data`` the cache folder of the terrain with its
+    ``--terrain-param`` values and the default collection settings is used,
+    collected first if missing (:func:`ensure_dataset`, :func:`default_folder`).
+    With ``--data`` the folder must hold a dataset; a ``--terrain`` given as
+    well must match it, and so must the ``--terrain-param`` values.
 
     Raises
     ------
@@ -60,8 +68,9 @@ def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[
         error when ``--data`` holds no dataset.
     """
     if args.data is None:
-        folder = default_folder(args.terrain or DEFAULT_TERRAIN)
-        return ensure_dataset(terrain_from_args(args), folder, progress), folder
+        terrain = terrain_from_args(args)
+        folder = default_folder(terrain)
+        return ensure_dataset(terrain, folder, progress), folder
     folder = Path(args.data)
     dataset = load_dataset(folder)
     if args.terrain is not None and args.terrain != dataset.terrain:
@@ -69,6 +78,15 @@ def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[
             f"--terrain {args.terrain} does not match the dataset in {folder} "
             f"(collected on '{dataset.terrain}')"
         )
+    if args.terrain_param:
+        wanted = json.loads(
+            json.dumps(terrain_parameters(terrain_from_args(args, dataset.terrain)))
+        )
+        if wanted != dataset.meta["terrain"]:
+            raise PogoXError(
+                f"--terrain-param {' '.join(args.terrain_param)} does not match the dataset in "
+                f"{folder} (collected on {dataset.meta['terrain']})"
+            )
     return dataset, folder
 
 

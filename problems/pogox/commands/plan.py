@@ -62,7 +62,10 @@ def plan_from_args(args: argparse.Namespace) -> tuple[PlanningResult, dict[str, 
         lambda_g=args.lambda_g,
         lambda_y=args.lambda_y,
     )
-    out = Path(args.out) if args.out else default_plan_folder(result.terrain, result.apex)
+    if args.out:
+        out = Path(args.out)
+    else:
+        out = default_plan_folder(result.terrain, dataset.settings_key, result.apex)
     return result, write_outputs(result, out, folder), out
 
 
@@ -106,8 +109,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_terrain_arguments(parser, default=None)
     parser.add_argument(
         "--data",
-        help="dataset folder (default runs/pogox/<terrain>, collected with the default settings "
-        "and --terrain-param if missing)",
+        help="dataset folder (default runs/pogox/<terrain>/<key>, collected with the default "
+        "settings and --terrain-param if missing)",
     )
     parser.add_argument(
         "--n2-range",
@@ -140,7 +143,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="also solve every N2 of the range and report the exhaustive optimum",
     )
     parser.add_argument(
-        "--out", help="output folder (default runs/pogox-plan/<terrain>/apex-<apex>)"
+        "--out", help="output folder (default runs/pogox-plan/<terrain>/<key>/apex-<apex>)"
     )
     parser.add_argument("--json", action="store_true", help="print the report as one JSON line")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")

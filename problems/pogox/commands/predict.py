@@ -64,8 +64,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_terrain_arguments(parser, default=None)
     parser.add_argument(
         "--data",
-        help="dataset folder (default runs/pogox/<terrain>, collected with the default settings "
-        "and --terrain-param if missing)",
+        help="dataset folder (default runs/pogox/<terrain>/<key>, collected with the default "
+        "settings and --terrain-param if missing)",
     )
     parser.add_argument("--t-ini", type=int, default=30, help="history length (samples)")
     parser.add_argument("--horizon", type=int, default=10, help="prediction horizon (samples)")

@@ -159,9 +159,14 @@ PLANS = ("damp", "spring-damper")
 PLAN_LABELS = {"damp": "DAMP", "spring-damper": "spring-damper", "recorded": "recorded"}
 
 
-def default_plan_folder(terrain: str, apex: float) -> Path:
-    """Where ``pogox plan`` writes by default: ``runs/pogox-plan/<terrain>/apex-<apex>``."""
-    return Path("runs") / "pogox-plan" / terrain / f"apex-{apex:.2f}"
+def default_plan_folder(terrain: str, data_key: str, apex: float) -> Path:
+    """Where ``pogox plan`` writes by default: ``runs/pogox-plan/<terrain>/<key>/apex-<apex>``.
+
+    ``data_key`` is the settings key of the dataset planned from
+    (:attr:`~problems.pogox.data.dataset.PogoXDataset.settings_key`, the name of
+    its cache folder), so plans from data of other settings never share a folder.
+    """
+    return Path("runs") / "pogox-plan" / terrain / data_key / f"apex-{apex:.2f}"
 
 
 def _cached(folder: Path, dataset_folder: Path, apex: float, model: dict[str, Any]) -> bool:
@@ -191,7 +196,7 @@ def planned_hops(
     """The DAMP and the spring-damper plans for ``apex`` (m) from this dataset, by :data:`PLANS`.
 
     The plans in ``plan_folder`` (default :func:`default_plan_folder`: one
-    folder per terrain and apex; the spring-damper plan in its
+    folder per terrain, data settings and apex; the spring-damper plan in its
     ``spring_damper/``) are reused when they were made for the same apex from
     the same data (the dataset folder and the fingerprint of its samples,
     :func:`dataset_fingerprint`) with the ground models that would be fitted
@@ -201,7 +206,10 @@ def planned_hops(
     altered, a manifest missing or of another schema) gives one warning
     naming the file and is planned anew.
     """
-    folder = default_plan_folder(dataset.terrain, apex) if plan_folder is None else plan_folder
+    if plan_folder is None:
+        folder = default_plan_folder(dataset.terrain, dataset.settings_key, apex)
+    else:
+        folder = plan_folder
     folders = {"damp": folder, "spring-damper": folder / "spring_damper"}
     models = {
         "damp": DataAugmentedGround.from_dataset(dataset).describe(),

@@ -9,7 +9,6 @@ cycle by cycle. The run is a pure function of its configuration and seed.
 from __future__ import annotations
 
 import dataclasses
-import json
 import platform
 import sys
 from contextlib import nullcontext
@@ -23,11 +22,18 @@ from tqdm import tqdm
 
 from hybrid_deepc import __version__
 from hybrid_deepc.errors import CacheError
-from hybrid_deepc.io import warn_recompute
+from hybrid_deepc.io import MANIFEST_NAME, warn_recompute
 from hybrid_deepc.plants.base import GroundTruth
 from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoPlant
 from problems.pogox.control.pd import ControlOutput, PDGains, PDHeightController, height_schedule
-from problems.pogox.data.dataset import FIELDS, DatasetWriter, PogoXDataset, load_dataset
+from problems.pogox.data.dataset import (
+    FIELDS,
+    DatasetWriter,
+    PogoXDataset,
+    data_settings,
+    load_dataset,
+    settings_key,
+)
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain, terrain_parameters
@@ -271,7 +277,7 @@ def collect(
 
 
 def _resumable(out: Path, meta: dict[str, Any]) -> PogoXDataset | None:
-    """The dataset in ``out`` if it was made with the settings in ``meta`` (versions aside)."""
+    """The dataset in ``out`` if it was made with the settings in ``meta`` (its ``SETTINGS``)."""
     try:
         stored = load_dataset(out, allow_empty=True)
     except CacheError as error:
@@ -279,8 +285,7 @@ def _resumable(out: Path, meta: dict[str, Any]) -> PogoXDataset | None:
         return None
     except PogoXError:
         return None
-    settings = json.loads(json.dumps({k: v for k, v in meta.items() if k != "versions"}))
-    if {k: stored.meta.get(k) for k in settings} != settings:
+    if data_settings(stored.meta) != data_settings(meta):
         message = f"the dataset in {out} was made with other settings: collecting anew"
         print(message, file=sys.stderr)
         return None
@@ -301,9 +306,30 @@ def _replays(
     )
 
 
-def default_folder(terrain: str) -> Path:
-    """Default dataset folder of a terrain: ``runs/pogox/<terrain>``."""
-    return Path("runs") / "pogox" / terrain
+#: Where the datasets are cached: one folder per terrain and settings (:func:`default_folder`).
+CACHE_ROOT = Path("runs") / "pogox"
+
+
+def collection_key(terrain: Terrain, config: CollectionConfig | None = None) -> str:
+    """The settings key of a collection with the default robot, simulation and controller.
+
+    The :func:`~problems.pogox.data.dataset.settings_key` of every setting
+    that changes the data: the terrain's parameters, ``config`` (default
+    :class:`CollectionConfig`: schedule, seed, noise) and the default
+    :class:`RobotParams`, :class:`SimulationParams` and :class:`PDGains`.
+    """
+    config = config or CollectionConfig()
+    return settings_key(
+        collection_meta(terrain, config, RobotParams(), SimulationParams(), PDGains())
+    )
+
+
+def default_folder(terrain: Terrain, config: CollectionConfig | None = None) -> Path:
+    """The cache folder of a dataset: ``runs/pogox/<terrain>/<key>`` (:func:`collection_key`).
+
+    Different settings never share a folder, and equal ones reuse it.
+    """
+    return CACHE_ROOT / terrain.name / collection_key(terrain, config)
 
 
 def ensure_dataset(
@@ -312,29 +338,53 @@ def ensure_dataset(
     progress: bool = True,
     config: CollectionConfig | None = None,
 ) -> PogoXDataset:
-    """The dataset in ``folder`` (default :func:`default_folder`), collected first if missing.
+    """The dataset of these settings in ``folder`` (default :func:`default_folder`), made if needed.
 
-    A damaged dataset (:class:`~hybrid_deepc.errors.CacheError`) gives one
-    warning naming the file and is collected anew (with ``config``, default
-    :class:`CollectionConfig`).
+    A complete dataset made with these settings is read as it is; a missing
+    one is collected (one message), an interrupted one resumed, a damaged one
+    (:class:`~hybrid_deepc.errors.CacheError`) warned about once, naming the
+    file, and collected anew (with ``config``, default :class:`CollectionConfig`).
 
     Raises
     ------
     PogoXError
-        If the folder holds a dataset of another terrain.
+        If ``folder`` holds a dataset made with other settings (another terrain
+        or other parameters): a folder given by name is never overwritten here.
     """
-    folder = default_folder(terrain.name) if folder is None else folder
     config = config or CollectionConfig()
+    folder = default_folder(terrain, config) if folder is None else folder
     try:
-        dataset = load_dataset(folder)
+        stored = load_dataset(folder, allow_empty=True)
     except CacheError as error:
         warn_recompute(error, f"collecting the dataset anew ({config.cycles} cycles)")
-        dataset = collect(terrain, config, folder, progress=progress, resume=False)
+        return collect(terrain, config, folder, progress=progress, resume=False)
     except PogoXError:
         print(f"no dataset in {folder}: collecting one ({config.cycles} cycles)", file=sys.stderr)
-        dataset = collect(terrain, config, folder, progress=progress)
-    if dataset.terrain != terrain.name:
+        _mention_unkeyed(terrain)
+        return collect(terrain, config, folder, progress=progress)
+    wanted = data_settings(
+        collection_meta(terrain, config, RobotParams(), SimulationParams(), PDGains())
+    )
+    made = data_settings(stored.meta)
+    if made != wanted:
+        differ = sorted(key for key in wanted if made.get(key) != wanted[key])
         raise PogoXError(
-            f"the dataset in {folder} was collected on '{dataset.terrain}', not '{terrain.name}'"
+            f"the dataset in {folder} was made with other settings ({', '.join(differ)}; "
+            f"terrain '{stored.terrain}' {made['terrain']}, wanted '{terrain.name}' "
+            f"{wanted['terrain']}): give another folder or collect it again with "
+            f"hybrid-deepc pogox collect --out {folder} --restart"
         )
-    return dataset
+    if stored.meta.get("complete"):
+        return stored
+    return collect(terrain, config, folder, progress=progress)
+
+
+def _mention_unkeyed(terrain: Terrain) -> None:
+    """Say that a dataset in the folder layout without the settings key is no longer read."""
+    old = CACHE_ROOT / terrain.name
+    if (old / MANIFEST_NAME).is_file():
+        print(
+            f"(the dataset in {old}/ has no settings key in its folder name and is not read; "
+            f"datasets are cached in {old}/<key>/ now, one folder per settings)",
+            file=sys.stderr,
+        )

@@ -28,6 +28,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -36,7 +37,7 @@ from typing import Any, Self
 import numpy as np
 
 from hybrid_deepc.errors import CacheError
-from hybrid_deepc.io import MANIFEST_NAME, commit_files, open_commit, sha256_file
+from hybrid_deepc.io import MANIFEST_NAME, commit_files, fingerprint, open_commit, sha256_file
 from problems.pogox.types import PogoXError
 
 NPZ_NAME = "samples.npz"
@@ -69,6 +70,12 @@ FIELDS: dict[str, str] = {
 }
 INTEGER_FIELDS = frozenset({"cycle", "phase", "contact"})
 
+#: The entries of ``meta.json`` that say how the data was made: every setting
+#: that changes the samples (terrain and its parameters, collection schedule,
+#: seed and noise, robot, simulation, controller gains). Versions are not among
+#: them (a resumed collection checks that the cycles replay exactly instead).
+SETTINGS = ("terrain", "dt", "z_nominal", "collection", "robot", "simulation", "controller")
+
 
 def _dtype(name: str) -> type:
     return np.int64 if name in INTEGER_FIELDS else np.float64
@@ -90,7 +97,9 @@ def check_samples(samples: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     missing = [name for name in FIELDS if name not in samples]
     if missing:
         raise PogoXError(f"dataset samples lack the field(s) {', '.join(missing)}")
-    table = {name: np.asarray(samples[name]).astype(_dtype(name)).ravel() for name in FIELDS}
+    table: dict[str, np.ndarray] = {
+        name: np.asarray(samples[name]).astype(_dtype(name)).ravel() for name in FIELDS
+    }
     length = table["time"].size
     for name, values in table.items():
         if values.size != length:
@@ -136,6 +145,11 @@ class PogoXDataset:
     def terrain(self) -> str:
         """Name of the terrain the data was collected on."""
         return str(self.meta["terrain"]["name"])
+
+    @property
+    def settings_key(self) -> str:
+        """Fingerprint of the settings the data was collected with (:func:`settings_key`)."""
+        return settings_key(self.meta)
 
     @property
     def cycle_levels(self) -> dict[int, float]:
@@ -202,7 +216,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
 def npz_bytes(samples: dict[str, np.ndarray]) -> bytes:
     """The ``samples.npz`` content of a table of samples."""
     buffer = io.BytesIO()
-    np.savez(buffer, **check_samples(samples))
+    np.savez(buffer, allow_pickle=False, **check_samples(samples))
     return buffer.getvalue()
 
 
@@ -298,6 +312,20 @@ class DatasetWriter:
         if exc_type is None:
             self.meta["complete"] = True
             self._commit()
+
+
+def data_settings(meta: Mapping[str, Any]) -> dict[str, Any]:
+    """The :data:`SETTINGS` entries of a dataset's metadata, as JSON reads them back."""
+    return json.loads(json.dumps({key: meta.get(key) for key in SETTINGS}))
+
+
+def settings_key(meta: Mapping[str, Any]) -> str:
+    """Fingerprint of how the data was made, equal for equal settings.
+
+    The :func:`~hybrid_deepc.io.fingerprint` of :func:`data_settings`: the
+    name of a dataset's folder in the cache (``runs/pogox/<terrain>/<key>``).
+    """
+    return fingerprint(data_settings(meta))
 
 
 def dataset_fingerprint(folder: str | Path) -> str:
