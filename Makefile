@@ -21,7 +21,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m mypy hybrid_deepc
+	$(BIN)/python -m mypy hybrid_deepc problems solvers_bench
 	$(BIN)/lint-imports
 	$(BIN)/python -m pytest
 

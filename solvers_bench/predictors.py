@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from hybrid_deepc.data import Trajectory
 from hybrid_deepc.io import atomic_write
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.lti.system import DiscreteLTI
@@ -23,6 +25,11 @@ from solvers_bench.commands import BENCH_PREDICTORS
 from solvers_bench.timing import TimingSummary, time_calls
 
 T_INI, HORIZON = 30, 20
+
+
+def _update_next(predictor: DataTransitionMatrix, feed: Iterator[Trajectory]) -> None:
+    """One online update of ``predictor`` with the next sample of ``feed``."""
+    predictor.update(next(feed))
 
 
 def benchmark(sizes: Sequence[int], repeats: int, seed: int = 0) -> list[dict[str, float]]:
@@ -33,14 +40,12 @@ def benchmark(sizes: Sequence[int], repeats: int, seed: int = 0) -> list[dict[st
     for size in tqdm(sizes, desc="predictor benchmark", unit="size"):
         data, _ = system.experiment(size, rng, noise=0.01)
         fit = TimingSummary.of(
-            time_calls(lambda d=data: DataTransitionMatrix.fit(d, T_INI, HORIZON), repeats)
+            time_calls(partial(DataTransitionMatrix.fit, data, T_INI, HORIZON), repeats)
         )
         predictor = DataTransitionMatrix.fit(data, T_INI, HORIZON)
         samples = [system.experiment(1, rng, noise=0.01)[0] for _ in range(200)]
         feed = iter(samples * 2)
-        update = TimingSummary.of(
-            time_calls(lambda p=predictor, f=feed: p.update(next(f)), 200, warmup=5)
-        )
+        update = TimingSummary.of(time_calls(partial(_update_next, predictor, feed), 200, warmup=5))
         rows.append(
             {
                 "samples": size,

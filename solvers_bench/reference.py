@@ -16,6 +16,7 @@ horizon-20 case) share one reference: :func:`shared_references`.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from hybrid_deepc.control import MPCSolver
 from solvers_bench.modelling import CvxpyModeller
 from solvers_bench.runner import Case, Reference
 
-CLARABEL_TIGHT = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+CLARABEL_TIGHT: dict[str, Any] = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
 
 
 def high_accuracy_reference(case: Case) -> Reference:

@@ -156,7 +156,7 @@ def case_table(case: Case, entries: Sequence[dict[str, Any]]) -> str:
 def scaling_table(group: str, entries: Sequence[dict[str, Any]], cases: Sequence[Case]) -> str:
     """Markdown table of a scaling group: per-step p50 (us) per contender and scale."""
     members = [case for case in cases if case.group == group]
-    scales = sorted({case.scale for case in members})
+    scales = sorted({case.scale for case in members if case.scale is not None})
     names = list(
         dict.fromkeys(e["contender"] for e in entries if e["case"] in {c.name for c in members})
     )
@@ -290,19 +290,19 @@ def plot(cases: Sequence[Case], rows: Sequence[dict[str, Any]], path: Path) -> N
     figure, axes = plt.subplots(lines, columns, figsize=(7 * columns, 4.5 * lines), squeeze=False)
     flat = list(axes.ravel())
     for axis, case in zip(flat, single, strict=False):
-        members = sorted(
+        timed = sorted(
             (row for row in rows if row["case"] == case.name),
             key=lambda row: float(np.median(row["wall_s"])),
         )
         axis.boxplot(
-            [row["wall_s"] * 1e6 for row in members],
+            [row["wall_s"] * 1e6 for row in timed],
             whis=(5, 95),
             showfliers=True,
             flierprops={"markersize": 2},
         )
         axis.set_xticks(
-            range(1, len(members) + 1),
-            [row["contender"] for row in members],
+            range(1, len(timed) + 1),
+            [row["contender"] for row in timed],
             rotation=35,
             ha="right",
             fontsize=7,
@@ -312,7 +312,7 @@ def plot(cases: Sequence[Case], rows: Sequence[dict[str, Any]], path: Path) -> N
         axis.set_title(case.name)
     for axis, group in zip(flat[len(single) :], groups, strict=False):
         members = [case for case in cases if case.group == group]
-        names = {case.name: case.scale for case in members}
+        names = {case.name: case.scale for case in members if case.scale is not None}
         contenders = dict.fromkeys(row["contender"] for row in rows if row["case"] in names)
         for name in contenders:
             points = sorted(

@@ -77,7 +77,7 @@ def evaluate(args: argparse.Namespace) -> Evaluation:
     }
     summary: dict[str, Any] = {"samples": args.samples, "noise": args.noise, "t_ini": args.t_ini}
     summary |= {"horizon": args.horizon, "nrmse": {}}
-    rolled = {}
+    rolled: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
     for name, predictor in predictors.items():
         predictions, starts = rolling_predictions(predictor, test.u, test.y)
         actual = np.stack([test_clean[k : k + args.horizon] for k in starts])
@@ -104,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
     summary, test_clean = evaluation.summary, evaluation.clean
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    figure, axes = plt.subplots(test_clean.shape[1], 1, figsize=(9, 5), sharex=True)
+    figure, grid = plt.subplots(test_clean.shape[1], 1, figsize=(9, 5), sharex=True, squeeze=False)
+    axes = grid[:, 0]
     axes[0].set_title(f"Rolling {args.horizon}-step predictions, noise std {args.noise}")
     for channel, axis in enumerate(axes):
         axis.plot(test_clean[:, channel], color="k", lw=1.2, label="true output")

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -25,6 +25,10 @@ from hybrid_deepc.plants.base import GroundTruth, Measurement
 
 if TYPE_CHECKING:
     from problems.pogox.control.schedule import HopClock, SequenceType
+
+#: A JSON-ready record of mixed values by name (a run's metrics, a row of a
+#: study's table): each key has its own type, as the record's docstring says.
+Record = dict[str, Any]
 
 
 class PogoXError(HybridDeepcError, ValueError):
@@ -181,7 +185,11 @@ class Controller(Protocol):
     """What the closed loop needs from a controller."""
 
     name: str
-    fallbacks: int
+
+    @property
+    def fallbacks(self) -> int:
+        """Steps so far whose solve failed and fell back (0 for a controller that cannot)."""
+        ...
 
     def step(self, state: EstimatedState, clock: HopClock) -> ControlStep:
         """Thrust for the current state at the clock's plan time."""

@@ -38,7 +38,7 @@ from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.control.controllers import fit_models, make_controller
-from problems.pogox.control.dapc import DapcConfig
+from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.loop import run_closed_loop
 from problems.pogox.control.reference import recorded_hop
 from problems.pogox.control.schedule import FLIGHT, GROUND, SequenceType, sequence_type
@@ -79,8 +79,10 @@ def record(horizon: int, cycles: int, out: Path) -> Recording:
     models = fit_models(dataset, config, SAMPLES, LAMBDA_G, LAMBDA_Y)
     reference = recorded_hop(dataset, 1.3)
     controller = make_controller("dapc", robot, sim, reference, models, config)
-    recorder = RecordingSolver(controller.solver)
-    controller.solver = recorder
+    if not isinstance(controller, HybridMPCController):
+        raise TypeError(f"the dapc controller is a {type(controller).__name__}")
+    controller.solver = RecordingSolver.wrap(controller.solver)
+    recorder = RecordingSolver.of(controller.solver)
     with make_plant(robot, terrain, sim) as plant:
         result = run_closed_loop(
             controller,

@@ -39,7 +39,7 @@ from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.compile.sparse import CompiledQP
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
-from hybrid_deepc.model import HybridMPC
+from hybrid_deepc.model import HybridMPC, Signal
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.lti.system import DiscreteLTI
 from solvers_bench.cases.recording import RecordingSolver
@@ -82,10 +82,10 @@ def experiment(samples: int, seed: int) -> Trajectory:
 def steady_input(y_ref: FloatArray) -> FloatArray:
     """The input that holds the outputs at ``y_ref`` (square DC gain)."""
     gain = FOUR_TANK.C @ np.linalg.solve(np.eye(4) - FOUR_TANK.A, FOUR_TANK.B)
-    return np.linalg.solve(gain, y_ref)
+    return np.asarray(np.linalg.solve(gain, y_ref), dtype=np.float64)
 
 
-def tracking_mpc(ground: Callable[[HybridMPC, object, object], None]) -> HybridMPC:
+def tracking_mpc(ground: Callable[[HybridMPC, Signal, Signal], None]) -> HybridMPC:
     """The tracking MPC with the data-driven dynamics declared by ``ground``."""
     mpc = HybridMPC(horizon=HORIZON)
     u = mpc.input("u", dim=2, lb=-U_BOUND, ub=U_BOUND)
@@ -176,7 +176,7 @@ def deepc_case(contenders: list[str], samples: int, steps: int, seed: int) -> Ca
     """The ``deepc`` case on ``samples`` data samples (see the module docstring)."""
     data = experiment(samples, seed)
 
-    def ground(mpc: HybridMPC, u: object, y: object) -> None:
+    def ground(mpc: HybridMPC, u: Signal, y: Signal) -> None:
         mpc.deepc("deepc", data, T_INI, u, y, lambda_g=LAMBDA_G, lambda_y=LAMBDA_Y)
 
     compiled = compile_problem(tracking_mpc(ground))
@@ -208,7 +208,7 @@ def data_case(samples: int, contenders: list[str], steps: int, seed: int) -> Cas
         )
         fits.append(time.perf_counter() - start)
 
-    def ground(mpc: HybridMPC, u: object, y: object) -> None:
+    def ground(mpc: HybridMPC, u: Signal, y: Signal) -> None:
         mpc.data_dynamics("plant", predictor, inputs=u, output=y)
 
     compiled = compile_problem(tracking_mpc(ground))

@@ -108,8 +108,8 @@ def mhe_case(contenders: list[str], cycles: int, heights: tuple[float, float], s
     """The ``mhe`` case: ``cycles`` PD hops to apex levels in ``heights`` (m); module docstring."""
     config = EstimationConfig(cycles=cycles, heights=heights, seed=seed)
     recorded = run_estimation(MattressTerrain(), config, progress=False)
-    estimator = PogoXEstimator(solver=RECORDING_SOLVER, solver_wrapper=RecordingSolver)
-    window, recorder = estimator.window, estimator.solver
+    estimator = PogoXEstimator(solver=RECORDING_SOLVER, solver_wrapper=RecordingSolver.wrap)
+    window, recorder = estimator.window, RecordingSolver.of(estimator.solver)
     seconds = replay(estimator, recorded.thrusts, recorded.measurements)
     compiled = recorder.compiled
     steps = recorder.steps

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -28,6 +28,24 @@ class RecordingSolver:
     def __init__(self, solver: MPCSolver) -> None:
         self._solver = solver
         self.steps: list[Step] = []
+
+    @staticmethod
+    def wrap(solver: MPCSolver) -> MPCSolver:
+        """``solver`` in a recorder, typed as the solver it stands in for (for a solver slot)."""
+        return cast(MPCSolver, RecordingSolver(solver))
+
+    @staticmethod
+    def of(solver: MPCSolver) -> RecordingSolver:
+        """The recorder in a solver slot filled by :meth:`wrap`.
+
+        Raises
+        ------
+        TypeError
+            If the slot holds another solver.
+        """
+        if not isinstance(solver, RecordingSolver):
+            raise TypeError(f"expected a RecordingSolver, got {type(solver).__name__}")
+        return solver
 
     def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
         """Forward the values."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from hybrid_deepc.control.solver import Form
 from solvers_bench.contenders.compiled import CompiledContender
 from solvers_bench.contenders.hand import HandDaqp, HandOsqp
 from solvers_bench.contenders.modelled import ModelledContender
@@ -42,7 +43,11 @@ SLOW_STEPS = 250
 ACCURATE = {"osqp": OSQP_ACCURATE, "clarabel": {}, "piqp": {}, "daqp": {}}
 
 
-def _compiled(backend: str, form: str, settings: dict[str, Any]) -> Callable[[], Contender]:
+#: The forms every backend is timed in.
+FORMS: tuple[Form, ...] = ("sparse", "condensed")
+
+
+def _compiled(backend: str, form: Form, settings: dict[str, Any]) -> Callable[[], Contender]:
     suffix = ":default" if settings is OSQP_DEFAULT else ""
     return lambda: CompiledContender(f"hd:{backend}/{form}{suffix}", backend, form, settings)
 
@@ -60,7 +65,7 @@ CONTENDERS: dict[str, Callable[[], Contender]] = {
     **{
         f"hd:{backend}/{form}": _compiled(backend, form, settings)
         for backend, settings in ACCURATE.items()
-        for form in ("sparse", "condensed")
+        for form in FORMS
     },
     "hd:osqp/sparse:default": _compiled("osqp", "sparse", OSQP_DEFAULT),
     "hd:osqp/condensed:default": _compiled("osqp", "condensed", OSQP_DEFAULT),

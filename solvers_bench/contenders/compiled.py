@@ -16,6 +16,7 @@ import numpy as np
 
 from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.control import MPCSolver
+from hybrid_deepc.control.solver import Form
 from solvers_bench.runner import Case, Contender, Outcome, Step
 
 
@@ -35,7 +36,7 @@ class CompiledContender(Contender):
 
     family = "hybrid_deepc"
 
-    def __init__(self, name: str, backend: str, form: str, settings: dict[str, Any]) -> None:
+    def __init__(self, name: str, backend: str, form: Form, settings: dict[str, Any]) -> None:
         self.name, self.backend, self.form, self.settings = name, backend, form, dict(settings)
         self.solver: MPCSolver | None = None
         self.warm_start = True
@@ -48,6 +49,8 @@ class CompiledContender(Contender):
 
     def step(self, step: Step) -> Outcome:
         """``set``, ``solve``; the read-out signal (or the whole decision vector)."""
+        if self.solver is None:
+            raise RuntimeError(f"{self.name}: prepare(case) before the first step")
         self.solver.set(step.values)
         solution = self.solver.solve(schedule=step.codes, warm_start=self.warm_start)
         found = solution.found

@@ -106,7 +106,7 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
             S[basic] = np.linalg.inv(E_B)
             if np.linalg.cond(T) > MAX_ELIMINATION_COND:
                 T = S = None
-    if T is None:
+    if T is None or S is None:
         T, S = scipy.linalg.null_space(E), np.linalg.pinv(E)
     t0 = S @ compiled.l0[equal]
     T_theta = S @ L_theta[equal]

@@ -65,9 +65,16 @@ class ModelledContender(Contender):
         options = {self.solver: plugin, "warm_start_primal": warm, "warm_start_dual": warm}
         return CasadiModeller(self.solver, options, values)
 
+    def _case(self) -> Case:
+        """The case of :meth:`prepare` (a contender steps only a prepared case)."""
+        if self.case is None:
+            raise RuntimeError(f"{self.name}: prepare(case) before the first step")
+        return self.case
+
     def _build(self, values: dict[str, FloatArray] | None) -> Modeller:
-        model = self._modeller(values, warm=not (self.rebuild or self.case.cold))
-        self.case.writer(model)
+        case = self._case()
+        model = self._modeller(values, warm=not (self.rebuild or case.cold))
+        case.writer(model)
         model.finish()
         return model
 
@@ -78,8 +85,8 @@ class ModelledContender(Contender):
 
     def step(self, step: Step) -> Outcome:
         """Set (or build with) the step's parameters, solve, read the variables."""
-        parameters = self.case.parameters(step)
-        if self.rebuild:
+        parameters = self._case().parameters(step)
+        if self.rebuild or self.model is None:
             model = self._build(parameters)
         else:
             model = self.model
@@ -91,7 +98,7 @@ class ModelledContender(Contender):
         """The variables laid out as the compiled QP's ``x`` (same signal names)."""
         if not outcome.solved:
             return None
-        compiled = self.case.compiled
+        compiled = self._case().compiled
         x = np.empty(compiled.n)
         for name, block in compiled.variables.items():
             x[block.indices] = np.ravel(outcome.payload[name])

@@ -9,6 +9,7 @@ import numpy as np
 from problems.pogox.checks.estimate import EstimationRun
 from problems.pogox.checks.predict import PredictionResult
 from problems.pogox.plotting import pyplot
+from problems.pogox.types import PogoXError
 
 
 def plot_forecast(path: Path, result: PredictionResult) -> None:
@@ -20,6 +21,8 @@ def plot_forecast(path: Path, result: PredictionResult) -> None:
     plt = pyplot()
     report, forecast, test = result.report, result.forecast, result.test
     horizon = report.horizon
+    if test.dt is None:
+        raise PogoXError("the test data of a prediction check needs its sampling period dt")
     time = np.arange(len(test)) * test.dt
     force = test.y[:, 0]
     spring = result.model.force(test.u)

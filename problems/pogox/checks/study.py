@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from hybrid_deepc.io import atomic_write
+from problems.pogox.types import Record
 
 #: (comparison, the data-augmented run, the baseline run); runs are (plan, controller).
 COMPARISONS = (
@@ -150,8 +151,8 @@ def merge(runs: list[Hops]) -> Hops:
 
 
 def comparison_rows(
-    cell: dict[str, object], runs: dict[tuple[str, str], Hops], rng: np.random.Generator
-) -> list[dict[str, object]]:
+    cell: Record, runs: dict[tuple[str, str], Hops], rng: np.random.Generator
+) -> list[Record]:
     """One row per comparison and metric of a cell (or of pooled cells)."""
     rows = []
     for comparison, top, bottom in COMPARISONS:
@@ -173,7 +174,7 @@ def comparison_rows(
     return rows
 
 
-def write_csv(rows: list[dict[str, object]], path: Path) -> None:
+def write_csv(rows: list[Record], path: Path) -> None:
     """Rows as CSV (the keys of the first row as the header)."""
     with path.open("w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
@@ -189,7 +190,7 @@ def save_cell(
     folder: Path,
     settings: dict[str, object],
     hops: dict[tuple[str, str], Hops],
-    reports: list[dict[str, object]],
+    reports: list[Record],
 ) -> None:
     """Save a finished cell: its hops per run and the runs' own metrics.
 
@@ -206,13 +207,13 @@ def save_cell(
         ):
             for name, values in table.items():
                 arrays[f"{plan}/{controller}/{kind}/{name}"] = values
-    atomic_write(folder / CELL_HOPS, lambda handle: np.savez(handle, **arrays))
+    atomic_write(folder / CELL_HOPS, lambda handle: np.savez(handle, allow_pickle=False, **arrays))
     atomic_write(folder / CELL_RUNS, json.dumps({"settings": settings, "runs": reports}))
 
 
 def load_cell(
     folder: Path, settings: dict[str, object], runs: tuple[tuple[str, str], ...] = RUNS
-) -> tuple[dict[tuple[str, str], Hops], list[dict[str, object]]] | None:
+) -> tuple[dict[tuple[str, str], Hops], list[Record]] | None:
     """The cell :func:`save_cell` saved in ``folder`` for these ``settings``, or None.
 
     None when no cell is saved there, the saved one is for other settings, or

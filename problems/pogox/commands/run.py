@@ -45,7 +45,7 @@ from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.ground.spring_damper import DEFAULT_FIT, FITS
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
-from problems.pogox.types import PogoXError, TrackedHop
+from problems.pogox.types import PogoXError, Record, TrackedHop
 
 #: The runs of ``pogox compare --pipelines``: (plan, controller), the two pipelines first.
 PIPELINES = (
@@ -182,7 +182,7 @@ EXTRA_KEYS = (
 )
 
 
-def summary(result: RunResult) -> dict[str, object]:
+def summary(result: RunResult) -> Record:
     """The issue's JSON object for one run, plus :data:`EXTRA_KEYS` where present."""
     metrics = result.metrics
     return {key: metrics[key] for key in JSON_KEYS} | {
@@ -360,7 +360,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
         "--noise", action="store_true", help="realistic sensor noise, bias and dropouts"
     )
     parser.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
-    parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument("--data", help="dataset folder (default runs/pogox/<terrain>/<key>)")
     parser.add_argument(
         "--reference",
         choices=("damp", "recorded"),
@@ -370,7 +370,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--apex", type=float, default=1.3, help="apex height of the hop (m)")
     parser.add_argument(
         "--plan",
-        help="plan folder (default runs/pogox-plan/<terrain>/apex-<apex>; the spring-damper "
+        help="plan folder (default runs/pogox-plan/<terrain>/<key>/apex-<apex>; the spring-damper "
         "plan in its spring_damper/)",
     )
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")

@@ -40,6 +40,7 @@ from problems.pogox.checks.study import (
 from problems.pogox.commands import run as run_command
 from problems.pogox.control.recorder import read_log
 from problems.pogox.robot.params import SimulationParams
+from problems.pogox.types import Record
 
 TERRAINS = ("mattress", "air-mattress", "flex")
 APEXES = (1.0, 1.3, 1.6)
@@ -61,7 +62,7 @@ GOALS = (
 )
 
 
-def verdict(row: dict[str, object], bound: float) -> str:
+def verdict(row: Record, bound: float) -> str:
     """Whether a ratio row meets a goal of at most ``bound``.
 
     ``yes`` when its whole 95 % interval is at most ``bound``, ``no`` when all
@@ -84,7 +85,7 @@ def study_cell(
     cycles: int = 10,
     out: Path | None = None,
     reuse: bool = False,
-) -> tuple[dict[tuple[str, str], Hops], list[dict[str, object]]]:
+) -> tuple[dict[tuple[str, str], Hops], list[Record]]:
     """The three runs of one cell: their hops and their own metrics.
 
     Every option but the terrain, apex, noise seed and cycles is at ``pogox
@@ -119,7 +120,7 @@ def study_cell(
     return hops, reports
 
 
-def markdown(rows: list[dict[str, object]], reports: list[dict[str, object]]) -> str:
+def markdown(rows: list[Record], reports: list[Record]) -> str:
     """The pooled table: one line per terrain and apex.
 
     Columns: ratio [95 % interval] per :data:`TABLE` entry, the verdict on each
@@ -148,7 +149,7 @@ def markdown(rows: list[dict[str, object]], reports: list[dict[str, object]]) ->
     return "\n".join(lines)
 
 
-def heatmap(rows: list[dict[str, object]], path: Path) -> None:
+def heatmap(rows: list[Record], path: Path) -> None:
     """One panel per table column: the pooled ratio per terrain (rows) and apex (columns)."""
     from problems.pogox.plotting import pyplot
 
@@ -178,10 +179,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.bootstrap_seed)
-    cell_rows: list[dict[str, object]] = []
-    pooled_rows: list[dict[str, object]] = []
-    reports: list[dict[str, object]] = []
-    law_rows: list[dict[str, object]] = []
+    cell_rows: list[Record] = []
+    pooled_rows: list[Record] = []
+    reports: list[Record] = []
+    law_rows: list[Record] = []
     for terrain in args.terrains:
         for apex in args.apexes:
             seeds: list[dict[tuple[str, str], Hops]] = []

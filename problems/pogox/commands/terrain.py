@@ -20,17 +20,16 @@ def run(args: argparse.Namespace) -> int:
         terrains = [make_terrain(name) for name in TERRAINS]
     else:
         terrains = [terrain_from_args(args)]
-    reports = [terrain_response(terrain, apex=args.apex).report() for terrain in terrains]
+    responses = [terrain_response(terrain, apex=args.apex) for terrain in terrains]
     if args.json:
-        print(json.dumps(reports))
+        print(json.dumps([response.report() for response in responses]))
         return 0
     print("| terrain | energy lost per contact | ringing (Hz) | damping ratio | next apex (m) |")
     print("|---|---|---|---|---|")
-    for r in reports:
-        ring = "none" if r["ringing_hz"] is None else f"{r['ringing_hz']:.1f}"
-        zeta = "-" if r["damping_ratio"] is None else f"{r['damping_ratio']:.3f}"
-        apex = r["apexes_m"][1]
-        print(f"| {r['terrain']} | {r['energy_loss']:.3f} | {ring} | {zeta} | {apex:.3f} |")
+    for r in responses:
+        ring = "none" if r.ringing_hz is None else f"{r.ringing_hz:.1f}"
+        zeta = "-" if r.damping_ratio is None else f"{r.damping_ratio:.3f}"
+        print(f"| {r.terrain} | {r.energy_loss:.3f} | {ring} | {zeta} | {r.apexes[1]:.3f} |")
     return 0
 
 

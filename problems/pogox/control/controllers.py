@@ -75,7 +75,10 @@ class FittedModels:
         PogoXError
             For another name.
         """
-        grounds = {"dapc": self.data_augmented, "sd-mpc": self.spring_damper}
+        grounds: dict[str, GroundModel] = {
+            "dapc": self.data_augmented,
+            "sd-mpc": self.spring_damper,
+        }
         if controller not in grounds:
             raise PogoXError(
                 f"unknown hybrid MPC controller '{controller}'; choose 'dapc' or 'sd-mpc'"

@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver, ShiftedPlanFallback
@@ -221,7 +222,10 @@ class HybridMPCController:
         codes = clock.schedule(N)
         times = clock.horizon_times(N)
         z_ref, zdot_ref = self.reference.state_at(times)
-        values = {"x0": [state.z, state.zdot], "x_ref": np.column_stack([z_ref, zdot_ref])}
+        values: dict[str, ArrayLike] = {
+            "x0": [state.z, state.zdot],
+            "x_ref": np.column_stack([z_ref, zdot_ref]),
+        }
         if self.config.effort == "plan-deviation":
             values["u_plan"] = self.reference.thrust_at(times[:-1])[:, None]
         if self.ground.history_length:

@@ -51,6 +51,7 @@ from problems.pogox.types import (
     ControlStep,
     EstimatedState,
     PogoXError,
+    Record,
     StateEstimator,
     TrackedHop,
     TruthSource,
@@ -72,7 +73,7 @@ class RunResult:
     """
 
     controller: str
-    metrics: dict[str, object]
+    metrics: Record
     log_path: Path
     step_ms: np.ndarray = field(repr=False)
 

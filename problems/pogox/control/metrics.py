@@ -32,6 +32,7 @@ import numpy as np
 
 from hybrid_deepc.timing import tail_percentiles
 from problems.pogox.control.recorder import LogRow
+from problems.pogox.types import Record
 
 #: How far ahead (steps) the logged ``force_predicted`` was predicted: the
 #: controller's prediction, made this many steps earlier, of the leg force at
@@ -195,7 +196,7 @@ class RunScore:
         """The controller step times so far (ms), shape ``(steps,)``."""
         return self._step_ms[: self.steps]
 
-    def metrics(self, apex: float, period_ms: float) -> dict[str, object]:
+    def metrics(self, apex: float, period_ms: float) -> Record:
         """The metrics of the module docstring (``fallbacks`` aside) and the step-time record.
 
         Parameters

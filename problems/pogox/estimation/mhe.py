@@ -54,7 +54,7 @@ from problems.pogox.estimation.model import (
     pogox_model,
 )
 from problems.pogox.robot.params import RobotParams, SimulationParams
-from problems.pogox.types import PogoXError, VerticalMeasurement
+from problems.pogox.types import EstimatedState, PogoXError, VerticalMeasurement
 
 #: The measurement vector of a period without a measurement: every channel missing.
 _MISSING = np.full(4, np.nan)
@@ -75,8 +75,8 @@ SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
 
 
 @dataclass(frozen=True)
-class PogoXState:
-    """The estimate at one measurement (the state the PogoX controllers read).
+class PogoXState(EstimatedState):
+    """The estimate at one measurement: the controllers' state and the estimator's own.
 
     Attributes
     ----------
@@ -99,11 +99,6 @@ class PogoXState:
         ``"kalman"`` during the window's warm-up and after a failed solve.
     """
 
-    time: float
-    z: float
-    zdot: float
-    force: float
-    contact: bool
     bias: float
     momentum: float
     interaction_force: float
@@ -182,6 +177,8 @@ class PogoXEstimator:
     """
 
     name = "mhe"
+    #: The last estimate (set by every :meth:`update` that estimates).
+    _state: PogoXState
 
     def __init__(
         self,

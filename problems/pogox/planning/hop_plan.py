@@ -368,7 +368,6 @@ def load_plan(folder: str | Path) -> HopPlan:
     missing = [name for name in _META_FIELDS if name not in meta]
     if missing:
         raise PogoXError(f"{meta_path} lacks {', '.join(missing)}")
-    return HopPlan(
-        **{name: np.asarray(values) for name, values in table.items()},
-        **{name: meta[name] for name in _META_FIELDS},
-    )
+    # arrays from the CSV and scalars from the JSON, each checked by HopPlan itself
+    fields: dict[str, Any] = {name: np.asarray(values) for name, values in table.items()}
+    return HopPlan(**fields, **{name: meta[name] for name in _META_FIELDS})

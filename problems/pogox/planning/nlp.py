@@ -49,7 +49,7 @@ from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.types import PogoXError
 
 #: IPOPT options: quiet, tight tolerances (residuals well below 1e-6).
-IPOPT_OPTIONS = {
+IPOPT_OPTIONS: dict[str, bool | int | float | str] = {
     "ipopt.print_level": 0,
     "ipopt.sb": "yes",
     "ipopt.tol": 1e-10,

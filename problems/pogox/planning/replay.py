@@ -100,11 +100,11 @@ def replay_open_loop(
         measurement = VerticalMeasurement.of(plant.reset({"z": plan.apex}))
         for k, command in enumerate(thrust):
             truth = plant.ground_truth()
-            contact = measurement.contact
-            rows.append((truth.time, truth.z, truth.zdot, truth.leg_force, command, contact))
-            if touchdown is None and contact:
+            touching = measurement.contact
+            rows.append((truth.time, truth.z, truth.zdot, truth.leg_force, command, touching))
+            if touchdown is None and touching:
                 touchdown = k
-            elif touchdown is not None and liftoff is None and not contact:
+            elif touchdown is not None and liftoff is None and not touching:
                 liftoff = k
             elif liftoff is not None and truth.zdot <= 0:
                 break

@@ -29,6 +29,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from bayes_opt import BayesianOptimization, acquisition
@@ -198,8 +199,14 @@ def bayesian_search(
 def _best_unevaluated(optimizer: BayesianOptimization, low: int, high: int, done: set[int]) -> int:
     """The unevaluated ``N2`` of largest expected improvement under the optimizer's GP."""
     candidates = [n2 for n2 in range(low, high + 1) if n2 not in done]
-    mean, std = optimizer.predict([{"n2": n2} for n2 in candidates], return_std=True)
+    # bayes_opt annotates predict without overloads; with return_std it returns (mean, std)
+    mean, std = cast(
+        tuple[np.ndarray, np.ndarray],
+        optimizer.predict([{"n2": n2} for n2 in candidates], return_std=True),
+    )
     acq = optimizer.acquisition_function
+    if not isinstance(acq, acquisition.ExpectedImprovement):
+        raise TypeError(f"the N2 search needs expected improvement, not {type(acq).__name__}")
     acq.y_max = optimizer.space.target.max()
     improvement = acq.base_acq(mean, std)
     return candidates[int(np.argmax(improvement))]

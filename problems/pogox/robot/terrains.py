@@ -45,7 +45,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import ClassVar, Protocol
+from typing import Any, ClassVar, Protocol
 
 from hybrid_deepc.plants.mujoco import PassiveForceLaw
 from problems.pogox.robot.params import SimulationParams
@@ -82,6 +82,8 @@ class Terrain(Protocol):
     """A terrain: a frozen dataclass of parameters that writes its MJCF."""
 
     name: ClassVar[str]
+    #: What makes it a dataclass (``dataclasses.asdict`` reads its parameters).
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field[Any]]]
 
     def mjcf(self, sim: SimulationParams) -> TerrainMjcf:
         """The terrain's MJCF fragments for the simulation settings ``sim``."""
