@@ -10,10 +10,17 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+from hypothesis import assume
+from hypothesis import strategies as st
 
 from hybrid_deepc.data import Trajectory
+from hybrid_deepc.errors import NotPersistentlyExcitingError
 from hybrid_deepc.model import HybridMPC
 from hybrid_deepc.predictors import DataTransitionMatrix
+from tests.differential.spec import grid_array, grid_floats
+
+#: The modes of a :class:`RandomHybrid` schedule.
+MODES = ("free", "coupled")
 
 
 @dataclass
@@ -35,6 +42,11 @@ class RandomHybrid:
     R: np.ndarray
     predictor: DataTransitionMatrix
     values: dict[str, np.ndarray]
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs."""
+        return int(self.B.shape[1])
 
     @classmethod
     def draw(cls, seed: int, horizon: int = 6, nx: int = 2, nu: int = 2) -> RandomHybrid:
@@ -116,3 +128,47 @@ class RandomHybrid:
         problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
         assert problem.status == cp.OPTIMAL, problem.status
         return float(problem.value), np.asarray(U.value)
+
+
+@st.composite
+def random_hybrids(draw: st.DrawFn) -> tuple[RandomHybrid, list[str]]:
+    """A :class:`RandomHybrid` drawn entry by entry, and a mode schedule over its horizon.
+
+    Dimensions (horizon 1-6, 1-3 states, 1-3 inputs, history 1-3 samples),
+    the matrices, bounds, weights, data and parameter values are drawn on the
+    grid of :func:`~tests.differential.spec.grid_floats`, so a failing case
+    shrinks to a short horizon, few states and simple numbers.
+    """
+    horizon, nx, nu = draw(st.integers(1, 6)), draw(st.integers(1, 3)), draw(st.integers(1, 3))
+    t_ini = draw(st.integers(1, 3))
+    A = draw(grid_array((nx, nx), -1.0, 1.0))
+    radius = max(abs(np.linalg.eigvals(A)))
+    if radius > 0.95:
+        A = A * (0.95 / radius)
+    steps = 12 * (t_ini + horizon) + 40
+    data = Trajectory(
+        draw(grid_array((steps, 2), -1.0, 1.0)), draw(grid_array((steps, 1), -1.0, 1.0))
+    )
+    try:
+        predictor = DataTransitionMatrix.fit(data, t_ini, horizon, lambda_g=0.5, lambda_y=10.0)
+    except NotPersistentlyExcitingError:
+        assume(False)  # shrinking keeps the data exciting (a zero input cannot be fitted)
+    case = RandomHybrid(
+        horizon=horizon,
+        A=A,
+        B=draw(grid_array((nx, nu), -1.0, 1.0)),
+        E=draw(grid_array((nx, 1), -1.0, 1.0)),
+        u_max=draw(grid_array((nu,), 0.3, 2.0)),
+        u_floor=draw(grid_floats(0.0, 0.3)),
+        Q=np.diag(draw(grid_array((nx,), 0.5, 5.0))),
+        R=np.diag(draw(grid_array((nu,), 0.1, 1.0))),
+        predictor=predictor,
+        values={
+            "x0": draw(grid_array((1, nx), -1.0, 1.0)),
+            "x_ref": draw(grid_array((horizon + 1, nx), -1.0, 1.0)),
+            "w.u_ini": draw(grid_array((t_ini, 2), -2.0, 2.0)),
+            "w.y_ini": draw(grid_array((t_ini, 1), -2.0, 2.0)),
+        },
+    )
+    schedule = draw(st.lists(st.sampled_from(MODES), min_size=horizon, max_size=horizon))
+    return case, schedule

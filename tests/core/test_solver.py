@@ -8,7 +8,6 @@ import sys
 import numpy as np
 import pytest
 from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
@@ -17,7 +16,7 @@ from hybrid_deepc.control import CacheThrashWarning
 from hybrid_deepc.model import HybridMPC, ModelError
 from problems.compliant.landing import build_landing_mpc
 from tests.budget import examples
-from tests.core.hybrid_problems import RandomHybrid
+from tests.core.hybrid_problems import RandomHybrid, random_hybrids
 from tests.core.test_backends import TIGHT
 
 SOLVERS = [
@@ -30,16 +29,15 @@ SOLVERS = [
     ("qpsolvers:piqp", "sparse"),
 ]
 SETTINGS = TIGHT | {"qpsolvers:piqp": {"eps_abs": 1e-10, "eps_rel": 1e-10}}
-schedules = st.lists(st.sampled_from(["free", "coupled"]), min_size=6, max_size=6)
 
 
 @pytest.mark.parametrize(("solver", "form"), SOLVERS)
 @settings(max_examples=examples(12))
-@given(seed=st.integers(0, 2**31), schedule=schedules)
+@given(drawn=random_hybrids())
 def test_every_backend_matches_the_direct_cvxpy_model(
-    solver: str, form: str, seed: int, schedule: list[str]
+    solver: str, form: str, drawn: tuple[RandomHybrid, list[str]]
 ) -> None:
-    case = RandomHybrid.draw(seed)
+    case, schedule = drawn
     mpc_solver = MPCSolver(compile_problem(case.declare()), solver, form=form, **SETTINGS[solver])
     mpc_solver.set(case.values)
     solution = mpc_solver.solve(schedule=schedule)
@@ -47,7 +45,7 @@ def test_every_backend_matches_the_direct_cvxpy_model(
     assert solution.status == SolveStatus.SOLVED
     assert solution.objective == pytest.approx(reference_objective, rel=1e-5, abs=1e-6)
     np.testing.assert_allclose(solution["u"], reference_u, rtol=1e-5, atol=1e-5)
-    assert solution["u"].shape == (case.horizon, 2)
+    assert solution["u"].shape == (case.horizon, case.nu)
     assert solution.total_time >= solution.solver_time or np.isnan(solution.solver_time)
     assert 0.0 < solution.call_time <= solution.total_time
 

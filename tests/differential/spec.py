@@ -41,13 +41,15 @@ SCHEDULE_KINDS = ("random", "constant", "alternating")
 GRID = 64
 
 
-def _floats(low: float, high: float) -> st.SearchStrategy[float]:
+def grid_floats(low: float, high: float) -> st.SearchStrategy[float]:
+    """Multiples of 1/:data:`GRID` in ``[low, high]`` (shrinking towards zero)."""
     return st.integers(round(low * GRID), round(high * GRID)).map(lambda k: k / GRID)
 
 
-def _array(shape: tuple[int, ...], low: float, high: float) -> st.SearchStrategy[np.ndarray]:
+def grid_array(shape: tuple[int, ...], low: float, high: float) -> st.SearchStrategy[np.ndarray]:
+    """Arrays of ``shape`` with every entry drawn by :func:`grid_floats`."""
     # every entry drawn (no fill value): repeated entries would make data unexciting
-    return hnp.arrays(np.float64, shape, elements=_floats(low, high), fill=st.nothing())
+    return hnp.arrays(np.float64, shape, elements=grid_floats(low, high), fill=st.nothing())
 
 
 @dataclass(frozen=True)
@@ -184,13 +186,13 @@ class ProblemSpec:
 def lti_data(draw: st.DrawFn, m: int, samples: int) -> LtiData:
     """A random LTI system (1-3 states, stable) and its input samples."""
     nd = draw(st.integers(1, 3))
-    a = draw(_array((nd, nd), -0.9, 0.9))
+    a = draw(grid_array((nd, nd), -0.9, 0.9))
     radius = max(abs(np.linalg.eigvals(a)))
     if radius > 0.9:
         a = a * (0.9 / radius)
-    b = draw(_array((nd, m), -1.0, 1.0))
-    c = draw(_array((nd,), -1.0, 1.0))
-    u = draw(_array((samples, m), -1.0, 1.0))
+    b = draw(grid_array((nd, m), -1.0, 1.0))
+    c = draw(grid_array((nd,), -1.0, 1.0))
+    u = draw(grid_array((samples, m), -1.0, 1.0))
     return LtiData(a, b, c, u)
 
 
@@ -202,14 +204,14 @@ def mode_specs(draw: st.DrawFn, nx: int, nu: int, data: bool) -> ModeSpec:
     mixed = None
     if draw(st.booleans()):
         mixed = (
-            draw(_array((nx,), -1.0, 1.0)),
-            draw(_array((nu,), -1.0, 1.0)),
-            draw(_floats(-0.5, 2.0)),
+            draw(grid_array((nx,), -1.0, 1.0)),
+            draw(grid_array((nu,), -1.0, 1.0)),
+            draw(grid_floats(-0.5, 2.0)),
         )
     return ModeSpec(
         coupling=coupling,
-        k=draw(_array((nx,), -0.5, 0.5)),
-        r=draw(_floats(-0.5, 0.5)),
+        k=draw(grid_array((nx,), -0.5, 0.5)),
+        r=draw(grid_floats(-0.5, 0.5)),
         cap_channel=draw(st.none() | st.integers(0, nu - 1)),
         floor=draw(st.booleans()),
         mixed=mixed,
@@ -247,10 +249,10 @@ def data_block_specs(draw: st.DrawFn, horizon: int, nu: int) -> DataBlockSpec:
         t_ini=t_ini,
         state_input=state_input,
         channels=channels,
-        lambda_g=draw(_floats(0.01, 2.0)),
-        lambda_y=draw(_floats(0.1, 100.0)),
-        u_ini=draw(_array((t_ini, m), -1.0, 1.0)),
-        y_ini=draw(_array((t_ini, 1), -1.0, 1.0)),
+        lambda_g=draw(grid_floats(0.01, 2.0)),
+        lambda_y=draw(grid_floats(0.1, 100.0)),
+        u_ini=draw(grid_array((t_ini, m), -1.0, 1.0)),
+        y_ini=draw(grid_array((t_ini, 1), -1.0, 1.0)),
     )
 
 
@@ -264,25 +266,25 @@ def deepc_specs(draw: st.DrawFn, horizon: int) -> DeepcSpec:
         data=draw(lti_data(1, samples)),
         t_ini=t_ini,
         steps=steps,
-        lambda_g=draw(_floats(0.01, 2.0)),
-        lambda_y=draw(_floats(1.0, 1000.0)),
-        weight=draw(_floats(0.1, 5.0)),
-        v_ref=draw(_floats(-1.0, 1.0)),
-        u_ini=draw(_array((t_ini, 1), -1.0, 1.0)),
-        y_ini=draw(_array((t_ini, 1), -1.0, 1.0)),
+        lambda_g=draw(grid_floats(0.01, 2.0)),
+        lambda_y=draw(grid_floats(1.0, 1000.0)),
+        weight=draw(grid_floats(0.1, 5.0)),
+        v_ref=draw(grid_floats(-1.0, 1.0)),
+        u_ini=draw(grid_array((t_ini, 1), -1.0, 1.0)),
+        y_ini=draw(grid_array((t_ini, 1), -1.0, 1.0)),
     )
 
 
 def _weights(shape: tuple[int, ...], high: float) -> st.SearchStrategy[np.ndarray]:
     """Nonnegative weights, some exactly zero (costs that leave a signal unpenalised)."""
     return hnp.arrays(
-        np.float64, shape, elements=st.just(0.0) | _floats(0.01, high), fill=st.nothing()
+        np.float64, shape, elements=st.just(0.0) | grid_floats(0.01, high), fill=st.nothing()
     )
 
 
 def _box(draw: st.DrawFn, dim: int, low: float, high: float) -> tuple[np.ndarray, np.ndarray]:
-    lower = draw(_array((dim,), -high, -low))
-    upper = draw(_array((dim,), low, high))
+    lower = draw(grid_array((dim,), -high, -low))
+    upper = draw(grid_array((dim,), low, high))
     return lower, upper
 
 
@@ -302,12 +304,12 @@ def problem_specs(
     nu = draw(st.integers(*inputs))
     n_modes = draw(st.integers(2, 3))
     horizon = draw(st.integers(*horizon))
-    A = draw(_array((nx, nx), -1.0, 1.0))
+    A = draw(grid_array((nx, nx), -1.0, 1.0))
     radius = max(abs(np.linalg.eigvals(A)))
-    limit = draw(_floats(0.5, 1.1))
+    limit = draw(grid_floats(0.5, 1.1))
     if radius > limit:
         A = A * (limit / radius)
-    B = draw(_array((nx, nu), -1.0, 1.0))
+    B = draw(grid_array((nx, nu), -1.0, 1.0))
     data_block = draw(st.none() | data_block_specs(horizon, nu))
     deepc = draw(st.none() | deepc_specs(horizon))
     modes = tuple(draw(mode_specs(nx, nu, data_block is not None)) for _ in range(n_modes))
@@ -315,17 +317,17 @@ def problem_specs(
         horizon=horizon,
         A=A,
         B=B,
-        e=draw(_array((nx,), -1.0, 1.0)),
+        e=draw(grid_array((nx,), -1.0, 1.0)),
         x_box=_box(draw, nx, 0.5, 3.0) if draw(st.booleans()) else None,
         u_box=_box(draw, nu, 0.2, 2.0) if draw(st.booleans()) else None,
         modes=modes,
         q=draw(_weights((nx,), 5.0)),
         r=draw(_weights((nu,), 1.0)),
-        wy=draw(st.just(0.0) | _floats(0.01, 1.0)),
-        x0=draw(_array((nx,), -2.0, 2.0)),
-        x_ref=draw(_array((horizon + 1, nx), -2.0, 2.0)),
-        umax=draw(_array((nu,), -1.0, 2.0)),
-        xmin=draw(_floats(-3.0, 1.0)),
+        wy=draw(st.just(0.0) | grid_floats(0.01, 1.0)),
+        x0=draw(grid_array((nx,), -2.0, 2.0)),
+        x_ref=draw(grid_array((horizon + 1, nx), -2.0, 2.0)),
+        umax=draw(grid_array((nu,), -1.0, 2.0)),
+        xmin=draw(grid_floats(-3.0, 1.0)),
         data_block=data_block,
         deepc=deepc,
         schedules=tuple(
