@@ -34,6 +34,7 @@ from importlib.metadata import entry_points
 from hybrid_deepc import __version__
 from hybrid_deepc.errors import HybridDeepcError, MissingExtraError
 from hybrid_deepc.extras import missing_module, requires_extra
+from hybrid_deepc.threads import single_blas_thread
 
 COMMAND_GROUP = "hybrid_deepc.commands"
 
@@ -171,7 +172,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 0
     try:
-        with getattr(args, "extra_guard", nullcontext)():
+        # small dense algebra: one BLAS thread, and results independent of the machine's count
+        with single_blas_thread(), getattr(args, "extra_guard", nullcontext)():
             return int(handler(args))
     except HybridDeepcError as error:
         print(f"hybrid-deepc: error: {error}", file=sys.stderr)

@@ -19,7 +19,9 @@ from contextlib import contextmanager
 
 from hybrid_deepc.errors import MissingExtraError
 
-_POGOX = frozenset({"mujoco", "casadi", "bayes_opt", "matplotlib", "tqdm", "pymavlink"})
+_POGOX = frozenset(
+    {"mujoco", "casadi", "bayes_opt", "matplotlib", "tqdm", "pymavlink", "threadpoolctl"}
+)
 
 #: The top-level modules each extra installs (the extras of ``pyproject.toml``).
 EXTRA_MODULES: dict[str, frozenset[str]] = {
@@ -29,7 +31,7 @@ EXTRA_MODULES: dict[str, frozenset[str]] = {
     "px4-serial": frozenset({"pymavlink", "serial"}),
     "plot": frozenset({"matplotlib"}),
     "pogox": _POGOX,
-    "bench": _POGOX | {"cvxpy", "threadpoolctl"},
+    "bench": _POGOX | {"cvxpy"},
     "sweep": frozenset({"ray", "pyarrow", "tqdm", "threadpoolctl"}),
 }
 

@@ -48,6 +48,7 @@ import scipy.linalg
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.sparse import CompiledQP, VectorMap, compact_map
+from hybrid_deepc.threads import single_blas_thread
 
 #: Reciprocal condition number of ``E_B`` below which it is treated as singular.
 ELIMINATION_MIN_RCOND = 1e-10
@@ -240,8 +241,12 @@ class Condenser:
         )
         return Q[:, rank:], offset[:, 0], offset[:, 1:], rank < rows.size, "nullspace"
 
+    @single_blas_thread()
     def condense(self, codes: IntArray) -> CondensedQP:
-        """The condensed QP for the encoded schedule ``codes`` (shape ``(horizon,)``)."""
+        """The condensed QP for the encoded schedule ``codes`` (shape ``(horizon,)``).
+
+        BLAS runs on one thread meanwhile (:mod:`hybrid_deepc.threads`).
+        """
         qp = self.qp
         active = np.ones(qp.m, dtype=bool)
         active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
