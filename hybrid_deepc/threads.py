@@ -19,13 +19,15 @@ another thread once the main thread has set one, so a block on another thread
 (a schedule condensed in the background) changes nothing and runs on one
 thread when the main thread is inside a block (as under every ``hybrid-deepc``
 command). Blocks nest: the outermost sets the limit and restores the previous
-counts. threadpoolctl sees the BLAS libraries loaded when a block first runs
-(numpy's and scipy's: importing :mod:`hybrid_deepc` loads both).
+counts, of the BLAS libraries loaded when it starts (numpy's and scipy's:
+importing :mod:`hybrid_deepc` loads both; threadpoolctl looks for libraries
+again when modules were imported since it last looked).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import sys
 import threading
 from contextlib import ContextDecorator
 from types import TracebackType
@@ -34,15 +36,22 @@ from typing import Any
 _depth = 0
 _limit: Any = None
 _controller: Any = None
+_modules_seen = 0
 
 
 def _blas_controller() -> Any:
-    """The BLAS controller of threadpoolctl (made once, on first use), or None without it."""
-    global _controller
-    if _controller is None and importlib.util.find_spec("threadpoolctl") is not None:
-        from threadpoolctl import ThreadpoolController
+    """The controller of the loaded BLAS libraries (threadpoolctl's), or None without it.
 
-        _controller = ThreadpoolController()
+    Made on first use and made again when modules were imported since (they
+    may have loaded another BLAS); looking for libraries takes milliseconds.
+    """
+    global _controller, _modules_seen
+    if len(sys.modules) != _modules_seen:
+        _modules_seen = len(sys.modules)
+        if importlib.util.find_spec("threadpoolctl") is not None:
+            from threadpoolctl import ThreadpoolController
+
+            _controller, _modules_seen = ThreadpoolController(), len(sys.modules)
     return _controller
 
 

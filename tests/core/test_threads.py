@@ -10,41 +10,53 @@ from hybrid_deepc.threads import single_blas_thread
 from tests.core.test_extras import run_without
 
 
-def blas_threads() -> set[int]:
-    """The thread counts of the BLAS libraries loaded in this process."""
+def blas_threads() -> dict[str, int]:
+    """The thread count of each BLAS library loaded in this process, by file."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
-    return {info["num_threads"] for info in threadpoolctl.threadpool_info()}
+    return {
+        info["filepath"]: info["num_threads"]
+        for info in threadpoolctl.threadpool_info()
+        if info["user_api"] == "blas"
+    }
+
+
+def one_thread(counts: dict[str, int]) -> bool:
+    """Whether every BLAS library runs on one thread."""
+    return bool(counts) and set(counts.values()) == {1}
 
 
 @pytest.fixture
-def two_blas_threads() -> object:
-    """BLAS on two threads around the test (what a 2-core machine starts with)."""
+def two_blas_threads() -> dict[str, int]:
+    """BLAS on two threads around the test (what a 2-core machine starts with): the counts."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
-    with threadpoolctl.threadpool_limits(limits=2, user_api="blas") as limits:
-        yield limits
+    with threadpoolctl.threadpool_limits(limits=2, user_api="blas"):
+        counts = blas_threads()
+        assert 2 in counts.values()  # a single-threaded build may stay at 1
+        yield counts
 
 
-@pytest.mark.usefixtures("two_blas_threads")
-def test_blas_runs_on_one_thread_inside_and_as_before_after() -> None:
-    assert blas_threads() == {2}
+def test_blas_runs_on_one_thread_inside_and_as_before_after(
+    two_blas_threads: dict[str, int],
+) -> None:
     with single_blas_thread():
-        assert blas_threads() == {1}
+        assert one_thread(blas_threads())
         with single_blas_thread():
-            assert blas_threads() == {1}
-        assert blas_threads() == {1}
-    assert blas_threads() == {2}
+            assert one_thread(blas_threads())
+        assert one_thread(blas_threads())
+    assert blas_threads() == two_blas_threads
 
     @single_blas_thread()
-    def inside() -> set[int]:
+    def inside() -> dict[str, int]:
         return blas_threads()
 
-    assert inside() == {1} and blas_threads() == {2}
+    assert one_thread(inside()) and blas_threads() == two_blas_threads
 
 
-@pytest.mark.usefixtures("two_blas_threads")
-def test_a_block_on_another_thread_runs_under_the_main_threads_limit_and_changes_nothing() -> None:
+def test_a_block_on_another_thread_runs_under_the_main_threads_limit_and_changes_nothing(
+    two_blas_threads: dict[str, int],
+) -> None:
     entered, leave = threading.Event(), threading.Event()
-    seen: list[set[int]] = []
+    seen: list[dict[str, int]] = []
 
     def background() -> None:  # a schedule condensed in the background during a loop
         with single_blas_thread():
@@ -62,16 +74,16 @@ def test_a_block_on_another_thread_runs_under_the_main_threads_limit_and_changes
             leave.set()
             worker.join(60)
         inside = blas_threads()
-    assert (seen, inside) == ([{1}, {1}], {1})
-    assert blas_threads() == {2}
-    alone: list[set[int]] = []
+    assert all(map(one_thread, [*seen, inside])) and len(seen) == 2
+    assert blas_threads() == two_blas_threads
+    alone: list[dict[str, int]] = []
     worker = threading.Thread(target=lambda: alone.append(inside_a_block()))
     worker.start()
     worker.join(60)
-    assert alone == [{2}] and blas_threads() == {2}
+    assert alone == [two_blas_threads] and blas_threads() == two_blas_threads
 
 
-def inside_a_block() -> set[int]:
+def inside_a_block() -> dict[str, int]:
     """The BLAS thread counts seen inside a block."""
     with single_blas_thread():
         return blas_threads()
