@@ -41,10 +41,16 @@ FAILURE_PENALTY_S = 5e-3
 
 
 class Scorer:
-    """Residuals and objectives of decision vectors on one compiled QP (dense copies kept)."""
+    """Residuals and objectives of decision vectors on one compiled QP (dense copies kept).
+
+    The residuals are those of the QP in the signals' own units
+    (:meth:`CompiledQP.unscaled <hybrid_deepc.compile.CompiledQP.unscaled>`),
+    the units every contender's decision vector is in, whatever scaling the
+    compiled QP was solved with.
+    """
 
     def __init__(self, compiled: CompiledQP, tier: Tier) -> None:
-        self.compiled, self.tier = compiled, tier
+        self.compiled, self.tier = compiled.unscaled(), tier
         self.A = compiled.A.toarray()
         self.P = compiled.P.toarray()
 

@@ -162,12 +162,16 @@ class QPBackend(ABC):
         self._keep_bounds(l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
-        self._A_product = evaluation_copy(A) if self.verify_residuals else None
+        self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
         self._call_s = 0.0
+
+    def _keeps_residual_data(self) -> bool:
+        """Whether ``A`` and the bounds are kept for residual checks (:meth:`_result`)."""
+        return self.verify_residuals
 
     def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:
         """Keep copies of the bounds where :meth:`solve` needs them (no variables, residuals)."""
-        if self.verify_residuals or self.n == 0:
+        if self._keeps_residual_data() or self.n == 0:
             self._kept_bounds = (l.copy(), u.copy())
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray, validate: bool = True) -> None:
@@ -258,11 +262,13 @@ class QPBackend(ABC):
         y: FloatArray | None,
         iterations: int,
         solver_time: float,
+        verify: bool | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
 
-        With :attr:`verify_residuals`, a solved ``x`` outside the residual tier
+        With ``verify`` (default :attr:`verify_residuals`; ``True`` needs
+        :meth:`_keeps_residual_data`), a solved ``x`` outside the residual tier
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
         """
@@ -272,7 +278,7 @@ class QPBackend(ABC):
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
-        if self.verify_residuals:
+        if self.verify_residuals if verify is None else verify:
             found = residuals(self._P_product, self._q, self._A_product, *self._kept_bounds, x)
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):

@@ -8,6 +8,14 @@ as they are, so equality, inequality and free rows are switched by
 Warm start: from the previous solution by default (OSQP's ``warm_starting``);
 ``solve(x0, y0)`` starts from the given primal/dual point instead.
 
+Defaults: ``eps_abs = eps_rel = 1e-5`` with polishing (CVXPY's tolerances
+for OSQP; OSQP's own 1e-3 returned "solved" points 7e-4 outside an input
+bound). A polished point is the exact optimum of its active set; a point
+whose polishing failed is residual-checked (:mod:`.residuals`, the default
+tier, relative 1e-6) and reported ``solved_inaccurate`` outside it. Any of
+``eps_abs``, ``eps_rel``, ``polishing`` or ``verify_residuals`` given by
+the caller switches that check off: the caller's settings decide.
+
 Statuses: OSQP certifies primal and dual infeasibility; its ``*_inaccurate``
 infeasibility verdicts are reported as the plain ones (the raw status is in
 ``info["raw_status"]``).
@@ -38,6 +46,12 @@ _STATUS = {
 }
 
 
+#: Settings of an :class:`OsqpBackend` unless the caller gives them.
+DEFAULTS: dict[str, Any] = {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": True}
+#: Settings that, given by the caller, replace the default accuracy policy.
+ACCURACY_SETTINGS = frozenset({"eps_abs", "eps_rel", "polishing", "verify_residuals"})
+
+
 class OsqpBackend(QPBackend):
     """OSQP through its Python interface (``osqp.OSQP``).
 
@@ -51,7 +65,8 @@ class OsqpBackend(QPBackend):
     ----------
     **settings
         OSQP settings, e.g. ``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing``,
-        ``time_limit`` (s), ``warm_starting``; ``verbose`` defaults to False.
+        ``time_limit`` (s), ``warm_starting``; defaults :data:`DEFAULTS`
+        (see the module docstring).
     """
 
     name = "osqp"
@@ -59,7 +74,11 @@ class OsqpBackend(QPBackend):
     _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
-        super().__init__(**{"verbose": False, **settings})
+        self._check_unpolished = not (set(settings) & ACCURACY_SETTINGS)
+        super().__init__(**{**DEFAULTS, **settings})
+
+    def _keeps_residual_data(self) -> bool:
+        return self.verify_residuals or self._check_unpolished
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
@@ -93,5 +112,7 @@ class OsqpBackend(QPBackend):
             solution.y,
             info.iter,
             info.solve_time + info.polish_time,
+            verify=self.verify_residuals or (self._check_unpolished and info.status_polish != 1),
             raw_status=info.status,
+            polish_status=info.status_polish,
         )

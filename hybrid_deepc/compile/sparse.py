@@ -20,13 +20,14 @@ constant vectors (with their ``±inf`` entries). The condensed form builds its m
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.compile.scaling import Scaling, equilibrate, signal_magnitudes
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.model.expressions import ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
@@ -266,6 +267,11 @@ class CompiledQP:
         ``state``, ``input``, ``auxiliary`` or ``variable`` for each signal.
     modes : tuple of str
     horizon : int
+    scaling : Scaling or None
+        How ``P``, ``A`` and the vector maps were scaled
+        (:mod:`hybrid_deepc.compile.scaling`): the QP's decision vector is then
+        ``x_hat`` with ``x = scaling.unscale(x_hat)`` (:meth:`unscale`). ``None``:
+        the QP is in the signals' own units.
     """
 
     P: sp.csc_matrix
@@ -289,6 +295,7 @@ class CompiledQP:
     variable_kinds: dict[str, str]
     modes: tuple[str, ...]
     horizon: int
+    scaling: Scaling | None = None
 
     def __post_init__(self) -> None:
         # one stacked map for q, l, u shared by every schedule: a single product per step
@@ -394,9 +401,64 @@ class CompiledQP:
         return vector_map.vectors(vector_map.products(theta))
 
     def objective(self, x: FloatArray, theta: FloatArray) -> float:
-        """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector."""
+        """Full cost of a decision vector ``x`` in the signals' units (see :meth:`unscale`).
+
+        ``1/2 x'Px + q(theta)'x + constant(theta)`` of the unscaled QP: with a
+        :attr:`scaling`, ``f_hat(x_hat) / c + constant(theta)``.
+        """
         q = self.q0 + self._q_map @ theta
-        return 0.5 * float(x @ (self.P @ x)) + float(q @ x) + self.objective_constant(theta)
+        if self.scaling is not None:
+            x = self.scaling.scaled_variables(x)
+        value = 0.5 * float(x @ (self.P @ x)) + float(q @ x)
+        if self.scaling is not None:
+            value /= self.scaling.cost
+        return value + self.objective_constant(theta)
+
+    def unscale(self, x: FloatArray) -> FloatArray:
+        """The decision vector in the signals' units from one of this QP (shape (n,)).
+
+        The one place where solutions leave the scaled QP: without a
+        :attr:`scaling`, ``x`` itself.
+        """
+        return x if self.scaling is None else self.scaling.unscale(x)
+
+    def unscale_duals(self, y: FloatArray) -> FloatArray:
+        """Row multipliers (OSQP's convention) of the unscaled QP from this QP's (shape (m,))."""
+        return y if self.scaling is None else self.scaling.unscale_duals(y)
+
+    def scaled(self, scaling: Scaling) -> CompiledQP:
+        """This (unscaled) QP in the variables, rows and cost of ``scaling``.
+
+        Raises
+        ------
+        ModelError
+            When this QP is already scaled.
+        """
+        if self.scaling is not None:
+            raise ModelError("the compiled QP is already scaled")
+        P, A = scaling.scale_matrices(self.P, self.A)
+        q0, Q_theta = scaling.scale_cost_map(self.q0, self.Q_theta)
+        l0, L_theta = scaling.scale_row_map(self.l0, self.L_theta)
+        u0, U_theta = scaling.scale_row_map(self.u0, self.U_theta)
+        return replace(
+            self,
+            P=P,
+            A=A,
+            q0=q0,
+            Q_theta=Q_theta,
+            l0=l0,
+            L_theta=L_theta,
+            u0=u0,
+            U_theta=U_theta,
+            scaling=scaling,
+        )
+
+    def unscaled(self) -> CompiledQP:
+        """The same QP in the signals' own units (``scaling`` ``None``; this QP if unscaled)."""
+        if self.scaling is None:
+            return self
+        original = replace(self, scaling=None).scaled(self.scaling.inverse())
+        return replace(original, scaling=None)
 
     def objective_constant(self, theta: FloatArray) -> float:
         """The part of the cost that does not depend on ``x``."""
@@ -464,8 +526,17 @@ def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     return flat
 
 
-def compile_problem(problem: HybridMPC) -> CompiledQP:
-    """Compile a declared problem; see the module docstring."""
+def compile_problem(problem: HybridMPC, scale: bool = True) -> CompiledQP:
+    """Compile a declared problem; see the module docstring.
+
+    Parameters
+    ----------
+    problem : HybridMPC
+    scale : bool
+        Scale the QP's variables (by the signals' ``scale=`` hints or bounds),
+        rows and cost (:mod:`hybrid_deepc.compile.scaling`). Solutions,
+        multipliers and objectives are reported in the signals' units either way.
+    """
     n, n_theta = problem.n_variables, problem.n_parameters
     if n == 0:
         raise ModelError("the problem declares no decision variables")
@@ -519,7 +590,7 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         for name, parameter in problem.parameters.items()
     }
     empty_rows = np.zeros(0, dtype=np.int64)
-    return CompiledQP(
+    compiled = CompiledQP(
         P=sp.csc_matrix(P),
         A=sp.csc_matrix(sp.vstack(A_blocks)) if A_blocks else sp.csc_matrix((0, n)),
         q0=q0,
@@ -546,3 +617,6 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         modes=problem.modes,
         horizon=problem.horizon,
     )
+    if not scale:
+        return compiled
+    return compiled.scaled(equilibrate(compiled.P, compiled.A, signal_magnitudes(problem)))

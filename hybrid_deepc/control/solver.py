@@ -71,7 +71,9 @@ class MPCSolution:
     ----------
     status : SolveStatus
     x : numpy.ndarray or None
-        Full decision vector; ``None`` unless ``found``.
+        Full decision vector in the signals' units (unscaled,
+        :meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`);
+        ``None`` unless ``found``.
     iterations : int
     solver_time : float
         Solver's own reported time (s).
@@ -81,7 +83,8 @@ class MPCSolution:
     schedule : numpy.ndarray of int
         The encoded mode schedule.
     raw : QPSolution
-        The backend's result.
+        The backend's result, on the QP it was given (scaled, and condensed in
+        the condensed form).
     call_time : float
         Wall time (s) inside the solver library's calls of this solve's backend
         update and solve
@@ -98,6 +101,20 @@ class MPCSolution:
     _compiled: CompiledQP = field(repr=False)
     _theta: FloatArray = field(repr=False)
     call_time: float = float("nan")
+    form: Literal["sparse", "condensed"] = "sparse"
+
+    @cached_property
+    def duals(self) -> FloatArray | None:
+        """Multipliers of the compiled QP's rows, shape ``(m,)``, in the signals' units.
+
+        OSQP's sign convention (``P x + q + A' y = 0``, positive at an active
+        upper bound) for the unscaled QP. Sparse form only: ``None`` in the
+        condensed form (its backend's multipliers, in ``raw.y``, are those of
+        the condensed rows), when not found, or when the backend reports none.
+        """
+        if self.x is None or self.form != "sparse" or self.raw.y is None:
+            return None
+        return self._compiled.unscale_duals(self.raw.y)
 
     @cached_property
     def objective(self) -> float:
@@ -318,6 +335,8 @@ class MPCSolver:
                     reason="a row the condensed QP cannot enforce is violated",
                 )
                 raw.call_time, x = call_time, None
+        if x is not None:
+            x = self.compiled.unscale(x)
         self.solves += 1
         return MPCSolution(
             status=raw.status,
@@ -330,6 +349,7 @@ class MPCSolver:
             raw=raw,
             _compiled=self.compiled,
             _theta=self.theta.copy(),
+            form=self.form,
         )
 
     def _lookup(

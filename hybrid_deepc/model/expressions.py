@@ -336,6 +336,10 @@ class Signal(Affine):
     kind : {"state", "input", "auxiliary", "variable"}
     offset : int
         Index of its first entry in the decision vector ``x``.
+    scale : numpy.ndarray or None, shape (steps * dim,)
+        Its ``scale=`` hint (time-major), if given.
+    bounds : tuple of numpy.ndarray or None
+        Its constant bounds ``(lower, upper)``, each ``(steps * dim,)``, if declared.
     """
 
     def __init__(self, owner: HybridMPC, name: str, kind: str, steps: int, dim: int, offset: int):
@@ -350,6 +354,8 @@ class Signal(Affine):
         self.name = name
         self.kind = kind
         self.offset = offset
+        self.scale: FloatArray | None = None
+        self.bounds: tuple[FloatArray, FloatArray] | None = None
 
     @property
     def indices(self) -> slice:

@@ -165,8 +165,29 @@ class HybridMPC:
         lb: ArrayLike | None = None,
         ub: ArrayLike | None = None,
         kind: str = "variable",
+        scale: ArrayLike | None = None,
     ) -> Signal:
-        """Declare a decision variable shaped ``(steps, dim)`` with optional constant bounds."""
+        """Declare a decision variable shaped ``(steps, dim)`` with optional constant bounds.
+
+        Parameters
+        ----------
+        name : str
+        steps, dim : int
+        lb, ub : array_like, optional
+            Constant bounds broadcast to ``(steps, dim)`` (in the signal's units).
+        kind : {"variable", "state", "input", "auxiliary"}
+        scale : array_like, optional
+            Typical magnitude of the signal (its units), positive and finite,
+            broadcast to ``(steps, dim)``: the compiler solves for
+            ``signal / scale`` (:mod:`hybrid_deepc.compile.scaling`). Without
+            it, a two-sided bound gives the magnitude ``max(|lb|, |ub|)``.
+            Solutions are always reported in the signal's own units.
+
+        Raises
+        ------
+        ModelError
+            On a bad name, size, bound or scale (naming the signal).
+        """
         self._check_name(name)
         for label, value in (("steps", steps), ("dim", dim)):
             if not isinstance(value, int | np.integer) or value < 1:
@@ -175,6 +196,7 @@ class HybridMPC:
                 )
         self.n_variables += steps * dim
         signal = Signal(self, name, kind, int(steps), int(dim), self.n_variables - steps * dim)
+        signal.scale = None if scale is None else self._scale(name, scale, signal)
         self.signals[name] = signal
         if lb is not None or ub is not None:
             lower = self._bound(name, "lb", lb, signal, -np.inf)
@@ -185,7 +207,28 @@ class HybridMPC:
             self.constraints.append(
                 ConstraintBlock(f"{name}.bounds", signal, lower, upper, None, 0)
             )
+            signal.bounds = (lower, upper)
         return signal
+
+    @staticmethod
+    def _scale(name: str, value: ArrayLike, signal: Signal) -> FloatArray:
+        """The ``scale=`` hint of signal ``name`` checked and broadcast (flat, time-major)."""
+        array = real_array(value, f"signal '{name}': scale", ModelError)
+        try:
+            full = np.broadcast_to(array, signal.shape).ravel().copy()
+        except ValueError:
+            raise ModelError(
+                f"signal '{name}': scale of shape {array.shape} does not broadcast to "
+                f"{signal.shape} (give a scalar, ({signal.shape[1]},) or {signal.shape})"
+            ) from None
+        bad = np.flatnonzero(~(np.isfinite(full) & (full > 0)))
+        if bad.size:
+            step, channel = divmod(int(bad[0]), signal.shape[1])
+            raise ModelError(
+                f"signal '{name}': scale must be positive and finite, got {full[bad[0]]!r} "
+                f"at step {step}, channel {channel}"
+            )
+        return full
 
     @staticmethod
     def _bound(
@@ -212,16 +255,26 @@ class HybridMPC:
         return full
 
     def state(
-        self, name: str, dim: int = 1, lb: ArrayLike | None = None, ub: ArrayLike | None = None
+        self,
+        name: str,
+        dim: int = 1,
+        lb: ArrayLike | None = None,
+        ub: ArrayLike | None = None,
+        scale: ArrayLike | None = None,
     ) -> Signal:
         """Declare a state: ``horizon + 1`` steps (``x_0 .. x_N``)."""
-        return self.variable(name, self.horizon + 1, dim, lb, ub, kind="state")
+        return self.variable(name, self.horizon + 1, dim, lb, ub, kind="state", scale=scale)
 
     def input(
-        self, name: str, dim: int = 1, lb: ArrayLike | None = None, ub: ArrayLike | None = None
+        self,
+        name: str,
+        dim: int = 1,
+        lb: ArrayLike | None = None,
+        ub: ArrayLike | None = None,
+        scale: ArrayLike | None = None,
     ) -> Signal:
         """Declare an input: ``horizon`` steps (``u_0 .. u_{N-1}``)."""
-        return self.variable(name, self.horizon, dim, lb, ub, kind="input")
+        return self.variable(name, self.horizon, dim, lb, ub, kind="input", scale=scale)
 
     def auxiliary(
         self,
@@ -230,9 +283,12 @@ class HybridMPC:
         lb: ArrayLike | None = None,
         ub: ArrayLike | None = None,
         steps: int | None = None,
+        scale: ArrayLike | None = None,
     ) -> Signal:
         """Declare an auxiliary signal: ``horizon`` steps unless ``steps`` is given."""
-        return self.variable(name, steps or self.horizon, dim, lb, ub, kind="auxiliary")
+        return self.variable(
+            name, steps or self.horizon, dim, lb, ub, kind="auxiliary", scale=scale
+        )
 
     def parameter(self, name: str, dim: int = 1, steps: int = 1) -> Parameter:
         """Declare a parameter shaped ``(steps, dim)``, set by name at solve time.

@@ -19,7 +19,10 @@ schedules = st.lists(st.sampled_from(["free", "coupled"]), min_size=6, max_size=
 def solve_compiled(
     qp: CompiledQP, theta: np.ndarray, codes: np.ndarray
 ) -> tuple[float, np.ndarray]:
-    """Solve the compiled QP's matrices directly with CVXPY/Clarabel (no backend code)."""
+    """Solve the compiled QP's matrices directly with CVXPY/Clarabel (no backend code).
+
+    Returns the objective and the decision vector in the signals' units.
+    """
     q, l, u = qp.vectors(theta, codes)
     x = cp.Variable(qp.n)
     lower, upper = np.isfinite(l), np.isfinite(u)
@@ -29,13 +32,14 @@ def solve_compiled(
     )
     problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
     assert problem.status == cp.OPTIMAL
-    return float(problem.value) + qp.objective_constant(theta), np.asarray(x.value)
+    cost = 1.0 if qp.scaling is None else qp.scaling.cost
+    return float(problem.value) / cost + qp.objective_constant(theta), qp.unscale(x.value)
 
 
-@given(seed=st.integers(0, 2**31), schedule=schedules)
-def test_compiled_qp_equals_direct_cvxpy_model(seed: int, schedule: list[str]) -> None:
+@given(seed=st.integers(0, 2**31), schedule=schedules, scale=st.booleans())
+def test_compiled_qp_equals_direct_cvxpy_model(seed: int, schedule: list[str], scale: bool) -> None:
     case = RandomHybrid.draw(seed)
-    qp = compile_problem(case.declare())
+    qp = compile_problem(case.declare(), scale=scale)
     theta = qp.pack_parameters(case.values)
     objective, x = solve_compiled(qp, theta, qp.encode_schedule(schedule))
     reference_objective, reference_u = case.reference(schedule)
@@ -62,13 +66,16 @@ def test_condensed_qp_has_the_same_optimum(seed: int, schedule: list[str]) -> No
         [condensed.G[lower] @ w >= lo[lower], condensed.G[upper] @ w <= hi[upper]],
     )
     problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
-    x = condensed.expand(np.asarray(w.value), theta)
+    x_hat = condensed.expand(np.asarray(w.value), theta)  # in the compiled QP's scaled variables
     q, _, _ = qp.vectors(theta, codes)
-    objective = 0.5 * x @ (qp.P @ x) + q @ x + qp.objective_constant(theta)
+    objective = (0.5 * x_hat @ (qp.P @ x_hat) + q @ x_hat) / qp.scaling.cost
+    objective += qp.objective_constant(theta)
     reference_objective, reference_u = case.reference(schedule)
     assert objective == pytest.approx(reference_objective, rel=1e-6, abs=1e-7)
+    x = qp.unscale(x_hat)
+    assert qp.objective(x, theta) == pytest.approx(objective, rel=1e-9, abs=1e-9)
     np.testing.assert_allclose(qp.unpack(x)["u"], reference_u, rtol=1e-4, atol=1e-5)
-    assert condensed.satisfies_checked_rows(x, theta, 1e-6)
+    assert condensed.satisfies_checked_rows(x_hat, theta, 1e-6)
 
 
 def test_sparsity_is_identical_for_every_schedule() -> None:
