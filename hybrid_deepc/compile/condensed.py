@@ -34,8 +34,14 @@ by orders of magnitude while the optimum stays small; solvers that stop at
 tolerances relative to their data then return feasible, clearly suboptimal
 points and call them solved (seen: objective 7.68 instead of 7.52 on
 Clarabel, 14.4 on OSQP). So the inputs are kept only when
-``cond(T) <= ELIMINATION_MAX_COND``. One condensation is computed per
-distinct schedule and cached.
+``cond(T) <= ELIMINATION_MAX_COND``, with ``T`` measured in the signals'
+own units (of a scaled compiled QP, :mod:`hybrid_deepc.compile.scaling`:
+``D T_hat D_inputs^-1``), so the choice does not depend on the scaling: an
+equilibration shrinks the states far more than the inputs, and the scaled
+``T_hat`` of a well-conditioned elimination looked ill-conditioned (on the
+soft-wall tutorial 17.8 became several hundred, and the null-space basis that
+replaced it took OSQP 20800 iterations instead of 300). One condensation is
+computed per distinct schedule and cached.
 """
 
 from __future__ import annotations
@@ -143,6 +149,14 @@ class CondensedQP:
         )
 
 
+def _in_signal_units(qp: CompiledQP, T: FloatArray, free: IntArray) -> FloatArray:
+    """``T`` of the scaled QP as the map of the inputs to ``x`` in the signals' units."""
+    if qp.scaling is None:
+        return T
+    D = qp.scaling.variables
+    return T * D[:, None] / D[free][None, :]
+
+
 def _elimination(
     qp: CompiledQP, rows: IntArray
 ) -> tuple[FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
@@ -169,7 +183,7 @@ def _elimination(
             T = np.zeros((n, free.size))
             T[free, np.arange(free.size)] = 1.0
             T[basic] = -scipy.linalg.lu_solve(lu, E[:, free], check_finite=False)
-            if np.linalg.cond(T) <= ELIMINATION_MAX_COND:
+            if np.linalg.cond(_in_signal_units(qp, T, free)) <= ELIMINATION_MAX_COND:
                 S = np.zeros((n, rows.size))
                 S[basic] = scipy.linalg.lu_solve(lu, np.eye(rows.size), check_finite=False)
                 return T, S, False, "inputs"

@@ -1,0 +1,296 @@
+"""Compile-time scaling: same solutions, multipliers and objectives in the signals' units.
+
+References are CVXPY problems written from the problem statement in SI units
+(never from the compiled matrices), solved by Clarabel at tight tolerances.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hybrid_deepc import HybridMPC, ModelError, MPCSolver, compile_problem
+from hybrid_deepc.compile.scaling import equilibrate, signal_magnitudes
+
+BACKENDS = [
+    (name, form)
+    for name in ("osqp", "clarabel", "piqp", "daqp")
+    for form in ("sparse", "condensed")
+]
+TIGHT = {"tol_gap_abs": 1e-11, "tol_gap_rel": 1e-11, "tol_feas": 1e-11}
+
+
+@dataclass
+class UnitsProblem:
+    """A linear system in mixed units: ``x+ = A x + B u``, ``|u| <= u_max``, quadratic costs.
+
+    Built from a system in normalised coordinates by the unit scales
+    ``x = S_x x_n``, ``u = S_u u_n`` (10^-3 .. 10^3), so the matrix entries of
+    the compiled QP span many orders of magnitude.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    u_max: np.ndarray
+    x0: np.ndarray
+    x_ref: np.ndarray
+    horizon: int
+    state_units: np.ndarray
+
+    def declare(self, hinted: bool = False) -> HybridMPC:
+        n, m = self.B.shape
+        mpc = HybridMPC(horizon=self.horizon)
+        x = mpc.state("x", dim=n, scale=np.abs(self.x_ref) + np.abs(self.x0) if hinted else None)
+        u = mpc.input("u", dim=m, lb=-self.u_max, ub=self.u_max)
+        x0, x_ref = mpc.parameter("x0", dim=n), mpc.parameter("x_ref", dim=n)
+        mpc.constrain(x[:1] == x0)
+        mpc.constrain(x[1:] == self.A @ x[:-1] + self.B @ u)
+        mpc.minimize(x[1:] - x_ref, self.Q)
+        mpc.minimize(u, self.R)
+        return mpc
+
+    @property
+    def values(self) -> dict[str, np.ndarray]:
+        return {"x0": self.x0, "x_ref": self.x_ref}
+
+    def reference(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """Optimal cost, inputs ``(N, m)``, multipliers of ``u <= u_max`` minus ``u >= -u_max``."""
+        n, m = self.B.shape
+        N = self.horizon
+        x, u = cp.Variable((N + 1, n)), cp.Variable((N, m))
+        upper = [u[t] <= self.u_max for t in range(N)]
+        lower = [u[t] >= -self.u_max for t in range(N)]
+        constraints = [x[0] == self.x0, *upper, *lower]
+        constraints += [x[t + 1] == self.A @ x[t] + self.B @ u[t] for t in range(N)]
+        cost = sum(
+            cp.quad_form(x[t + 1] - self.x_ref, self.Q) + cp.quad_form(u[t], self.R)
+            for t in range(N)
+        )
+        problem = cp.Problem(cp.Minimize(cost), constraints)
+        problem.solve(solver=cp.CLARABEL, **TIGHT)
+        assert problem.status == cp.OPTIMAL
+        duals = np.array([c.dual_value for c in upper]) - np.array([c.dual_value for c in lower])
+        return float(problem.value), np.asarray(u.value), duals
+
+
+@st.composite
+def units_problems(draw: st.DrawFn) -> UnitsProblem:
+    n, m = draw(st.integers(1, 3)), draw(st.integers(1, 2))
+    horizon = draw(st.integers(2, 6))
+    entries = st.floats(-0.9, 0.9, allow_nan=False)
+    A_n = np.array(draw(st.lists(entries, min_size=n * n, max_size=n * n))).reshape(n, n) / n
+    A_n += np.eye(n) * draw(st.floats(0.3, 1.0))
+    B_n = np.array(draw(st.lists(entries, min_size=n * m, max_size=n * m))).reshape(n, m)
+    B_n[np.arange(min(n, m)), np.arange(min(n, m))] += 1.0  # every input acts
+    exponents = st.integers(-3, 3)
+    S_x = 10.0 ** np.array(draw(st.lists(exponents, min_size=n, max_size=n)))
+    S_u = 10.0 ** np.array(draw(st.lists(exponents, min_size=m, max_size=m)))
+    x0_n = np.array(draw(st.lists(st.floats(-2, 2), min_size=n, max_size=n)))
+    x_ref_n = np.array(draw(st.lists(st.floats(-2, 2), min_size=n, max_size=n)))
+    u_max_n = draw(st.floats(0.2, 2.0))  # often active
+    weight = draw(st.floats(1e-3, 1.0))
+    return UnitsProblem(
+        A=S_x[:, None] * A_n / S_x[None, :],
+        B=S_x[:, None] * B_n / S_u[None, :],
+        Q=np.diag(1.0 / S_x**2),
+        R=np.diag(weight / S_u**2),
+        u_max=u_max_n * S_u,
+        x0=x0_n * S_x,
+        x_ref=x_ref_n * S_x,
+        horizon=horizon,
+        state_units=S_x,
+    )
+
+
+def assert_matches(solution, problem: UnitsProblem, objective: float, u: np.ndarray) -> None:
+    assert solution.objective == pytest.approx(objective, rel=1e-6, abs=1e-9 * (1 + objective))
+    # inputs within their bounds to 1e-6 of the bound (in the input's units) and near the optimum
+    assert np.all(np.abs(solution["u"]) <= problem.u_max * (1 + 1e-6))
+    np.testing.assert_allclose(solution["u"], u, rtol=0, atol=1e-3 * problem.u_max.max())
+
+
+@settings(max_examples=25)
+@given(problem=units_problems(), hinted=st.booleans())
+def test_every_backend_and_form_solves_the_scaled_qp_in_the_signals_units(
+    problem: UnitsProblem, hinted: bool
+) -> None:
+    objective, u, duals = problem.reference()
+    compiled = compile_problem(problem.declare(hinted))
+    assert compiled.scaling is not None and not compiled.scaling.is_identity
+    bounds = compiled.constraints["u.bounds"].indices
+    for name, form in BACKENDS:
+        solution = MPCSolver(compiled, name, form=form).solve(parameters=problem.values)
+        if name == "osqp" and not solution.found:
+            continue  # allowed to fail, never to be wrong (it may stop at max_iterations)
+        assert solution.found, (name, form, solution.status)
+        assert_matches(solution, problem, objective, u)
+        polished = solution.raw.info.get("polish_status", 1) == 1
+        if form == "sparse" and name != "daqp" and polished:
+            np.testing.assert_allclose(
+                solution.duals[bounds].reshape(u.shape),
+                duals,
+                rtol=1e-4,
+                atol=1e-5 * (1 + np.abs(duals).max()),
+            )
+
+
+@settings(max_examples=10)
+@given(problem=units_problems())
+def test_unscaled_kkt_conditions_hold_for_the_returned_point_and_multipliers(
+    problem: UnitsProblem,
+) -> None:
+    """KKT of the unscaled QP (compiled without scaling), row by row in each row's own units.
+
+    Row by row, because a residual relative to the largest bound of a problem in
+    mixed units (kN next to mm) says nothing about its small rows.
+    """
+    plain = compile_problem(problem.declare(), scale=False)
+    theta = plain.pack_parameters(problem.values)
+    q, l, u = plain.vectors(theta, plain.encode_schedule(None))
+    for name in ("clarabel", "piqp", "osqp"):
+        solution = MPCSolver(compile_problem(problem.declare()), name).solve(
+            parameters=problem.values
+        )
+        if name == "osqp" and solution.raw.info.get("polish_status") != 1:
+            continue  # only a polished OSQP point has multipliers of this accuracy
+        assert solution.found, (name, solution.status)
+        x, y = solution.x, solution.duals
+        Ax = plain.A @ x
+        # each row's magnitude: of its terms, its bounds, and (a floor) its terms at unit size
+        units = np.concatenate(
+            [
+                np.tile(problem.state_units, problem.horizon + 1),
+                np.tile(problem.u_max, problem.horizon),
+            ]
+        )
+        row_scale = np.maximum.reduce(
+            [
+                np.abs(plain.A) @ np.abs(x),
+                np.abs(np.where(np.isfinite(l), l, 0)),
+                np.abs(np.where(np.isfinite(u), u, 0)),
+                np.abs(plain.A) @ units,
+            ]
+        )
+        violation = np.maximum(np.maximum(l - Ax, Ax - u), 0.0) / row_scale
+        assert violation.max() <= 1e-6, name
+        terms = np.abs(plain.P) @ np.abs(x) + np.abs(q) + np.abs(plain.A.T) @ np.abs(y)
+        floor = 1e-9 * (1 + abs(solution.objective)) / units  # gradient of a negligible cost
+        stationarity = np.abs(plain.P @ x + q + plain.A.T @ y) / (terms + floor)
+        assert stationarity.max() <= 1e-6, name
+        # a multiplier pushes only from an active bound: upper for y > 0, lower for y < 0
+        # (in objective units, |y_i| times the row's magnitude) and its slack is zero
+        slack = np.where(y > 0, u - Ax, Ax - l) / row_scale
+        significant = (l != u) & (np.abs(y) * row_scale > 1e-8 * (1 + abs(solution.objective)))
+        assert np.all(slack[significant] <= 1e-6), name
+
+
+@given(problem=units_problems())
+def test_unscaled_recovers_the_unscaled_compilation(problem: UnitsProblem) -> None:
+    plain = compile_problem(problem.declare(), scale=False)
+    recovered = compile_problem(problem.declare()).unscaled()
+    assert recovered.scaling is None
+    for name in ("P", "A", "Q_theta", "L_theta", "U_theta"):
+        difference = abs(getattr(recovered, name) - getattr(plain, name)).max()
+        assert difference <= 1e-12 * max(1.0, abs(getattr(plain, name)).max()), name
+    for name in ("q0", "l0", "u0"):
+        np.testing.assert_allclose(getattr(recovered, name), getattr(plain, name), rtol=1e-12)
+
+
+@given(problem=units_problems())
+def test_equilibration_evens_out_the_kkt_norms(problem: UnitsProblem) -> None:
+    plain = compile_problem(problem.declare(), scale=False)
+    scaled = compile_problem(problem.declare())
+
+    def spread(P: sp.spmatrix, A: sp.spmatrix) -> float:
+        kkt = sp.bmat([[P, A.T], [A, None]]).tocsc()
+        norms = abs(kkt).max(axis=0).toarray().ravel()
+        norms = norms[norms > 0]
+        return float(norms.max() / norms.min())
+
+    assert spread(scaled.P, scaled.A) <= max(10.0, spread(plain.P, plain.A))
+
+
+def test_scale_hints_and_box_bounds_give_the_starting_variable_scaling() -> None:
+    mpc = HybridMPC(horizon=3)
+    mpc.state("p", dim=2, scale=[1e-3, 5.0])
+    mpc.input("F", lb=-200.0, ub=100.0)
+    mpc.input("free_input")
+    mpc.auxiliary("one_sided", lb=0.0)
+    magnitudes = signal_magnitudes(mpc)
+    np.testing.assert_array_equal(magnitudes[mpc.signals["p"].indices], [1e-3, 5.0] * 4)
+    np.testing.assert_array_equal(magnitudes[mpc.signals["F"].indices], 200.0)
+    np.testing.assert_array_equal(magnitudes[mpc.signals["free_input"].indices], 1.0)
+    np.testing.assert_array_equal(magnitudes[mpc.signals["one_sided"].indices], 1.0)
+    P, A = sp.identity(mpc.n_variables, format="csc"), sp.csc_matrix((0, mpc.n_variables))
+    np.testing.assert_array_equal(equilibrate(P, A, magnitudes, iterations=0).variables, magnitudes)
+
+
+@pytest.mark.parametrize(
+    ("scale", "message"),
+    [
+        (0.0, "positive and finite"),
+        (-1.0, "positive and finite"),
+        (np.inf, "positive and finite"),
+        (np.nan, "positive and finite"),
+        ([1.0, 2.0, 3.0], "does not broadcast"),
+        ("big", "signal 'thrust'"),
+    ],
+)
+def test_a_bad_scale_hint_is_a_model_error_naming_the_signal(scale: object, message: str) -> None:
+    mpc = HybridMPC(horizon=4)
+    with pytest.raises(ModelError, match="signal 'thrust'") as error:
+        mpc.input("thrust", dim=2, scale=scale)
+    assert message in str(error.value)
+    with pytest.raises(ModelError, match="signal 'z'"):
+        mpc.state("z", scale=[[1.0], [2.0]])  # 2 steps, the state has 5
+
+
+def badly_scaled_press() -> tuple[HybridMPC, dict[str, list[float]]]:
+    """A 1000 kg press table on a 1e6 N/m mount, in SI units (matrix entries 1e-5 .. 1e6).
+
+    Without scaling, OSQP on the sparse form ends at max_iterations after
+    100000 iterations at eps 1e-5 and its "solved" at 1e-4 is inaccurate.
+    """
+    N, dt, mass, stiffness, damping = 40, 1e-2, 1000.0, 1e6, 20.0
+    mpc = HybridMPC(horizon=N)
+    p = mpc.state("p", lb=-5e-3, ub=5e-3)  # m
+    v = mpc.state("v", lb=-0.5, ub=0.5)  # m/s
+    F = mpc.input("F", lb=-1e3, ub=1e3)  # N
+    x0, ref = mpc.parameter("x0", dim=2), mpc.parameter("ref")
+    mpc.constrain(p[:1] == x0[:, :1])
+    mpc.constrain(v[:1] == x0[:, 1:])
+    mpc.constrain(p[1:] == p[:-1] + dt * v[:-1])
+    mpc.constrain(v[1:] == v[:-1] + dt / mass * (F - stiffness * p[:-1] - damping * v[:-1]))
+    mpc.minimize(p - ref, 1e6)
+    mpc.minimize(v, 1.0)
+    mpc.minimize(F, 1e-6)
+    return mpc, {"x0": [0.0, 0.0], "ref": [4e-3]}
+
+
+def press_reference() -> float:
+    N, dt, mass, stiffness, damping = 40, 1e-2, 1000.0, 1e6, 20.0
+    p, v, F = cp.Variable(N + 1), cp.Variable(N + 1), cp.Variable(N)
+    constraints = [p[0] == 0, v[0] == 0, cp.abs(p) <= 5e-3, cp.abs(v) <= 0.5, cp.abs(F) <= 1e3]
+    constraints += [p[1:] == p[:-1] + dt * v[:-1]]
+    constraints += [v[1:] == v[:-1] + dt / mass * (F - stiffness * p[:-1] - damping * v[:-1])]
+    cost = 1e6 * cp.sum_squares(p - 4e-3) + cp.sum_squares(v) + 1e-6 * cp.sum_squares(F)
+    problem = cp.Problem(cp.Minimize(cost), constraints)
+    problem.solve(solver=cp.CLARABEL, **TIGHT)
+    return float(problem.value)
+
+
+@pytest.mark.parametrize(("name", "form"), [*BACKENDS, ("cvxpy", "sparse")])
+def test_the_badly_scaled_press_solves_accurately_everywhere(name: str, form: str) -> None:
+    mpc, values = badly_scaled_press()
+    solution = MPCSolver(compile_problem(mpc), name, form=form).solve(parameters=values)
+    assert solution.found, solution.status  # OSQP sparse too, at its default eps 1e-5
+    assert solution.objective == pytest.approx(press_reference(), rel=1e-6)
+    assert np.all(np.abs(solution["F"]) <= 1e3 * (1 + 1e-9))
