@@ -20,9 +20,11 @@ Every backend checks its input (:mod:`.base`: real, finite, shaped, ``l <= u``,
 on a failed solve. What ``solved`` and the failure statuses mean differs:
 
 ``osqp``
-    ``solved``: OSQP's residual test at ``eps_abs``/``eps_rel`` (default 1e-3,
-    loose: objective errors of several per cent on PogoX-sized problems; use
-    1e-6 to 1e-9). ``primal_infeasible``/``dual_infeasible``: OSQP's
+    ``solved``: OSQP's residual test at ``eps_abs``/``eps_rel`` (default here
+    1e-5 with polishing, CVXPY's; OSQP's own 1e-3 is loose: objective errors
+    of several per cent on PogoX-sized problems); at the defaults every point
+    it calls solved is residual-checked as for the generic wrappers below
+    (:mod:`.osqp_`). ``primal_infeasible``/``dual_infeasible``: OSQP's
     certificates (``eps_prim_inf``, ``eps_dual_inf``). ADMM converges slowly on
     badly scaled problems: an infeasible problem may end at ``max_iterations``
     (default 4000) before a certificate, and at tight ``eps`` a feasible one
@@ -34,7 +36,8 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     (1e-8); infeasibility certified (its "almost" verdicts reported as the
     plain ones); ``solved_inaccurate`` when it stops at its reduced tolerances.
 ``piqp``
-    ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9; infeasibility certified.
+    ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9 and the duality gap at
+    1e-8 / 1e-9; infeasibility certified.
 ``daqp``
     ``solved``: the exact optimum of the final working set, feasible to
     ``primal_tol`` (1e-6 absolute); infeasibility certified (also when an
@@ -47,6 +50,13 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     the tier the status is ``solved_inaccurate`` without values. CVXPY's
     infeasibility verdicts are the solver's; qpsolvers reports none
     (``solver_error`` for anything not found).
+
+Settings a caller gives replace these defaults one by one. The tolerances
+and the residual checks apply to the QP the backend is given: from
+:class:`~hybrid_deepc.control.MPCSolver`, the compiled QP in its scaled
+variables and rows (:mod:`hybrid_deepc.compile.scaling`), where every row
+and variable is of order one; relative to the largest bound of an unscaled
+QP in mixed units (kN next to mm) the residuals would not see the small rows.
 
 In :class:`~hybrid_deepc.control.MPCSolver`'s condensed form the statuses are
 the backend's on the condensed QP, whose elimination is kept well conditioned

@@ -10,11 +10,15 @@ Warm start: from the previous solution by default (OSQP's ``warm_starting``);
 
 Defaults: ``eps_abs = eps_rel = 1e-5`` with polishing (CVXPY's tolerances
 for OSQP; OSQP's own 1e-3 returned "solved" points 7e-4 outside an input
-bound). A polished point is the exact optimum of its active set; a point
-whose polishing failed is residual-checked (:mod:`.residuals`, the default
-tier, relative 1e-6) and reported ``solved_inaccurate`` outside it. Any of
-``eps_abs``, ``eps_rel``, ``polishing`` or ``verify_residuals`` given by
-the caller switches that check off: the caller's settings decide.
+bound). At these defaults every point OSQP calls solved is residual-checked
+(:mod:`.residuals`, the default tier, relative 1e-6) and reported
+``solved_inaccurate`` outside it: an unpolished point is only as accurate as
+``eps``, and a polished one can be wrong too (seen: polishing "successful",
+objective 3.2e-3 below the optimum, caught by the gap of the equality rows;
+osqp/osqp#790). The check costs a least-squares solve on the active rows per
+solve. Any of ``eps_abs``, ``eps_rel``, ``polishing`` or
+``verify_residuals`` given by the caller replaces this policy: the caller's
+settings decide.
 
 Statuses: OSQP certifies primal and dual infeasibility; its ``*_inaccurate``
 infeasibility verdicts are reported as the plain ones (the raw status is in
@@ -74,11 +78,11 @@ class OsqpBackend(QPBackend):
     _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
-        self._check_unpolished = not (set(settings) & ACCURACY_SETTINGS)
+        self._check_at_defaults = not (set(settings) & ACCURACY_SETTINGS)
         super().__init__(**{**DEFAULTS, **settings})
 
     def _keeps_residual_data(self) -> bool:
-        return self.verify_residuals or self._check_unpolished
+        return self.verify_residuals or self._check_at_defaults
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
@@ -112,7 +116,7 @@ class OsqpBackend(QPBackend):
             solution.y,
             info.iter,
             info.solve_time + info.polish_time,
-            verify=self.verify_residuals or (self._check_unpolished and info.status_polish != 1),
+            verify=self.verify_residuals or self._check_at_defaults,
             raw_status=info.status,
             polish_status=info.status_polish,
         )

@@ -11,6 +11,15 @@ back on. Setup: once per distinct pattern of free and equality rows (a
 ``update(c=, b=, h_l=, h_u=)`` only. (Equalities as ``h_l == h_u`` in ``G``
 also converge, but PIQP's documented place for them is ``A``.)
 
+Defaults (:data:`DEFAULTS`): ``eps_abs`` 1e-8, ``eps_rel`` 1e-9 and the
+duality gap test at ``eps_duality_gap_abs`` 1e-8, ``eps_duality_gap_rel``
+1e-9 (PIQP 0.7's own values, set here so that they hold whatever the
+installed version's are). The residual tolerances alone do not bound the
+complementarity at active bounds: without the gap test, at ``eps_abs =
+eps_rel = 1e-6``, a two-tank DeePC ended 6e-8 off in the objective and a
+badly scaled press 5e-7; with it, both 1e-11 at the same ``eps``. A caller's
+settings replace these one by one.
+
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
 Statuses: PIQP certifies primal and dual infeasibility.
@@ -67,6 +76,16 @@ class _Instance:
         return vectors
 
 
+#: Accuracy settings of a :class:`PiqpBackend` unless the caller gives them.
+DEFAULTS: dict[str, Any] = {
+    "eps_abs": 1e-8,
+    "eps_rel": 1e-9,
+    "check_duality_gap": True,
+    "eps_duality_gap_abs": 1e-8,
+    "eps_duality_gap_rel": 1e-9,
+}
+
+
 class PiqpBackend(PatternCachedBackend[_Instance]):
     """PIQP (``piqp.SparseSolver``) with one instance per free/equality row pattern.
 
@@ -76,8 +95,8 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         Most set-up instances kept (least recently used evicted).
     **settings
         ``piqp.Settings`` attributes, e.g. ``eps_abs``, ``eps_rel``,
-        ``max_iter``, ``verbose``; ``compute_timings`` defaults to True (it
-        provides ``solver_time``).
+        ``max_iter``, ``verbose``; defaults :data:`DEFAULTS` (see the module
+        docstring) and ``compute_timings=True`` (it provides ``solver_time``).
     """
 
     name = "piqp"
@@ -85,7 +104,7 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
     merge_inequalities = True
 
     def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
-        super().__init__(max_patterns, **{"compute_timings": True, **settings})
+        super().__init__(max_patterns, **{"compute_timings": True, **DEFAULTS, **settings})
 
     def _prepare(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         probe = piqp.SparseSolver()

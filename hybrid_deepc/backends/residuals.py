@@ -16,8 +16,11 @@ tolerance tier.
   ``r_d`` is the infinity norm of that residual or the largest multiplier of
   the wrong sign, relative to ``s_d = max(1, ||Px||_inf, ||q||_inf, ||A_S' y_S||_inf)``;
 * duality gap of that dual point: ``sum_i |y_i| |a_i x - b_i|`` over the
-  near-active inequality rows (zero for a point exactly on its bounds),
-  relative to ``max(1, |x'Px|, |q'x|)``.
+  equality rows and the near-active inequality rows (zero for a point exactly
+  on its bounds), relative to ``max(1, |x'Px|, |q'x|)``. The equality rows
+  count: a violation small relative to the largest row of a problem in mixed
+  units can still move the objective far (OSQP, polishing failed: primal
+  residual 2.4e-7, objective 3.2e-3 below the optimum; its gap term 1e-3).
 
 The recovered multipliers give the smallest dual residual any multipliers of
 that active set could; the gap catches a row counted active that the point
@@ -134,7 +137,7 @@ def residuals(
             float(np.abs(wrong_sign).max(initial=0.0)),
         )
         dual_scale = max(dual_scale, float(np.abs(pull).max(initial=0.0)))
-        slack = np.where(at_upper, Ax - u, np.where(at_lower, Ax - l, 0.0))[active]
+        slack = np.where(at_upper, Ax - u, np.where(at_lower | equal, Ax - l, 0.0))[active]
         gap = float(np.abs(y * slack).sum())
     gap_scale = max(1.0, abs(float(x @ Px)), abs(float(q @ x)))
     value = 0.5 * float(x @ Px) + float(q @ x)

@@ -18,15 +18,26 @@ maps of ``theta`` are scaled with their vectors (``Q_theta`` like ``q``,
 the scaled vectors with the same single product and nothing else; infinite
 bounds stay infinite and equality rows stay bitwise equal.
 
-``D`` starts from the signals' typical magnitudes (a ``scale=`` hint, or the
-larger magnitude of a two-sided box bound: :func:`signal_magnitudes`) and is
-refined with ``E`` and ``c`` by a modified Ruiz equilibration of the KKT
-matrix ``[P A'; A 0]`` (:func:`equilibrate`, as OSQP scales internally, but
-at compile time and seen by every backend): each iteration divides every
-column and row of the KKT matrix by the square root of its infinity norm,
-then scales the cost so that the mean column norm of ``P`` is one. ``q``
-depends on the parameters, so unlike OSQP's own cost scaling it does not
-enter ``c``.
+Two scalings (:data:`ScalingMode`, :func:`scaling_for`):
+
+``"signals"`` (the compiler's default)
+    ``D`` = the signals' typical magnitudes (a ``scale=`` hint, or the larger
+    magnitude of a two-sided box bound: :func:`signal_magnitudes`), ``E`` and
+    ``c`` one.
+``"equilibrate"``
+    ``D`` from those magnitudes refined with ``E`` and ``c`` by a modified Ruiz
+    equilibration of the KKT matrix ``[P A'; A 0]`` (:func:`equilibrate`, as
+    OSQP scales internally, but at compile time and seen by every backend):
+    each iteration divides every column and row of the KKT matrix by the
+    square root of its infinity norm, then scales the cost so that the mean
+    column norm of ``P`` is one. ``q`` depends on the parameters, so unlike
+    OSQP's own cost scaling it does not enter ``c``.
+
+Measured (``docs/backends.rst``): the magnitudes turn a press in SI units
+that OSQP did not solve in 100000 iterations into 1725 and halve the PogoX
+DAPC's iterations; the equilibration helps the press further (550) but made
+a DeePC's ``eps`` 1e-7 unreachable and lowered the DAPC benchmark's success
+rate, so it is not the default.
 
 The unscaling happens in one place, :meth:`Scaling.unscale` (what
 :class:`~hybrid_deepc.control.MPCSolver` applies to every solution), and
@@ -40,7 +51,7 @@ one the backend is given.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -49,6 +60,10 @@ from hybrid_deepc.arrays import FloatArray
 
 if TYPE_CHECKING:
     from hybrid_deepc.model.problem import HybridMPC
+
+#: How :func:`~hybrid_deepc.compile.compile_problem` may scale (see :func:`scaling_for`).
+ScalingMode = Literal["signals", "equilibrate", "off"]
+SCALING_MODES: tuple[ScalingMode, ...] = ("signals", "equilibrate", "off")
 
 #: Ruiz iterations of :func:`equilibrate` (OSQP's own default scaling also does 10).
 RUIZ_ITERATIONS = 10
@@ -197,3 +212,27 @@ def signal_magnitudes(problem: HybridMPC) -> FloatArray:
             boxed = np.isfinite(size) & (size > 0)
             magnitudes[signal.indices] = np.where(boxed, size, 1.0)
     return magnitudes
+
+
+def scaling_for(
+    mode: ScalingMode, P: sp.csc_matrix, A: sp.csc_matrix, magnitudes: FloatArray
+) -> Scaling | None:
+    """The scaling of a QP for a :data:`ScalingMode` (``None``: none, or one that changes nothing).
+
+    Parameters
+    ----------
+    mode : {"signals", "equilibrate", "off"}
+        ``"signals"``: ``D`` = ``magnitudes``, rows and cost unscaled;
+        ``"equilibrate"``: :func:`equilibrate` from ``magnitudes``.
+    P, A : scipy.sparse matrix
+        The unscaled QP's matrices.
+    magnitudes : numpy.ndarray, shape (n,)
+        :func:`signal_magnitudes`.
+    """
+    if mode == "off":
+        return None
+    if mode == "signals":
+        scaling = Scaling(np.asarray(magnitudes, dtype=float), np.ones(A.shape[0]), 1.0)
+    else:
+        scaling = equilibrate(P, A, magnitudes)
+    return None if scaling.is_identity else scaling

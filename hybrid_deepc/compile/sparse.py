@@ -27,7 +27,13 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.arrays import FloatArray, IntArray
-from hybrid_deepc.compile.scaling import Scaling, equilibrate, signal_magnitudes
+from hybrid_deepc.compile.scaling import (
+    SCALING_MODES,
+    Scaling,
+    ScalingMode,
+    scaling_for,
+    signal_magnitudes,
+)
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.model.expressions import ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
@@ -526,17 +532,26 @@ def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     return flat
 
 
-def compile_problem(problem: HybridMPC, scale: bool = True) -> CompiledQP:
+def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> CompiledQP:
     """Compile a declared problem; see the module docstring.
 
     Parameters
     ----------
     problem : HybridMPC
-    scale : bool
-        Scale the QP's variables (by the signals' ``scale=`` hints or bounds),
-        rows and cost (:mod:`hybrid_deepc.compile.scaling`). Solutions,
-        multipliers and objectives are reported in the signals' units either way.
+    scaling : {"signals", "equilibrate", "off"}
+        How to scale the QP (:mod:`hybrid_deepc.compile.scaling`):
+        ``"signals"`` the variables by the signals' ``scale=`` hints or bounds,
+        ``"equilibrate"`` that and a Ruiz equilibration of rows, columns and
+        cost, ``"off"`` not at all. Solutions, multipliers and objectives are
+        reported in the signals' units whichever is chosen.
+
+    Raises
+    ------
+    ModelError
+        On an empty problem or an unknown ``scaling``.
     """
+    if scaling not in SCALING_MODES:
+        raise ModelError(f"scaling must be one of {SCALING_MODES}, got {scaling!r}")
     n, n_theta = problem.n_variables, problem.n_parameters
     if n == 0:
         raise ModelError("the problem declares no decision variables")
@@ -617,6 +632,5 @@ def compile_problem(problem: HybridMPC, scale: bool = True) -> CompiledQP:
         modes=problem.modes,
         horizon=problem.horizon,
     )
-    if not scale:
-        return compiled
-    return compiled.scaled(equilibrate(compiled.P, compiled.A, signal_magnitudes(problem)))
+    chosen = scaling_for(scaling, compiled.P, compiled.A, signal_magnitudes(problem))
+    return compiled if chosen is None else compiled.scaled(chosen)

@@ -105,6 +105,10 @@ class DeePCBlock:
     y_ini: Parameter
 
 
+#: Range of a signal's ``scale=`` hint (a magnitude outside it is a unit error).
+MIN_SCALE, MAX_SCALE = 1e-100, 1e100
+
+
 class HybridMPC:
     """A contact-sequence-aware MPC problem declared signal by signal.
 
@@ -221,12 +225,12 @@ class HybridMPC:
                 f"signal '{name}': scale of shape {array.shape} does not broadcast to "
                 f"{signal.shape} (give a scalar, ({signal.shape[1]},) or {signal.shape})"
             ) from None
-        bad = np.flatnonzero(~(np.isfinite(full) & (full > 0)))
+        bad = np.flatnonzero(~((full >= MIN_SCALE) & (full <= MAX_SCALE)))  # False on NaN
         if bad.size:
             step, channel = divmod(int(bad[0]), signal.shape[1])
             raise ModelError(
-                f"signal '{name}': scale must be positive and finite, got {full[bad[0]]!r} "
-                f"at step {step}, channel {channel}"
+                f"signal '{name}': scale must be positive and finite, between {MIN_SCALE:g} "
+                f"and {MAX_SCALE:g}, got {full[bad[0]]!r} at step {step}, channel {channel}"
             )
         return full
 

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from hybrid_deepc.compile import CompiledQP, ParameterError, compile_problem
 from hybrid_deepc.compile.condensed import ELIMINATION_MAX_COND, condense
+from hybrid_deepc.compile.scaling import SCALING_MODES, ScalingMode
 from hybrid_deepc.model import HybridMPC, ModelError
 from tests.core.hybrid_problems import RandomHybrid
 
@@ -36,10 +37,12 @@ def solve_compiled(
     return float(problem.value) / cost + qp.objective_constant(theta), qp.unscale(x.value)
 
 
-@given(seed=st.integers(0, 2**31), schedule=schedules, scale=st.booleans())
-def test_compiled_qp_equals_direct_cvxpy_model(seed: int, schedule: list[str], scale: bool) -> None:
+@given(seed=st.integers(0, 2**31), schedule=schedules, scaling=st.sampled_from(SCALING_MODES))
+def test_compiled_qp_equals_direct_cvxpy_model(
+    seed: int, schedule: list[str], scaling: ScalingMode
+) -> None:
     case = RandomHybrid.draw(seed)
-    qp = compile_problem(case.declare(), scale=scale)
+    qp = compile_problem(case.declare(), scaling=scaling)
     theta = qp.pack_parameters(case.values)
     objective, x = solve_compiled(qp, theta, qp.encode_schedule(schedule))
     reference_objective, reference_u = case.reference(schedule)
@@ -68,7 +71,8 @@ def test_condensed_qp_has_the_same_optimum(seed: int, schedule: list[str]) -> No
     problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
     x_hat = condensed.expand(np.asarray(w.value), theta)  # in the compiled QP's scaled variables
     q, _, _ = qp.vectors(theta, codes)
-    objective = (0.5 * x_hat @ (qp.P @ x_hat) + q @ x_hat) / qp.scaling.cost
+    cost = 1.0 if qp.scaling is None else qp.scaling.cost
+    objective = (0.5 * x_hat @ (qp.P @ x_hat) + q @ x_hat) / cost
     objective += qp.objective_constant(theta)
     reference_objective, reference_u = case.reference(schedule)
     assert objective == pytest.approx(reference_objective, rel=1e-6, abs=1e-7)

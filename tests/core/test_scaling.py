@@ -16,8 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybrid_deepc import HybridMPC, ModelError, MPCSolver, compile_problem
-from hybrid_deepc.compile.scaling import equilibrate, signal_magnitudes
+from hybrid_deepc.compile.scaling import ScalingMode, equilibrate, signal_magnitudes
 
+SCALED: list[ScalingMode] = ["signals", "equilibrate"]
 BACKENDS = [
     (name, form)
     for name in ("osqp", "clarabel", "piqp", "daqp")
@@ -48,7 +49,7 @@ class UnitsProblem:
     def declare(self, hinted: bool = False) -> HybridMPC:
         n, m = self.B.shape
         mpc = HybridMPC(horizon=self.horizon)
-        x = mpc.state("x", dim=n, scale=np.abs(self.x_ref) + np.abs(self.x0) if hinted else None)
+        x = mpc.state("x", dim=n, scale=self.state_units if hinted else None)
         u = mpc.input("u", dim=m, lb=-self.u_max, ub=self.u_max)
         x0, x_ref = mpc.parameter("x0", dim=n), mpc.parameter("x_ref", dim=n)
         mpc.constrain(x[:1] == x0)
@@ -110,55 +111,59 @@ def units_problems(draw: st.DrawFn) -> UnitsProblem:
     )
 
 
-def assert_matches(solution, problem: UnitsProblem, objective: float, u: np.ndarray) -> None:
-    assert solution.objective == pytest.approx(objective, rel=1e-6, abs=1e-9 * (1 + objective))
+#: Relative objective error each backend's defaults reach: OSQP's ``eps`` 1e-5 with
+#: polishing leaves equalities violated by about 1e-8 (its polishing's regularisation),
+#: worth up to 1e-5 of a small objective; the others are at 1e-8 or exact.
+OBJECTIVE_RTOL = {"osqp": 1e-4, "clarabel": 1e-6, "piqp": 1e-6, "daqp": 1e-6, "cvxpy": 1e-6}
+
+
+def assert_matches(
+    solution, problem: UnitsProblem, objective: float, u: np.ndarray, name: str
+) -> None:
+    rtol = OBJECTIVE_RTOL[name]
+    assert solution.objective == pytest.approx(objective, rel=rtol, abs=1e-9 * (1 + objective))
     # inputs within their bounds to 1e-6 of the bound (in the input's units) and near the optimum
     assert np.all(np.abs(solution["u"]) <= problem.u_max * (1 + 1e-6))
     np.testing.assert_allclose(solution["u"], u, rtol=0, atol=1e-3 * problem.u_max.max())
 
 
 @settings(max_examples=25)
-@given(problem=units_problems(), hinted=st.booleans())
+@given(problem=units_problems(), hinted=st.booleans(), scaling=st.sampled_from(SCALED))
 def test_every_backend_and_form_solves_the_scaled_qp_in_the_signals_units(
-    problem: UnitsProblem, hinted: bool
+    problem: UnitsProblem, hinted: bool, scaling: ScalingMode
 ) -> None:
     objective, u, duals = problem.reference()
-    compiled = compile_problem(problem.declare(hinted))
-    assert compiled.scaling is not None and not compiled.scaling.is_identity
+    compiled = compile_problem(problem.declare(hinted), scaling=scaling)
     bounds = compiled.constraints["u.bounds"].indices
     for name, form in BACKENDS:
         solution = MPCSolver(compiled, name, form=form).solve(parameters=problem.values)
-        if name == "osqp" and not solution.found:
-            continue  # allowed to fail, never to be wrong (it may stop at max_iterations)
+        if name in ("osqp", "daqp") and not solution.found:
+            continue  # may fail (max_iterations, a residual check), never be wrong
         assert solution.found, (name, form, solution.status)
-        assert_matches(solution, problem, objective, u)
+        assert_matches(solution, problem, objective, u, name)
         polished = solution.raw.info.get("polish_status", 1) == 1
         if form == "sparse" and name != "daqp" and polished:
-            np.testing.assert_allclose(
-                solution.duals[bounds].reshape(u.shape),
-                duals,
-                rtol=1e-4,
-                atol=1e-5 * (1 + np.abs(duals).max()),
-            )
+            # multipliers agree in objective units (multiplier times the bound it holds)
+            difference = np.abs(solution.duals[bounds].reshape(u.shape) - duals) * problem.u_max
+            assert difference.max() <= 1e-6 * (1 + objective), (name, form)
 
 
 @settings(max_examples=10)
-@given(problem=units_problems())
+@given(problem=units_problems(), scaling=st.sampled_from(SCALED))
 def test_unscaled_kkt_conditions_hold_for_the_returned_point_and_multipliers(
-    problem: UnitsProblem,
+    problem: UnitsProblem, scaling: ScalingMode
 ) -> None:
     """KKT of the unscaled QP (compiled without scaling), row by row in each row's own units.
 
     Row by row, because a residual relative to the largest bound of a problem in
     mixed units (kN next to mm) says nothing about its small rows.
     """
-    plain = compile_problem(problem.declare(), scale=False)
+    plain = compile_problem(problem.declare(), scaling="off")
     theta = plain.pack_parameters(problem.values)
     q, l, u = plain.vectors(theta, plain.encode_schedule(None))
     for name in ("clarabel", "piqp", "osqp"):
-        solution = MPCSolver(compile_problem(problem.declare()), name).solve(
-            parameters=problem.values
-        )
+        compiled = compile_problem(problem.declare(), scaling=scaling)
+        solution = MPCSolver(compiled, name).solve(parameters=problem.values)
         if name == "osqp" and solution.raw.info.get("polish_status") != 1:
             continue  # only a polished OSQP point has multipliers of this accuracy
         assert solution.found, (name, solution.status)
@@ -192,10 +197,12 @@ def test_unscaled_kkt_conditions_hold_for_the_returned_point_and_multipliers(
         assert np.all(slack[significant] <= 1e-6), name
 
 
-@given(problem=units_problems())
-def test_unscaled_recovers_the_unscaled_compilation(problem: UnitsProblem) -> None:
-    plain = compile_problem(problem.declare(), scale=False)
-    recovered = compile_problem(problem.declare()).unscaled()
+@given(problem=units_problems(), scaling=st.sampled_from(SCALED))
+def test_unscaled_recovers_the_unscaled_compilation(
+    problem: UnitsProblem, scaling: ScalingMode
+) -> None:
+    plain = compile_problem(problem.declare(), scaling="off")
+    recovered = compile_problem(problem.declare(True), scaling=scaling).unscaled()
     assert recovered.scaling is None
     for name in ("P", "A", "Q_theta", "L_theta", "U_theta"):
         difference = abs(getattr(recovered, name) - getattr(plain, name)).max()
@@ -206,8 +213,8 @@ def test_unscaled_recovers_the_unscaled_compilation(problem: UnitsProblem) -> No
 
 @given(problem=units_problems())
 def test_equilibration_evens_out_the_kkt_norms(problem: UnitsProblem) -> None:
-    plain = compile_problem(problem.declare(), scale=False)
-    scaled = compile_problem(problem.declare())
+    plain = compile_problem(problem.declare(), scaling="off")
+    scaled = compile_problem(problem.declare(), scaling="equilibrate")
 
     def spread(P: sp.spmatrix, A: sp.spmatrix) -> float:
         kkt = sp.bmat([[P, A.T], [A, None]]).tocsc()
@@ -240,6 +247,7 @@ def test_scale_hints_and_box_bounds_give_the_starting_variable_scaling() -> None
         (-1.0, "positive and finite"),
         (np.inf, "positive and finite"),
         (np.nan, "positive and finite"),
+        (1e-300, "between"),
         ([1.0, 2.0, 3.0], "does not broadcast"),
         ("big", "signal 'thrust'"),
     ],
@@ -287,10 +295,20 @@ def press_reference() -> float:
     return float(problem.value)
 
 
+@pytest.mark.parametrize("scaling", SCALED)
 @pytest.mark.parametrize(("name", "form"), [*BACKENDS, ("cvxpy", "sparse")])
-def test_the_badly_scaled_press_solves_accurately_everywhere(name: str, form: str) -> None:
+def test_the_badly_scaled_press_solves_accurately_everywhere(
+    name: str, form: str, scaling: ScalingMode
+) -> None:
     mpc, values = badly_scaled_press()
-    solution = MPCSolver(compile_problem(mpc), name, form=form).solve(parameters=values)
+    compiled = compile_problem(mpc, scaling=scaling)
+    solution = MPCSolver(compiled, name, form=form).solve(parameters=values)
     assert solution.found, solution.status  # OSQP sparse too, at its default eps 1e-5
     assert solution.objective == pytest.approx(press_reference(), rel=1e-6)
     assert np.all(np.abs(solution["F"]) <= 1e3 * (1 + 1e-9))
+
+
+def test_an_unknown_scaling_is_a_model_error() -> None:
+    mpc, _ = badly_scaled_press()
+    with pytest.raises(ModelError, match="scaling must be one of"):
+        compile_problem(mpc, scaling="ruiz")  # type: ignore[arg-type]
