@@ -80,6 +80,9 @@ class QPBackend(ABC):
         backend sets or documents). False for the generic wrappers (CVXPY,
         qpsolvers), whose solvers' tolerances and scalings vary: their
         answers are residual-checked by default.
+    checks_with_duals : bool
+        Class constant: whether the residual check uses the solver's own
+        multipliers (OSQP's, in its convention) rather than recovering them.
     name : str
         Backend name as accepted by :func:`hybrid_deepc.backends.make_backend`.
     form : {"sparse", "dense"}
@@ -95,6 +98,7 @@ class QPBackend(ABC):
     name: str = ""
     form: Literal["sparse", "dense"] = "sparse"
     certifies: ClassVar[bool] = True
+    checks_with_duals: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -279,7 +283,10 @@ class QPBackend(ABC):
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
         if self.verify_residuals if verify is None else verify:
-            found = residuals(self._P_product, self._q, self._A_product, *self._kept_bounds, x)
+            duals = y if self.checks_with_duals else None
+            found = residuals(
+                self._P_product, self._q, self._A_product, *self._kept_bounds, x, duals
+            )
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
                 return QPSolution.failed(

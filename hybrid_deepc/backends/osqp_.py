@@ -15,8 +15,9 @@ bound). At these defaults every point OSQP calls solved is residual-checked
 ``solved_inaccurate`` outside it: an unpolished point is only as accurate as
 ``eps``, and a polished one can be wrong too (seen: polishing "successful",
 objective 3.2e-3 below the optimum, caught by the gap of the equality rows;
-osqp/osqp#790). The check costs a least-squares solve on the active rows per
-solve. Any of ``eps_abs``, ``eps_rel``, ``polishing`` or
+osqp/osqp#790). The check uses OSQP's own multipliers (a certificate,
+:func:`~hybrid_deepc.backends.residuals.residuals`) and costs two products with
+``A`` per solve. Any of ``eps_abs``, ``eps_rel``, ``polishing`` or
 ``verify_residuals`` given by the caller replaces this policy: the caller's
 settings decide.
 
@@ -75,6 +76,7 @@ class OsqpBackend(QPBackend):
 
     name = "osqp"
     form = "sparse"
+    checks_with_duals = True
     _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:

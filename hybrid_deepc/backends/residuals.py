@@ -96,8 +96,15 @@ def residuals(
     l: FloatArray,
     u: FloatArray,
     x: FloatArray,
+    y: FloatArray | None = None,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
+
+    With the solver's multipliers ``y`` they are used as given (a certificate:
+    any multipliers that satisfy the tier certify ``x``) instead of recovered
+    on the near-active rows; recovery can count a row within
+    :data:`NEAR_ACTIVE` of its bound but free at the optimum as active and
+    report a gap for an exact point.
 
     Parameters
     ----------
@@ -107,6 +114,9 @@ def residuals(
     l, u : numpy.ndarray, shape (m,)
         Bounds, ``-inf``/``+inf`` where absent.
     x : numpy.ndarray, shape (n,)
+    y : numpy.ndarray, shape (m,), optional
+        Row multipliers in OSQP's convention (``P x + q + A' y = 0``, positive
+        at an upper bound).
     """
     Ax = np.asarray(A @ x).ravel()
     finite_l, finite_u = np.isfinite(l), np.isfinite(u)
@@ -124,7 +134,17 @@ def residuals(
     dual_scale = max(1.0, float(np.abs(Px).max(initial=0.0)), float(np.abs(q).max(initial=0.0)))
     residual = float(np.abs(gradient).max(initial=0.0))
     gap = 0.0
-    if active.size:
+    if y is not None:
+        wrong = ((y > 0) & ~finite_u) | ((y < 0) & ~finite_l)  # pushing from no bound
+        pull = np.asarray(A.T @ y).ravel()
+        residual = max(
+            float(np.abs(gradient + pull).max(initial=0.0)),
+            float(np.abs(y[wrong]).max(initial=0.0)),
+        )
+        dual_scale = max(dual_scale, float(np.abs(pull).max(initial=0.0)))
+        slack = np.where(y > 0, Ax - u, np.where(y < 0, Ax - l, 0.0))
+        gap = float(np.abs(y[~wrong] * slack[~wrong]).sum())
+    elif active.size:
         rows = A[active]
         A_active = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
         y = scipy.linalg.lstsq(A_active, -gradient, lapack_driver="gelsy", check_finite=False)[0]
