@@ -51,8 +51,8 @@ class Scorer:
 
     def __init__(self, compiled: CompiledQP, tier: Tier) -> None:
         self.compiled, self.tier = compiled.unscaled(), tier
-        self.A = compiled.A.toarray()
-        self.P = compiled.P.toarray()
+        self.A = self.compiled.A.toarray()
+        self.P = self.compiled.P.toarray()
 
     def residuals(self, step: Step, x: FloatArray) -> tuple[float, float, float, float]:
         """Relative primal and dual residuals and gap of ``x`` at ``step``, and its objective."""
