@@ -37,14 +37,14 @@ from typing import Any, ClassVar, Literal, TypeVar
 import numpy as np
 import scipy.sparse as sp
 
-from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends.checks import (
     check_convex,
     check_matrix,
     check_vectors,
     check_warm_start,
 )
-from hybrid_deepc.backends.residuals import Tier, residuals
+from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
@@ -66,7 +66,8 @@ class QPBackend(ABC):
         Check the residuals of every point the solver calls solved
         (:mod:`~hybrid_deepc.backends.residuals`) and report
         ``solved_inaccurate`` (without values) outside ``residual_tier``.
-        Defaults to ``not certifies``.
+        Defaults to ``not certifies``, or ``P`` singular where
+        ``not certifies_singular``.
     residual_tier : Tier, optional
         Tolerances of that check (default: relative 1e-6).
     **settings
@@ -83,6 +84,14 @@ class QPBackend(ABC):
     checks_with_duals : bool
         Class constant: whether the residual check uses the solver's own
         multipliers (OSQP's, in its convention) rather than recovering them.
+    certifies_singular : bool
+        Class constant: whether that guarantee holds when ``P`` is singular
+        (:attr:`Curvature.singular <hybrid_deepc.backends.residuals.Curvature>`:
+        signals without a cost). False for DAQP (proximal iterations) and
+        Clarabel (seen: ``solved`` 42 % and 0.5 % above the optimum, where the
+        optimum lay at values of 1e8 along costless directions): with such a
+        ``P`` their answers are residual-checked unless ``verify_residuals``
+        was given explicitly.
     name : str
         Backend name as accepted by :func:`hybrid_deepc.backends.make_backend`.
     form : {"sparse", "dense"}
@@ -99,6 +108,7 @@ class QPBackend(ABC):
     form: Literal["sparse", "dense"] = "sparse"
     certifies: ClassVar[bool] = True
     checks_with_duals: ClassVar[bool] = False
+    certifies_singular: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -112,6 +122,7 @@ class QPBackend(ABC):
         self.verify_residuals = self._verify_choice
         self.residual_tier = residual_tier or Tier()
         self._A_product: sp.csc_matrix | FloatArray | None = None
+        self._curvature: Curvature | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
         self.settings = dict(settings)
         self.setup_calls = 0
@@ -161,12 +172,19 @@ class QPBackend(ABC):
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
+        curvature = None
+        decides = not (self._verify_forced or self.certifies_singular)
+        if self._keeps_residual_data() or decides:
+            curvature = Curvature.of(P)
+            if decides:
+                self.verify_residuals = self.verify_residuals or curvature.singular
         if n:
-            self._setup(P, self._q, A, l, u)  # may switch the residual check on (DAQP)
+            self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
+        self._curvature = curvature if self._keeps_residual_data() else None
         self._call_s = 0.0
 
     def _keeps_residual_data(self) -> bool:
@@ -207,6 +225,50 @@ class QPBackend(ABC):
         self._keep_bounds(l, u)
         if self.n:
             self._update(self._q, l, u)
+
+    def layout(self) -> tuple[IntArray, FloatArray]:
+        """Where the solver's own vectors come from, for :meth:`update_vectors`.
+
+        Entry ``k`` of the vectors :meth:`update_vectors` takes is
+        ``scale[k] * [q; l; u][source[k]]``. Here (and for every backend
+        without a native layout, and while answers are residual-checked) the
+        identity: the vectors are ``[q; l; u]``. Fixed from :meth:`setup` on.
+
+        Returns
+        -------
+        source : numpy.ndarray of int, shape (k,)
+        scale : numpy.ndarray, shape (k,)
+        """
+        size = self.n + 2 * self.m
+        return np.arange(size), np.ones(size)
+
+    def update_vectors(self, vectors: FloatArray, key: int) -> None:
+        """Replace the vectors by ``vectors``, laid out as :meth:`layout` says, unchecked.
+
+        The per-step path of :class:`~hybrid_deepc.control.MPCSolver`, whose
+        vectors come from a checked map of a checked parameter vector (what
+        :meth:`update` with ``validate=False`` requires holds).
+
+        Parameters
+        ----------
+        vectors : numpy.ndarray, shape (k,)
+            Kept by reference where the solver reads it in place: the caller
+            owns the buffer and rewrites it before the next call.
+        key : int
+            Identifies the row types of these vectors (one per mode schedule):
+            a backend whose solver depends on them re-derives them only when
+            the key changes.
+        """
+        n, m = self.n, self.m
+        self.update(vectors[:n], vectors[n : n + m], vectors[n + m :], validate=False)
+
+    def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
+        """:meth:`update_vectors` then :meth:`solve` (warm-started): one step of a plan.
+
+        Backends whose step is a pair of library calls may fuse them.
+        """
+        self.update_vectors(vectors, key)
+        return self.solve()
 
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
         """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
@@ -266,6 +328,7 @@ class QPBackend(ABC):
         y: FloatArray | None,
         iterations: int,
         solver_time: float,
+        objective: float | None = None,
         verify: bool | None = None,
         **info: Any,
     ) -> QPSolution:
@@ -275,6 +338,8 @@ class QPBackend(ABC):
         :meth:`_keeps_residual_data`), a solved ``x`` outside the residual tier
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
+        ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
+        reports one (computed here otherwise).
         """
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
@@ -285,7 +350,13 @@ class QPBackend(ABC):
         if self.verify_residuals if verify is None else verify:
             duals = y if self.checks_with_duals else None
             found = residuals(
-                self._P_product, self._q, self._A_product, *self._kept_bounds, x, duals
+                self._P_product,
+                self._q,
+                self._A_product,
+                *self._kept_bounds,
+                x,
+                self._curvature,
+                duals,
             )
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
@@ -296,5 +367,6 @@ class QPBackend(ABC):
                     reported=status.value,
                     **info,
                 )
-        objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
+        if objective is None:
+            objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, info)

@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import scipy.sparse as sp
 
-from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.arrays import FloatArray, IntArray
 
 if TYPE_CHECKING:
     from hybrid_deepc.model.problem import HybridMPC
@@ -105,9 +105,12 @@ class Scaling:
         """The scaling that undoes this one."""
         return Scaling(1.0 / self.variables, 1.0 / self.rows, 1.0 / self.cost)
 
-    def unscale(self, x_hat: FloatArray) -> FloatArray:
-        """The decision vector ``x = D x_hat`` (a new array, shape (n,))."""
-        return x_hat * self.variables
+    def unscale(self, x_hat: FloatArray, indices: IntArray | slice | None = None) -> FloatArray:
+        """The decision vector ``x = D x_hat`` (a new array, shape (n,)).
+
+        With ``indices``, ``x_hat`` holds only those entries (shape ``(len(indices),)``).
+        """
+        return x_hat * (self.variables if indices is None else self.variables[indices])
 
     def unscale_duals(self, y_hat: FloatArray) -> FloatArray:
         """The row multipliers ``y = E y_hat / c`` (a new array, shape (m,))."""

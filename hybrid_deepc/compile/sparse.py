@@ -431,13 +431,14 @@ class CompiledQP:
             value /= self.scaling.cost
         return value + self.objective_constant(theta)
 
-    def unscale(self, x: FloatArray) -> FloatArray:
+    def unscale(self, x: FloatArray, indices: IntArray | slice | None = None) -> FloatArray:
         """The decision vector in the signals' units from one of this QP (shape (n,)).
 
         The one place where solutions leave the scaled QP: without a
-        :attr:`scaling`, ``x`` itself.
+        :attr:`scaling`, ``x`` itself. With ``indices``, ``x`` holds only
+        those entries of the decision vector (shape ``(len(indices),)``).
         """
-        return x if self.scaling is None else self.scaling.unscale(x)
+        return x if self.scaling is None else self.scaling.unscale(x, indices)
 
     def unscale_duals(self, y: FloatArray) -> FloatArray:
         """Row multipliers (OSQP's convention) of the unscaled QP from this QP's (shape (m,))."""

@@ -18,21 +18,29 @@ Two forms:
 A solve never raises for a failed or infeasible QP: the solution's ``status``
 says so and it carries no values.
 
-The per-step path: :meth:`MPCSolver.set` checks the values it writes into the
-parameter vector (shape, finiteness); :meth:`MPCSolver.solve` looks the
-schedule up (an encoded ``int64`` schedule already seen skips its checks) and
-takes its :class:`~hybrid_deepc.compile.sparse.VectorMap`: one product gives
-every vector, checked finite (which also catches non-finite values written
-through a :meth:`~MPCSolver.parameter_view`; ``l <= u`` holds by
-construction), then the backend's update without its own checks (the first
-vectors of every schedule go through them, at setup or in a checked update),
-the solve, and in the condensed form one product back to ``x``.
+The per-step path: :meth:`MPCSolver.set` writes exactly shaped float arrays
+as they are (anything else is checked and converted); :meth:`MPCSolver.solve`
+looks the schedule up (an encoded ``int64`` schedule already seen skips its
+checks; least recently used schedules are evicted) and runs the schedule's
+:class:`~hybrid_deepc.control.plan.StepPlan`: one product of a map folded
+into the backend's own variable and row order
+(:meth:`QPBackend.layout <hybrid_deepc.backends.QPBackend.layout>`) into a
+buffer the backend reads, one finiteness reduction of it (which catches a
+non-finite value written by :meth:`~MPCSolver.set` or through a
+:meth:`~MPCSolver.parameter_view` and names it; ``l <= u`` holds by
+construction), then the backend's update and solve without its own checks
+(the first vectors of every schedule go through them, at setup or in a
+checked update). Values are expanded when read: in the condensed form
+``x = T w + t0 + T_theta theta`` on first access, a signal read by name
+only its own rows.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, Literal
@@ -44,10 +52,16 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
-from hybrid_deepc.compile.condensed import CondensedQP, condense
-from hybrid_deepc.compile.sparse import CompiledQP, ParameterError, VectorMap
+from hybrid_deepc.compile.condensed import CondensedQP, Condenser
+from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
+from hybrid_deepc.control.plan import StepPlan
 
 Form = Literal["auto", "sparse", "condensed"]
+
+
+class CacheThrashWarning(RuntimeWarning):
+    """Schedules are evicted from :class:`MPCSolver`'s cache as fast as it fills."""
+
 
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
@@ -56,30 +70,35 @@ CONDENSED_CHECK_TOL = 1e-6
 
 @dataclass(frozen=True)
 class _Scheduled:
-    """What the solves under one schedule need: its vector map, backend and condensation."""
+    """What the solves under one schedule need: its plan, backend and condensation.
 
-    vector_map: VectorMap
+    ``key`` tells the backend which schedule's vectors it gets
+    (:meth:`QPBackend.update_vectors <hybrid_deepc.backends.QPBackend.update_vectors>`).
+    """
+
+    plan: StepPlan
     backend: QPBackend
     condensed: CondensedQP | None
+    key: int
 
 
 @dataclass
 class MPCSolution:
     """Result of :meth:`MPCSolver.solve`.
 
+    The decision vector is computed when read: in the condensed form
+    :attr:`x` expands the solver's ``w`` on first access, and a signal read
+    by name before that (``solution["u"]``) expands only its own rows.
+
     Attributes
     ----------
     status : SolveStatus
-    x : numpy.ndarray or None
-        Full decision vector in the signals' units (unscaled,
-        :meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`);
-        ``None`` unless ``found``.
     iterations : int
     solver_time : float
         Solver's own reported time (s).
     total_time : float
         Wall time of the whole solve call (s): parameter update, vectors,
-        backend update and solve, unpacking.
+        backend update and solve (values are expanded when read, outside it).
     schedule : numpy.ndarray of int
         The encoded mode schedule.
     raw : QPSolution
@@ -92,7 +111,6 @@ class MPCSolution:
     """
 
     status: SolveStatus
-    x: FloatArray | None
     iterations: int
     solver_time: float
     total_time: float
@@ -100,8 +118,9 @@ class MPCSolution:
     raw: QPSolution
     _compiled: CompiledQP = field(repr=False)
     _theta: FloatArray = field(repr=False)
+    _condensed: CondensedQP | None = field(default=None, repr=False)
+    _expanded: FloatArray | None = field(default=None, repr=False)
     call_time: float = float("nan")
-    form: Literal["sparse", "condensed"] = "sparse"
 
     @cached_property
     def duals(self) -> FloatArray | None:
@@ -116,6 +135,29 @@ class MPCSolution:
             return None
         return self._compiled.unscale_duals(self.raw.y)
 
+    @property
+    def form(self) -> Literal["sparse", "condensed"]:
+        """``"sparse"`` or ``"condensed"``: the form that solved it.
+
+        A schedule condensing in the background is solved on the sparse form
+        (see :class:`MPCSolver`).
+        """
+        return "sparse" if self._condensed is None else "condensed"
+
+    @cached_property
+    def x(self) -> FloatArray | None:
+        """Full decision vector, shape ``(n,)``, in the signals' units; ``None`` unless ``found``.
+
+        Unscaled from the compiled QP's variables
+        (:meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`).
+        """
+        w, scaled = self.raw.x, self._expanded
+        if scaled is None:
+            if w is None or not self.status.found:
+                return None
+            scaled = w if self._condensed is None else self._condensed.expand(w, self._theta)
+        return self._compiled.unscale(scaled)
+
     @cached_property
     def objective(self) -> float:
         """Full cost including the parameter-only constant (NaN if not found).
@@ -129,16 +171,24 @@ class MPCSolution:
     @property
     def found(self) -> bool:
         """True when the QP was solved."""
-        return self.status.found and self.x is not None
+        return self.status.found and self.raw.x is not None
 
     def __getitem__(self, name: str) -> FloatArray:
         """Values of signal ``name``, shape ``(steps, dim)``."""
-        if self.x is None:
+        w = self.raw.x
+        if w is None or not self.status.found:
             raise KeyError(f"no values: the solve ended with status '{self.status}'")
         block = self._compiled.variables.get(name)
         if block is None:
             raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
-        return self.x[block.indices].reshape(block.shape)
+        x = self.__dict__.get("x")
+        if x is not None:
+            return x[block.indices].reshape(block.shape)
+        if self._condensed is None:
+            scaled = w[block.indices]
+        else:
+            scaled = self._condensed.expand(w, self._theta, block.indices)
+        return self._compiled.unscale(scaled, block.indices).reshape(block.shape)
 
     def values(self) -> dict[str, FloatArray]:
         """All signals by name, each ``(steps, dim)``."""
@@ -159,7 +209,18 @@ class MPCSolver:
     form : {"auto", "sparse", "condensed"}
     max_cached_schedules : int
         How many schedules keep their vector map (and, in the condensed form,
-        their condensation and backend).
+        their condensation and backend), least recently used evicted. Each
+        eviction is counted (:attr:`evictions`); a :class:`CacheThrashWarning`
+        says each time a whole cache's worth of evicted schedules has come
+        back and been set up again (a loop that cycles through more
+        schedules than the cache holds).
+    new_schedules : {"wait", "background"}
+        Condensed form: what a solve does with a schedule that was neither
+        prepared nor seen. ``"wait"`` condenses it and sets its backend up
+        first (milliseconds). ``"background"`` solves it on the sparse form
+        (one shared sparse backend of the same solver) while a worker thread
+        condenses it and sets it up; the solves after that use it
+        (:attr:`MPCSolution.form` says which form solved). Needs a solver name.
     **settings
         Passed to the backend (solver settings, names as the solver spells them).
     """
@@ -170,10 +231,20 @@ class MPCSolver:
         solver: str | QPBackend = "osqp",
         form: Form = "auto",
         max_cached_schedules: int = 128,
+        new_schedules: Literal["wait", "background"] = "wait",
         **settings: Any,
     ) -> None:
         if form not in ("auto", "sparse", "condensed"):
             raise BackendError(f"form must be 'auto', 'sparse' or 'condensed', got {form!r}")
+        if new_schedules not in ("wait", "background"):
+            raise BackendError(
+                f"new_schedules must be 'wait' or 'background', got {new_schedules!r}"
+            )
+        if new_schedules == "background" and isinstance(solver, QPBackend):
+            raise BackendError(
+                "new_schedules='background' sets backends up in a worker thread: pass the "
+                f"solver name '{solver.name}' (and its settings) instead of a backend instance"
+            )
         self.compiled = compiled
         self._solver_name = solver if isinstance(solver, str) else solver.name
         self._given_instance = isinstance(solver, QPBackend)
@@ -185,8 +256,18 @@ class MPCSolver:
         self._prototype: QPBackend | None = prototype
         self._sparse_backend: QPBackend | None = None
         self._cache: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
+        self._keys = 0
+        self._condenser: Condenser | None = None
+        self._background = new_schedules == "background" and form == "condensed"
+        self._worker: ThreadPoolExecutor | None = None
+        self._pending: dict[bytes, Future[_Scheduled]] = {}
+        self._sparse_entries: PatternCache[_Scheduled] = PatternCache(max_cached_schedules)
         self._schedule_shape = (compiled.horizon,)
         self.theta = np.zeros(compiled.n_theta)
+        self._views = {
+            name: self.theta[block.indices].reshape(block.shape)
+            for name, block in compiled.parameters.items()
+        }
         self._unset = set(compiled.parameters)
         self.solves = 0
 
@@ -237,16 +318,53 @@ class MPCSolver:
     def set(self, values: Mapping[str, ArrayLike] | None = None, **kwargs: ArrayLike) -> None:
         """Set parameter values by name (``solver.set(z0=..., ref=...)`` or a mapping).
 
+        A float64 array of exactly the parameter's shape ``(steps, dim)`` is
+        written as it is (the per-step fast path); its finiteness is checked
+        with everything else in the next solve's one reduction over the
+        vectors, which raises :class:`ParameterError` naming the parameter,
+        step and channel (as for a :meth:`parameter_view` write). Any other
+        value (lists, scalars, other shapes or types) is checked here, shape
+        and finiteness, and converted.
+
         Raises
         ------
         ParameterError
-            On an unknown name, a wrong shape or NaN/inf; then no value of the
-            call is stored (the solver is as it was).
+            On an unknown name, a wrong shape, or NaN/inf in a value that is
+            checked here; then no value of the call is stored (the solver is
+            as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        self.compiled.pack_parameters(items, self.theta)
+        views = self._views
+        staged = None
+        for name, value in items.items():
+            view = views.get(name)
+            if (
+                view is not None
+                and type(value) is np.ndarray
+                and value.dtype == np.float64
+                and value.shape == view.shape
+            ):
+                continue
+            if staged is None:
+                staged = {}
+            staged[name] = (self._block(name).indices, self.compiled.check_parameter(name, value))
+        for name, value in items.items():
+            if staged is not None and name in staged:
+                indices, flat = staged[name]
+                self.theta[indices] = flat
+            else:
+                views[name][...] = value
         if self._unset:
             self._unset.difference_update(items)
+
+    def _block(self, name: str) -> Block:
+        """The block of parameter ``name``; a :class:`ParameterError` for an unknown name."""
+        block = self.compiled.parameters.get(name)
+        if block is None:
+            raise ParameterError(
+                f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
+            )
+        return block
 
     def parameter_view(self, name: str) -> FloatArray:
         """Writable view, shape ``(steps, dim)``, of parameter ``name`` in the parameter vector.
@@ -263,11 +381,7 @@ class MPCSolver:
         ParameterError
             On an unknown name.
         """
-        block = self.compiled.parameters.get(name)
-        if block is None:
-            raise ParameterError(
-                f"unknown parameter '{name}'; parameters: {sorted(self.compiled.parameters)}"
-            )
+        block = self._block(name)
         self._unset.discard(name)
         return self.theta[block.indices].reshape(block.shape)
 
@@ -316,17 +430,17 @@ class MPCSolver:
             missing = [name for name in self.compiled.parameters if name in self._unset]
             raise ParameterError(f"parameters never set: {missing}")
         entry, codes = self._lookup(schedule)
-        vector_map, backend = entry.vector_map, entry.backend
-        products = vector_map.products(self.theta)
-        backend.update(*vector_map.vectors(products), validate=False)
+        backend = entry.backend
         if warm_start:
-            raw = backend.solve()
+            raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
         else:
+            backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
-        x = raw.x if raw.status.found else None
-        if x is not None and entry.condensed is not None:
-            x = entry.condensed.expand_from(x, products)
-            if not entry.condensed.satisfies_checked_rows(x, self.theta, CONDENSED_CHECK_TOL):
+        theta = self.theta.copy()
+        condensed, expanded = entry.condensed, None
+        if raw.x is not None and condensed is not None and condensed.check_rows.size:
+            expanded = condensed.expand(raw.x, theta)
+            if not condensed.satisfies_checked_rows(expanded, theta, CONDENSED_CHECK_TOL):
                 call_time = raw.call_time
                 raw = QPSolution.failed(
                     SolveStatus.PRIMAL_INFEASIBLE,
@@ -334,13 +448,10 @@ class MPCSolver:
                     raw.solver_time,
                     reason="a row the condensed QP cannot enforce is violated",
                 )
-                raw.call_time, x = call_time, None
-        if x is not None:
-            x = self.compiled.unscale(x)
+                raw.call_time, expanded = call_time, None
         self.solves += 1
         return MPCSolution(
             status=raw.status,
-            x=x,
             iterations=raw.iterations,
             solver_time=raw.solver_time,
             call_time=raw.call_time,
@@ -348,8 +459,9 @@ class MPCSolver:
             schedule=codes,
             raw=raw,
             _compiled=self.compiled,
-            _theta=self.theta.copy(),
-            form=self.form,
+            _theta=theta,
+            _condensed=condensed,
+            _expanded=expanded,
         )
 
     def _lookup(
@@ -365,7 +477,46 @@ class MPCSolver:
             if entry is not None:
                 return entry, schedule
         codes = self.compiled.encode_schedule(schedule)
+        if self._background:
+            return self._without_waiting(codes), codes
         return self._scheduled(codes), codes
+
+    @property
+    def evictions(self) -> int:
+        """How many schedules were evicted from the cache so far."""
+        return self._cache.evictions
+
+    @property
+    def returns(self) -> int:
+        """How many evicted schedules came back and were set up again."""
+        return self._cache.returns
+
+    def wait_for_schedules(self) -> None:
+        """Block until every schedule condensing in the background is ready (``"background"``)."""
+        for future in list(self._pending.values()):
+            future.result()
+
+    def _without_waiting(self, codes: IntArray) -> _Scheduled:
+        """The condensed entry if ready, else the sparse form's while a worker condenses it."""
+        entry = self._cache.lookup(codes)
+        if entry is not None:
+            return entry
+        key = codes.tobytes()
+        future = self._pending.get(key)
+        if future is None:
+            if self._worker is None:
+                self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
+            self._keys += 1
+            self._pending[key] = self._worker.submit(
+                self._condensed_entry, codes.copy(), self.theta.copy(), self._keys, False
+            )
+        elif future.done():
+            del self._pending[key]
+            return self._store(codes, future.result())  # a failed setup raises here
+        entry = self._sparse_entries.lookup(codes)
+        if entry is None:
+            entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
+        return entry
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
         """The entry of the encoded schedule ``codes``, made on first sight.
@@ -378,16 +529,63 @@ class MPCSolver:
         if entry is not None:
             return entry
         if self.form == "sparse":
-            vector_map = self.compiled.vector_map(codes)
-            q, l, u = vector_map.vectors(vector_map.products(self.theta))
-            if self._sparse_backend is None:
-                self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
-            else:
-                self._sparse_backend.update(q, l, u)
-            entry = _Scheduled(vector_map, self._sparse_backend, None)
+            entry = self._sparse_entry(codes)
         else:
-            condensed = condense(self.compiled, codes)
-            f, lo, hi = condensed.vectors(self.theta)
+            self._keys += 1
+            entry = self._condensed_entry(codes, self.theta, self._keys, True)
+        return self._store(codes, entry)
+
+    def _sparse_entry(self, codes: IntArray) -> _Scheduled:
+        """A sparse-form entry; the shared backend gets the first vectors through its checks."""
+        vector_map = self.compiled.vector_map(codes)
+        q, l, u = vector_map.vectors(vector_map.products(self.theta))
+        if self._sparse_backend is None:
+            if self.form == "sparse":
+                self._sparse_backend = self._set_up(self.compiled.P, q, self.compiled.A, l, u)
+            else:  # the background's stand-in: a backend of its own
+                self._sparse_backend = make_backend(self._solver_name, **self._settings)
+                self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
+        else:
+            self._sparse_backend.update(q, l, u)
+        backend = self._sparse_backend
+        self._keys += 1
+        return _Scheduled(
+            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._keys
+        )
+
+    def _condensed_entry(
+        self, codes: IntArray, theta: FloatArray, key: int, reuse: bool
+    ) -> _Scheduled:
+        """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
+
+        ``reuse``: take the kept backend instance if there is one (not from a
+        worker thread, which only makes new ones).
+        """
+        if self._condenser is None:
+            self._condenser = Condenser(self.compiled)
+        condensed = self._condenser.condense(codes)
+        vector_map = condensed.vector_map
+        f, lo, hi = vector_map.vectors(vector_map.products(theta))
+        if reuse:
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
-            entry = _Scheduled(condensed.vector_map, backend, condensed)
-        return self._cache.store(codes.copy(), entry)
+        else:
+            backend = make_backend(self._solver_name, **self._settings)
+            backend.setup(condensed.H, f, condensed.G, lo, hi)
+        return _Scheduled(
+            StepPlan(vector_map, *backend.layout(), fuse=True), backend, condensed, key
+        )
+
+    def _store(self, codes: IntArray, entry: _Scheduled) -> _Scheduled:
+        """Cache ``entry``, warning when evictions have turned a whole cache over."""
+        returns = self._cache.returns
+        self._cache.store(codes.copy(), entry)
+        if self._cache.returns > returns and self._cache.returns % self._cache.capacity == 0:
+            warnings.warn(
+                f"MPCSolver: {self._cache.returns} schedules condensed and set up again after "
+                f"their eviction from a cache of {self._cache.capacity} "
+                f"(max_cached_schedules; {self._cache.evictions} evictions): the loop cycles "
+                f"through more schedules than the cache holds; raise max_cached_schedules",
+                CacheThrashWarning,
+                stacklevel=4,
+            )
+        return entry

@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from problems.pogox.checks.study import Hops, merge, metric, ratio_interval, split_hops
+from problems.pogox.checks.study import (
+    RUNS,
+    Hops,
+    load_cell,
+    merge,
+    metric,
+    ratio_interval,
+    save_cell,
+    split_hops,
+)
+from problems.pogox.commands.study import verdict
 
 DT = 0.005
 
@@ -59,3 +71,100 @@ def test_the_ratio_of_a_run_to_itself_is_one_and_its_interval_holds_it() -> None
     assert point == pytest.approx(2.0) and low < 2.0 < high
     assert ratio_interval(twice, hops, "thrust_effort", np.random.default_rng(1), 50)[0] == 2.0
     assert merge([hops, twice]).size == 2 * hops.size
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    hops=st.integers(2, 5),
+    steps=st.integers(9, 30),
+    offsets=st.lists(st.floats(1e-3, 0.1), min_size=3, max_size=3),
+)
+def test_a_saved_cell_reads_back_bit_for_bit_for_its_settings_only(
+    tmp_path_factory: pytest.TempPathFactory, hops: int, steps: int, offsets: list[float]
+) -> None:
+    folder: Path = tmp_path_factory.mktemp("cell")
+    runs = {
+        run: split_hops(synthetic_log(hops, steps, offset), 1.0, (steps // 3) * DT, DT)
+        for run, offset in zip(RUNS, offsets, strict=True)
+    }
+    reports = [{"controller": c, "plan": p, "fell": False, "fallbacks": 0} for p, c in RUNS]
+    settings_ = {"terrain": "flex", "apex": 1.3, "seed": 2, "cycles": hops}
+    assert load_cell(folder, settings_) is None
+    save_cell(folder, settings_, runs, reports)
+    loaded = load_cell(folder, settings_)
+    assert loaded is not None
+    hops_back, reports_back = loaded
+    assert reports_back == reports
+    for run in RUNS:
+        for table, back in (
+            (runs[run].squares, hops_back[run].squares),
+            (runs[run].counts, hops_back[run].counts),
+            (runs[run].values, hops_back[run].values),
+        ):
+            assert table.keys() == back.keys()
+            for name in table:
+                np.testing.assert_array_equal(back[name], table[name])
+    assert load_cell(folder, settings_ | {"cycles": hops + 1}) is None
+    assert load_cell(folder, settings_ | {"seed": 3}) is None
+    (folder / "hops.npz").write_bytes(b"cut")
+    assert load_cell(folder, settings_) is None
+
+
+def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from hybrid_deepc.cli import main
+    from problems.pogox.commands import run as run_command
+    from problems.pogox.commands.study import cell_name
+
+    def no_loop(*_: object) -> None:
+        raise AssertionError("a saved cell was run again")
+
+    monkeypatch.setattr(run_command, "prepare", no_loop)
+    out = tmp_path / "study"
+    offsets = {("damp", "dapc"): 0.01, ("spring-damper", "sd-mpc"): 0.03, ("damp", "sd-mpc"): 0.04}
+    for seed in (0, 1):
+        folder = out / "logs" / cell_name("flex", 1.3, seed)
+        folder.mkdir(parents=True)
+        runs = {}
+        for (plan, controller), offset in offsets.items():
+            log = synthetic_log(4, 30, offset)
+            log["zdot"] = np.gradient(log["z"]) / DT
+            log["force_true"] = np.where(log["contact"] == 1, -900 * (log["z"] - 1.0), np.nan)
+            log["force_predicted"] = log["force_true"] + 3 * offset
+            with (folder / f"{plan}_{controller}_log.csv").open("w") as handle:
+                handle.write(",".join(log) + "\n")
+                for row in zip(*log.values(), strict=True):
+                    handle.write(",".join(repr(float(v)) for v in row) + "\n")
+            runs[(plan, controller)] = split_hops(log, 1.3, 9 * DT, DT)  # touchdown 1 step late
+        settings_ = {"terrain": "flex", "apex": 1.3, "seed": seed, "cycles": 4}
+        reports = [
+            {"terrain": "flex", "apex": 1.3, "controller": c, "plan": p, "fell": False}
+            | {"fallbacks": 2 * seed if c == "dapc" else 0}
+            for p, c in offsets
+        ]
+        reports[1]["fell"] = seed == 1
+        save_cell(folder, settings_, runs, reports)
+    arguments = ["pogox", "study", "--terrains", "flex", "--apexes", "1.3", "--seeds", "0", "1"]
+    assert main([*arguments, "--cycles", "4", "--out", str(out), "--reuse"]) == 0
+    table = (out / "table.md").read_text()
+    # force prediction (same plan) 3*0.01 over 3*0.04, height 0.01 over 0.03 and over 0.04
+    assert "| flex | 1.3 | 0.25 [0.25, 0.25] | 0.33 [0.33, 0.33] | 0.25 [0.25, 0.25] |" in table
+    assert "| 1.33 [1.33, 1.33] | yes | yes | yes | 1 | 2 |" in table  # same-mpc; goals; falls
+    assert (out / "ratios.png").stat().st_size > 0
+    law = (out / "ground_law.csv").read_text().splitlines()
+    assert law[0].startswith("terrain,apex,affine_nrmse,cubic_nrmse")
+    assert float(law[1].split(",")[2]) < 1e-9  # the synthetic force is affine in z
+    assert "flex" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "expected"),
+    [(0.3, 0.5, "yes"), (0.45, 0.55, "open"), (0.5001, 0.7, "no"), (1.2, 1.3, "no")],
+)
+def test_a_goal_holds_only_when_the_whole_interval_meets_it(
+    low: float, high: float, expected: str
+) -> None:
+    assert (
+        verdict({"ratio": (low + high) / 2, "ratio_low": low, "ratio_high": high}, 0.5) == expected
+    )
