@@ -82,8 +82,10 @@ class QPBackend(ABC):
         qpsolvers), whose solvers' tolerances and scalings vary: their
         answers are residual-checked by default.
     checks_with_duals : bool
-        Class constant: whether the residual check uses the solver's own
-        multipliers (OSQP's, in its convention) rather than recovering them.
+        Class constant: whether the residual check tries the solver's own
+        multipliers (in OSQP's convention) first; multipliers recovered from
+        ``x`` are tried when they fail (either certifies the point). True for
+        OSQP and Clarabel.
     certifies_singular : bool
         Class constant: whether that guarantee holds when ``P`` is singular
         (:attr:`Curvature.singular <hybrid_deepc.backends.residuals.Curvature>`:
@@ -348,16 +350,11 @@ class QPBackend(ABC):
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
         if self.verify_residuals if verify is None else verify:
-            duals = y if self.checks_with_duals else None
-            found = residuals(
-                self._P_product,
-                self._q,
-                self._A_product,
-                *self._kept_bounds,
-                x,
-                self._curvature,
-                duals,
-            )
+            # any sign-correct multipliers certify x: the solver's own, else recovered ones
+            data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
+            found = residuals(*data, self._curvature, y if self.checks_with_duals else None)
+            if self.checks_with_duals and not found.within(self.residual_tier):
+                found = residuals(*data, self._curvature)
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
                 return QPSolution.failed(

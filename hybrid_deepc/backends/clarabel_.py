@@ -84,6 +84,7 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
     """
 
     certifies_singular: ClassVar[bool] = False  # see the module docstring
+    checks_with_duals: ClassVar[bool] = True  # its own multipliers certify a point
 
     name = "clarabel"
     form = "sparse"
