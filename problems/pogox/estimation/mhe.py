@@ -65,12 +65,27 @@ MAX_REJECTIONS_IN_ROW = 3
 
 #: Default backend settings for the window QP, overridden by the caller's. OSQP:
 #: in the whitened window a smaller initial step ``rho = 0.01`` (default 0.1)
-#: converges in 25-30 iterations instead of 35-40, checking termination every
-#: 10 iterations (not 25) stops soon after, and adapting rho at a fixed
-#: interval of 50 keeps these short solves from refactorising. The estimates
-#: agree with DAQP's (an exact active-set solver) within 0.003 N and 0.001 mm.
+#: converges in fewer iterations, checking termination every 10 iterations
+#: (not 25) stops soon after, and adapting rho at a fixed interval of 50 keeps
+#: these short solves from refactorising. Accuracy: OSQP's stopping test is
+#: relative to the largest row, the residual check (kept on:
+#: ``verify_residuals``) to each row's own data; polishing failed on every
+#: window solve of a PD run on the mattress, so it is off. At the backend's
+#: 1e-5, 499 of that run's 556 window solves broke a row by 2.3e-6 to 2.6e-6
+#: relative to its data, at 1e-9 still 155; at ``eps = 1e-10`` all 556 pass the
+#: check (median 70 iterations instead of 40, one setup) and the estimates agree
+#: with DAQP's (an exact active-set solver, set up once per schedule) within
+#: 1e-5 N and 1e-10 m.
 SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
-    "osqp": {"rho": 0.01, "check_termination": 10, "adaptive_rho_interval": 50},
+    "osqp": {
+        "rho": 0.01,
+        "check_termination": 10,
+        "adaptive_rho_interval": 50,
+        "eps_abs": 1e-10,
+        "eps_rel": 1e-10,
+        "polishing": False,
+        "verify_residuals": True,
+    },
 }
 
 
