@@ -22,6 +22,11 @@ contenders and compares their answers).
   Per step: the parameter vector, ``q``, ``l``, ``u`` from the sparse maps,
   the schedule's switched-off rows set free, ``update(q=, l=, u=)``,
   ``solve()``, the read-out signal.
+
+Both answer in the signals' units: the compiled QP is in scaled variables
+(:mod:`hybrid_deepc.compile.scaling`, ``x = D x_hat``), so the read-out signal
+is multiplied by its entries of ``D`` (folded into ``hand:daqp``'s read-out
+map; one product per step in ``hand:osqp``), as hybrid_deepc's solutions are.
 """
 
 from __future__ import annotations
@@ -74,8 +79,8 @@ class _Condensed:
     upper: FloatArray
     lower: FloatArray
     readout_offset: FloatArray
-    readout_map: FloatArray  # readout = readout_map @ x_daqp + readout_offset
-    T: FloatArray  # x = T @ x_daqp + t0 + T_theta @ theta
+    readout_map: FloatArray  # readout = readout_map @ x_daqp + readout_offset (unscaled)
+    T: FloatArray  # x_hat = T @ x_daqp + t0 + T_theta @ theta (the compiled QP's variables)
     t0: FloatArray
     T_theta: FloatArray
 
@@ -139,8 +144,9 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
     lower0 = np.where(flip, hi0[order], lo0[order]) / coefficient
     upper_map = np.where(flip[:, None], Lo[order], Hi[order]) / coefficient[:, None]
     lower_map = np.where(flip[:, None], Hi[order], Lo[order]) / coefficient[:, None]
-    matrix = np.vstack([F_theta[perm], upper_map, lower_map, T_theta[readout]])
-    offset = np.concatenate([f0[perm], upper0, lower0, t0[readout]])
+    unscaling = compiled.unscale(np.ones(n))[readout]  # x = D x_hat on the read-out entries
+    matrix = np.vstack([F_theta[perm], upper_map, lower_map, unscaling[:, None] * T_theta[readout]])
+    offset = np.concatenate([f0[perm], upper0, lower0, unscaling * t0[readout]])
     rows = order.size
     model = daqp.Model()
     flag, _ = model.setup(
@@ -163,7 +169,7 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
         upper=vectors[k : k + rows],
         lower=vectors[k + rows : k + 2 * rows],
         readout_offset=vectors[k + 2 * rows :],
-        readout_map=np.ascontiguousarray(T[readout][:, perm]),
+        readout_map=np.ascontiguousarray(unscaling[:, None] * T[readout][:, perm]),
         T=T[:, perm],
         t0=t0,
         T_theta=T_theta,
@@ -187,7 +193,7 @@ class HandDaqp(Contender):
 
     def prepare(self, case: Case) -> None:
         """Condense every schedule of the case and set its model up (untimed)."""
-        compiled = case.compiled
+        compiled = self.compiled = case.compiled
         self.theta = np.zeros(compiled.n_theta)
         self.views = _parameter_views(compiled, self.theta)
         readout = _readout(compiled, case)
@@ -212,11 +218,11 @@ class HandDaqp(Contender):
         return Outcome(flag == 1, payload, info["solve_time"], info["iterations"])
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
-        """``x`` of the compiled QP from the condensed solution (untimed)."""
+        """``x`` in the signals' units from the condensed solution (untimed)."""
         if not outcome.solved:
             return None
         plan, w, theta, _ = outcome.payload
-        return plan.T @ w + plan.t0 + plan.T_theta @ theta
+        return self.compiled.unscale(plan.T @ w + plan.t0 + plan.T_theta @ theta)
 
     def readout(self, outcome: Outcome) -> FloatArray | None:
         """The read-out signal of the step (flat)."""
@@ -280,7 +286,7 @@ class HandOsqp(Contender):
             self.solver.update(q=q, l=l, u=u)
         result = self.solver.solve(raise_error=False)
         solved = result.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-        readout = result.x[self.readout_rows]
+        readout = self.compiled.unscale(result.x[self.readout_rows], self.readout_rows)
         return Outcome(
             solved,
             (result.x, readout),
@@ -289,8 +295,8 @@ class HandOsqp(Contender):
         )
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
-        """OSQP's ``x`` (untimed)."""
-        return outcome.payload[0] if outcome.solved else None
+        """OSQP's ``x`` in the signals' units (untimed)."""
+        return self.compiled.unscale(outcome.payload[0]) if outcome.solved else None
 
     def readout(self, outcome: Outcome) -> FloatArray | None:
         """The read-out signal of the step (flat)."""
