@@ -33,13 +33,14 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     fires on bounded problems with a singular cost); otherwise
     ``numerical_error``.
 ``clarabel``
-    ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel``/``tol_feas``
-    (1e-8); infeasibility certified (its "almost" verdicts reported as the
-    plain ones); ``solved_inaccurate`` when it stops at its reduced tolerances.
+    ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel`` 1e-10 (set
+    here; Clarabel's own 1e-8) and ``tol_feas`` 1e-8; infeasibility certified
+    (its "almost" verdicts reported as the plain ones); ``solved_inaccurate``
+    when it stops at its reduced tolerances.
     With a singular ``P`` every solved point is residual-checked (as below).
 ``piqp``
-    ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9 and the duality gap at
-    1e-8 / 1e-9; infeasibility certified.
+    ``solved``: ``eps_abs`` / ``eps_rel`` and the duality gap at 1e-10 (set
+    here; PIQP's own 1e-8 / 1e-9); infeasibility certified.
 ``daqp``
     ``solved``: the exact optimum of the final working set, feasible to
     ``primal_tol`` (1e-6 absolute); with a singular ``H`` residual-checked

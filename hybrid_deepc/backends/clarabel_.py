@@ -29,6 +29,14 @@ here as a constant 0.3-4 ms above the wall time of ``solve()``), so
 ``solver_time`` is the wall time of ``DefaultSolver.solve()`` and the reported
 value is kept in ``info["reported_solve_time"]``. The same issue makes
 ``time_limit`` count that earlier work.
+
+Defaults (:data:`DEFAULTS`): the duality gap tolerances ``tol_gap_abs`` and
+``tol_gap_rel`` at 1e-10 (Clarabel's own 1e-8; ``tol_feas`` keeps its 1e-8).
+At 1e-8 the gap is measured on the QP the backend is given, whose value omits
+the problem's constant terms: a user's objective of 0.0039 ended 8.8e-6
+relative off in the condensed form (an absolute gap of 3.4e-8), 8.8e-8 at
+1e-10, for one more iteration (11 -> 12). A caller's settings replace these
+one by one.
 """
 
 from __future__ import annotations
@@ -61,6 +69,10 @@ _STATUS = {
 }
 
 
+#: Settings of a :class:`ClarabelBackend` unless the caller gives them.
+DEFAULTS: dict[str, Any] = {"verbose": False, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10}
+
+
 @dataclass
 class _Instance:
     """A Clarabel solver set up for one row pattern."""
@@ -79,7 +91,7 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
     **settings
         ``clarabel.DefaultSettings`` attributes, e.g. ``tol_gap_abs``,
         ``tol_gap_rel``, ``tol_feas``, ``max_iter``, ``time_limit`` (s);
-        ``verbose`` defaults to False. ``presolve_enable=True`` is refused
+        defaults :data:`DEFAULTS` (see the module docstring). ``presolve_enable=True`` is refused
         (it disables data updates).
     """
 
@@ -92,7 +104,7 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
     def __init__(self, max_patterns: int = 128, **settings: Any) -> None:
         if settings.get("presolve_enable"):
             raise BackendError("clarabel: presolve_enable=True disables data updates; leave it off")
-        super().__init__(max_patterns, **{"verbose": False, **settings})
+        super().__init__(max_patterns, **{**DEFAULTS, **settings})
 
     def _prepare(self, P: sp.csc_matrix, A: sp.csc_matrix) -> None:
         self._clarabel_settings = clarabel.DefaultSettings()

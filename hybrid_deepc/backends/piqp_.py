@@ -11,14 +11,16 @@ back on. Setup: once per distinct pattern of free and equality rows (a
 ``update(c=, b=, h_l=, h_u=)`` only. (Equalities as ``h_l == h_u`` in ``G``
 also converge, but PIQP's documented place for them is ``A``.)
 
-Defaults (:data:`DEFAULTS`): ``eps_abs`` 1e-8, ``eps_rel`` 1e-9 and the
-duality gap test at ``eps_duality_gap_abs`` 1e-8, ``eps_duality_gap_rel``
-1e-9 (PIQP 0.7's own values, set here so that they hold whatever the
-installed version's are). The residual tolerances alone do not bound the
-complementarity at active bounds: without the gap test, at ``eps_abs =
-eps_rel = 1e-6``, a two-tank DeePC ended 6e-8 off in the objective and a
-badly scaled press 5e-7; with it, both 1e-11 at the same ``eps``. A caller's
-settings replace these one by one.
+Defaults (:data:`DEFAULTS`): ``eps_abs``, ``eps_rel`` and the duality gap
+test at ``eps_duality_gap_abs``, ``eps_duality_gap_rel``, all 1e-10. The
+residual tolerances alone do not bound the complementarity at active bounds:
+without the gap test, at ``eps_abs = eps_rel = 1e-6``, a two-tank DeePC ended
+6e-8 off in the objective and a badly scaled press 5e-7; with it, both 1e-11
+at the same ``eps``. At PIQP 0.7's own values (1e-8 absolute, 1e-9 relative)
+a small input-bounded MPC (objective 0.0039, inputs in units 1 and 100) ended
+2.7e-7 relative off in the objective with the bound multipliers 2.0e-5 off in
+objective units; at 1e-10, 2.7e-9 and 2.0e-7, for one more iteration (9 ->
+10). A caller's settings replace these one by one.
 
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
@@ -78,11 +80,11 @@ class _Instance:
 
 #: Accuracy settings of a :class:`PiqpBackend` unless the caller gives them.
 DEFAULTS: dict[str, Any] = {
-    "eps_abs": 1e-8,
-    "eps_rel": 1e-9,
+    "eps_abs": 1e-10,
+    "eps_rel": 1e-10,
     "check_duality_gap": True,
-    "eps_duality_gap_abs": 1e-8,
-    "eps_duality_gap_rel": 1e-9,
+    "eps_duality_gap_abs": 1e-10,
+    "eps_duality_gap_rel": 1e-10,
 }
 
 

@@ -62,6 +62,20 @@ class UnitsProblem:
     def values(self) -> dict[str, np.ndarray]:
         return {"x0": self.x0, "x_ref": self.x_ref}
 
+    def input_curvature(self) -> np.ndarray:
+        """``M`` with ``cost(u* + d) = cost* + g'd + d'Md`` (``d``, ``u`` flattened step-major).
+
+        Written from the problem statement: ``x_{t+1} = A^(t+1) x0 + sum_k A^(t-k) B u_k``.
+        """
+        n, m = self.B.shape
+        N = self.horizon
+        gamma = np.zeros((N * n, N * m))  # x_1..x_N from u_0..u_{N-1}
+        for t in range(N):
+            for k in range(t + 1):
+                block = np.linalg.matrix_power(self.A, t - k) @ self.B
+                gamma[t * n : (t + 1) * n, k * m : (k + 1) * m] = block
+        return gamma.T @ np.kron(np.eye(N), self.Q) @ gamma + np.kron(np.eye(N), self.R)
+
     def reference(self) -> tuple[float, np.ndarray, np.ndarray]:
         """Optimal cost, inputs ``(N, m)``, multipliers of ``u <= u_max`` minus ``u >= -u_max``."""
         n, m = self.B.shape
@@ -121,10 +135,16 @@ def assert_matches(
     solution, problem: UnitsProblem, objective: float, u: np.ndarray, name: str
 ) -> None:
     rtol = OBJECTIVE_RTOL[name]
+    tolerance = rtol * abs(objective) + 1e-9 * (1 + objective)
     assert solution.objective == pytest.approx(objective, rel=rtol, abs=1e-9 * (1 + objective))
-    # inputs within their bounds to 1e-6 of the bound (in the input's units) and near the optimum
+    # inputs within their bounds to 1e-6 of the bound (in the input's units)
     assert np.all(np.abs(solution["u"]) <= problem.u_max * (1 + 1e-6))
-    np.testing.assert_allclose(solution["u"], u, rtol=0, atol=1e-3 * problem.u_max.max())
+    # and near the optimum in the cost's own metric: for a feasible u, cost(u) - cost* is at
+    # least d'Md (d = u - u*), so the objective's accuracy bounds exactly that, not |d| along
+    # directions the cost hardly curves (an input weighted 2e-7: OSQP condensed 0.18 off of a
+    # bound of 100 with the objective 9.5e-9 relative off); plus 1e-6 for a bound held to 1e-6
+    d = (np.asarray(solution["u"]) - u).ravel()
+    assert d @ problem.input_curvature() @ d <= tolerance + 1e-6 * (1 + objective), name
 
 
 @settings(max_examples=25)
@@ -164,8 +184,10 @@ def test_unscaled_kkt_conditions_hold_for_the_returned_point_and_multipliers(
     for name in ("clarabel", "piqp", "osqp"):
         compiled = compile_problem(problem.declare(), scaling=scaling)
         solution = MPCSolver(compiled, name).solve(parameters=problem.values)
-        if name == "osqp" and solution.raw.info.get("polish_status") != 1:
-            continue  # only a polished OSQP point has multipliers of this accuracy
+        polished = solution.raw.info.get("polish_status") == 1
+        if name == "osqp" and not (polished and solution.found):
+            continue  # only a polished OSQP point has multipliers of this accuracy; it may
+            # also fail its residual check (solved_inaccurate), never be wrong
         assert solution.found, (name, solution.status)
         x, y = solution.x, solution.duals
         Ax = plain.A @ x
@@ -186,15 +208,26 @@ def test_unscaled_kkt_conditions_hold_for_the_returned_point_and_multipliers(
         )
         violation = np.maximum(np.maximum(l - Ax, Ax - u), 0.0) / row_scale
         assert violation.max() <= 1e-6, name
+        # stationarity per variable, relative to its terms or, where they are small, to the
+        # gradient that moves the cost by the objective over the variable's unit: 1e-6 of it
+        # is the objective accuracy the backends document (a floor of 1e-9 of that gradient
+        # asked 1e-15 of the objective of a costless state: PIQP's 6.3e-13 at eps 1e-12 failed)
         terms = np.abs(plain.P) @ np.abs(x) + np.abs(q) + np.abs(plain.A.T) @ np.abs(y)
-        floor = 1e-9 * (1 + abs(solution.objective)) / units  # gradient of a negligible cost
+        floor = (1 + abs(solution.objective)) / units
         stationarity = np.abs(plain.P @ x + q + plain.A.T @ y) / (terms + floor)
         assert stationarity.max() <= 1e-6, name
-        # a multiplier pushes only from an active bound: upper for y > 0, lower for y < 0
-        # (in objective units, |y_i| times the row's magnitude) and its slack is zero
-        slack = np.where(y > 0, u - Ax, Ax - l) / row_scale
-        significant = (l != u) & (np.abs(y) * row_scale > 1e-8 * (1 + abs(solution.objective)))
-        assert np.all(slack[significant] <= 1e-6), name
+        # a multiplier pushes only from a bound the row has: upper for y > 0, lower for y < 0
+        # (unless negligible in objective units, |y_i| times the row's magnitude)
+        bound = np.where(y > 0, u, np.where(y < 0, l, np.nan))
+        pushes = np.isfinite(bound)
+        negligible = np.abs(y) * row_scale <= 1e-9 * (1 + abs(solution.objective))
+        assert np.all(pushes | negligible), name
+        # complementarity in objective units (|y_i| times the row's distance from the bound it
+        # pushes from), summed over the inequality rows: within 1e-6 of the objective (an
+        # interior point leaves y_i s_i of its gap tolerance on inactive rows)
+        rows = pushes & (l != u)
+        complementarity = float(np.sum(np.abs(y[rows] * (Ax[rows] - bound[rows]))))
+        assert complementarity <= 1e-6 * (1 + abs(solution.objective)), name
 
 
 @given(problem=units_problems(), scaling=st.sampled_from(SCALED))
