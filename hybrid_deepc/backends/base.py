@@ -81,6 +81,11 @@ class QPBackend(ABC):
         backend sets or documents). False for the generic wrappers (CVXPY,
         qpsolvers), whose solvers' tolerances and scalings vary: their
         answers are residual-checked by default.
+    checks_with_duals : bool
+        Class constant: whether the residual check tries the solver's own
+        multipliers (in OSQP's convention) first; multipliers recovered from
+        ``x`` are tried when they fail (either certifies the point). True for
+        OSQP and Clarabel.
     certifies_singular : bool
         Class constant: whether that guarantee holds when ``P`` is singular
         (:attr:`Curvature.singular <hybrid_deepc.backends.residuals.Curvature>`:
@@ -104,6 +109,7 @@ class QPBackend(ABC):
     name: str = ""
     form: Literal["sparse", "dense"] = "sparse"
     certifies: ClassVar[bool] = True
+    checks_with_duals: ClassVar[bool] = False
     certifies_singular: ClassVar[bool] = True
 
     def __init__(
@@ -169,21 +175,27 @@ class QPBackend(ABC):
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
         curvature = None
-        if self.verify_residuals or not (self._verify_forced or self.certifies_singular):
+        decides = not (self._verify_forced or self.certifies_singular)
+        if self._keeps_residual_data() or decides:
             curvature = Curvature.of(P)
-            self.verify_residuals = self.verify_residuals or curvature.singular
+            if decides:
+                self.verify_residuals = self.verify_residuals or curvature.singular
         if n:
             self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
         self.P = P
         self._P_product = evaluation_copy(P)
-        self._A_product = evaluation_copy(A) if self.verify_residuals else None
-        self._curvature = curvature if self.verify_residuals else None
+        self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
+        self._curvature = curvature if self._keeps_residual_data() else None
         self._call_s = 0.0
+
+    def _keeps_residual_data(self) -> bool:
+        """Whether ``A`` and the bounds are kept for residual checks (:meth:`_result`)."""
+        return self.verify_residuals
 
     def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:
         """Keep copies of the bounds where :meth:`solve` needs them (no variables, residuals)."""
-        if self.verify_residuals or self.n == 0:
+        if self._keeps_residual_data() or self.n == 0:
             self._kept_bounds = (l.copy(), u.copy())
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray, validate: bool = True) -> None:
@@ -319,11 +331,13 @@ class QPBackend(ABC):
         iterations: int,
         solver_time: float,
         objective: float | None = None,
+        verify: bool | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
 
-        With :attr:`verify_residuals`, a solved ``x`` outside the residual tier
+        With ``verify`` (default :attr:`verify_residuals`; ``True`` needs
+        :meth:`_keeps_residual_data`), a solved ``x`` outside the residual tier
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
         ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
@@ -335,10 +349,12 @@ class QPBackend(ABC):
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
-        if self.verify_residuals:
-            found = residuals(
-                self._P_product, self._q, self._A_product, *self._kept_bounds, x, self._curvature
-            )
+        if self.verify_residuals if verify is None else verify:
+            # any sign-correct multipliers certify x: the solver's own, else recovered ones
+            data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
+            found = residuals(*data, self._curvature, y if self.checks_with_duals else None)
+            if self.checks_with_duals and not found.within(self.residual_tier):
+                found = residuals(*data, self._curvature)
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
                 return QPSolution.failed(

@@ -8,6 +8,19 @@ as they are, so equality, inequality and free rows are switched by
 Warm start: from the previous solution by default (OSQP's ``warm_starting``);
 ``solve(x0, y0)`` starts from the given primal/dual point instead.
 
+Defaults: ``eps_abs = eps_rel = 1e-5`` with polishing (CVXPY's tolerances
+for OSQP; OSQP's own 1e-3 returned "solved" points 7e-4 outside an input
+bound). At these defaults every point OSQP calls solved is residual-checked
+(:mod:`.residuals`, the default tier, relative 1e-6) and reported
+``solved_inaccurate`` outside it: an unpolished point is only as accurate as
+``eps``, and a polished one can be wrong too (seen: polishing "successful",
+objective 3.2e-3 below the optimum, caught by the gap of the equality rows;
+osqp/osqp#790). The check uses OSQP's own multipliers (a certificate,
+:func:`~hybrid_deepc.backends.residuals.residuals`) and costs two products with
+``A`` per solve. Any of ``eps_abs``, ``eps_rel``, ``polishing`` or
+``verify_residuals`` given by the caller replaces this policy: the caller's
+settings decide.
+
 Statuses: OSQP certifies primal infeasibility; its ``*_inaccurate``
 infeasibility verdicts are reported as the plain ones (the raw status is in
 ``info["raw_status"]``). Its dual infeasibility test (a direction ``d`` with
@@ -45,6 +58,11 @@ _STATUS = {
     osqp.SolverStatus.OSQP_NON_CVX: SolveStatus.NUMERICAL_ERROR,
 }
 
+
+#: Settings of an :class:`OsqpBackend` unless the caller gives them.
+DEFAULTS: dict[str, Any] = {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": True}
+#: Settings that, given by the caller, replace the default accuracy policy.
+ACCURACY_SETTINGS = frozenset({"eps_abs", "eps_rel", "polishing", "verify_residuals"})
 
 #: A dual infeasibility certificate ``d`` (``||d||_inf = 1``) is accepted when
 #: ``||Pd||_inf`` and the recession-cone violation of ``Ad`` are at most this
@@ -96,15 +114,21 @@ class OsqpBackend(QPBackend):
     ----------
     **settings
         OSQP settings, e.g. ``eps_abs``, ``eps_rel``, ``max_iter``, ``polishing``,
-        ``time_limit`` (s), ``warm_starting``; ``verbose`` defaults to False.
+        ``time_limit`` (s), ``warm_starting``; defaults :data:`DEFAULTS`
+        (see the module docstring).
     """
 
     name = "osqp"
     form = "sparse"
+    checks_with_duals = True
     _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
-        super().__init__(**{"verbose": False, **settings})
+        self._check_at_defaults = not (set(settings) & ACCURACY_SETTINGS)
+        super().__init__(**{**DEFAULTS, **settings})
+
+    def _keeps_residual_data(self) -> bool:
+        return self.verify_residuals or self._check_at_defaults
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
@@ -158,5 +182,7 @@ class OsqpBackend(QPBackend):
             solution.y,
             info.iter,
             info.solve_time + info.polish_time,
+            verify=self.verify_residuals or self._check_at_defaults,
             raw_status=info.status,
+            polish_status=info.status_polish,
         )

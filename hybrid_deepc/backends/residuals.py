@@ -23,9 +23,19 @@ tolerance tier.
   ||A_S' y_S||_inf)``;
 * duality gap of that dual point: ``sum_i |y_i| |a_i x - b_i|`` over the
   near-active rows (``b_i`` the bound it is near; equalities included, so a
-  broken equality is priced by its multiplier), relative to
-  ``max(1, |x'Px|, |q'x|)``;
+  broken equality is priced by its multiplier: OSQP, polishing failed, primal
+  residual 2.4e-7 and objective 3.2e-3 below the optimum, its gap term 1e-3),
+  relative to ``max(1, |x'Px|, |q'x|)``;
 * objective bound and null-space stationarity, from the curvature of ``P``.
+
+A solver's own multipliers ``y`` (OSQP's convention, ``Px + q + A'y = 0``,
+positive at an upper bound) can be given instead of recovering them: a
+certificate that does not depend on guessing the active rows (recovery counts
+a row within :data:`NEAR_ACTIVE` of its bound as active, and its multiplier
+of the wrong sign at an exact point can fail the check). Entries that push
+from a bound the row does not have are set to zero (the rest stays
+sign-correct, so the bound below holds), and the gap is
+``sum_i |y_i| |a_i x - b_i|`` with ``b_i`` the bound the sign of ``y_i`` names.
 
 The objective bound is sound on a convex QP. With sign-correct multipliers,
 for the optimum ``x*`` and ``d = x* - x``:
@@ -207,8 +217,15 @@ def residuals(
     u: FloatArray,
     x: FloatArray,
     curvature: Curvature | None = None,
+    y: FloatArray | None = None,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
+
+    With the solver's multipliers ``y`` they are used as given (a certificate:
+    any multipliers that satisfy the tier certify ``x``) instead of recovered
+    on the near-active rows; recovery can count a row within
+    :data:`NEAR_ACTIVE` of its bound but free at the optimum as active and
+    report a gap for an exact point.
 
     Parameters
     ----------
@@ -221,6 +238,9 @@ def residuals(
     curvature : Curvature, optional
         ``Curvature.of(P)``, computed here when not given (pass it when
         checking many points on one ``P``).
+    y : numpy.ndarray, shape (m,), optional
+        The solver's row multipliers in OSQP's convention (``P x + q + A' y = 0``,
+        positive at an upper bound); recovered from ``x`` when not given.
     """
     curvature = curvature or Curvature.of(P)
     Ax = np.asarray(A @ x).ravel()
@@ -235,10 +255,15 @@ def residuals(
     at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
     Px = np.asarray(P @ x).ravel()
     gradient = Px + q
-    active = np.flatnonzero(equal | at_upper | at_lower)
-    y, pull = _multipliers(curvature, gradient, A, active, at_upper, at_lower)
+    if y is None:
+        active = np.flatnonzero(equal | at_upper | at_lower)
+        y, pull = _multipliers(curvature, gradient, A, active, at_upper, at_lower)
+        slack = np.where(at_upper, Ax - u, np.where(finite_l, Ax - l, 0.0))[active]
+    else:
+        y = np.where(((y > 0) & ~finite_u) | ((y < 0) & ~finite_l), 0.0, y)
+        pull = np.asarray(A.T @ y).ravel()
+        slack = np.where(y > 0, Ax - u, np.where(y < 0, Ax - l, 0.0))
     r = gradient + pull
-    slack = np.where(at_upper, Ax - u, np.where(finite_l, Ax - l, 0.0))[active]
     gap = float(np.abs(y * slack).sum())
     along = curvature.basis.T @ r
     curved = ~curvature.null

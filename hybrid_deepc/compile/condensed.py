@@ -34,8 +34,14 @@ by orders of magnitude while the optimum stays small; solvers that stop at
 tolerances relative to their data then return feasible, clearly suboptimal
 points and call them solved (seen: objective 7.68 instead of 7.52 on
 Clarabel, 14.4 on OSQP). So the inputs are kept only when
-``cond(T) <= ELIMINATION_MAX_COND``. One condensation is computed per
-distinct schedule and cached.
+``cond(T) <= ELIMINATION_MAX_COND``, with ``T`` measured in the signals'
+own units (of a scaled compiled QP, :mod:`hybrid_deepc.compile.scaling`:
+``D T_hat D_inputs^-1``), so the choice does not depend on the scaling: an
+equilibration shrinks the states far more than the inputs, and the scaled
+``T_hat`` of a well-conditioned elimination looked ill-conditioned (on the
+soft-wall tutorial 17.8 became several hundred, and the null-space basis that
+replaced it took OSQP 20800 iterations instead of 300). One condensation is
+computed per distinct schedule and cached.
 """
 
 from __future__ import annotations
@@ -197,6 +203,9 @@ class Condenser:
             if qp.variable_kinds[name] == "input":
                 inputs[block.indices] = True
         self.free, self.basic = np.flatnonzero(inputs), np.flatnonzero(~inputs)
+        D = np.ones(qp.n) if qp.scaling is None else qp.scaling.variables
+        # the factor of each entry of B (basic rows, input columns) to the signals' units
+        self.unit_ratio = D[self.basic][:, None] / D[self.free][None, :]
 
     def _elimination(
         self, rows: IntArray
@@ -225,8 +234,10 @@ class Condenser:
                 T = np.zeros((n, k))
                 T[free, np.arange(k)] = 1.0
                 T[basic] = -solved[:, :k]
-                # cond(T)^2 = cond(T'T), T'T = I + B'B: eigenvalues of a small matrix, no SVD
-                eigenvalues = np.linalg.eigvalsh(np.eye(k) + solved[:, :k].T @ solved[:, :k])
+                # cond(T)^2 = cond(T'T), T'T = I + B'B: eigenvalues of a small matrix, no SVD;
+                # T in the signals' units, B = D_basic B_hat D_inputs^-1 (see the module docstring)
+                B = solved[:, :k] * self.unit_ratio
+                eigenvalues = np.linalg.eigvalsh(np.eye(k) + B.T @ B)
                 if eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0]:
                     offset = np.zeros((n, e.shape[1]))
                     offset[basic] = solved[:, k:]

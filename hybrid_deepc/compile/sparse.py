@@ -22,13 +22,20 @@ constant vectors (with their ``±inf`` entries). The condensed form builds its m
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.compile.scaling import (
+    SCALING_MODES,
+    Scaling,
+    ScalingMode,
+    scaling_for,
+    signal_magnitudes,
+)
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.model.expressions import ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
@@ -271,6 +278,11 @@ class CompiledQP:
         ``state``, ``input``, ``auxiliary`` or ``variable`` for each signal.
     modes : tuple of str
     horizon : int
+    scaling : Scaling or None
+        How ``P``, ``A`` and the vector maps were scaled
+        (:mod:`hybrid_deepc.compile.scaling`): the QP's decision vector is then
+        ``x_hat`` with ``x = scaling.unscale(x_hat)`` (:meth:`unscale`). ``None``:
+        the QP is in the signals' own units.
     """
 
     P: sp.csc_matrix
@@ -296,6 +308,7 @@ class CompiledQP:
     variable_kinds: dict[str, str]
     modes: tuple[str, ...]
     horizon: int
+    scaling: Scaling | None = None
 
     def __post_init__(self) -> None:
         # one stacked map for q, l, u shared by every schedule: a single product per step
@@ -401,15 +414,69 @@ class CompiledQP:
         return vector_map.vectors(vector_map.products(theta))
 
     def objective(self, x: FloatArray, theta: FloatArray) -> float:
-        """Full cost ``1/2 x'Px + q(theta)'x + constant(theta)`` of a decision vector.
+        """Full cost of a decision vector ``x`` in the signals' units (see :meth:`unscale`).
 
         This is the problem's cost as declared (every term, constants included):
         ``sum_t r_t' W r_t`` of each quadratic term and ``sum_t w_t' r_t`` of each
-        linear one. Solvers report ``1/2 x'Px + q'x`` only; the constant is
-        :meth:`objective_constant`.
+        linear one, i.e. ``1/2 x'Px + q(theta)'x + constant(theta)`` of the
+        unscaled QP (with a :attr:`scaling`, ``f_hat(x_hat) / c + constant(theta)``).
+        Solvers report ``1/2 x'Px + q'x`` of the QP they are given only; the
+        constant is :meth:`objective_constant`.
         """
         q = self.q0 + self._q_map @ theta
-        return 0.5 * float(x @ (self.P @ x)) + float(q @ x) + self.objective_constant(theta)
+        if self.scaling is not None:
+            x = self.scaling.scaled_variables(x)
+        value = 0.5 * float(x @ (self.P @ x)) + float(q @ x)
+        if self.scaling is not None:
+            value /= self.scaling.cost
+        return value + self.objective_constant(theta)
+
+    def unscale(self, x: FloatArray, indices: IntArray | slice | None = None) -> FloatArray:
+        """The decision vector in the signals' units from one of this QP (shape (n,)).
+
+        The one place where solutions leave the scaled QP: without a
+        :attr:`scaling`, ``x`` itself. With ``indices``, ``x`` holds only
+        those entries of the decision vector (shape ``(len(indices),)``).
+        """
+        return x if self.scaling is None else self.scaling.unscale(x, indices)
+
+    def unscale_duals(self, y: FloatArray) -> FloatArray:
+        """Row multipliers (OSQP's convention) of the unscaled QP from this QP's (shape (m,))."""
+        return y if self.scaling is None else self.scaling.unscale_duals(y)
+
+    def scaled(self, scaling: Scaling) -> CompiledQP:
+        """The same (unscaled) QP in the variables, rows and cost of ``scaling``.
+
+        Raises
+        ------
+        ModelError
+            When this QP is already scaled.
+        """
+        if self.scaling is not None:
+            raise ModelError("the compiled QP is already scaled")
+        P, A = scaling.scale_matrices(self.P, self.A)
+        q0, Q_theta = scaling.scale_cost_map(self.q0, self.Q_theta)
+        l0, L_theta = scaling.scale_row_map(self.l0, self.L_theta)
+        u0, U_theta = scaling.scale_row_map(self.u0, self.U_theta)
+        return replace(
+            self,
+            P=P,
+            A=A,
+            q0=q0,
+            Q_theta=Q_theta,
+            l0=l0,
+            L_theta=L_theta,
+            u0=u0,
+            U_theta=U_theta,
+            scaling=scaling,
+        )
+
+    def unscaled(self) -> CompiledQP:
+        """The same QP in the signals' own units (``scaling`` ``None``; this QP if unscaled)."""
+        if self.scaling is None:
+            return self
+        original = replace(self, scaling=None).scaled(self.scaling.inverse())
+        return replace(original, scaling=None)
 
     def objective_constant(self, theta: FloatArray) -> float:
         """The part of the cost that does not depend on ``x``."""
@@ -480,8 +547,26 @@ def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     return flat
 
 
-def compile_problem(problem: HybridMPC) -> CompiledQP:
-    """Compile a declared problem; see the module docstring."""
+def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> CompiledQP:
+    """Compile a declared problem; see the module docstring.
+
+    Parameters
+    ----------
+    problem : HybridMPC
+    scaling : {"signals", "equilibrate", "off"}
+        How to scale the QP (:mod:`hybrid_deepc.compile.scaling`):
+        ``"signals"`` the variables by the signals' ``scale=`` hints or bounds,
+        ``"equilibrate"`` that and a Ruiz equilibration of rows, columns and
+        cost, ``"off"`` not at all. Solutions, multipliers and objectives are
+        reported in the signals' units whichever is chosen.
+
+    Raises
+    ------
+    ModelError
+        On an empty problem or an unknown ``scaling``.
+    """
+    if scaling not in SCALING_MODES:
+        raise ModelError(f"scaling must be one of {SCALING_MODES}, got {scaling!r}")
     n, n_theta = problem.n_variables, problem.n_parameters
     if n == 0:
         raise ModelError("the problem declares no decision variables")
@@ -552,7 +637,7 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         for name, parameter in problem.parameters.items()
     }
     empty_rows = np.zeros(0, dtype=np.int64)
-    return CompiledQP(
+    compiled = CompiledQP(
         P=sp.csc_matrix(P),
         A=sp.csc_matrix(sp.vstack(A_blocks)) if A_blocks else sp.csc_matrix((0, n)),
         q0=q0,
@@ -581,3 +666,5 @@ def compile_problem(problem: HybridMPC) -> CompiledQP:
         modes=problem.modes,
         horizon=problem.horizon,
     )
+    chosen = scaling_for(scaling, compiled.P, compiled.A, signal_magnitudes(problem))
+    return compiled if chosen is None else compiled.scaled(chosen)

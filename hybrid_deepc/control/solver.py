@@ -102,7 +102,8 @@ class MPCSolution:
     schedule : numpy.ndarray of int
         The encoded mode schedule.
     raw : QPSolution
-        The backend's result.
+        The backend's result, on the QP it was given (scaled, and condensed in
+        the condensed form).
     call_time : float
         Wall time (s) inside the solver library's calls of this solve's backend
         update and solve
@@ -121,6 +122,19 @@ class MPCSolution:
     _expanded: FloatArray | None = field(default=None, repr=False)
     call_time: float = float("nan")
 
+    @cached_property
+    def duals(self) -> FloatArray | None:
+        """Multipliers of the compiled QP's rows, shape ``(m,)``, in the signals' units.
+
+        OSQP's sign convention (``P x + q + A' y = 0``, positive at an active
+        upper bound) for the unscaled QP. Sparse form only: ``None`` in the
+        condensed form (its backend's multipliers, in ``raw.y``, are those of
+        the condensed rows), when not found, or when the backend reports none.
+        """
+        if self.x is None or self.form != "sparse" or self.raw.y is None:
+            return None
+        return self._compiled.unscale_duals(self.raw.y)
+
     @property
     def form(self) -> Literal["sparse", "condensed"]:
         """``"sparse"`` or ``"condensed"``: the form that solved it.
@@ -132,13 +146,17 @@ class MPCSolution:
 
     @cached_property
     def x(self) -> FloatArray | None:
-        """Full decision vector, shape ``(n,)``; ``None`` unless ``found``."""
-        w = self.raw.x
-        if self._expanded is not None or w is None or not self.status.found:
-            return self._expanded
-        if self._condensed is None:
-            return w
-        return self._condensed.expand(w, self._theta)
+        """Full decision vector, shape ``(n,)``, in the signals' units; ``None`` unless ``found``.
+
+        Unscaled from the compiled QP's variables
+        (:meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`).
+        """
+        w, scaled = self.raw.x, self._expanded
+        if scaled is None:
+            if w is None or not self.status.found:
+                return None
+            scaled = w if self._condensed is None else self._condensed.expand(w, self._theta)
+        return self._compiled.unscale(scaled)
 
     @cached_property
     def objective(self) -> float:
@@ -164,9 +182,13 @@ class MPCSolution:
         if block is None:
             raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
         x = self.__dict__.get("x")
-        if x is None and self._condensed is not None:
-            return self._condensed.expand(w, self._theta, block.indices).reshape(block.shape)
-        return (w if x is None else x)[block.indices].reshape(block.shape)
+        if x is not None:
+            return x[block.indices].reshape(block.shape)
+        if self._condensed is None:
+            scaled = w[block.indices]
+        else:
+            scaled = self._condensed.expand(w, self._theta, block.indices)
+        return self._compiled.unscale(scaled, block.indices).reshape(block.shape)
 
     def values(self) -> dict[str, FloatArray]:
         """All signals by name, each ``(steps, dim)``."""
