@@ -126,7 +126,9 @@ def run(
 
     ``folder`` receives the example database (``database/``) and every failure
     (``failures/NNN-first.*``: the spec as first drawn, written before
-    shrinking; ``failures/NNN-shrunk.*``: after). ``check`` judges one spec
+    shrinking; ``failures/NNN-shrunk.*``: after) and the first
+    :data:`EXAMPLES_SHOWN` specs of each other disagreement (``listed/NNN.*``,
+    not shrunk). ``check`` judges one spec
     (the differential judge; replaceable for testing the harness). At most
     ``max_rounds`` hypothesis runs after the replay of the database (no limit
     by default).
@@ -157,7 +159,9 @@ def run(
                         (verdict.backend, verdict.form, verdict.kind), []
                     )
                     if len(shown) < EXAMPLES_SHOWN:
-                        shown.append(f"{verdict.detail} ({spec.describe()})")
+                        listed = folder / "listed" / f"{sum(map(len, tally.examples.values())):03d}"
+                        _write_spec(listed, spec, [verdict])
+                        shown.append(f"{verdict.detail} ({spec.describe()}; {listed}.pickle)")
             now = time.monotonic()
             if now - last_report[0] > 60:
                 last_report[0] = now
@@ -218,7 +222,7 @@ def run(
 
 
 def replay(path: str | Path, backends: tuple[Backend, ...]) -> Outcome:
-    """Judge a saved spec (a ``failures/*.pickle`` file) again and print the verdicts."""
+    """Judge a saved spec (``failures/`` or ``listed/`` pickle) again and print the verdicts."""
     spec = pickle.loads(Path(path).read_bytes())
     outcome = run_spec(spec, backends)
     print(spec.describe())
@@ -243,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
         default=".hypothesis/fuzz",
         help="where the example database and the failing specs go (default git-ignored)",
     )
-    parser.add_argument("--replay", help="judge a saved failures/*.pickle spec again and exit")
+    parser.add_argument("--replay", help="judge a saved failures/ or listed/ spec again and exit")
     args = parser.parse_args(argv)
     backends = {"all": NATIVE + GENERIC, "native": NATIVE, "generic": GENERIC}[args.backends]
     if args.replay:

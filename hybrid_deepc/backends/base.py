@@ -19,12 +19,16 @@ It never labels stale numbers as a solution. Input that would make a solver
 misbehave raises :class:`~hybrid_deepc.backends.solution.BackendError` before
 reaching the solver (:mod:`.checks`).
 
-Two cases are handled here for every backend: a QP without variables
+Three cases are handled here for every backend: a QP without variables
 (``n = 0``) is solved without calling a solver (solved when ``l <= 0 <= u``,
-else primal infeasible), and the answers of backends that do not certify
+else primal infeasible); the answers of backends that do not certify
 their own accuracy (:attr:`QPBackend.certifies`) are checked by their
 residuals (:mod:`hybrid_deepc.backends.residuals`): a point outside the
-tier is reported ``solved_inaccurate``, without values.
+tier is reported ``solved_inaccurate``, without values; and every
+``primal_infeasible`` or ``dual_infeasible`` verdict comes with the solver's
+certificate, checked on the QP's own data
+(:mod:`hybrid_deepc.backends.certificates`): without one, or with one that
+fails, the status is ``numerical_error`` (``info["reported"]``).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.backends.certificates import certifies_infeasibility, certifies_unboundedness
 from hybrid_deepc.backends.checks import (
     check_convex,
     check_matrix,
@@ -183,7 +188,7 @@ class QPBackend(ABC):
         if n:
             self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
-        self.P = P
+        self.P, self._A = P, A
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
         self._curvature = curvature if self._keeps_residual_data() else None
@@ -194,8 +199,12 @@ class QPBackend(ABC):
         return self.verify_residuals
 
     def _keep_bounds(self, l: FloatArray, u: FloatArray) -> None:
-        """Keep copies of the bounds where :meth:`solve` needs them (no variables, residuals)."""
-        if self._keeps_residual_data() or self.n == 0:
+        """Keep copies of the bounds (no variables, residuals, infeasibility certificates)."""
+        kept_l, kept_u = self._kept_bounds
+        if kept_l.shape == l.shape:
+            np.copyto(kept_l, l)
+            np.copyto(kept_u, u)
+        else:
             self._kept_bounds = (l.copy(), u.copy())
 
     def update(self, q: FloatArray, l: FloatArray, u: FloatArray, validate: bool = True) -> None:
@@ -332,9 +341,17 @@ class QPBackend(ABC):
         solver_time: float,
         objective: float | None = None,
         verify: bool | None = None,
+        certificate: FloatArray | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
+
+        A ``primal_infeasible`` status needs ``certificate``, the solver's
+        Farkas vector (shape (m,), OSQP's sign convention), a
+        ``dual_infeasible`` one its direction (shape (n,)); either is checked
+        (:mod:`~hybrid_deepc.backends.certificates`) and the status is
+        ``numerical_error`` when it is missing or fails (``info["reported"]``
+        the solver's status, ``info["certificate"]`` the measures).
 
         With ``verify`` (default :attr:`verify_residuals`; ``True`` needs
         :meth:`_keeps_residual_data`), a solved ``x`` outside the residual tier
@@ -343,6 +360,8 @@ class QPBackend(ABC):
         ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
         reports one (computed here otherwise).
         """
+        if status in (SolveStatus.PRIMAL_INFEASIBLE, SolveStatus.DUAL_INFEASIBLE):
+            return self._infeasible(status, certificate, iterations, solver_time, **info)
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
         if x is None or not all_finite(x):
@@ -367,3 +386,29 @@ class QPBackend(ABC):
         if objective is None:
             objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
         return QPSolution(status, x, y, objective, iterations, solver_time, info)
+
+    def _infeasible(
+        self,
+        status: SolveStatus,
+        certificate: FloatArray | None,
+        iterations: int = -1,
+        solver_time: float = float("nan"),
+        **info: Any,
+    ) -> QPSolution:
+        """``status`` if ``certificate`` proves that infeasibility verdict, else numerical_error."""
+        l, u = self._kept_bounds
+        assert self.P is not None  # solves come after setup
+        if status is SolveStatus.PRIMAL_INFEASIBLE:
+            proved, found = certifies_infeasibility(certificate, self._A, l, u)
+        else:
+            proved, found = certifies_unboundedness(certificate, self.P, self._q, self._A, l, u)
+        if proved:
+            return QPSolution.failed(status, iterations, solver_time, certificate=found, **info)
+        return QPSolution.failed(
+            SolveStatus.NUMERICAL_ERROR,
+            iterations,
+            solver_time,
+            reported=status.value,
+            certificate=found,
+            **info,
+        )

@@ -12,9 +12,12 @@ again unless it was evicted (``max_patterns``).
 
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
-Statuses: Clarabel certifies primal and dual infeasibility; its
-``Almost*`` infeasibility verdicts are reported as the plain ones (the raw
-status is in ``info["raw_status"]``). Its ``Solved`` is no certificate when
+Statuses: Clarabel's ``Almost*`` infeasibility verdicts are reported as
+the plain ones (the raw status is in ``info["raw_status"]``); every
+infeasibility verdict is checked by its certificate (``z`` for primal, ``x``
+for dual infeasibility) on the QP's own data
+(:mod:`~hybrid_deepc.backends.certificates`), ``numerical_error``
+(``info["reported"]``) when it fails. Its ``Solved`` is no certificate when
 ``P`` is singular (seen: 22.52 for an optimum of 15.79, and 5.4e-3 for 0,
 where the optimum lay at values of 1e8 along costless directions and its
 multipliers were large enough to hide the residual):
@@ -132,12 +135,15 @@ class ClarabelBackend(PatternCachedBackend[_Instance]):
         solution = self._call(instance.solver.solve)
         elapsed = time.perf_counter() - start
         raw = str(solution.status)
+        verdict = _STATUS.get(raw, SolveStatus.SOLVER_ERROR)
+        x, y = np.array(solution.x), instance.rows.multipliers(np.array(solution.z))
         return self._result(
-            _STATUS.get(raw, SolveStatus.SOLVER_ERROR),
-            np.array(solution.x),
-            instance.rows.multipliers(np.array(solution.z)),
+            verdict,
+            x,
+            y,
             int(solution.iterations),
             elapsed,
+            certificate=x if verdict is SolveStatus.DUAL_INFEASIBLE else y,
             raw_status=raw,
             reported_solve_time=float(solution.solve_time),
         )

@@ -15,12 +15,14 @@ Warm start: ``warm_start=True`` is passed to CVXPY (solvers that support it
 start from the previous solution of the same pattern); ``x0`` sets the
 variable's value before solving; ``y0`` is ignored.
 
-Statuses: CVXPY's ``infeasible``/``unbounded`` (and their ``_inaccurate``
-variants) are certificates of the underlying solver, except ``unbounded``
-from the first-order solvers of :data:`UNCERTIFIED_UNBOUNDED` (OSQP, SCS),
-whose dual infeasibility tests fire on bounded problems with a singular cost
-(seen with OSQP through CVXPY): that is ``numerical_error``
-(``info["reported"] = "dual_infeasible"``); ``user_limit`` maps to
+Statuses: CVXPY's ``infeasible`` (and ``infeasible_inaccurate``) is checked
+by the certificate CVXPY passes on as the constraints' dual values
+(:mod:`~hybrid_deepc.backends.certificates`; Clarabel, OSQP and SCS give
+one, PIQP through CVXPY none); ``unbounded`` comes without a direction (CVXPY
+returns no primal values), so it is never a certificate. Either without a
+passing certificate is ``numerical_error`` (``info["reported"]`` the
+verdict; seen: OSQP through CVXPY ``unbounded`` on bounded problems with a
+singular cost); ``user_limit`` maps to
 ``MAX_ITERATIONS``; a ``cp.SolverError`` to ``SOLVER_ERROR``. CVXPY's
 warnings (e.g. "Solution may be inaccurate") go to ``info["warnings"]``.
 A solved point is residual-checked (:mod:`hybrid_deepc.backends.residuals`,
@@ -61,9 +63,6 @@ _STATUS = {
     cp.USER_LIMIT: SolveStatus.MAX_ITERATIONS,
     cp.SOLVER_ERROR: SolveStatus.SOLVER_ERROR,
 }
-
-#: CVXPY solvers whose ``unbounded`` is not reported as ``dual_infeasible`` (see above).
-UNCERTIFIED_UNBOUNDED = frozenset({"OSQP", "SCS"})
 
 
 def qp_solvers() -> list[str]:
@@ -175,29 +174,16 @@ class CvxpyBackend(PatternCachedBackend[_Instance]):
         iterations = -1 if stats.num_iters is None else int(stats.num_iters)
         solver_time = float("nan") if stats.solve_time is None else float(stats.solve_time)
         status = _STATUS.get(instance.problem.status, SolveStatus.SOLVER_ERROR)
-        if status is SolveStatus.DUAL_INFEASIBLE and self.solver in UNCERTIFIED_UNBOUNDED:
-            return QPSolution.failed(
-                SolveStatus.NUMERICAL_ERROR,
-                iterations,
-                solver_time,
-                reported=status.value,
-                raw_status=instance.problem.status,
-                warnings=messages,
-            )
-        if not status.found:
-            return QPSolution.failed(
-                status,
-                iterations,
-                solver_time,
-                raw_status=instance.problem.status,
-                warnings=messages,
-            )
+        multipliers = instance.rows.block_multipliers(
+            [con.dual_value for con in instance.constraints]
+        )
         return self._result(
             status,
-            np.array(instance.x.value),
-            instance.rows.block_multipliers([con.dual_value for con in instance.constraints]),
+            np.array(instance.x.value) if status.found else None,
+            multipliers,
             iterations,
             solver_time,
             raw_status=instance.problem.status,
             warnings=messages,
+            certificate=multipliers if status is SolveStatus.PRIMAL_INFEASIBLE else None,
         )

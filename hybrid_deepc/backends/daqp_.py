@@ -32,7 +32,12 @@ applies it to cold starts only): on the DAPC-size benchmark
 every step, with the same answers. Of that 1.0 ms, about 0.8 ms is DAQP's own
 ``update`` with new sense flags (outside its reported ``solve_time``).
 
-Statuses: DAQP certifies primal infeasibility and reports unboundedness. With
+Statuses: DAQP's infeasibility and unboundedness verdicts come without a
+certificate (``lam`` holds none; its infeasibility test is on the dual of its
+own scaled problem), so they are reported ``numerical_error`` with
+``info["reported"]`` the verdict
+(:meth:`~hybrid_deepc.backends.QPBackend._result`): this backend never says
+infeasible. With
 a positive definite ``H`` its ``solved`` is the exact optimum of the final
 working set. A singular ``H`` (signals without a cost) is solved by DAQP's
 proximal-point iterations (the default ``eps_prox < 0`` switches them on),
@@ -250,10 +255,8 @@ class DaqpBackend(QPBackend):
         if y0 is not None and self.m:
             self._update_flag = self._call(self._model.update, sense=self._sense(y0))
         if self._update_flag < 0:  # e.g. -1: the new vectors are infeasible
-            return QPSolution.failed(
-                _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR),
-                update_flag=self._update_flag,
-            )
+            status = _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR)
+            return self._result(status, None, None, -1, float("nan"), update_flag=self._update_flag)
         x_daqp, objective, flag, info = self._call(self._model.solve)
         if self.verify_residuals:  # the residuals are computed in the QP's order
             x = x_daqp.take(self._unpermute)

@@ -10,33 +10,36 @@ Warm start: from the previous solution by default (OSQP's ``warm_starting``);
 
 Defaults: ``eps_abs = eps_rel = 1e-5`` with polishing (CVXPY's tolerances
 for OSQP; OSQP's own 1e-3 returned "solved" points 7e-4 outside an input
-bound). At these defaults every point OSQP calls solved is residual-checked
-(:mod:`.residuals`, the default tier, relative 1e-6) and reported
+bound). Whatever the tolerances, every point OSQP calls solved is
+residual-checked (:mod:`.residuals`, the default tier, relative 1e-6;
+:attr:`~hybrid_deepc.backends.QPBackend.certifies` is False) and reported
 ``solved_inaccurate`` outside it: an unpolished point is only as accurate as
-``eps``, and a polished one can be wrong too (seen: polishing "successful",
-objective 3.2e-3 below the optimum, caught by the gap of the equality rows;
-osqp/osqp#790). The check uses OSQP's own multipliers (a certificate,
-:func:`~hybrid_deepc.backends.residuals.residuals`) and costs two products with
-``A`` per solve. Any of ``eps_abs``, ``eps_rel``, ``polishing`` or
-``verify_residuals`` given by the caller replaces this policy: the caller's
-settings decide.
+``eps``, and a polished one can be wrong at any ``eps`` (seen: polishing
+"successful", objective 3.2e-3 below the optimum, caught by the gap of the
+equality rows; at ``eps`` 1e-9, polishing "successful" at a point 4.2e-4
+above an optimum of 0 with a dual residual of 0.02; osqp/osqp#790). The
+check uses OSQP's own multipliers (a certificate,
+:func:`~hybrid_deepc.backends.residuals.residuals`) and costs two products
+with ``A`` per solve; only ``verify_residuals`` given by the caller turns it
+off (or on for every backend).
 
-Statuses: OSQP certifies primal infeasibility; its ``*_inaccurate``
-infeasibility verdicts are reported as the plain ones (the raw status is in
-``info["raw_status"]``). Its dual infeasibility test (a direction ``d`` with
-``Pd``, ``q'd < 0`` and ``Ad`` in the recession cone of the bounds, to
-``eps_dual_inf``, default 1e-4) fires on bounded problems with a singular
-cost, so its certificate is checked here at :data:`CERTIFICATE_RTOL`
-(:func:`certifies_unboundedness`): ``dual_infeasible`` only when it passes,
-else ``numerical_error`` (``info["reported"] = "dual_infeasible"``,
-``info["certificate"]`` its residuals). A bounded problem is never reported
-unbounded; a true certificate that OSQP found only to its tolerance is
-reported ``numerical_error`` too.
+Statuses: OSQP's ``*_inaccurate`` infeasibility verdicts are reported as the
+plain ones (the raw status is in ``info["raw_status"]``), and every
+infeasibility verdict is checked by its certificate (``prim_inf_cert``,
+``dual_inf_cert``) on the QP's own data
+(:mod:`~hybrid_deepc.backends.certificates`): OSQP's own tests run on its
+scaled problem to ``eps_prim_inf``/``eps_dual_inf`` (1e-5, 1e-4) and fire
+on feasible problems with large solutions (seen: ``primal_infeasible`` on
+DeePC problems whose optimum is 1.8e7) and on bounded problems with a
+singular cost (``dual_infeasible``). A certificate that fails is reported
+``numerical_error`` (``info["reported"]``, ``info["certificate"]`` its
+measures); a true one that OSQP found only to its tolerance is reported
+``numerical_error`` too.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import osqp
@@ -61,44 +64,6 @@ _STATUS = {
 
 #: Settings of an :class:`OsqpBackend` unless the caller gives them.
 DEFAULTS: dict[str, Any] = {"verbose": False, "eps_abs": 1e-5, "eps_rel": 1e-5, "polishing": True}
-#: Settings that, given by the caller, replace the default accuracy policy.
-ACCURACY_SETTINGS = frozenset({"eps_abs", "eps_rel", "polishing", "verify_residuals"})
-
-#: A dual infeasibility certificate ``d`` (``||d||_inf = 1``) is accepted when
-#: ``||Pd||_inf`` and the recession-cone violation of ``Ad`` are at most this
-#: times the largest entry of ``P``, resp. of the row of ``A`` (and at least 1),
-#: and ``q'd`` is negative by more than that times ``max(1, ||q||_inf)``.
-CERTIFICATE_RTOL = 1e-9
-
-
-def certifies_unboundedness(
-    d: FloatArray, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
-) -> tuple[bool, dict[str, float]]:
-    """Whether ``d`` proves ``min 1/2 x'Px + q'x, l <= Ax <= u`` unbounded.
-
-    See :data:`CERTIFICATE_RTOL`; ``l``, ``u`` are ``-inf``/``+inf`` where absent.
-    Returns the verdict and the residuals of ``d`` (normalised to ``||d||_inf = 1``):
-    ``curvature`` (``||Pd||_inf``), ``recession`` (largest ``(Ad)_i`` past a finite
-    bound, relative to the row's largest entry), ``descent`` (``q'd``).
-    """
-    size = float(np.abs(d).max(initial=0.0))
-    if not np.isfinite(size) or size == 0.0:
-        return False, {"curvature": float("nan"), "recession": float("nan"), "descent": 0.0}
-    d = d / size
-    Ad = A @ d
-    row_size = np.maximum(1.0, abs(A).max(axis=1).toarray().ravel()) if A.shape[0] else Ad
-    recession = np.maximum(np.where(u < np.inf, Ad, 0.0), np.where(l > -np.inf, -Ad, 0.0))
-    found = {
-        "curvature": float(np.abs(P @ d).max(initial=0.0)) / max(1.0, float(abs(P).max())),
-        "recession": float((recession / row_size).max(initial=0.0)),
-        "descent": float(q @ d),
-    }
-    proved = (
-        found["curvature"] <= CERTIFICATE_RTOL
-        and found["recession"] <= CERTIFICATE_RTOL
-        and found["descent"] < -CERTIFICATE_RTOL * max(1.0, float(np.abs(q).max(initial=0.0)))
-    )
-    return proved, found
 
 
 class OsqpBackend(QPBackend):
@@ -120,15 +85,12 @@ class OsqpBackend(QPBackend):
 
     name = "osqp"
     form = "sparse"
-    checks_with_duals = True
+    certifies: ClassVar[bool] = False  # see the module docstring
+    checks_with_duals: ClassVar[bool] = True
     _solver: Any  # the extension's OSQPSolver (untyped), set by setup
 
     def __init__(self, **settings: Any) -> None:
-        self._check_at_defaults = not (set(settings) & ACCURACY_SETTINGS)
         super().__init__(**{**DEFAULTS, **settings})
-
-    def _keeps_residual_data(self) -> bool:
-        return self.verify_residuals or self._check_at_defaults
 
     def _setup(
         self, P: sp.csc_matrix, q: FloatArray, A: sp.csc_matrix, l: FloatArray, u: FloatArray
@@ -139,7 +101,6 @@ class OsqpBackend(QPBackend):
         except (ValueError, osqp.OSQPException) as error:
             raise BackendError(f"OSQP rejected the problem or settings: {error!r}") from error
         self._infinity = interface.constant("OSQP_INFTY")
-        self._P, self._A = P, A  # for checking dual infeasibility certificates
         self._l = np.maximum(l, -self._infinity)
         self._u = np.minimum(u, self._infinity)
         self._solver = interface._solver
@@ -158,31 +119,18 @@ class OsqpBackend(QPBackend):
         info = self._solver.info
         solution = self._solver.solution  # each access of .x / .y returns a new array
         status = _STATUS.get(info.status_val, SolveStatus.SOLVER_ERROR)
-        if status is SolveStatus.DUAL_INFEASIBLE:
-            proved, found = certifies_unboundedness(
-                np.array(solution.dual_inf_cert),
-                self._P,
-                self._q,
-                self._A,
-                np.where(self._l <= -self._infinity, -np.inf, self._l),
-                np.where(self._u >= self._infinity, np.inf, self._u),
-            )
-            if not proved:
-                return QPSolution.failed(
-                    SolveStatus.NUMERICAL_ERROR,
-                    info.iter,
-                    info.solve_time,
-                    reported=SolveStatus.DUAL_INFEASIBLE.value,
-                    certificate=found,
-                    raw_status=info.status,
-                )
+        certificate = None
+        if status is SolveStatus.PRIMAL_INFEASIBLE:
+            certificate = np.array(solution.prim_inf_cert)
+        elif status is SolveStatus.DUAL_INFEASIBLE:
+            certificate = np.array(solution.dual_inf_cert)
         return self._result(
             status,
             solution.x,
             solution.y,
             info.iter,
             info.solve_time + info.polish_time,
-            verify=self.verify_residuals or self._check_at_defaults,
             raw_status=info.status,
             polish_status=info.status_polish,
+            certificate=certificate,
         )

@@ -22,7 +22,13 @@ settings replace these one by one.
 
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
-Statuses: PIQP certifies primal and dual infeasibility.
+Statuses: PIQP's infeasibility verdicts are checked by their certificates
+(the multipliers ``y``, ``z_u - z_l`` for ``primal_infeasible``, ``x`` for
+``dual_infeasible``) on the QP's own data
+(:mod:`~hybrid_deepc.backends.certificates`): its own tests fire on feasible
+problems (seen: ``primal_infeasible`` on DeePC problems whose optimum is
+1.8e7, ``dual_infeasible`` on a bounded one), reported ``numerical_error``
+(``info["reported"]``) when the certificate fails.
 """
 
 from __future__ import annotations
@@ -145,11 +151,14 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         y = np.zeros(self.m)
         y[instance.eq] = result.y
         y[instance.ineq] = result.z_u - result.z_l
+        verdict = _STATUS.get(status, SolveStatus.SOLVER_ERROR)
+        x = np.array(result.x)
         return self._result(
-            _STATUS.get(status, SolveStatus.SOLVER_ERROR),
-            np.array(result.x),
+            verdict,
+            x,
             y,
             int(result.info.iter),
             float(result.info.solve_time),
             raw_status=status.name,
+            certificate=x if verdict is SolveStatus.DUAL_INFEASIBLE else y,
         )

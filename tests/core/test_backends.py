@@ -35,6 +35,8 @@ TIGHT = {
 BACKENDS = list(TIGHT)
 # Backends that certify infeasibility; qpsolvers only says "not found".
 CERTIFYING = ["osqp", "clarabel", "piqp", "daqp", "cvxpy", "cvxpy:OSQP"]
+#: Backends whose solver passes an infeasibility certificate on (checked by the backend).
+INFEASIBILITY_CERTIFIED = ["osqp", "clarabel", "piqp", "cvxpy", "cvxpy:OSQP"]
 NOT_CERTIFYING = ["highs", "qpsolvers:scs"]
 
 
@@ -281,25 +283,35 @@ def unbounded_qp() -> QP:
     )
 
 
-@pytest.mark.parametrize("name", CERTIFYING)
+@pytest.mark.parametrize("name", INFEASIBILITY_CERTIFIED)
 def test_infeasibility_is_certified(name: str) -> None:
     _, solution = solved_by(name, infeasible_qp())
     assert solution.status is SolveStatus.PRIMAL_INFEASIBLE
     assert solution.x is None and np.isnan(solution.objective)
+    assert solution.info["certificate"]["radius"] >= solution.info["certificate"]["required"]
 
 
-@pytest.mark.parametrize("name", [name for name in CERTIFYING if name != "cvxpy:OSQP"])
+@pytest.mark.parametrize("name", ["osqp", "clarabel", "piqp"])
 def test_unboundedness_is_certified(name: str) -> None:
     _, solution = solved_by(name, unbounded_qp())
     assert solution.status is SolveStatus.DUAL_INFEASIBLE
     assert solution.x is None
 
 
-def test_unbounded_from_osqp_through_cvxpy_is_not_a_certificate() -> None:
-    """CVXPY does not pass OSQP's certificate on, so it cannot be checked."""
-    _, solution = solved_by("cvxpy:OSQP", unbounded_qp())
+@pytest.mark.parametrize(
+    ("name", "problem", "verdict"),
+    [
+        ("daqp", infeasible_qp, "primal_infeasible"),
+        ("daqp", unbounded_qp, "dual_infeasible"),
+        ("cvxpy", unbounded_qp, "dual_infeasible"),
+        ("cvxpy:OSQP", unbounded_qp, "dual_infeasible"),
+    ],
+)
+def test_a_verdict_without_certificate_is_a_numerical_error(name: str, problem, verdict) -> None:
+    """DAQP passes no certificate on, CVXPY no unbounded direction: nothing can be checked."""
+    _, solution = solved_by(name, problem())
     assert solution.status is SolveStatus.NUMERICAL_ERROR
-    assert solution.info["reported"] == "dual_infeasible" and solution.x is None
+    assert solution.info["reported"] == verdict and solution.x is None
 
 
 @pytest.mark.parametrize("name", NOT_CERTIFYING)
@@ -317,7 +329,12 @@ def test_recovers_after_infeasible_step(name: str) -> None:
     good = QP(qp.P, qp.q, A, np.r_[qp.l, -np.inf, -np.inf], np.r_[qp.u, np.inf, np.inf])
     backend, _ = solved_by(name, good)
     backend.update(good.q, np.r_[qp.l, 1.0, -np.inf], np.r_[qp.u, np.inf, 0.0])  # ... >= 1, <= 0
-    assert backend.solve().status is SolveStatus.PRIMAL_INFEASIBLE
+    infeasible = backend.solve()
+    if name in INFEASIBILITY_CERTIFIED:
+        assert infeasible.status is SolveStatus.PRIMAL_INFEASIBLE
+    else:
+        assert infeasible.status is SolveStatus.NUMERICAL_ERROR
+        assert infeasible.info["reported"] == "primal_infeasible"
     backend.update(good.q, good.l, good.u)
     assert_matches(backend, good, backend.solve(), reference(good))
 

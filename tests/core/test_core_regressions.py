@@ -133,7 +133,9 @@ def test_daqp_reports_vectors_infeasible_from_the_start_and_recovers() -> None:
     backend.setup(
         sp.eye(2, format="csc"), np.zeros(2), A, np.array([1.0, -np.inf]), np.array([1.0, 0.0])
     )
-    assert backend.solve().status is SolveStatus.PRIMAL_INFEASIBLE
+    infeasible = backend.solve()  # DAQP gives no certificate: not said infeasible
+    assert infeasible.status is SolveStatus.NUMERICAL_ERROR
+    assert infeasible.info["reported"] == "primal_infeasible"
     backend.update(np.zeros(2), np.array([1.0, -np.inf]), np.array([1.0, 2.0]))
     solution = backend.solve()
     assert solution.status is SolveStatus.SOLVED

@@ -190,7 +190,10 @@ def test_infeasible_problem_reports_infeasible(solver: str, form: str) -> None:
     assert not solution.found
     assert solution.x is None
     assert np.isnan(solution.objective)
-    if not solver.startswith("qpsolvers"):  # qpsolvers only reports "no solution"
+    if solver == "daqp":  # DAQP gives no certificate to check: not said infeasible
+        assert solution.status == SolveStatus.NUMERICAL_ERROR
+        assert solution.raw.info["reported"] == "primal_infeasible"
+    elif not solver.startswith("qpsolvers"):  # qpsolvers only reports "no solution"
         assert solution.status == SolveStatus.PRIMAL_INFEASIBLE
     with pytest.raises(KeyError, match="no values"):
         solution["u"]

@@ -7,15 +7,25 @@ predictor matrices ``G_future``, ``G_ini`` come from the library's fit (the
 predictor is tested against exact LTI systems elsewhere); how they enter the
 QP (time-major stacking of the inputs and the history) is written here.
 
-The reference solves with Clarabel at tolerances far below those of the
-backends judged. A library point is judged by plugging it into the
-reference's variables: its constraint violations and objective are evaluated
-by CVXPY.
+The reference solves with two independent interior-point solvers (Clarabel
+and PIQP) at tolerances far below those of the backends judged, and checks
+each answer on the model itself: a point counts only if it satisfies every
+constraint to :data:`REFERENCE_VIOLATION` times the data's magnitude, an
+absolute measure (relative tolerances let Clarabel report "optimal" at a
+point of magnitude 2.6e9, 27 % below the optimum, whose dynamics were broken
+by 3e-7: a draw whose states grow twelvefold per step). The reference's
+optimum is the lowest objective of a checked point (one solver stopping
+1.5e-4 short is then overruled by the other). Without a checked point, a
+solver's infeasibility verdict stands; else the schedule has no reference
+(status ``unverified``: the draw is skipped).
+
+A library point is judged by plugging it into the reference's variables: its
+constraint violations and objective are evaluated by CVXPY.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
@@ -23,8 +33,14 @@ import numpy as np
 from hybrid_deepc.predictors import DataTransitionMatrix
 from tests.differential.spec import ProblemSpec
 
-#: Tolerances of the reference solve (Clarabel).
-REFERENCE_SETTINGS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}
+#: The reference's solvers and their tolerances (CVXPY names and settings).
+REFERENCE_SOLVERS = (
+    ("CLARABEL", {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10}),
+    ("PIQP", {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 500}),
+)
+#: A reference point counts when no constraint is violated by more than this
+#: times ``max(1, largest |constant| of the model)``.
+REFERENCE_VIOLATION = 1e-8
 
 
 def hankel_depth(samples: np.ndarray, depth: int) -> np.ndarray:
@@ -68,6 +84,10 @@ class Reference:
     variables: dict[str, cp.Variable]
     status: str
     objective: float
+    #: The multipliers of ``problem.constraints`` at the reference's point.
+    duals: list = field(default_factory=list)
+    #: Each solver's status, objective and violation (for the record).
+    tried: list = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -85,12 +105,58 @@ class Reference:
             variable.value = value
             magnitude = max(magnitude, float(np.abs(value).max(initial=0.0)))
         violation, priced = 0.0, 0.0
-        for constraint in self.problem.constraints:
+        for constraint, dual in zip(self.problem.constraints, self.duals, strict=True):
             excess = np.asarray(constraint.violation(), dtype=float)
             violation = max(violation, float(excess.max(initial=0.0)))
-            if constraint.dual_value is not None:
-                priced += float(np.abs(np.asarray(constraint.dual_value)).ravel() @ excess.ravel())
+            if dual is not None:
+                priced += float(np.abs(np.asarray(dual)).ravel() @ excess.ravel())
         return Evaluation(float(self.problem.objective.value), violation, magnitude, priced)
+
+
+def _violation(problem: cp.Problem) -> float:
+    """The largest constraint violation at the variables' current values (inf without values)."""
+    if any(variable.value is None for variable in problem.variables()):
+        return float("inf")
+    return max(
+        float(np.asarray(con.violation(), dtype=float).max(initial=0.0))
+        for con in problem.constraints
+    )
+
+
+def solve_checked(problem: cp.Problem, variables: dict[str, cp.Variable]) -> Reference:
+    """``problem`` solved by each of :data:`REFERENCE_SOLVERS`; the point chosen (module doc)."""
+    scale = max([1.0] + [float(np.abs(c.value).max(initial=0.0)) for c in problem.constants()])
+    allowed = REFERENCE_VIOLATION * scale
+    best: tuple | None = None
+    tried, infeasible = [], False
+    for solver, settings in REFERENCE_SOLVERS:
+        try:
+            problem.solve(solver=solver, **settings)
+            status = problem.status
+        except cp.SolverError:
+            status = "solver_error"
+        violation = _violation(problem) if status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) else None
+        objective = float(problem.value) if violation is not None else float("nan")
+        tried.append((solver, status, objective, violation))
+        infeasible = infeasible or status == cp.INFEASIBLE
+        if violation is not None and violation <= allowed and (best is None or objective < best[0]):
+            best = (
+                objective,
+                {name: variable.value.copy() for name, variable in variables.items()},
+                [
+                    None if c.dual_value is None else np.copy(c.dual_value)
+                    for c in problem.constraints
+                ],
+            )
+    if best is None:
+        status = cp.INFEASIBLE if infeasible else "unverified"
+        return Reference(
+            problem, variables, status, float("nan"), [None] * len(problem.constraints), tried
+        )
+    objective, values, duals = best
+    for name, variable in variables.items():
+        variable.value = values[name]
+    return Reference(problem, variables, cp.OPTIMAL, objective, duals, tried)
 
 
 def build(
@@ -166,11 +232,4 @@ def build(
         ]
         cost += dc.lambda_g * cp.sum_squares(g) + dc.lambda_y * cp.sum_squares(sigma)
         cost += dc.weight * cp.sum_squares(V - dc.v_ref)
-    problem = cp.Problem(cp.Minimize(cost), constraints)
-    try:
-        problem.solve(solver=cp.CLARABEL, **REFERENCE_SETTINGS)
-        status = problem.status
-    except cp.SolverError:
-        status = "solver_error"
-    objective = float(problem.value) if status == cp.OPTIMAL else float("nan")
-    return Reference(problem, variables, status, objective)
+    return solve_checked(cp.Problem(cp.Minimize(cost), constraints), variables)
