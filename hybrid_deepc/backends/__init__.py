@@ -22,29 +22,25 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
 ``osqp``
     ``solved``: OSQP's residual test at ``eps_abs``/``eps_rel`` (default here
     1e-5 with polishing, CVXPY's; OSQP's own 1e-3 is loose: objective errors
-    of several per cent on PogoX-sized problems); at the defaults every point
-    it calls solved is residual-checked as for the generic wrappers below,
-    with OSQP's own multipliers (:mod:`.osqp_`). ``primal_infeasible``:
-    OSQP's certificate. ADMM converges slowly on badly scaled problems: an
-    infeasible problem may end at ``max_iterations`` (default 4000) before a
-    certificate, and at tight ``eps`` a feasible one may end at
-    ``max_iterations`` or ``solved_inaccurate``. ``dual_infeasible`` only when
-    OSQP's certificate passes the backend's own test at 1e-9 (its own test
-    fires on bounded problems with a singular cost); otherwise
-    ``numerical_error``.
+    of several per cent on PogoX-sized problems); at any tolerances every
+    point it calls solved is residual-checked as for the generic wrappers
+    below, with OSQP's own multipliers (:mod:`.osqp_`). ADMM converges slowly
+    on badly scaled problems: an infeasible problem may end at
+    ``max_iterations`` (default 4000) before a certificate, and at tight
+    ``eps`` a feasible one may end at ``max_iterations`` or
+    ``solved_inaccurate``.
 ``clarabel``
     ``solved``: interior point at ``tol_gap_abs``/``tol_gap_rel``/``tol_feas``
-    (1e-8); infeasibility certified (its "almost" verdicts reported as the
-    plain ones); ``solved_inaccurate`` when it stops at its reduced tolerances.
+    (1e-8; its "almost" infeasibility verdicts reported as the plain ones);
+    ``solved_inaccurate`` when it stops at its reduced tolerances.
     With a singular ``P`` every solved point is residual-checked (as below).
 ``piqp``
     ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9 and the duality gap at
-    1e-8 / 1e-9; infeasibility certified.
+    1e-8 / 1e-9.
 ``daqp``
     ``solved``: the exact optimum of the final working set, feasible to
     ``primal_tol`` (1e-6 absolute); with a singular ``H`` residual-checked
-    (as below); infeasibility certified (also when an update's vectors
-    already are, then without a solve); unboundedness reported.
+    (as below); no certificate of infeasibility or unboundedness.
 ``cvxpy``, ``cvxpy:<SOLVER>``, ``qpsolvers:<solver>``
     Not certifying (``QPBackend.certifies`` is False): their solvers stop at
     their own, differently scaled tolerances (SCS at eps 1e-4). Every point
@@ -52,9 +48,13 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     (:mod:`.residuals`: per-row primal, stationarity, a distance-free bound on
     the objective error at 1e-6, the null-space residual of ``P`` at 1e-9;
     ``residual_tier``); outside the tier the status is ``solved_inaccurate``
-    without values. CVXPY's infeasibility verdicts are the solver's, except
-    ``unbounded`` from OSQP or SCS (``numerical_error``); qpsolvers reports
-    none (``solver_error`` for anything not found).
+    without values. qpsolvers reports no verdict (``solver_error`` for
+    anything not found).
+
+Every backend: ``primal_infeasible`` / ``dual_infeasible`` only with the
+solver's certificate checked on the QP the backend was given
+(:mod:`.certificates`), else ``numerical_error`` with ``info["reported"]``
+(DAQP, PIQP through CVXPY and every CVXPY ``unbounded`` give none to check).
 
 Settings a caller gives replace these defaults one by one. The tolerances
 and the residual checks apply to the QP the backend is given: from

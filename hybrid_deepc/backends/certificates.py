@@ -59,6 +59,9 @@ UNBOUNDEDNESS_RTOL = 1e-9
 #: Refinement drops the entries of a normalised certificate below each of these
 #: in turn (solvers leave entries at their tolerance on rows it does not need).
 REFINEMENT_CUTOFFS = (1e-9, 1e-6, 1e-3)
+#: A refined certificate whose largest entry is below this (the given one's is 1)
+#: was annihilated by the projection: there was no certificate near the given one.
+VANISHED = 1e-6
 
 
 def _null_projection(matrix: sp.csc_matrix, vector: FloatArray) -> FloatArray:
@@ -88,7 +91,7 @@ def certifies_infeasibility(
     -------
     proved : bool
     measures : dict
-        Of the last certificate checked (``||y||_inf = 1``): ``support``
+        Of the best certificate checked (``||y||_inf = 1``): ``support``
         (``s(y)``), ``residual`` (``||A'y||_1``), ``radius`` (``-s /
         residual``, 0 when ``s >= 0``), ``required`` (the radius accepted) and
         ``refined`` (the cutoff of the refinement, 0 for ``y`` as given).
@@ -108,14 +111,15 @@ def certifies_infeasibility(
         # entries pricing a bound the row does not have would make s infinite
         y = np.where(((y > 0) & (u < np.inf)) | ((y < 0) & (l > -np.inf)), y, 0.0)
         size = float(np.abs(y).max(initial=0.0))
-        if size == 0.0:
+        if size <= (VANISHED if cutoff else 0.0):  # nothing left of the given certificate
             continue
         y = y / size
         upper, lower = np.maximum(y, 0.0), np.maximum(-y, 0.0)
         support = float(u[upper > 0] @ upper[upper > 0] - l[lower > 0] @ lower[lower > 0])
         residual = float(np.abs(A.T @ y).sum())
         radius = 0.0 if support >= 0.0 else -support / residual if residual > 0.0 else np.inf
-        found.update(support=support, residual=residual, radius=float(radius), refined=cutoff)
+        if not radius <= found["radius"]:  # the best attempt is reported (NaN: none yet)
+            found.update(support=support, residual=residual, radius=float(radius), refined=cutoff)
         if radius >= required:
             return True, found
         if cutoff == 0.0:
@@ -135,7 +139,7 @@ def certifies_unboundedness(
 
     See :data:`UNBOUNDEDNESS_RTOL`; ``l``, ``u`` are ``-inf``/``+inf`` where
     absent; ``d`` ``None`` (none given) is no proof. Returns the verdict and
-    the measures of the last direction checked (normalised to
+    the measures of the passing direction, else of the given one (normalised to
     ``||d||_inf = 1``): ``curvature`` (``||Pd||_inf``), ``recession`` (largest
     ``(Ad)_i`` past a finite bound, relative to the row's largest entry),
     ``descent`` (``q'd``) and ``refined`` (the cutoff of the refinement, 0
@@ -157,7 +161,7 @@ def certifies_unboundedness(
             pinned = two_sided | (outward > -cutoff * row_size)
             d = _null_projection(sp.vstack([P, A[np.flatnonzero(pinned)]]), given)
         size = float(np.abs(d).max(initial=0.0))
-        if size == 0.0:
+        if size <= (VANISHED if cutoff else 0.0):  # nothing left of the given direction
             continue
         d = d / size
         Ad = A @ d
@@ -165,16 +169,18 @@ def certifies_unboundedness(
         out = np.maximum(np.where(u < np.inf, Ad, -np.inf), np.where(l > -np.inf, -Ad, -np.inf))
         if cutoff == 0.0:
             given, outward = d, out
-        found = {
+        measures = {
             "curvature": float(np.abs(P @ d).max(initial=0.0)) / P_size,
             "recession": float((np.maximum(out, 0.0) / row_size).max(initial=0.0)),
             "descent": float(q @ d),
             "refined": cutoff,
         }
+        if cutoff == 0.0:  # the given direction's measures are reported unless one passes
+            found = measures
         if (
-            found["curvature"] <= UNBOUNDEDNESS_RTOL
-            and found["recession"] <= UNBOUNDEDNESS_RTOL
-            and found["descent"] < descent_needed
+            measures["curvature"] <= UNBOUNDEDNESS_RTOL
+            and measures["recession"] <= UNBOUNDEDNESS_RTOL
+            and measures["descent"] < descent_needed
         ):
-            return True, found
+            return True, measures
     return False, found

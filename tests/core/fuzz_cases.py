@@ -1,7 +1,8 @@
 """Problems the differential fuzzer (``python -m tests.fuzz``) found, as drawn specs.
 
-Each was a wrong optimum reported ``solved``; the regression tests in
-``test_certification.py`` judge every backend on them again.
+Each was a wrong optimum reported ``solved``, or a wrong reference; the
+regression tests in ``test_certification.py`` and ``test_fuzz_harness.py``
+judge them again.
 """
 
 from numpy import array
@@ -350,4 +351,125 @@ NULL_SPACE_RESIDUAL_PRICED = ProblemSpec(
         y_ini=array([[0.546875], [0.4375], [0.0]]),
     ),
     schedules=((0, 0, 0, 0, 0, 0, 0, 0, 0), (1, 1, 1, 1, 1, 1, 1, 1, 1)),
+)
+
+
+#: OSQP sparse at eps 1e-9 (the differential settings): polishing "successful" at
+#: a point 4.2e-4 above the optimum of 0 (dual residual 0.02), reported solved.
+OSQP_POLISHED_AT_TIGHT_EPS = ProblemSpec(
+    horizon=2,
+    A=array(
+        [
+            [0.0, 0.0, 0.0, 0.0],
+            [-0.65625, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0],
+        ]
+    ),
+    B=array(
+        [
+            [0.0, 0.796875, 0.578125],
+            [0.46875, -0.578125, 0.84375],
+            [0.0, 0.0, 0.0],
+            [0.25, -0.5, 0.671875],
+        ]
+    ),
+    e=array([0.0, 0.0, 0.0, 0.0]),
+    x_box=None,
+    u_box=None,
+    modes=(
+        ModeSpec(
+            coupling="zero",
+            k=array([0.0, 0.0, 0.0, 0.0]),
+            r=0.0,
+            cap_channel=None,
+            floor=True,
+            mixed=None,
+        ),
+        ModeSpec(
+            coupling="zero",
+            k=array([0.0, 0.0, 0.0, 0.0]),
+            r=0.0,
+            cap_channel=None,
+            floor=False,
+            mixed=None,
+        ),
+    ),
+    q=array([0.0, 0.3125, 0.0, 1.453125]),
+    r=array([0.015625, 0.0, 0.0]),
+    wy=0.0,
+    x0=array([1.9375, 0.0, 0.0, 0.0]),
+    x_ref=array([[0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]]),
+    umax=array([0.0, 0.0, 0.0]),
+    xmin=0.0,
+    data_block=None,
+    deepc=None,
+    schedules=((0, 0),),
+)
+
+
+#: Schedule 1: Clarabel (the reference, at 1e-10) "optimal" at 3.837 with states of
+#: 2.6e9 and dynamics broken by 3e-7; every backend found 5.2645 (schedule 1 only adds
+#: floors to schedule 0, whose optimum is 5.2645): the reference was wrong.
+REFERENCE_AT_2E9 = ProblemSpec(
+    horizon=8,
+    A=array(
+        [
+            [0.5427102935695263, -0.6679511305471092, -0.49052661149553334, 0.10436736414798581],
+            [-0.4383429294215404, -0.647077657717512, -0.2191714647107702, -0.20873472829597162],
+            [0.36528577451795036, -0.5322735571547277, -0.5531470299843249, -0.5948939756435191],
+            [0.010436736414798581, 0.37572251093274894, 0.1148041005627844, -0.5948939756435191],
+        ]
+    ),
+    B=array(
+        [
+            [0.515625, 0.796875, 0.578125],
+            [0.46875, -0.578125, 0.84375],
+            [-0.296875, 0.546875, -0.671875],
+            [0.25, -0.5, 0.671875],
+        ]
+    ),
+    e=array([-0.171875, -0.84375, -0.046875, 0.375]),
+    x_box=None,
+    u_box=None,
+    modes=(
+        ModeSpec(
+            coupling="zero",
+            k=array([-0.203125, 0.359375, 0.375, 0.484375]),
+            r=0.125,
+            cap_channel=None,
+            floor=True,
+            mixed=None,
+        ),
+        ModeSpec(
+            coupling="zero",
+            k=array([-0.03125, 0.234375, 0.40625, 0.46875]),
+            r=-0.296875,
+            cap_channel=None,
+            floor=False,
+            mixed=None,
+        ),
+    ),
+    q=array([0.0, 0.3125, 0.0, 1.453125]),
+    r=array([0.328125, 0.0, 0.0]),
+    wy=0.859375,
+    x0=array([1.9375, 1.84375, 0.734375, -1.015625]),
+    x_ref=array(
+        [
+            [-0.59375, -1.390625, 1.984375, -0.390625],
+            [0.734375, 0.53125, 0.5, 1.15625],
+            [-0.390625, 0.0, 2.0, 1.1875],
+            [-0.421875, -0.625, -1.796875, -1.828125],
+            [1.828125, -0.828125, -0.40625, -0.6875],
+            [-1.4375, 1.09375, -1.78125, -0.140625],
+            [1.8125, -0.65625, 1.15625, 2.0],
+            [0.75, -1.65625, -1.21875, 0.984375],
+            [-1.9375, 2.0, -0.34375, 2.0],
+        ]
+    ),
+    umax=array([1.09375, 1.109375, 0.171875]),
+    xmin=-1.328125,
+    data_block=None,
+    deepc=None,
+    schedules=((1, 1, 1, 1, 1, 1, 1, 1), (1, 0, 1, 0, 1, 0, 1, 0), (1, 1, 1, 1, 1, 1, 1, 1)),
 )

@@ -5,8 +5,10 @@ and of the certificates the backends pass on. Each fails on the code before
 its fix: a residual check whose objective bound priced the stationarity
 residual by ``||x||_1`` (unsound when ``P`` is singular) and whose primal
 tolerance was relative to the largest value of any row, Clarabel's ``solved``
-taken as it came on singular costs, and OSQP's dual infeasibility verdict
-reported as a certificate.
+taken as it came on singular costs, OSQP's dual infeasibility verdict
+reported as a certificate, every other infeasibility verdict (OSQP's and
+PIQP's primal, PIQP's dual) reported unchecked, and OSQP's points unchecked
+whenever a caller set its tolerances.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import pytest
 import scipy.sparse as sp
 
 from hybrid_deepc.backends import SolveStatus, make_backend
+from hybrid_deepc.backends.certificates import certifies_infeasibility
 from hybrid_deepc.backends.residuals import Tier, residuals
 from tests.core import fuzz_cases
 from tests.differential.judge import CRITICAL, GENERIC, NATIVE, run_spec
@@ -152,3 +155,70 @@ def test_osqp_still_certifies_a_truly_unbounded_problem() -> None:
     backend = make_backend("osqp")
     backend.setup(P, np.array([0.0, -1.0]), sp.csc_matrix(np.array([[1.0, 0.0]])), [-1.0], [1.0])
     assert backend.solve().status is SolveStatus.DUAL_INFEASIBLE
+
+
+def _far_feasible(
+    gain: float,
+) -> tuple[sp.csc_matrix, np.ndarray, sp.csc_matrix, np.ndarray, np.ndarray]:
+    """``min 1/2 x1^2  s.t.  x1 >= 1, x1 - gain x2 <= 0``: feasible exactly for ``x2 >= 1/gain``."""
+    P = sp.csc_matrix(np.diag([1.0, 0.0]))
+    A = sp.csc_matrix(np.array([[1.0, 0.0], [1.0, -gain]]))
+    return P, np.zeros(2), A, np.array([1.0, -np.inf]), np.array([np.inf, 0.0])
+
+
+@pytest.mark.parametrize("name", ["osqp", "piqp", "clarabel", "cvxpy", "cvxpy:OSQP"])
+def test_a_feasible_problem_whose_points_are_all_large_is_never_reported_infeasible(
+    name: str,
+) -> None:
+    """Was: OSQP and PIQP ``primal_infeasible`` (their own tests, on their scaled data, accept
+    ``y = (-1, 1)``: ``A'y = (0, -1e-6)``, support -1; it only proves ``|x| >= 1e6``)."""
+    P, q, A, l, u = _far_feasible(1e-6)
+    _optimum(P, q, A, l, u)  # feasible: Clarabel solves it
+    backend = make_backend(name)
+    backend.setup(P, q, A, l, u)
+    solution = backend.solve()
+    assert solution.status is not SolveStatus.PRIMAL_INFEASIBLE
+    if solution.status is SolveStatus.NUMERICAL_ERROR:
+        assert solution.info["reported"] == "primal_infeasible"
+        assert solution.info["certificate"]["radius"] < solution.info["certificate"]["required"]
+
+
+def test_a_farkas_vector_proves_only_what_its_radius_says() -> None:
+    y = np.array([-1.0, 1.0])
+    _, _, A, l, u = _far_feasible(1e-6)
+    proved, found = certifies_infeasibility(y, A, l, u)
+    assert not proved and found["radius"] == pytest.approx(1e6)  # feasible at x2 = 1e6
+    _, _, A, l, u = _far_feasible(0.0)  # x1 >= 1 and x1 <= 0: infeasible
+    proved, found = certifies_infeasibility(y, A, l, u)
+    assert proved and found["radius"] == np.inf and found["support"] == -1.0
+    # an entry pricing a bound the row does not have is dropped, not trusted
+    proved, _ = certifies_infeasibility(np.array([1.0, 1.0]), A, l, u)
+    assert not proved
+
+
+def test_piqp_dual_infeasible_on_a_bounded_problem_is_not_reported_as_a_certificate() -> None:
+    """Was: ``dual_infeasible`` on ``min 1e-8/2 x1^2 - x1 - x2, x2 <= 1e6`` (optimum at
+    ``x1 = 1e8``); no direction with ``Pd = 0`` and ``q'd < 0`` stays in the bounds."""
+    P = sp.csc_matrix(np.diag([1e-8, 0.0]))
+    q, A = np.array([-1.0, -1.0]), sp.csc_matrix(np.array([[0.0, 1.0]]))
+    l, u = np.array([-np.inf]), np.array([1e6])
+    optimum, _ = _optimum(P, q, A, l, u)
+    assert optimum == pytest.approx(-5.1e7)
+    backend = make_backend("piqp")
+    backend.setup(P, q, A, l, u)
+    solution = backend.solve()
+    assert solution.status is not SolveStatus.DUAL_INFEASIBLE
+    if solution.status is SolveStatus.NUMERICAL_ERROR:
+        assert solution.info["reported"] == "dual_infeasible"
+
+
+def test_osqp_at_tolerances_the_caller_set_is_residual_checked() -> None:
+    """Was: at eps 1e-9 (the differential settings) OSQP's polished point, 4.2e-4 above the
+    optimum of 0 with a dual residual of 0.02, was reported solved: a caller's ``eps``
+    switched the residual check off."""
+    outcome = run_spec(fuzz_cases.OSQP_POLISHED_AT_TIGHT_EPS, NATIVE)
+    assert outcome.references[0].feasible
+    critical = [v for v in outcome.verdicts if v.kind in CRITICAL]
+    assert not critical, [(v.backend, v.form, v.schedule, v.kind, v.detail) for v in critical]
+    agreeing = {(v.backend, v.form) for v in outcome.verdicts if v.kind == "agree"}
+    assert ("osqp", "condensed") in agreeing or ("piqp", "sparse") in agreeing

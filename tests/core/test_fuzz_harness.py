@@ -11,8 +11,12 @@ from __future__ import annotations
 import pickle
 from pathlib import Path
 
+import pytest
+
 from tests import fuzz
-from tests.differential.judge import Backend, Outcome, Verdict
+from tests.core import fuzz_cases
+from tests.differential import reference as ref
+from tests.differential.judge import NATIVE, Backend, Outcome, Verdict, run_spec
 from tests.differential.spec import ProblemSpec
 
 #: The stand-in judge's failure: horizons from this one on.
@@ -50,3 +54,17 @@ def test_failures_go_to_the_example_database_and_the_next_run_replays_them(
     replayed = fuzz.run(0.0, (), tmp_path, check=_judge)  # no time for new examples
     assert replayed.failures
     assert _load(tmp_path / "failures" / "001-shrunk.pickle").horizon == FAILING_HORIZON
+
+
+def test_a_reference_point_that_breaks_the_dynamics_is_no_reference() -> None:
+    """Was: Clarabel's "optimal" 3.837 at states of 2.6e9 (dynamics broken by 3e-7, within its
+    relative tolerance) was the reference of schedule 1, and every backend's 5.2645 (the
+    optimum: schedule 1 only adds floors to schedule 0, whose optimum is 5.2645) a wrong optimum."""
+    spec = fuzz_cases.REFERENCE_AT_2E9
+    references = [ref.build(spec, None, schedule) for schedule in spec.schedules]
+    assert references[0].feasible and references[0].objective == pytest.approx(5.2644986, rel=1e-7)
+    clarabel = references[1].tried[0]
+    assert clarabel[:2] == ("CLARABEL", "optimal") and clarabel[3] > ref.REFERENCE_VIOLATION
+    assert not references[1].feasible and not references[1].infeasible
+    outcome = run_spec(spec, NATIVE)
+    assert outcome.skipped and not outcome.verdicts

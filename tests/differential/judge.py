@@ -23,7 +23,12 @@ Verdicts (those in :data:`FAILURES` make a test or a fuzz run fail; ``agree``,
     failure of the library).
 ``limit``
     Not solved with a status :class:`Backend` lists as the solver's
-    documented limit (e.g. OSQP's ``max_iterations`` at ``eps = 1e-9``).
+    documented limit (e.g. OSQP's ``max_iterations`` at ``eps = 1e-9``), or
+    one that the same backend at its documented relaxed settings
+    (:attr:`Backend.relaxed`: tolerances 10-100 times looser, more iterations)
+    turns into an answer that agrees: the tight tolerances were out of the
+    solver's reach on that draw (docs/backends.rst). The relaxed answer is
+    judged like any other; its verdict, if not ``agree``, is the one counted.
 ``infeasible``
     Not solved with a failure status on a draw the reference finds infeasible.
 ``false_infeasible``
@@ -44,10 +49,18 @@ import traceback
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from hybrid_deepc.compile import compile_problem
+import numpy as np
+
+from hybrid_deepc.compile import CompiledQP, compile_problem
 from hybrid_deepc.errors import HybridDeepcError
 from tests.differential import reference as ref
-from tests.differential.library import Declared, LibraryResult, declare, fit_predictor, solve_all
+from tests.differential.library import (
+    Declared,
+    LibraryResult,
+    declare,
+    fit_predictor,
+    solve_all,
+)
 from tests.differential.spec import ProblemSpec
 
 FAILURES = frozenset(
@@ -86,6 +99,11 @@ class Backend:
         Failure statuses that are the solver's documented limits on a
         feasible problem.
     forms : tuple of str
+    relaxed : dict or None
+        Settings (replacing ``settings``) at which a failure status on a
+        feasible draw is solved again: an answer that agrees there makes the
+        failure a documented limit of the tight tolerances (``None``: no
+        retry).
     """
 
     name: str
@@ -93,7 +111,19 @@ class Backend:
     rtol: float = 1e-6
     limits: frozenset = frozenset()
     forms: tuple[str, ...] = ("sparse", "condensed")
+    relaxed: dict | None = None
 
+
+#: Interior-point settings 10-100 times looser than the defaults, more iterations
+#: (docs/backends.rst: where the defaults are out of reach, these still agree).
+CLARABEL_RELAXED = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7, "max_iter": 500}
+PIQP_RELAXED = {
+    "eps_abs": 1e-7,
+    "eps_rel": 1e-8,
+    "eps_duality_gap_abs": 1e-7,
+    "eps_duality_gap_rel": 1e-8,
+    "max_iter": 500,
+}
 
 #: The native backends in both forms.
 NATIVE = (
@@ -109,16 +139,24 @@ NATIVE = (
         limits=frozenset({"max_iterations", "solved_inaccurate", "numerical_error"}),
     ),
     # Clarabel: defaults tol_gap_abs = tol_gap_rel = tol_feas = 1e-8.
-    Backend("clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
+    Backend(
+        "clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=CLARABEL_RELAXED
+    ),
     # PIQP: defaults eps_abs = 1e-8, eps_rel = 1e-9.
-    Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
+    Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=PIQP_RELAXED),
     # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds; with a
     # singular H its proximal iterations are residual-checked (solved_inaccurate).
     Backend("daqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
 )
 #: The generic wrappers (sparse form; their answers are residual-checked).
 GENERIC = (
-    Backend("cvxpy", rtol=1e-5, limits=frozenset({"solved_inaccurate"}), forms=("sparse",)),
+    Backend(
+        "cvxpy",
+        rtol=1e-5,
+        limits=frozenset({"solved_inaccurate"}),
+        forms=("sparse",),
+        relaxed=CLARABEL_RELAXED,
+    ),
     # OSQP and SCS through CVXPY: "unbounded" is not a certificate (numerical_error).
     Backend(
         "cvxpy:OSQP",
@@ -256,5 +294,34 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
                 zip(results, outcome.references, strict=True)
             ):
                 kind, detail = judge(backend, result, reference)
+                if kind == "unexpected_status" and backend.relaxed is not None:
+                    kind, detail = _retry_relaxed(
+                        backend,
+                        form,
+                        compiled,
+                        declared.values,
+                        spec.schedules[index],
+                        result,
+                        reference,
+                    )
                 outcome.verdicts.append(Verdict(backend.name, form, index, kind, detail))
     return outcome
+
+
+def _retry_relaxed(
+    backend: Backend,
+    form: str,
+    compiled: CompiledQP,
+    values: dict[str, np.ndarray],
+    schedule: tuple[int, ...],
+    failed: LibraryResult,
+    reference: ref.Reference,
+) -> tuple[str, str]:
+    """The verdict of ``failed`` once the backend solved again at ``backend.relaxed``."""
+    (result,) = solve_all(compiled, values, backend.name, form, (schedule,), backend.relaxed)
+    if result.status != "solved":
+        return "unexpected_status", f"{failed.status}; {result.status} at the relaxed settings"
+    kind, detail = judge(backend, result, reference)
+    if kind == "agree":
+        return "limit", f"{failed.status}, agrees at the relaxed settings"
+    return kind, f"{detail} (at the relaxed settings)"
