@@ -36,7 +36,7 @@ on a failed solve. What ``solved`` and the failure statuses mean differs:
     With a singular ``P`` every solved point is residual-checked (as below).
 ``piqp``
     ``solved``: ``eps_abs`` 1e-8 / ``eps_rel`` 1e-9 and the duality gap at
-    1e-8 / 1e-9.
+    1e-8 / 1e-9. With a singular ``P`` every solved point is residual-checked.
 ``daqp``
     ``solved``: the exact optimum of the final working set, feasible to
     ``primal_tol`` (1e-6 absolute); with a singular ``H`` residual-checked

@@ -90,13 +90,14 @@ class QPBackend(ABC):
         Class constant: whether the residual check tries the solver's own
         multipliers (in OSQP's convention) first; multipliers recovered from
         ``x`` are tried when they fail (either certifies the point). True for
-        OSQP and Clarabel.
+        OSQP, Clarabel and PIQP.
     certifies_singular : bool
         Class constant: whether that guarantee holds when ``P`` is singular
         (:attr:`Curvature.singular <hybrid_deepc.backends.residuals.Curvature>`:
-        signals without a cost). False for DAQP (proximal iterations) and
+        signals without a cost). False for DAQP (proximal iterations),
         Clarabel (seen: ``solved`` 42 % and 0.5 % above the optimum, where the
-        optimum lay at values of 1e8 along costless directions): with such a
+        optimum lay at values of 1e8 along costless directions) and PIQP (the
+        same 42 % at ``eps_abs`` 1e-7): with such a
         ``P`` their answers are residual-checked unless ``verify_residuals``
         was given explicitly.
     name : str

@@ -20,6 +20,15 @@ eps_rel = 1e-6``, a two-tank DeePC ended 6e-8 off in the objective and a
 badly scaled press 5e-7; with it, both 1e-11 at the same ``eps``. A caller's
 settings replace these one by one.
 
+Its ``solved`` is no certificate when ``P`` is singular (seen: at ``eps_abs``
+1e-7 / ``eps_rel`` 1e-8, 22.52 for an optimum of 15.79 whose states are 3e8
+along costless directions, as Clarabel did):
+:attr:`~hybrid_deepc.backends.QPBackend.certifies_singular` is False, so with
+such a ``P`` every solved point is residual-checked
+(:mod:`~hybrid_deepc.backends.residuals`, PIQP's multipliers tried first) and
+``solved_inaccurate`` outside the tier, unless ``verify_residuals`` was given
+explicitly.
+
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
 Statuses: PIQP's infeasibility verdicts are checked by their certificates
@@ -34,7 +43,7 @@ problems (seen: ``primal_infeasible`` on DeePC problems whose optimum is
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import piqp
@@ -104,6 +113,9 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         ``max_iter``, ``verbose``; defaults :data:`DEFAULTS` (see the module
         docstring) and ``compute_timings=True`` (it provides ``solver_time``).
     """
+
+    certifies_singular: ClassVar[bool] = False  # see the module docstring
+    checks_with_duals: ClassVar[bool] = True  # its own multipliers certify a point
 
     name = "piqp"
     form = "sparse"
