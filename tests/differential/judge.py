@@ -138,11 +138,11 @@ NATIVE = (
         rtol=1e-5,
         limits=frozenset({"max_iterations", "solved_inaccurate", "numerical_error"}),
     ),
-    # Clarabel: defaults tol_gap_abs = tol_gap_rel = tol_feas = 1e-8.
+    # Clarabel: the backend's tol_gap_abs = tol_gap_rel = 1e-10, tol_feas = 1e-8.
     Backend(
         "clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=CLARABEL_RELAXED
     ),
-    # PIQP: defaults eps_abs = 1e-8, eps_rel = 1e-9.
+    # PIQP: the backend's eps_abs = eps_rel (and the gap's) = 1e-10.
     Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=PIQP_RELAXED),
     # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds; with a
     # singular H its proximal iterations are residual-checked (solved_inaccurate).
