@@ -22,15 +22,30 @@ a small input-bounded MPC (objective 0.0039, inputs in units 1 and 100) ended
 objective units; at 1e-10, 2.7e-9 and 2.0e-7, for one more iteration (9 ->
 10). A caller's settings replace these one by one.
 
+Its ``solved`` is no certificate when ``P`` is singular (seen: at ``eps_abs``
+1e-7 / ``eps_rel`` 1e-8, 22.52 for an optimum of 15.79 whose states are 3e8
+along costless directions, as Clarabel did):
+:attr:`~hybrid_deepc.backends.QPBackend.certifies_singular` is False, so with
+such a ``P`` every solved point is residual-checked
+(:mod:`~hybrid_deepc.backends.residuals`, PIQP's multipliers tried first) and
+``solved_inaccurate`` outside the tier, unless ``verify_residuals`` was given
+explicitly.
+
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
-Statuses: PIQP certifies primal and dual infeasibility.
+Statuses: PIQP's infeasibility verdicts are checked by their certificates
+(the multipliers ``y``, ``z_u - z_l`` for ``primal_infeasible``, ``x`` for
+``dual_infeasible``) on the QP's own data
+(:mod:`~hybrid_deepc.backends.certificates`): its own tests fire on feasible
+problems (seen: ``primal_infeasible`` on DeePC problems whose optimum is
+1.8e7, ``dual_infeasible`` on a bounded one), reported ``numerical_error``
+(``info["reported"]``) when the certificate fails.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import piqp
@@ -101,6 +116,9 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         docstring) and ``compute_timings=True`` (it provides ``solver_time``).
     """
 
+    certifies_singular: ClassVar[bool] = False  # see the module docstring
+    checks_with_duals: ClassVar[bool] = True  # its own multipliers certify a point
+
     name = "piqp"
     form = "sparse"
     merge_inequalities = True
@@ -147,11 +165,14 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         y = np.zeros(self.m)
         y[instance.eq] = result.y
         y[instance.ineq] = result.z_u - result.z_l
+        verdict = _STATUS.get(status, SolveStatus.SOLVER_ERROR)
+        x = np.array(result.x)
         return self._result(
-            _STATUS.get(status, SolveStatus.SOLVER_ERROR),
-            np.array(result.x),
+            verdict,
+            x,
             y,
             int(result.info.iter),
             float(result.info.solve_time),
             raw_status=status.name,
+            certificate=x if verdict is SolveStatus.DUAL_INFEASIBLE else y,
         )
