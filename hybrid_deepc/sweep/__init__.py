@@ -22,4 +22,9 @@ Nothing here imports Ray or pyarrow at import time; they come with the
 from hybrid_deepc.cli import Command
 
 #: The entry point of ``hybrid-deepc sweep`` (group ``hybrid_deepc.commands``).
-SWEEP = Command("hybrid_deepc.sweep.cli", extra="sweep")
+SWEEP = Command(
+    "hybrid_deepc.sweep.cli",
+    extra="sweep",
+    help="run a grid of command cells on Ray (or serially) into one result table; "
+    "'sweep report DIR' reports one",
+)

@@ -23,6 +23,7 @@ from dataclasses import replace
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from tests.budget import examples
 from tests.differential.judge import GENERIC, NATIVE, Backend, Outcome, run_spec
 from tests.differential.spec import ProblemSpec, problem_specs
 
@@ -40,7 +41,7 @@ def _report(outcome: Outcome) -> str:
     return "\n".join(lines)
 
 
-@settings(max_examples=240)
+@settings(max_examples=examples(240))
 @given(problem_specs(horizon=(2, 10), max_schedules=2), st.sampled_from(PAIRS))
 def test_native_backends_in_both_forms_agree_with_the_reference(
     spec: ProblemSpec, backend: Backend
@@ -50,7 +51,7 @@ def test_native_backends_in_both_forms_agree_with_the_reference(
     assert not outcome.failures, _report(outcome)
 
 
-@settings(max_examples=60)
+@settings(max_examples=examples(60))
 @given(problem_specs(horizon=(2, 8), max_schedules=2), st.sampled_from(GENERIC_PAIRS))
 def test_cvxpy_and_qpsolvers_backends_agree_or_say_inaccurate(
     spec: ProblemSpec, backend: Backend

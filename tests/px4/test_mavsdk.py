@@ -26,6 +26,9 @@ from mavsdk.plugins.info import Info  # noqa: E402
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult  # noqa: E402
 from mavsdk.plugins.telemetry import FlightMode, LandedState, Telemetry  # noqa: E402
 
+# MAVSDK against the loopback over MAVLink in real time (seconds of wall time)
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY, MAX_THRUST = 1.0, 9.81, 25.0
 THRUST = ThrustModel(MAX_THRUST)
 #: Generous bounds for a loaded machine; every wait returns as soon as its condition holds.
@@ -162,7 +165,7 @@ def test_mavsdk_arms_flies_offboard_attitude_and_thrust_holds_lands_and_disarms(
     assert all(abs(z - 1.0) < 0.1 for t, z in hover if t > 2.0), hover[-10:]
     assert wait_until(lambda: telemetry.in_air())
     assert telemetry.landed_state() == LandedState.IN_AIR
-    assert abs(pilot.measurement.z - 1.0) < 0.1  # the simulated body, not the telemetry
+    assert abs(pilot.measurement["z"] - 1.0) < 0.1  # the simulated body, not the telemetry
     with pytest.raises(ActionError) as refused:  # PX4 refuses to disarm in the air
         action.disarm()
     assert refused.value.result == ActionResult.COMMAND_DENIED
