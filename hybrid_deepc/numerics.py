@@ -38,12 +38,13 @@ def evaluation_copy(matrix: sp.spmatrix | sp.sparray) -> sp.spmatrix | FloatArra
 def all_finite(vector: FloatArray) -> bool:
     """Whether every entry of the 1-D float ``vector`` is finite.
 
-    One reduction in the common case (``vector @ vector`` is finite); the
-    entry-wise test runs only when it is not (a NaN or inf, or entries above
+    One reduction in the common case (``vector.dot(vector)`` is finite: the
+    method, a BLAS call, costs half of ``vector @ vector``'s ufunc machinery
+    at these sizes); the entry-wise test runs only when it is not (a NaN or inf, or entries above
     about 1e154 whose squares overflow, which numpy warns about).
 
     Parameters
     ----------
     vector : numpy.ndarray, shape (k,)
     """
-    return math.isfinite(vector @ vector) or bool(np.isfinite(vector).all())
+    return math.isfinite(vector.dot(vector)) or bool(np.isfinite(vector).all())

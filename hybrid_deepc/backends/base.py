@@ -49,6 +49,7 @@ from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
 Result = TypeVar("Result")
+_NAN = float("nan")
 
 
 class QPBackend(ABC):
@@ -332,6 +333,7 @@ class QPBackend(ABC):
         solver_time: float,
         objective: float | None = None,
         verify: bool | None = None,
+        order: tuple[IntArray, tuple[IntArray, FloatArray]] | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
@@ -341,14 +343,19 @@ class QPBackend(ABC):
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
         ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
-        reports one (computed here otherwise).
+        reports one (computed here otherwise). ``order``: ``x`` and ``y`` are in
+        the solver's own order, ``(x_index, y_order)`` put them in the QP's
+        (:class:`QPSolution`'s parameters; only without ``verify``, whose
+        residuals are computed in the QP's order).
         """
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
-        if x is None or not all_finite(x):
+        finite = finite_or_none(x)
+        if finite is None:
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
+        x = finite
         if self.verify_residuals if verify is None else verify:
             # any sign-correct multipliers certify x: the solver's own, else recovered ones
             data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
@@ -366,4 +373,16 @@ class QPBackend(ABC):
                 )
         if objective is None:
             objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
-        return QPSolution(status, x, y, objective, iterations, solver_time, info)
+        x_index, y_order = (None, None) if order is None else order
+        return QPSolution(
+            status, x, y, objective, iterations, solver_time, info, _NAN, x_index, y_order
+        )
+
+
+def finite_or_none(x: FloatArray | None) -> FloatArray | None:
+    """A solver's ``x`` if it is given and finite everywhere, else None.
+
+    What :meth:`QPBackend._result` requires of a solved point before
+    anything else (a non-finite one is a numerical error).
+    """
+    return x if x is not None and all_finite(x) else None

@@ -55,7 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray
-from hybrid_deepc.backends.base import QPBackend
+from hybrid_deepc.backends.base import QPBackend, finite_or_none
 from hybrid_deepc.backends.rows import RowType, row_types
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 
@@ -71,6 +71,7 @@ _STATUS = {
     -7: SolveStatus.TIME_LIMIT,
 }
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+_NAN = float("nan")
 
 
 class DaqpBackend(QPBackend):
@@ -111,6 +112,7 @@ class DaqpBackend(QPBackend):
         self._unpermute = np.argsort(self._perm)
         self._unorder = np.argsort(self._order)[: self.m]  # not the free row added for m = 0
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
+        self._order_back = (self._unpermute, (self._unorder, self._scale))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
         # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
         self._source = np.concatenate(
@@ -273,14 +275,30 @@ class DaqpBackend(QPBackend):
     ) -> QPSolution:
         """The solution of ``Model.solve``'s outputs: x and y stay in DAQP's order until read.
 
-        The objective is DAQP's own.
+        The objective is DAQP's own. The native paths never residual-check
+        (:meth:`_native`), so a solved finite point is packaged here directly,
+        as :meth:`_result` would; anything else goes through it.
         """
+        status = _STATUS.get(flag, SolveStatus.SOLVER_ERROR)
+        if status.found and finite_or_none(x_daqp) is not None:
+            return QPSolution(
+                status,
+                x_daqp,
+                info["lam"],
+                float(objective),
+                int(info["iterations"]),
+                float(info["solve_time"]),
+                {"raw_status": int(flag)},
+                _NAN,
+                *self._order_back,
+            )
         return self._result(
-            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+            status,
             x_daqp,
             info["lam"],
             int(info["iterations"]),
             float(info["solve_time"]),
             objective=float(objective),
+            order=self._order_back,
             raw_status=int(flag),
-        ).reorder(self._unpermute, self._unorder, self._scale)
+        )

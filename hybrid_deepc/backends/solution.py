@@ -66,10 +66,40 @@ class QPSolution:
         adds the update and the crossing into the library (argument
         conversion, result objects).
 
+    found : bool
+        ``status.found`` and ``x`` given: a solution to read.
+    native_x : numpy.ndarray or None
+        ``x`` as the solver gave it, in its own variable order when
+        ``x_index`` is given (the QP's ``x`` is ``native_x[x_index]``).
+    x_index : numpy.ndarray of int or None
+        See ``native_x``; None when the solver gave ``x`` in the QP's order.
+
     A backend that solves in its own variable and row order may hand ``x``
-    and ``y`` over in that order (:meth:`reorder`): each is put in the QP's
-    order when first read.
+    and ``y`` over in that order (``x_index``, ``y_order``): each is put in
+    the QP's order when first read (``native_x`` stays as given).
+
+    Parameters
+    ----------
+    x_index : numpy.ndarray of int, optional
+        The QP's ``x`` is ``x[x_index]``.
+    y_order : tuple (index, scale), optional
+        The QP's ``y`` is ``(y * scale)[index]``.
     """
+
+    __slots__ = (
+        "_x",
+        "_y",
+        "_y_order",
+        "call_time",
+        "found",
+        "info",
+        "iterations",
+        "native_x",
+        "objective",
+        "solver_time",
+        "status",
+        "x_index",
+    )
 
     def __init__(
         self,
@@ -81,37 +111,26 @@ class QPSolution:
         solver_time: float,
         info: dict[str, Any] | None = None,
         call_time: float = float("nan"),
+        x_index: IntArray | None = None,
+        y_order: tuple[IntArray, FloatArray] | None = None,
     ) -> None:
         self.status = status
-        self._x, self._y = x, y
+        self.native_x, self.x_index = x, x_index
+        self._x = x if x_index is None else None
+        self._y, self._y_order = y, y_order
+        self.found = x is not None and status.found
         self.objective = objective
         self.iterations = iterations
         self.solver_time = solver_time
         self.info = {} if info is None else info
         self.call_time = call_time
-        self._x_index: IntArray | None = None
-        self._y_order: tuple[IntArray, FloatArray] | None = None
-
-    def reorder(self, x_index: IntArray, y_index: IntArray, s: FloatArray) -> QPSolution:
-        """Take ``x``, ``y`` in a solver's order: the QP's are ``x[x_index]``, ``(y * s)[y_index]``.
-
-        Each is put in the QP's order when first read. Returns this solution.
-        """
-        self._x_index, self._y_order = x_index, (y_index, s)
-        return self
 
     @property
     def x(self) -> FloatArray | None:
         """Primal solution, shape ``(n,)``; ``None`` unless ``status.found``."""
-        if self._x_index is not None:
-            if self._x is not None:
-                self._x = self._x.take(self._x_index)
-            self._x_index = None
+        if self._x is None and self.native_x is not None and self.x_index is not None:
+            self._x = self.native_x.take(self.x_index)
         return self._x
-
-    @x.setter
-    def x(self, value: FloatArray | None) -> None:
-        self._x, self._x_index = value, None
 
     @property
     def y(self) -> FloatArray | None:
@@ -125,10 +144,6 @@ class QPSolution:
                 self._y = (self._y * scale).take(index)
             self._y_order = None
         return self._y
-
-    @y.setter
-    def y(self, value: FloatArray | None) -> None:
-        self._y, self._y_order = value, None
 
     def __repr__(self) -> str:
         return (

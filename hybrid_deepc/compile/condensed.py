@@ -10,6 +10,10 @@ and the QP becomes dense in ``w``:
     min 1/2 w'Hw + f'w   s.t.  lo <= G w <= hi,
     f = f0 + F_theta theta,  lo = lo0 + Lo_theta theta,  hi = hi0 + Hi_theta theta.
 
+``G`` has the schedule's active inequality rows that have a finite bound
+(a row without one, such as an unbounded component of a state bound,
+constrains nothing and is left out).
+
 Per step, ``f``, ``lo``, ``hi`` come from one product: the schedule's
 :class:`~hybrid_deepc.compile.sparse.VectorMap` stacks their maps and, in its
 last rows, ``T_theta`` (:attr:`CondensedQP.T_theta`, a view), which
@@ -143,7 +147,7 @@ class CondensedQP:
         key = (None, None) if rows is None else (rows.start, rows.stop)
         pieces = self._expansions.get(key)
         if pieces is None:
-            pieces = self._expansions[key] = self._expansion(slice(*key))
+            pieces = self._expansions[key] = self.expansion(slice(*key))
         T, t0, T_theta = pieces
         x = T @ w
         if t0 is not None:
@@ -152,7 +156,7 @@ class CondensedQP:
             x += T_theta @ theta
         return x
 
-    def _expansion(self, rows: slice) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
+    def expansion(self, rows: slice) -> tuple[FloatArray, FloatArray | None, FloatArray | None]:
         """``T``, ``t0``, ``T_theta`` restricted to ``rows`` (``None`` for zero parts)."""
         t0, T_theta = self.t0[rows], self.T_theta[rows]
         return (
@@ -257,7 +261,9 @@ class Condenser:
         active = np.ones(qp.m, dtype=bool)
         active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
         equality_rows = np.flatnonzero(active & qp.equality)
-        inequality_rows = np.flatnonzero(active & ~qp.equality)
+        # rows without a finite bound constrain nothing: left out (a solver would carry them)
+        bounded = np.isfinite(qp.l0) | np.isfinite(qp.u0)
+        inequality_rows = np.flatnonzero(active & ~qp.equality & bounded)
         T, t0, T_theta, deficient, method = self._elimination(equality_rows)
         P = self.P
         PT = P @ T

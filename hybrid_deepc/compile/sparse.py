@@ -445,7 +445,7 @@ class CompiledQP:
         return y if self.scaling is None else self.scaling.unscale_duals(y)
 
     def scaled(self, scaling: Scaling) -> CompiledQP:
-        """This (unscaled) QP in the variables, rows and cost of ``scaling``.
+        """The same (unscaled) QP in the variables, rows and cost of ``scaling``.
 
         Raises
         ------

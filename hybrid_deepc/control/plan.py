@@ -10,7 +10,9 @@ whatever the compiled problem folds in, such as its scaling), so that per step
 
     vectors = matrix @ theta + offset
 
-is one product into a buffer that the plan owns and the backend reads
+is one product (``ndarray.dot`` with ``out=``: at these sizes half the
+overhead of ``np.matmul``'s ufunc machinery) into a buffer that the plan
+owns and the backend reads
 (:meth:`QPBackend.update_vectors <hybrid_deepc.backends.QPBackend.update_vectors>`).
 A plan whose map is shared by every schedule (the sparse form, one
 compacted map for all of them) keeps it shared: the product goes into a
@@ -85,13 +87,13 @@ class StepPlan:
             and channel) or the products are out of range.
         """
         if self._fused:
-            products = np.matmul(self._matrix, theta, out=self.vectors)
+            products = self._matrix.dot(theta, out=self.vectors)
         elif self._sparse:
             products = self._products
             products[...] = self._matrix @ theta
         else:
-            products = np.matmul(self._matrix, theta, out=self._products)
-        if not products @ products <= _LIMIT or (self._sparse and not all_finite(theta)):
+            products = self._matrix.dot(theta, out=self._products)
+        if not products.dot(products) <= _LIMIT or (self._sparse and not all_finite(theta)):
             self.vector_map.products(theta)  # raises, naming what is wrong
             raise ParameterError(
                 f"the parameter values make the solver's vectors larger than "

@@ -42,7 +42,6 @@ import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -55,6 +54,7 @@ from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
 from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
 from hybrid_deepc.control.plan import StepPlan
+from hybrid_deepc.control.readout import SignalReadout
 
 Form = Literal["auto", "sparse", "condensed"]
 
@@ -62,6 +62,8 @@ Form = Literal["auto", "sparse", "condensed"]
 class CacheThrashWarning(RuntimeWarning):
     """Schedules are evicted from :class:`MPCSolver`'s cache as fast as it fills."""
 
+
+_FLOAT64, _INT64 = np.dtype(np.float64), np.dtype(np.int64)
 
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
@@ -73,22 +75,27 @@ class _Scheduled:
     """What the solves under one schedule need: its plan, backend and condensation.
 
     ``key`` tells the backend which schedule's vectors it gets
-    (:meth:`QPBackend.update_vectors <hybrid_deepc.backends.QPBackend.update_vectors>`).
+    (:meth:`QPBackend.update_vectors <hybrid_deepc.backends.QPBackend.update_vectors>`);
+    ``readouts`` keeps the signals read by name under this schedule
+    (:class:`~hybrid_deepc.control.readout.SignalReadout`).
     """
 
     plan: StepPlan
     backend: QPBackend
     condensed: CondensedQP | None
     key: int
+    readouts: dict[str, SignalReadout] = field(default_factory=dict)
 
 
-@dataclass
 class MPCSolution:
     """Result of :meth:`MPCSolver.solve`.
 
     The decision vector is computed when read: in the condensed form
     :attr:`x` expands the solver's ``w`` on first access, and a signal read
-    by name before that (``solution["u"]``) expands only its own rows.
+    by name before that (``solution["u"]``) comes straight from the solver's
+    own vector through its schedule's
+    :class:`~hybrid_deepc.control.readout.SignalReadout` (made on the first
+    read of that signal under that schedule).
 
     Attributes
     ----------
@@ -110,19 +117,71 @@ class MPCSolution:
         (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
     """
 
-    status: SolveStatus
-    iterations: int
-    solver_time: float
-    total_time: float
-    schedule: IntArray
-    raw: QPSolution
-    _compiled: CompiledQP = field(repr=False)
-    _theta: FloatArray = field(repr=False)
-    _condensed: CondensedQP | None = field(default=None, repr=False)
-    _expanded: FloatArray | None = field(default=None, repr=False)
-    call_time: float = float("nan")
+    __slots__ = (
+        "_compiled",
+        "_condensed",
+        "_duals",
+        "_expanded",
+        "_objective",
+        "_readouts",
+        "_theta",
+        "_x",
+        "raw",
+        "schedule",
+        "total_time",
+    )
 
-    @cached_property
+    def __init__(
+        self,
+        raw: QPSolution,
+        total_time: float,
+        schedule: IntArray,
+        compiled: CompiledQP,
+        theta: FloatArray,
+        condensed: CondensedQP | None = None,
+        expanded: FloatArray | None = None,
+        readouts: dict[str, SignalReadout] | None = None,
+    ) -> None:
+        self.raw = raw
+        self.total_time = total_time
+        self.schedule = schedule
+        self._compiled = compiled
+        self._theta = theta
+        self._condensed = condensed
+        self._expanded = expanded
+        self._readouts = {} if readouts is None else readouts
+        self._x: FloatArray | _Unread | None = _UNREAD
+        self._objective: float | None = None
+        self._duals: FloatArray | _Unread | None = _UNREAD
+
+    def __repr__(self) -> str:
+        return (
+            f"MPCSolution(status={self.status!r}, iterations={self.iterations!r}, "
+            f"solver_time={self.solver_time!r}, total_time={self.total_time!r}, "
+            f"form={self.form!r})"
+        )
+
+    @property
+    def status(self) -> SolveStatus:
+        """The solve's status (the backend's, or a failure the solver found after it)."""
+        return self.raw.status
+
+    @property
+    def iterations(self) -> int:
+        """Solver iterations (-1 when the solver does not report them)."""
+        return self.raw.iterations
+
+    @property
+    def solver_time(self) -> float:
+        """The solver's own reported time (s)."""
+        return self.raw.solver_time
+
+    @property
+    def call_time(self) -> float:
+        """Wall time (s) inside the solver library's calls of this solve."""
+        return self.raw.call_time
+
+    @property
     def duals(self) -> FloatArray | None:
         """Multipliers of the compiled QP's rows, shape ``(m,)``, in the signals' units.
 
@@ -131,9 +190,12 @@ class MPCSolution:
         condensed form (its backend's multipliers, in ``raw.y``, are those of
         the condensed rows), when not found, or when the backend reports none.
         """
-        if self.x is None or self.form != "sparse" or self.raw.y is None:
-            return None
-        return self._compiled.unscale_duals(self.raw.y)
+        if isinstance(self._duals, _Unread):
+            if self.x is None or self.form != "sparse" or self.raw.y is None:
+                self._duals = None
+            else:
+                self._duals = self._compiled.unscale_duals(self.raw.y)
+        return self._duals
 
     @property
     def form(self) -> Literal["sparse", "condensed"]:
@@ -144,57 +206,81 @@ class MPCSolution:
         """
         return "sparse" if self._condensed is None else "condensed"
 
-    @cached_property
+    @property
     def x(self) -> FloatArray | None:
         """Full decision vector, shape ``(n,)``, in the signals' units; ``None`` unless ``found``.
 
         Unscaled from the compiled QP's variables
-        (:meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`).
+        (:meth:`CompiledQP.unscale <hybrid_deepc.compile.CompiledQP.unscale>`);
+        computed on first access.
         """
-        w, scaled = self.raw.x, self._expanded
+        if isinstance(self._x, _Unread):
+            self._x = self._expand()
+        return self._x
+
+    def _expand(self) -> FloatArray | None:
+        scaled = self._expanded
         if scaled is None:
-            if w is None or not self.status.found:
+            w = self.raw.x if self.raw.found else None
+            if w is None:
                 return None
             scaled = w if self._condensed is None else self._condensed.expand(w, self._theta)
         return self._compiled.unscale(scaled)
 
-    @cached_property
+    @property
     def objective(self) -> float:
         """Full cost including the parameter-only constant (NaN if not found).
 
         Computed on first access, outside the timed solve.
         """
-        if self.x is None:
-            return float("nan")
-        return self._compiled.objective(self.x, self._theta)
+        if self._objective is None:
+            x = self.x
+            self._objective = (
+                float("nan") if x is None else self._compiled.objective(x, self._theta)
+            )
+        return self._objective
 
     @property
     def found(self) -> bool:
         """True when the QP was solved."""
-        return self.status.found and self.raw.x is not None
+        return self.raw.found
 
     def __getitem__(self, name: str) -> FloatArray:
         """Values of signal ``name``, shape ``(steps, dim)``."""
-        w = self.raw.x
-        if w is None or not self.status.found:
+        if type(self._x) is not np.ndarray and self._expanded is None:
+            raw = self.raw
+            readout = self._readouts.get(name)
+            if readout is not None and raw.found and readout.index is raw.x_index:
+                return readout.values(raw.native_x, self._theta)  # type: ignore[arg-type]
+        return self._value(name)
+
+    def _value(self, name: str) -> FloatArray:
+        """:meth:`__getitem__` on first sight of ``name`` under this schedule, or from ``x``."""
+        if not self.found:
             raise KeyError(f"no values: the solve ended with status '{self.status}'")
         block = self._compiled.variables.get(name)
         if block is None:
             raise KeyError(f"unknown signal '{name}'; signals: {sorted(self._compiled.variables)}")
-        x = self.__dict__.get("x")
-        if x is not None:
-            return x[block.indices].reshape(block.shape)
-        if self._condensed is None:
-            scaled = w[block.indices]
-        else:
-            scaled = self._condensed.expand(w, self._theta, block.indices)
-        return self._compiled.unscale(scaled, block.indices).reshape(block.shape)
+        if type(self._x) is np.ndarray or self._expanded is not None:
+            return self.x[block.indices].reshape(block.shape)  # type: ignore[index]
+        raw = self.raw
+        readout = self._readouts[name] = SignalReadout(
+            self._compiled, self._condensed, block, raw.x_index
+        )
+        return readout.values(raw.native_x, self._theta)  # type: ignore[arg-type]
 
     def values(self) -> dict[str, FloatArray]:
         """All signals by name, each ``(steps, dim)``."""
         if self.x is None:
             return {}
         return self._compiled.unpack(self.x)
+
+
+class _Unread:
+    """Marks a lazily computed value of :class:`MPCSolution` not computed yet."""
+
+
+_UNREAD = _Unread()
 
 
 class MPCSolver:
@@ -268,6 +354,7 @@ class MPCSolver:
             name: self.theta[block.indices].reshape(block.shape)
             for name, block in compiled.parameters.items()
         }
+        self._shapes = {name: view.shape for name, view in self._views.items()}
         self._unset = set(compiled.parameters)
         self.solves = 0
 
@@ -334,26 +421,29 @@ class MPCSolver:
             as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        views = self._views
+        shapes = self._shapes
         staged = None
         for name, value in items.items():
-            view = views.get(name)
             if (
-                view is not None
-                and type(value) is np.ndarray
-                and value.dtype == np.float64
-                and value.shape == view.shape
+                type(value) is np.ndarray
+                and value.dtype is _FLOAT64
+                and value.shape == shapes.get(name)
             ):
                 continue
             if staged is None:
                 staged = {}
             staged[name] = (self._block(name).indices, self.compiled.check_parameter(name, value))
-        for name, value in items.items():
-            if staged is not None and name in staged:
-                indices, flat = staged[name]
-                self.theta[indices] = flat
-            else:
+        views = self._views
+        if staged is None:
+            for name, value in items.items():
                 views[name][...] = value
+        else:
+            for name, value in items.items():
+                if name in staged:
+                    indices, flat = staged[name]
+                    self.theta[indices] = flat
+                else:
+                    views[name][...] = value
         if self._unset:
             self._unset.difference_update(items)
 
@@ -438,7 +528,7 @@ class MPCSolver:
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
         theta = self.theta.copy()
         condensed, expanded = entry.condensed, None
-        if raw.x is not None and condensed is not None and condensed.check_rows.size:
+        if condensed is not None and condensed.check_rows.size and raw.x is not None:
             expanded = condensed.expand(raw.x, theta)
             if not condensed.satisfies_checked_rows(expanded, theta, CONDENSED_CHECK_TOL):
                 call_time = raw.call_time
@@ -451,17 +541,14 @@ class MPCSolver:
                 raw.call_time, expanded = call_time, None
         self.solves += 1
         return MPCSolution(
-            status=raw.status,
-            iterations=raw.iterations,
-            solver_time=raw.solver_time,
-            call_time=raw.call_time,
-            total_time=time.perf_counter() - start,
-            schedule=codes,
-            raw=raw,
-            _compiled=self.compiled,
-            _theta=theta,
-            _condensed=condensed,
-            _expanded=expanded,
+            raw,
+            time.perf_counter() - start,
+            codes,
+            self.compiled,
+            theta,
+            condensed,
+            expanded,
+            entry.readouts,
         )
 
     def _lookup(
@@ -469,8 +556,8 @@ class MPCSolver:
     ) -> tuple[_Scheduled, IntArray]:
         """The entry of ``schedule`` and its codes; a stored encoded schedule skips its checks."""
         if (
-            isinstance(schedule, np.ndarray)
-            and schedule.dtype == np.int64
+            type(schedule) is np.ndarray
+            and schedule.dtype is _INT64
             and schedule.shape == self._schedule_shape
         ):
             entry = self._cache.lookup(schedule)  # only checked schedules are stored

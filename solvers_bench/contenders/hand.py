@@ -2,7 +2,8 @@
 
 They take only the compiled QP's matrices and layout
 (:class:`~hybrid_deepc.compile.CompiledQP`: ``P``, ``A``, the affine maps of
-``theta``, the conditional rows, the parameter and signal blocks) and call the
+``theta``, the conditional rows, the parameter and signal blocks, the
+variables' scaling, which they fold into their read-outs) and call the
 solver libraries directly; none of :mod:`hybrid_deepc.control`,
 :mod:`hybrid_deepc.backends` or :mod:`hybrid_deepc.compile.condensed` is used.
 They measure what the library's per-step path costs over a hand-written loop
@@ -52,6 +53,11 @@ def _parameter_views(compiled: CompiledQP, theta: FloatArray) -> dict[str, Float
     }
 
 
+def _unit_scale(compiled: CompiledQP) -> FloatArray:
+    """Each variable's factor to the signals' units (``x = D x_hat`` of a scaled QP; else ones)."""
+    return np.ones(compiled.n) if compiled.scaling is None else compiled.scaling.variables
+
+
 def _active_rows(compiled: CompiledQP, codes: IntArray) -> np.ndarray:
     """Which rows of ``A`` are switched on under the encoded schedule ``codes``."""
     active = np.ones(compiled.m, dtype=bool)
@@ -75,7 +81,7 @@ class _Condensed:
     lower: FloatArray
     readout_offset: FloatArray
     readout_map: FloatArray  # readout = readout_map @ x_daqp + readout_offset
-    T: FloatArray  # x = T @ x_daqp + t0 + T_theta @ theta
+    T: FloatArray  # x = T @ x_daqp + t0 + T_theta @ theta (in the signals' units)
     t0: FloatArray
     T_theta: FloatArray
 
@@ -139,6 +145,9 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
     lower0 = np.where(flip, hi0[order], lo0[order]) / coefficient
     upper_map = np.where(flip[:, None], Lo[order], Hi[order]) / coefficient[:, None]
     lower_map = np.where(flip[:, None], Hi[order], Lo[order]) / coefficient[:, None]
+    # x in the signals' units: D (T w + t0 + T_theta theta)
+    D = _unit_scale(compiled)
+    T, t0, T_theta = T * D[:, None], t0 * D, T_theta * D[:, None]
     matrix = np.vstack([F_theta[perm], upper_map, lower_map, T_theta[readout]])
     offset = np.concatenate([f0[perm], upper0, lower0, t0[readout]])
     rows = order.size
@@ -246,6 +255,8 @@ class HandOsqp(Contender):
         self.theta = np.zeros(compiled.n_theta)
         self.views = _parameter_views(compiled, self.theta)
         self.readout_rows = _readout(compiled, case)
+        self.unit_scale = _unit_scale(compiled)
+        self.readout_scale = self.unit_scale[self.readout_rows]
         self.off: dict[bytes, IntArray] = {}
         for step in case.steps:
             key = step.codes.tobytes()
@@ -280,7 +291,7 @@ class HandOsqp(Contender):
             self.solver.update(q=q, l=l, u=u)
         result = self.solver.solve(raise_error=False)
         solved = result.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-        readout = result.x[self.readout_rows]
+        readout = result.x[self.readout_rows] * self.readout_scale
         return Outcome(
             solved,
             (result.x, readout),
@@ -289,8 +300,8 @@ class HandOsqp(Contender):
         )
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
-        """OSQP's ``x`` (untimed)."""
-        return outcome.payload[0] if outcome.solved else None
+        """OSQP's ``x`` in the signals' units (untimed)."""
+        return outcome.payload[0] * self.unit_scale if outcome.solved else None
 
     def readout(self, outcome: Outcome) -> FloatArray | None:
         """The read-out signal of the step (flat)."""
