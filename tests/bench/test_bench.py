@@ -180,14 +180,18 @@ def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
     np.testing.assert_allclose(answer.values["x"], solution["x"].ravel(), atol=1e-5)
 
 
-def test_hand_written_anchors_give_the_answers_of_the_contenders_they_measure() -> None:
+@pytest.mark.parametrize("scaling", ["off", "equilibrate"])
+def test_hand_written_anchors_give_the_answers_of_the_contenders_they_measure(
+    scaling: str,
+) -> None:
     from hybrid_deepc.backends.residuals import Tier as ResidualTier
     from solvers_bench.contenders import make_contender
     from solvers_bench.runner import Case, Reference, Step, compare_anchors, run_contenders
     from tests.core.hybrid_problems import RandomHybrid
 
     problem = RandomHybrid.draw(23, horizon=5)
-    compiled = compile_problem(problem.declare())
+    compiled = compile_problem(problem.declare(), scaling=scaling)
+    assert (compiled.scaling is None) == (scaling == "off")
     rng = np.random.default_rng(23)
     steps = []
     for k in range(40):  # a closed loop's drift of x0 and x_ref, schedules switching
