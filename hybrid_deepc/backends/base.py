@@ -39,8 +39,8 @@ import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends.checks import (
-    check_convex,
     check_matrix,
+    check_symmetric_convex,
     check_vectors,
     check_warm_start,
 )
@@ -142,6 +142,7 @@ class QPBackend(ABC):
         A: sp.spmatrix | FloatArray,
         l: FloatArray,
         u: FloatArray,
+        convex: bool = False,
     ) -> None:
         """Set up the problem; the sparsity of ``P`` and ``A`` is fixed from here on.
 
@@ -153,34 +154,37 @@ class QPBackend(ABC):
         A : sparse or dense, shape (m, n)
         l, u : numpy.ndarray, shape (m,)
             Bounds, ``-inf``/``+inf`` where absent.
+        convex : bool
+            The caller guarantees that ``P`` is exactly symmetric and positive
+            semi-definite: the check of both
+            (:func:`~hybrid_deepc.backends.checks.check_symmetric_convex`) is
+            skipped. For a ``P`` derived from a checked one, such as a
+            condensed ``T' P T`` symmetrised (:class:`~hybrid_deepc.control.MPCSolver`
+            checks the compiled ``P`` once and sets up one backend per
+            schedule). Shapes and finiteness are checked either way.
 
         Raises
         ------
         BackendError
             On malformed input, a ``P`` that is not symmetric positive
-            semi-definite (:func:`~hybrid_deepc.backends.checks.check_convex`),
+            semi-definite (:func:`~hybrid_deepc.backends.checks.check_symmetric_convex`),
             or settings the solver rejects.
         """
         P = check_matrix("P", P, (None, None))
         n = P.shape[0]
         if P.shape != (n, n):
             raise BackendError(f"matrix 'P' must be square, got shape {P.shape}")
-        asymmetry = abs(P - P.T)
-        if asymmetry.nnz and asymmetry.max() > 1e-10 * max(1.0, abs(P).max()):
-            raise BackendError("matrix 'P' must be symmetric (give both triangles)")
-        check_convex(P)
+        if not convex:
+            check_symmetric_convex(P)
         A = check_matrix("A", A, (None, n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
         self.n, self.m = n, A.shape[0]
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
-        curvature = None
-        decides = not (self._verify_forced or self.certifies_singular)
-        if self._keeps_residual_data() or decides:
-            curvature = Curvature.of(P)
-            if decides:
-                self.verify_residuals = self.verify_residuals or curvature.singular
+        if not (self._verify_forced or self.certifies_singular or self.verify_residuals):
+            self.verify_residuals = Curvature.singular_of(P)  # the eigenvalues suffice
+        curvature = Curvature.of(P) if self._keeps_residual_data() else None
         if n:
             self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
@@ -350,12 +354,10 @@ class QPBackend(ABC):
         """
         if not status.found:
             return QPSolution.failed(status, iterations, solver_time, **info)
-        finite = finite_or_none(x)
-        if finite is None:
+        if x is None or not all_finite(x):
             return QPSolution.failed(
                 SolveStatus.NUMERICAL_ERROR, iterations, solver_time, reported=status.value, **info
             )
-        x = finite
         if self.verify_residuals if verify is None else verify:
             # any sign-correct multipliers certify x: the solver's own, else recovered ones
             data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
@@ -377,12 +379,3 @@ class QPBackend(ABC):
         return QPSolution(
             status, x, y, objective, iterations, solver_time, info, _NAN, x_index, y_order
         )
-
-
-def finite_or_none(x: FloatArray | None) -> FloatArray | None:
-    """A solver's ``x`` if it is given and finite everywhere, else None.
-
-    What :meth:`QPBackend._result` requires of a solved point before
-    anything else (a non-finite one is a numerical error).
-    """
-    return x if x is not None and all_finite(x) else None

@@ -143,6 +143,23 @@ def check_warm_start(
     return checked[0], checked[1]
 
 
+def check_symmetric_convex(P: sp.csc_matrix) -> None:
+    """Raise unless the square ``P`` is symmetric (both triangles given) and convex.
+
+    Symmetric to 1e-10 relative to its largest entry (and 1), then
+    :func:`check_convex`.
+
+    Raises
+    ------
+    BackendError
+        Naming what is wrong.
+    """
+    asymmetry = abs(P - P.T)
+    if asymmetry.nnz and asymmetry.max() > 1e-10 * max(1.0, abs(P).max()):
+        raise BackendError("matrix 'P' must be symmetric (give both triangles)")
+    check_convex(P)
+
+
 def check_convex(P: sp.csc_matrix) -> None:
     """Raise unless the symmetric ``P`` is positive semi-definite (the QP is convex).
 

@@ -47,6 +47,7 @@ outside the tier, unless ``verify_residuals`` was given explicitly.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, ClassVar
 
@@ -55,7 +56,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hybrid_deepc.arrays import FloatArray
-from hybrid_deepc.backends.base import QPBackend, finite_or_none
+from hybrid_deepc.backends.base import QPBackend
 from hybrid_deepc.backends.rows import RowType, row_types
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 
@@ -72,6 +73,7 @@ _STATUS = {
 }
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 _NAN = float("nan")
+_SOLVED, _SOLVER_ERROR = SolveStatus.SOLVED, SolveStatus.SOLVER_ERROR  # module constants: hot path
 
 
 class DaqpBackend(QPBackend):
@@ -222,9 +224,8 @@ class DaqpBackend(QPBackend):
             return self.solve()  # reports the failed update
         x_daqp, objective, flag, info = model.solve()
         call_time = time.perf_counter() - start
-        solution = self._native_result(x_daqp, objective, flag, info)
-        solution.call_time, self._call_s = call_time, 0.0
-        return solution
+        self._call_s = 0.0
+        return self._native_result(x_daqp, objective, flag, info, call_time)
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         if self.m == 0:
@@ -271,16 +272,22 @@ class DaqpBackend(QPBackend):
         return self._native_result(x_daqp, objective, flag, info)
 
     def _native_result(
-        self, x_daqp: FloatArray, objective: float, flag: int, info: dict[str, Any]
+        self,
+        x_daqp: FloatArray,
+        objective: float,
+        flag: int,
+        info: dict[str, Any],
+        call_time: float = _NAN,
     ) -> QPSolution:
         """The solution of ``Model.solve``'s outputs: x and y stay in DAQP's order until read.
 
         The objective is DAQP's own. The native paths never residual-check
-        (:meth:`_native`), so a solved finite point is packaged here directly,
-        as :meth:`_result` would; anything else goes through it.
+        (:meth:`_native`), so a solved point whose ``x'x`` is finite (then
+        every entry is) is packaged here directly, as :meth:`_result` would;
+        anything else goes through it (which tests entry by entry).
         """
-        status = _STATUS.get(flag, SolveStatus.SOLVER_ERROR)
-        if status.found and finite_or_none(x_daqp) is not None:
+        status = _STATUS.get(flag, _SOLVER_ERROR)
+        if status is _SOLVED and math.isfinite(x_daqp.dot(x_daqp)):
             return QPSolution(
                 status,
                 x_daqp,
@@ -289,10 +296,10 @@ class DaqpBackend(QPBackend):
                 int(info["iterations"]),
                 float(info["solve_time"]),
                 {"raw_status": int(flag)},
-                _NAN,
+                call_time,
                 *self._order_back,
             )
-        return self._result(
+        solution = self._result(
             status,
             x_daqp,
             info["lam"],
@@ -302,3 +309,5 @@ class DaqpBackend(QPBackend):
             order=self._order_back,
             raw_status=int(flag),
         )
+        solution.call_time = call_time
+        return solution

@@ -67,6 +67,7 @@ relative, as OSQP's stopping test is, and 1e-9 in the null space of ``P``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,20 +175,35 @@ class Curvature:
             return False
         return bool(self.eigenvalues.min() <= SINGULAR_RTOL * self.eigenvalues.max())
 
+    @staticmethod
+    def singular_of(P: sp.spmatrix | sp.sparray | FloatArray) -> bool:
+        """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors)."""
+        matrix = sp.csr_matrix(P)
+        n = matrix.shape[0]
+        if n > 1 and matrix.nnz == n * n:  # one dense block (a condensed QP's H)
+            eigenvalues = scipy.linalg.eigvalsh(matrix.toarray())
+        else:
+            eigenvalues = np.empty(n)
+            for indices in _blocks(matrix):
+                if indices.size == 1:
+                    eigenvalues[indices] = matrix[indices[0], indices[0]]
+                else:
+                    block = matrix[indices][:, indices].toarray()
+                    eigenvalues[indices] = scipy.linalg.eigvalsh(block)
+        largest = float(eigenvalues.max(initial=0.0))
+        eigenvalues = np.where(eigenvalues <= NULL_RTOL * largest, 0.0, eigenvalues)
+        return bool(eigenvalues.size) and bool(eigenvalues.min() <= SINGULAR_RTOL * largest)
+
     @classmethod
     def of(cls, P: sp.spmatrix | sp.sparray | FloatArray) -> Curvature:
         """The curvature of the symmetric positive semi-definite ``P``, shape (n, n)."""
         matrix = sp.csr_matrix(P)
         n = matrix.shape[0]
-        count, labels = scipy.sparse.csgraph.connected_components(matrix, directed=False)
         rows: list[np.ndarray] = [np.zeros(0, dtype=int)]
         columns: list[np.ndarray] = [np.zeros(0, dtype=int)]
         values: list[np.ndarray] = [np.zeros(0)]
         eigenvalues = np.empty(n)
-        order = np.argsort(labels, kind="stable")
-        starts = np.searchsorted(labels[order], np.arange(count + 1))
-        for label in range(count):
-            indices = order[starts[label] : starts[label + 1]]
+        for indices in _blocks(matrix):
             if indices.size == 1:
                 eigenvalues[indices] = matrix[indices[0], indices[0]]
                 rows.append(indices)
@@ -207,6 +223,15 @@ class Curvature:
         )
         eigenvalues = np.where(null, 0.0, eigenvalues)
         return cls(basis, eigenvalues, null, 1.0 / np.sqrt(np.where(null, floor, eigenvalues)))
+
+
+def _blocks(matrix: sp.csr_matrix) -> Iterator[np.ndarray]:
+    """The variables of each connected block of ``matrix``'s sparsity pattern."""
+    count, labels = scipy.sparse.csgraph.connected_components(matrix, directed=False)
+    order = np.argsort(labels, kind="stable")
+    starts = np.searchsorted(labels[order], np.arange(count + 1))
+    for label in range(count):
+        yield order[starts[label] : starts[label + 1]]
 
 
 def residuals(

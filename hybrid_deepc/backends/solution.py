@@ -37,7 +37,11 @@ class SolveStatus(StrEnum):
     @property
     def found(self) -> bool:
         """True when the solver returned a solution it reports as optimal."""
-        return self is SolveStatus.SOLVED
+        return self in FOUND
+
+
+#: The statuses whose solve returned a solution (:attr:`SolveStatus.found`).
+FOUND = frozenset({SolveStatus.SOLVED})
 
 
 class QPSolution:
@@ -118,7 +122,7 @@ class QPSolution:
         self.native_x, self.x_index = x, x_index
         self._x = x if x_index is None else None
         self._y, self._y_order = y, y_order
-        self.found = x is not None and status.found
+        self.found = x is not None and status in FOUND
         self.objective = objective
         self.iterations = iterations
         self.solver_time = solver_time

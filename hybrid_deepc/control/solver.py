@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
+from hybrid_deepc.backends.checks import check_matrix, check_symmetric_convex
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
 from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
 from hybrid_deepc.control.plan import StepPlan
@@ -115,6 +116,8 @@ class MPCSolution:
         Wall time (s) inside the solver library's calls of this solve's backend
         update and solve
         (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
+    found : bool
+        True when the QP was solved.
     """
 
     __slots__ = (
@@ -126,6 +129,7 @@ class MPCSolution:
         "_readouts",
         "_theta",
         "_x",
+        "found",
         "raw",
         "schedule",
         "total_time",
@@ -143,6 +147,7 @@ class MPCSolution:
         readouts: dict[str, SignalReadout] | None = None,
     ) -> None:
         self.raw = raw
+        self.found = raw.found
         self.total_time = total_time
         self.schedule = schedule
         self._compiled = compiled
@@ -240,17 +245,12 @@ class MPCSolution:
             )
         return self._objective
 
-    @property
-    def found(self) -> bool:
-        """True when the QP was solved."""
-        return self.raw.found
-
     def __getitem__(self, name: str) -> FloatArray:
         """Values of signal ``name``, shape ``(steps, dim)``."""
         if type(self._x) is not np.ndarray and self._expanded is None:
             raw = self.raw
             readout = self._readouts.get(name)
-            if readout is not None and raw.found and readout.index is raw.x_index:
+            if readout is not None and self.found and readout.index is raw.x_index:
                 return readout.values(raw.native_x, self._theta)  # type: ignore[arg-type]
         return self._value(name)
 
@@ -389,11 +389,12 @@ class MPCSolver:
         A: sp.spmatrix | FloatArray,
         l: FloatArray,
         u: FloatArray,
+        convex: bool = False,
     ) -> QPBackend:
         """A new backend set up with this problem; on failure the backend is kept for the next."""
         backend = self._new_backend()
         try:
-            backend.setup(P, q, A, l, u)
+            backend.setup(P, q, A, l, u, convex=convex)
         except BaseException:
             if self._prototype is None:
                 self._prototype = backend
@@ -519,7 +520,15 @@ class MPCSolver:
         if self._unset:
             missing = [name for name in self.compiled.parameters if name in self._unset]
             raise ParameterError(f"parameters never set: {missing}")
-        entry, codes = self._lookup(schedule)
+        if (  # an encoded schedule already seen: its entry (only checked ones are stored)
+            type(schedule) is np.ndarray
+            and schedule.dtype is _INT64
+            and schedule.shape == self._schedule_shape
+            and (entry := self._cache.lookup(schedule)) is not None
+        ):
+            codes = schedule
+        else:
+            entry, codes = self._lookup(schedule)
         backend = entry.backend
         if warm_start:
             raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
@@ -554,15 +563,7 @@ class MPCSolver:
     def _lookup(
         self, schedule: Sequence[str] | Sequence[int] | str | IntArray | None
     ) -> tuple[_Scheduled, IntArray]:
-        """The entry of ``schedule`` and its codes; a stored encoded schedule skips its checks."""
-        if (
-            type(schedule) is np.ndarray
-            and schedule.dtype is _INT64
-            and schedule.shape == self._schedule_shape
-        ):
-            entry = self._cache.lookup(schedule)  # only checked schedules are stored
-            if entry is not None:
-                return entry, schedule
+        """The entry of ``schedule`` and its codes, checked (:meth:`solve` finds stored ones)."""
         codes = self.compiled.encode_schedule(schedule)
         if self._background:
             return self._without_waiting(codes), codes
@@ -648,19 +649,34 @@ class MPCSolver:
         ``reuse``: take the kept backend instance if there is one (not from a
         worker thread, which only makes new ones).
         """
-        if self._condenser is None:
-            self._condenser = Condenser(self.compiled)
-        condensed = self._condenser.condense(codes)
+        condensed = self._condense(codes)
         vector_map = condensed.vector_map
         f, lo, hi = vector_map.vectors(vector_map.products(theta))
+        # H = T' P T, symmetrised, of the compiled P checked once (_condense): convex
         if reuse:
-            backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
+            backend = self._set_up(condensed.H, f, condensed.G, lo, hi, convex=True)
         else:
             backend = make_backend(self._solver_name, **self._settings)
-            backend.setup(condensed.H, f, condensed.G, lo, hi)
+            backend.setup(condensed.H, f, condensed.G, lo, hi, convex=True)
         return _Scheduled(
             StepPlan(vector_map, *backend.layout(), fuse=True), backend, condensed, key
         )
+
+    def _condense(self, codes: IntArray) -> CondensedQP:
+        """The condensation of ``codes``; the first one checks the compiled ``P`` for all.
+
+        Every condensed ``H = T' P T`` (symmetrised) of a symmetric positive
+        semi-definite ``P`` is one too: its backend's setup skips that check.
+
+        Raises
+        ------
+        BackendError
+            When the compiled ``P`` is not symmetric positive semi-definite.
+        """
+        if self._condenser is None:
+            check_symmetric_convex(check_matrix("P", self.compiled.P, (None, None)))
+            self._condenser = Condenser(self.compiled)
+        return self._condenser.condense(codes)
 
     def _store(self, codes: IntArray, entry: _Scheduled) -> _Scheduled:
         """Cache ``entry``, warning when evictions have turned a whole cache over."""
