@@ -7,9 +7,10 @@ the signal out. A :class:`SignalReadout` folds those steps, for one signal
 of one schedule, into what it takes from the backend's own vector ``w``
 (``QPSolution.native_x``, in the order ``QPSolution.x_index`` gives):
 
-* condensed form: ``value = R w + r0 + R_theta theta`` with ``R`` the rows
+* condensed form: ``value = R w + R_theta theta + r0`` with ``R`` the rows
   of ``D T`` in the backend's variable order (``D`` the variables'
-  scaling), zero parts left out;
+  scaling), one product ``[R, R_theta, r0] [w; theta; 1]`` (or ``R w``
+  alone when the other parts are zero, as for kept inputs);
 * sparse form: ``value = D_rows * w[index[rows]]``, one gather.
 
 The values equal the general path's up to rounding (the scaling is
@@ -25,6 +26,8 @@ import numpy as np
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.condensed import CondensedQP
 from hybrid_deepc.compile.sparse import Block, CompiledQP
+
+_ONE = np.ones(1)
 
 
 class SignalReadout:
@@ -56,8 +59,7 @@ class SignalReadout:
         scaling = compiled.scaling
         scale = None if scaling is None else scaling.variables[rows]
         self._matrix: FloatArray | None = None
-        self._offset: FloatArray | None = None
-        self._theta_map: FloatArray | None = None
+        self._affine = False
         if condensed is None:
             self._gather = np.arange(compiled.n)[rows] if index is None else index[rows]
             self._scale = scale
@@ -69,8 +71,17 @@ class SignalReadout:
             T = T * scale[:, None]
             t0 = None if t0 is None else t0 * scale
             T_theta = None if T_theta is None else T_theta * scale[:, None]
+        if t0 is not None or T_theta is not None:
+            self._affine = True  # one product with [w; theta; 1]
+            count = T.shape[0]
+            T = np.hstack(
+                (
+                    T,
+                    np.zeros((count, compiled.n_theta)) if T_theta is None else T_theta,
+                    np.zeros((count, 1)) if t0 is None else t0[:, None],
+                )
+            )
         self._matrix = np.ascontiguousarray(T)
-        self._offset, self._theta_map = t0, T_theta
 
     def values(self, native: FloatArray, theta: FloatArray) -> FloatArray:
         """The signal's values, shape ``(steps, dim)``, from the backend's ``native`` vector.
@@ -82,9 +93,6 @@ class SignalReadout:
             if self._scale is not None:
                 value *= self._scale
             return value.reshape(self.shape)
-        value = self._matrix.dot(native)
-        if self._offset is not None:
-            value += self._offset
-        if self._theta_map is not None:
-            value += self._theta_map.dot(theta)
-        return value.reshape(self.shape)
+        if self._affine:
+            return self._matrix.dot(np.concatenate((native, theta, _ONE))).reshape(self.shape)
+        return self._matrix.dot(native).reshape(self.shape)
