@@ -98,12 +98,11 @@ class MPCSolution:
     :class:`~hybrid_deepc.control.readout.SignalReadout` (made on the first
     read of that signal under that schedule).
 
+    Its ``status``, ``iterations``, ``solver_time`` and ``call_time`` are the
+    backend's (``raw``'s).
+
     Attributes
     ----------
-    status : SolveStatus
-    iterations : int
-    solver_time : float
-        Solver's own reported time (s).
     total_time : float
         Wall time of the whole solve call (s): parameter update, vectors,
         backend update and solve (values are expanded when read, outside it).
@@ -112,10 +111,6 @@ class MPCSolution:
     raw : QPSolution
         The backend's result, on the QP it was given (scaled, and condensed in
         the condensed form).
-    call_time : float
-        Wall time (s) inside the solver library's calls of this solve's backend
-        update and solve
-        (:attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`).
     found : bool
         True when the QP was solved.
     """
@@ -183,7 +178,10 @@ class MPCSolution:
 
     @property
     def call_time(self) -> float:
-        """Wall time (s) inside the solver library's calls of this solve."""
+        """Wall time (s) inside the solver library's calls of this solve's update and solve.
+
+        :attr:`QPSolution.call_time <hybrid_deepc.backends.QPSolution>`.
+        """
         return self.raw.call_time
 
     @property
