@@ -1,4 +1,4 @@
-"""Where a sweep's jobs run: in this process, one after another, or as Ray tasks.
+"""Where a sweep's jobs run: in this process, one after another, or on Ray workers.
 
 A job is a picklable module-level function and its arguments; a backend runs
 a batch of jobs and calls ``on_done(job, value)`` in this process as each one
@@ -6,13 +6,24 @@ finishes (in completion order). The functions catch their own errors (a
 failing cell is a row); a worker that dies under a job (a crash, a kill, a
 lost node) gives the value :class:`JobFailure`.
 
-Ctrl-C (:class:`KeyboardInterrupt`) stops a batch: the Ray backend cancels
-the jobs not finished and re-raises; the values already delivered stay
-delivered.
+The Ray backend keeps one long-lived worker (a Ray actor holding one CPU)
+per CPU of the sweep, for the whole sweep: a worker imports the modules the
+jobs need once, as soon as it starts (:meth:`RayBackend.prepare`), and keeps
+them, with whatever they load, for every job it runs; a job pays neither a
+process start nor the imports. A local Ray instance starts in a thread of
+this process while the sweep goes on; a batch run with ``local_until_ready``
+(the shared work) runs its jobs here until Ray is up.
+
+Ctrl-C (:class:`KeyboardInterrupt`) stops a batch: the Ray backend stops the
+workers of the jobs not finished and re-raises; the values already delivered
+stay delivered.
 """
 
 from __future__ import annotations
 
+import importlib
+import threading
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +31,8 @@ from typing import Any, Protocol
 
 from hybrid_deepc.extras import requires_extra
 
-#: Seconds :meth:`RayBackend.run` waits for a result before looking again (Ctrl-C stays prompt).
+#: Seconds the Ray backend waits for a result or its start before looking again (Ctrl-C
+#: stays prompt).
 POLL_S = 0.5
 
 
@@ -64,8 +76,15 @@ class Backend(Protocol):
 
     name: str
 
-    def run(self, jobs: Sequence[Job], on_done: OnDone) -> None:
-        """Run every job, calling ``on_done(job, value)`` as each finishes."""
+    def prepare(self, modules: Sequence[str]) -> None:
+        """Import ``modules`` where the jobs will run, ahead of the jobs (a hint)."""
+
+    def run(self, jobs: Sequence[Job], on_done: OnDone, local_until_ready: bool = False) -> None:
+        """Run every job, calling ``on_done(job, value)`` as each finishes.
+
+        ``local_until_ready``: while the backend is still starting, run jobs in
+        this process rather than wait.
+        """
 
     def close(self) -> None:
         """Release what the backend holds (a local Ray instance is shut down)."""
@@ -76,7 +95,10 @@ class SerialBackend:
 
     name = "serial"
 
-    def run(self, jobs: Sequence[Job], on_done: OnDone) -> None:
+    def prepare(self, modules: Sequence[str]) -> None:
+        """Nothing ahead: the first job imports what it needs, here."""
+
+    def run(self, jobs: Sequence[Job], on_done: OnDone, local_until_ready: bool = False) -> None:
         """Run the jobs one after another."""
         for job in jobs:
             on_done(job, job.function(*job.args))
@@ -85,8 +107,42 @@ class SerialBackend:
         """Nothing to release."""
 
 
+class Worker:
+    """A long-lived Ray worker (an actor holding one CPU): its imports last across jobs."""
+
+    def warm(self, modules: Sequence[str]) -> str:
+        """Import ``modules`` (one that fails is left to the job that needs it); the node's id."""
+        import ray
+
+        for module in modules:
+            try:
+                importlib.import_module(module)
+            except Exception:  # a hint: the job that needs the module reports the error
+                continue
+        return str(ray.get_runtime_context().get_node_id())
+
+    def run(self, function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+        """``function(*args)`` in this worker."""
+        return function(*args)
+
+
+@dataclass
+class _Slot:
+    """One worker of the pool: its handle, its node (once known) and whether a job runs on it."""
+
+    actor: Any
+    node_ref: Any
+    node: str | None = None
+    busy: bool = False
+
+
 class RayBackend:
-    """Jobs as Ray tasks: one CPU each, every CPU of a node for a whole-node job.
+    """Jobs on a pool of long-lived Ray workers, one CPU each; a whole-node job has a node alone.
+
+    A whole-node job waits until every worker of the sweep on some node is
+    idle, runs on one of them, and no other job runs on that node until it
+    ends (on a local instance the pool holds every CPU of the node, so
+    nothing else of Ray runs there either).
 
     Parameters
     ----------
@@ -95,7 +151,7 @@ class RayBackend:
         ``"auto"`` or ``"ray://host:port"`` joins a running cluster.
     num_cpus : int or None
         CPUs of the local instance (default: all cores); on a cluster, at most
-        this many jobs run at once.
+        this many workers.
     temp_dir : pathlib.Path or None
         Root of the local instance's session files (Ray's default ``/tmp/ray``);
         a short absolute path (Ray's sockets live under it).
@@ -113,54 +169,129 @@ class RayBackend:
             import ray
 
         self._ray = ray
-        options: dict[str, Any] = {}
-        if address is None:  # a cluster's own settings are not the sweep's to change
-            options = {"num_cpus": num_cpus, "include_dashboard": False, "log_to_driver": False}
+        self._local = address is None
+        self._options: dict[str, Any] = {"address": address}
+        if self._local:  # a cluster's own settings are not the sweep's to change
+            self._options |= {"num_cpus": num_cpus, "include_dashboard": False}
+            self._options |= {"log_to_driver": False}
             if temp_dir is not None:
-                options["_temp_dir"] = str(Path(temp_dir).resolve())
-        ray.init(address=address, **options)
-        nodes = [node for node in ray.nodes() if node.get("Alive")]
-        cpus = [int(node.get("Resources", {}).get("CPU", 0)) for node in nodes]
-        #: CPUs of the largest node: what a whole-node job reserves.
-        self.node_cpus = max(cpus, default=1)
-        total = int(ray.cluster_resources().get("CPU", 1))
-        #: Jobs in flight at most.
-        self.capacity = max(1, min(total, num_cpus) if num_cpus else total)
-        # a job that crashes its worker is a failure, not retried: a cell runs once
-        self._remote = ray.remote(max_retries=0)(_call)
+                self._options["_temp_dir"] = str(Path(temp_dir).resolve())
+        self._num_cpus = num_cpus
+        self._modules: tuple[str, ...] = ()
+        self._slots: list[_Slot] = []
+        self._lock = threading.Lock()
+        self._started = threading.Event()
+        self._stop = threading.Event()
+        self._failure: BaseException | None = None
+        #: CPUs of the largest node; jobs in flight at most (known once started).
+        self.node_cpus = 1
+        self.capacity = 1
+        self._host = threading.Thread(target=self._host_ray, name="ray-start", daemon=True)
+        self._host.start()
 
-    def run(self, jobs: Sequence[Job], on_done: OnDone) -> None:
-        """Submit the jobs (at most :attr:`capacity` in flight), deliver them as they finish."""
+    def _host_ray(self) -> None:
+        """Start Ray and the pool, then live until :meth:`close`.
+
+        Ray's local processes are tied to the thread that started them (they
+        get a signal when it ends), so this thread stays until Ray is shut down.
+        """
         ray = self._ray
-        queue = list(jobs)
-        in_flight: dict[Any, Job] = {}
+        try:
+            ray.init(**self._options)
+            nodes = [node for node in ray.nodes() if node.get("Alive")]
+            cpus = [int(node.get("Resources", {}).get("CPU", 0)) for node in nodes]
+            self.node_cpus = max(cpus, default=1)
+            total = int(ray.cluster_resources().get("CPU", 1))
+            self.capacity = max(1, min(total, self._num_cpus) if self._num_cpus else total)
+            # a job that crashes its worker is a failure, not retried: a cell runs once
+            self._actor_class = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(Worker)
+            with self._lock:
+                self._slots = [self._new_slot() for _ in range(self.capacity)]
+        except BaseException as failure:  # raised in the caller's thread by _pool
+            self._failure = failure
+        finally:
+            self._started.set()
+        self._stop.wait()
+
+    def _new_slot(self) -> _Slot:
+        """A new worker, told to import the modules known so far (call under the lock)."""
+        actor = self._actor_class.remote()
+        return _Slot(actor, actor.warm.remote(self._modules))
+
+    def prepare(self, modules: Sequence[str]) -> None:
+        """Have every worker import ``modules`` now (and every later worker as it starts)."""
+        with self._lock:
+            self._modules = tuple(modules)
+            for slot in self._slots:
+                slot.node_ref = slot.actor.warm.remote(self._modules)
+
+    def _pool(self) -> list[_Slot]:
+        """The workers, once Ray is up (Ray's start-up error raised here)."""
+        while not self._started.wait(POLL_S):
+            pass
+        if self._failure is not None:
+            raise self._failure
+        return self._slots
+
+    def _node(self, slot: _Slot) -> str:
+        """The node ``slot``'s worker runs on (waits for its imports)."""
+        if slot.node is None:
+            slot.node = self._ray.get(slot.node_ref)
+        return slot.node
+
+    def _free(self, job: Job, pool: list[_Slot], reserved: set[str]) -> _Slot | None:
+        """An idle worker for ``job`` (on a node of idle workers for a whole-node job)."""
+        idle = [slot for slot in pool if not slot.busy]
+        if not job.whole_node:
+            if not reserved:
+                return idle[0] if idle else None
+            return next((slot for slot in idle if self._node(slot) not in reserved), None)
+        busy_nodes = {self._node(slot) for slot in pool if slot.busy} | reserved
+        return next((slot for slot in idle if self._node(slot) not in busy_nodes), None)
+
+    def run(self, jobs: Sequence[Job], on_done: OnDone, local_until_ready: bool = False) -> None:
+        """Run the jobs on the pool (here while a local Ray starts, with ``local_until_ready``)."""
+        ray = self._ray
+        queue = deque(jobs)
+        while local_until_ready and self._local and queue and not self._started.is_set():
+            job = queue.popleft()
+            on_done(job, job.function(*job.args))
+        pool = self._pool()
+        in_flight: dict[Any, tuple[Job, _Slot, str | None]] = {}
+        reserved: set[str] = set()  # nodes of the whole-node jobs in flight
         try:
             while queue or in_flight:
-                while queue and len(in_flight) < self.capacity:
-                    job = queue.pop(0)
-                    cpus = self.node_cpus if job.whole_node else 1
-                    reference = self._remote.options(num_cpus=cpus).remote(job.function, job.args)
-                    in_flight[reference] = job
+                while queue and (slot := self._free(queue[0], pool, reserved)) is not None:
+                    job = queue.popleft()
+                    slot.busy = True
+                    node = self._node(slot) if job.whole_node else None
+                    if node is not None:
+                        reserved.add(node)
+                    in_flight[slot.actor.run.remote(job.function, job.args)] = (job, slot, node)
                 done, _ = ray.wait(list(in_flight), num_returns=1, timeout=POLL_S)
                 for reference in done:
+                    job, slot, node = in_flight.pop(reference)
+                    reserved.discard(node)
+                    slot.busy = False
                     try:
                         value = ray.get(reference)
                     except ray.exceptions.RayError as failure:
                         value = JobFailure(f"{type(failure).__name__}: {failure}")
-                    on_done(in_flight.pop(reference), value)
+                        if isinstance(failure, ray.exceptions.RayActorError):
+                            with self._lock:  # the worker is gone: a new one takes its place
+                                pool[pool.index(slot)] = self._new_slot()
+                    on_done(job, value)
         except KeyboardInterrupt:
-            for reference in in_flight:
-                ray.cancel(reference, force=True)
+            for _, slot, _ in in_flight.values():
+                ray.kill(slot.actor)
             raise
 
     def close(self) -> None:
         """Disconnect (and stop the local instance this backend started)."""
+        self._started.wait()
         self._ray.shutdown()
-
-
-def _call(function: Callable[..., Any], args: tuple[Any, ...]) -> Any:
-    """The Ray task: ``function(*args)`` in a worker."""
-    return function(*args)
+        self._stop.set()
+        self._host.join()
 
 
 def make_backend(

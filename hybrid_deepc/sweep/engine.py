@@ -4,7 +4,9 @@
 
 1. the cells of the spec (:meth:`~hybrid_deepc.sweep.grid.SweepSpec.cells`);
 2. those with an ``ok`` row in the results folder are skipped (unless ``force``);
-3. the shared work of the others, one item per fingerprint, stage by stage;
+3. the shared work of the others, one item per fingerprint, stage by stage
+   (in this process while a local Ray starts; the workers meanwhile import
+   the cells' modules, :meth:`~hybrid_deepc.sweep.backends.Backend.prepare`);
 4. the cells, each a job of the backend; each row is committed as it comes
    and the table rewritten. A cell whose shared work failed is an error row
    without running.
@@ -201,6 +203,7 @@ def run_sweep(
     ran = 0
     interrupted = False
     bar = _progress_bar(len(plan.to_run), progress)
+    backend.prepare(sorted({planned.resolved.command.module for planned in plan.to_run}))
 
     def shared_done(job: Job, error: str | JobFailure) -> None:
         if isinstance(error, JobFailure):
@@ -212,7 +215,8 @@ def run_sweep(
         for stage in plan.shared:
             bar.set_description(f"shared work ({len(stage)})")
             ready = [work for work in stage if not _blocked(work, plan.to_run, failed)]
-            backend.run([Job(execute_shared, (work, cwd)) for work in ready], shared_done)
+            jobs = [Job(execute_shared, (work, cwd)) for work in ready]
+            backend.run(jobs, shared_done, local_until_ready=True)
         bar.set_description("cells")
         runnable = []
         for planned in plan.to_run:
