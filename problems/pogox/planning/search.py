@@ -29,12 +29,15 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from bayes_opt import BayesianOptimization, acquisition
 from tqdm import tqdm
 
 from problems.pogox.types import PogoXError
+
+if TYPE_CHECKING:
+    from bayes_opt import BayesianOptimization
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,10 @@ def bayesian_search(
     -------
     SearchResult
     """
+    # imported here: a run that reads a cached plan (a sweep's cell) never needs it, and it
+    # pulls in scikit-learn (about half of the command's import time)
+    from bayes_opt import BayesianOptimization, acquisition
+
     check_n2_range(low, high)
     size = high - low + 1
     budget = min(budget, size)
