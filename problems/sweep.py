@@ -10,3 +10,4 @@ from hybrid_deepc.sweep.cells import CellCommand
 LTI_DEMO = CellCommand("problems.lti.demo", "sweep_cell", extra="plot", out_option=None)
 POGOX_RUN = CellCommand("problems.pogox.sweep", "run_cell", "run_shared", extra="pogox")
 POGOX_PLAN = CellCommand("problems.pogox.sweep", "plan_cell", "plan_shared", extra="pogox")
+POGOX_COLLECT = CellCommand("problems.pogox.sweep", "collect_cell", extra="pogox")

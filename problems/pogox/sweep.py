@@ -1,4 +1,6 @@
-"""``pogox run`` and ``pogox plan`` as the cells of a sweep (``hybrid-deepc sweep -- pogox run``).
+"""``pogox run``, ``pogox plan`` and ``pogox collect`` as the cells of a sweep.
+
+``hybrid-deepc sweep --grid seed=0,1 -- pogox run`` runs these cells.
 
 :func:`run_cell` runs one closed loop through :func:`~problems.pogox.commands.run.execute`
 and returns the JSON object ``pogox run --json`` prints (no plots).
@@ -10,7 +12,10 @@ the dataset folder and the terrain with its parameters; the plan folder, the
 dataset folder and the apex (the plan cache itself also checks the data's
 SHA-256 and the ground models). A ``pogox plan`` cell
 (:func:`plan_cell`: the report ``pogox plan --json`` prints) needs the
-dataset alone.
+dataset alone. A ``pogox collect`` cell (:func:`collect_cell`) collects into
+its own folder and needs nothing made before it; a cell rerun into a folder
+holding its finished collection reuses it, as the command does (``--restart``
+collects anew).
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from functools import partial
 from pathlib import Path
 
 from hybrid_deepc.sweep.shared import SharedWork
+from problems.pogox.commands import collect as collect_command
 from problems.pogox.commands import plan as plan_command
 from problems.pogox.commands import run as run_command
 from problems.pogox.commands.options import dataset_from_args, terrain_from_args
@@ -54,6 +60,16 @@ def plan_cell(options: Sequence[str]) -> dict[str, object]:
     """One ``pogox plan`` cell: the report ``pogox plan --json`` prints."""
     _, report, _ = plan_command.plan_from_args(parse_plan(options))
     return report
+
+
+def collect_cell(options: Sequence[str]) -> dict[str, object]:
+    """One ``pogox collect`` cell: cycles, samples and apex errors of the collection."""
+    parser = argparse.ArgumentParser(prog="hybrid-deepc pogox collect")
+    collect_command.register(parser.add_subparsers())
+    dataset, _ = collect_command.collect_from_args(
+        parser.parse_args(["collect", *options, "--no-progress"])
+    )
+    return collect_command.summary(dataset)
 
 
 #: The parsers of the commands whose cells read the caches, by command.

@@ -24,8 +24,10 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -54,28 +56,117 @@ def load() -> list[float]:
     return [round(value, 2) for value in os.getloadavg()]
 
 
-def timed(arguments: list[str]) -> tuple[float, float]:
-    """Run ``hybrid-deepc ARGUMENTS`` in a fresh process: its wall time and the sweep's own (s).
+def idle_s() -> float:
+    """CPU seconds the whole machine has spent idle since boot (all cores, ``/proc/stat``)."""
+    fields = Path("/proc/stat").read_text().split("\n", 1)[0].split()
+    return (int(fields[4]) + int(fields[5])) / TICKS  # idle + iowait
 
-    The sweep's own time is what its summary line says (after Python's start,
-    the imports and Ray's start-up).
+
+#: Seconds between two samples of the CPU times of a command's processes.
+SAMPLE_S = 0.2
+#: Clock ticks per second of ``/proc`` times.
+TICKS = os.sysconf("SC_CLK_TCK")
+
+
+def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> None:
+    """Record the CPU seconds (user + system) and the names of ``root`` and every process under it.
+
+    A name is the process's command line, cut to its program (Ray's workers
+    name themselves ``ray::<what they run>``).
     """
+    parents: dict[int, int] = {}
+    times: dict[int, float] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()
+        parents[int(entry.name)] = int(fields[1])
+        times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / TICKS
+    tree, grew = {root}, True
+    while grew:
+        below = {pid for pid, parent in parents.items() if parent in tree} - tree
+        tree |= below
+        grew = bool(below)
+    for pid in tree & times.keys():
+        seen[pid] = max(seen.get(pid, 0.0), times[pid])
+        try:
+            words = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        program = [Path(w.decode()).name for w in words[:3] if w and not w.startswith(b"-")]
+        if not program:  # a process that has ended
+            continue
+        names[pid] = " ".join(program[1:] if program[0].startswith("python") else program[:1])
+
+
+def timed(arguments: list[str]) -> dict[str, Any]:
+    """Run ``hybrid-deepc ARGUMENTS`` in a fresh process and measure it.
+
+    Returns the command's wall time (``wall_s``), the sweep's own (``sweep_s``,
+    what its summary line says: after Python's start and the imports), the CPU
+    seconds of the command and every process under it (``cpu_s``: Ray's
+    processes and workers included; sampled every :data:`SAMPLE_S`, so up to
+    that much of each process's last CPU time is missed) and the cores the rest of the machine
+    left idle meanwhile (``idle_cores``).
+    """
+    seen: dict[int, float] = {}
+    names: dict[int, str] = {}
+    idle = idle_s()
     start = time.perf_counter()
-    done = subprocess.run(
+    process = subprocess.Popen(
         [sys.executable, "-m", "hybrid_deepc.cli", *arguments],
-        capture_output=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
         text=True,
-        check=False,
     )
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(process.stderr or ()), daemon=True)
+    reader.start()
+    while process.poll() is None:
+        cpu_of_tree(process.pid, seen, names)
+        time.sleep(SAMPLE_S)
     wall = time.perf_counter() - start
-    found = SUMMARY.search(done.stderr)
-    if done.returncode != 0 or found is None:
-        raise SystemExit(f"hybrid-deepc {' '.join(arguments)} failed:\n{done.stderr[-2000:]}")
-    return wall, float(found.group(1))
+    idle_cores = (idle_s() - idle) / wall
+    reader.join()
+    stderr = "".join(lines)
+    found = SUMMARY.search(stderr)
+    if process.returncode != 0 or found is None:
+        raise SystemExit(f"hybrid-deepc {' '.join(arguments)} failed:\n{stderr[-2000:]}")
+    return {
+        "wall_s": wall,
+        "sweep_s": float(found.group(1)),
+        "cpu_s": sum(seen.values()),
+        "idle_cores": idle_cores,
+        "cores_used": sum(seen.values()) / wall,
+        "cpu_by_process": by_name(seen, names),
+    }
 
 
-def measure(seeds: int, cycles: int, workers: int, out: Path) -> dict[str, Any]:
-    """Run the sweep serially, on Ray, and the finished one again; the timings and the check."""
+def by_name(seen: dict[int, float], names: dict[int, str]) -> dict[str, float]:
+    """CPU seconds summed by process name, largest first."""
+    total: dict[str, float] = {}
+    for pid, seconds in seen.items():
+        name = names.get(pid, "?")
+        total[name] = total.get(name, 0.0) + seconds
+    return dict(sorted(total.items(), key=lambda item: -item[1]))
+
+
+def cell_seconds(rows: list[Row]) -> float:
+    """Seconds the cells of a table took, summed (each row's ``wall_s``: the cell's own run)."""
+    return sum(float(row["wall_s"]) for row in rows)
+
+
+def measure(seeds: int, cycles: int, workers: int, repeats: int, out: Path) -> dict[str, Any]:
+    """Run the sweep serially and on Ray, alternately, then the finished one again.
+
+    Both backends start from the same state: the shared work (the dataset and
+    the plans) is made once before anything is timed, so each timed sweep's
+    shared stage only finds the caches valid, in a fresh process each time.
+    """
     command = ["pogox", "run", "--cycles", str(cycles), "--noise"]
     axes = {"controller": ("dapc", "sd-mpc"), "seed": tuple(str(s) for s in range(seeds))}
     spec = SweepSpec(tuple(command), axes)
@@ -84,19 +175,42 @@ def measure(seeds: int, cycles: int, workers: int, out: Path) -> dict[str, Any]:
             produce(work)
     grid = [f"--grid=controller={','.join(axes['controller'])}"]
     grid += [f"--grid=seed={','.join(axes['seed'])}", "--no-progress"]
-    serial = ["sweep", "--backend", "serial", "--out", str(out / "serial"), *grid]
-    ray = ["sweep", "--num-cpus", str(workers), "--out", str(out / "ray"), *grid]
+    arguments = {
+        "serial": ["sweep", "--backend", "serial", "--out", str(out / "serial"), *grid],
+        "ray": ["sweep", "--num-cpus", str(workers), "--out", str(out / "ray"), *grid],
+    }
     report: dict[str, Any] = {"cells": len(spec.cells()), "cycles": cycles, "workers": workers}
     report |= {"cpus": os.cpu_count(), "load_before": load()}
-    report["serial_command"] = "hybrid-deepc " + " ".join([*serial, "--force", "--", *command])
-    report["ray_command"] = "hybrid-deepc " + " ".join([*ray, "--force", "--", *command])
-    report["serial_s"], report["serial_sweep_s"] = timed([*serial, "--force", "--", *command])
-    report["ray_s"], report["ray_sweep_s"] = timed([*ray, "--force", "--", *command])
-    report["rerun_finished_s"], _ = timed([*serial, "--", *command])
+    for name, words in arguments.items():
+        report[f"{name}_command"] = "hybrid-deepc " + " ".join([*words, "--force", "--", *command])
+    runs: dict[str, list[dict[str, Any]]] = {"serial": [], "ray": []}
+    for _ in range(repeats):
+        for name, words in arguments.items():
+            measured = timed([*words, "--force", "--", *command])
+            measured["cells_s"] = cell_seconds(read_table(out / name))
+            measured["load_1min"] = load()[0]
+            runs[name].append(measured)
+    report["rerun_finished_s"] = timed([*arguments["serial"], "--", *command])["wall_s"]
     report["load_after"] = load()
-    report["speedup"] = report["serial_s"] / report["ray_s"]
-    report["speedup_sweep"] = report["serial_sweep_s"] / report["ray_sweep_s"]
-    report["rerun_ratio"] = report["rerun_finished_s"] / report["serial_s"]
+    report["runs"] = runs
+    median = {
+        name: {
+            key: statistics.median(run[key] for run in values)
+            for key in values[0]
+            if key != "cpu_by_process"
+        }
+        for name, values in runs.items()
+    }
+    serial, ray = median["serial"], median["ray"]
+    report["serial"], report["ray"] = serial, ray
+    report["speedup"] = serial["wall_s"] / ray["wall_s"]
+    report["speedup_sweep"] = serial["sweep_s"] / ray["sweep_s"]
+    report["cpu_ratio"] = ray["cpu_s"] / serial["cpu_s"]
+    # what a Ray sweep spends outside its cells, per worker, beyond what a serial one does
+    report["overhead_serial_s"] = serial["wall_s"] - serial["cells_s"]
+    report["overhead_ray_s"] = ray["wall_s"] - ray["cells_s"] / workers
+    report["cell_slowdown"] = ray["cells_s"] / serial["cells_s"]
+    report["rerun_ratio"] = report["rerun_finished_s"] / serial["wall_s"]
     rows = {name: read_table(out / name) for name in ("serial", "ray")}
     report["errors"] = [r["error"] for r in rows["serial"] + rows["ray"] if r["status"] != "ok"]
     report["rows_agree"] = deterministic(rows["serial"]) == deterministic(rows["ray"])
@@ -109,20 +223,30 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=4, help="noise seeds (cells: 2 x seeds)")
     parser.add_argument("--cycles", type=int, default=3, help="plan periods per run")
     parser.add_argument("--workers", type=int, default=2, help="CPUs of the local Ray")
+    parser.add_argument("--repeats", type=int, default=1, help="serial/Ray pairs (medians)")
     parser.add_argument("--out", type=Path, default=Path("runs/sweep-speedup"))
     args = parser.parse_args()
     out = args.out / f"{2 * args.seeds}x{args.cycles}"
-    report = measure(args.seeds, args.cycles, args.workers, out)
+    report = measure(args.seeds, args.cycles, args.workers, args.repeats, out)
     (out / "speedup.json").write_text(json.dumps(report, indent=2))
+    serial, ray = report["serial"], report["ray"]
     print(
-        f"{report['cells']} cells of pogox run --cycles {args.cycles} --noise: "
-        f"serial {report['serial_s']:.1f} s, Ray {args.workers} workers {report['ray_s']:.1f} s: "
-        f"speed-up {report['speedup']:.2f}x (the sweeps alone, without Python's and Ray's "
-        f"start: {report['serial_sweep_s']:.1f} s and {report['ray_sweep_s']:.1f} s, "
-        f"{report['speedup_sweep']:.2f}x); rerun of the finished sweep "
-        f"{report['rerun_finished_s']:.1f} s ({report['rerun_ratio']:.2f} of the first); "
-        f"rows agree: {report['rows_agree']}; load average before {report['load_before']}, "
-        f"after {report['load_after']} on {report['cpus']} CPUs"
+        f"{report['cells']} cells of pogox run --cycles {args.cycles} --noise, median of "
+        f"{args.repeats}: serial {serial['wall_s']:.1f} s, Ray {args.workers} workers "
+        f"{ray['wall_s']:.1f} s: speed-up {report['speedup']:.2f}x (the sweeps alone, without "
+        f"Python's start and the imports: {serial['sweep_s']:.1f} s and {ray['sweep_s']:.1f} s, "
+        f"{report['speedup_sweep']:.2f}x)\n"
+        f"CPU seconds (every process): serial {serial['cpu_s']:.1f}, Ray {ray['cpu_s']:.1f} "
+        f"({report['cpu_ratio']:.2f}x); cores used: serial {serial['cores_used']:.2f}, "
+        f"Ray {ray['cores_used']:.2f}; cores the machine left idle: serial "
+        f"{serial['idle_cores']:.2f}, Ray {ray['idle_cores']:.2f}\n"
+        f"cells: serial {serial['cells_s']:.1f} s in all, Ray {ray['cells_s']:.1f} s "
+        f"({report['cell_slowdown']:.2f}x); outside the cells: serial "
+        f"{report['overhead_serial_s']:.1f} s, Ray {report['overhead_ray_s']:.1f} s per worker\n"
+        f"rerun of the finished sweep {report['rerun_finished_s']:.1f} s "
+        f"({report['rerun_ratio']:.2f} of the first); rows agree: {report['rows_agree']}; "
+        f"load average before {report['load_before']}, after {report['load_after']} "
+        f"on {report['cpus']} CPUs"
     )
     return 0 if report["rows_agree"] and not report["errors"] else 1
 

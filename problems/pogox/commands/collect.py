@@ -20,10 +20,14 @@ from problems.pogox.commands.options import (
     terrain_from_args,
 )
 from problems.pogox.data.collect import CollectionConfig, collect, default_folder
+from problems.pogox.data.dataset import PogoXDataset
 
 
-def run(args: argparse.Namespace) -> int:
-    """Handler of ``hybrid-deepc pogox collect``."""
+def collect_from_args(args: argparse.Namespace) -> tuple[PogoXDataset, Path]:
+    """The collection ``pogox collect`` makes with these options, and its folder.
+
+    Ctrl-C (:class:`KeyboardInterrupt`) keeps the finished cycles in the folder.
+    """
     terrain = terrain_from_args(args)
     config = CollectionConfig(
         cycles=args.cycles,
@@ -33,22 +37,45 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         noise=MeasurementNoise(args.noise_position, args.noise_velocity, args.noise_acceleration),
     )
-    out = Path(args.out) if args.out else default_folder(terrain.name)
-    start = time.perf_counter()
-    try:
-        dataset = collect(
-            terrain, config, out, progress=not args.no_progress, resume=not args.restart
-        )
-    except KeyboardInterrupt:
-        print(f"interrupted: the finished cycles are kept in {out}", file=sys.stderr)
-        return 130
-    elapsed = time.perf_counter() - start
+    out = collection_folder(args)
+    dataset = collect(terrain, config, out, progress=not args.no_progress, resume=not args.restart)
+    return dataset, out
+
+
+def collection_folder(args: argparse.Namespace) -> Path:
+    """The folder ``pogox collect`` writes: ``--out``, else the terrain's default folder."""
+    return Path(args.out) if args.out else default_folder(terrain_from_args(args).name)
+
+
+def summary(dataset: PogoXDataset) -> dict[str, object]:
+    """What a collection gives: cycles, samples, rate (Hz) and the apex errors (m)."""
     cycles = dataset.meta["cycles"]
     errors = np.array([c["apex"] - c["target"] for c in cycles])
+    return {
+        "terrain": dataset.terrain,
+        "cycles": len(cycles),
+        "samples": len(dataset),
+        "rate_hz": 1 / dataset.dt,
+        "apex_error_mean_m": float(errors.mean()),
+        "apex_error_max_m": float(np.abs(errors).max()),
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``hybrid-deepc pogox collect``."""
+    start = time.perf_counter()
+    try:
+        dataset, out = collect_from_args(args)
+    except KeyboardInterrupt:
+        kept = collection_folder(args)
+        print(f"interrupted: the finished cycles are kept in {kept}", file=sys.stderr)
+        return 130
+    elapsed = time.perf_counter() - start
+    report = summary(dataset)
     print(
-        f"{len(cycles)} cycles, {len(dataset)} samples at {1 / dataset.dt:.0f} Hz on "
-        f"'{terrain.name}' in {elapsed:.1f} s; apex error mean {errors.mean():+.3f} m, "
-        f"max |error| {np.abs(errors).max():.3f} m"
+        f"{report['cycles']} cycles, {report['samples']} samples at {report['rate_hz']:.0f} Hz "
+        f"on '{report['terrain']}' in {elapsed:.1f} s; apex error mean "
+        f"{report['apex_error_mean_m']:+.3f} m, max |error| {report['apex_error_max_m']:.3f} m"
     )
     print(f"dataset: {out}/ (samples.npz, samples.csv, meta.json, manifest.json)")
     return 0
