@@ -22,9 +22,11 @@ stay delivered.
 from __future__ import annotations
 
 import importlib
+import logging
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -197,7 +199,8 @@ class RayBackend:
         """
         ray = self._ray
         try:
-            ray.init(**self._options)
+            with _quiet_about_the_thread():
+                ray.init(**self._options)
             nodes = [node for node in ray.nodes() if node.get("Alive")]
             cpus = [int(node.get("Resources", {}).get("CPU", 0)) for node in nodes]
             self.node_cpus = max(cpus, default=1)
@@ -292,6 +295,25 @@ class RayBackend:
         self._ray.shutdown()
         self._stop.set()
         self._host.join()
+
+
+@contextmanager
+def _quiet_about_the_thread() -> Iterator[None]:
+    """Without Ray's warning that a thread other than the main one sets no SIGTERM handler.
+
+    The default action of SIGTERM ends this process, and Ray's local
+    processes with it, as they would end with the handler.
+    """
+
+    def not_the_note(record: logging.LogRecord) -> bool:
+        return "SIGTERM handler is not set" not in record.getMessage()
+
+    logger = logging.getLogger("ray._private.worker")
+    logger.addFilter(not_the_note)
+    try:
+        yield
+    finally:
+        logger.removeFilter(not_the_note)
 
 
 def make_backend(

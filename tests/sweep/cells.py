@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
@@ -93,3 +94,20 @@ def crash(options: Sequence[str]) -> dict[str, object]:
 
 
 CRASH = CellCommand("tests.sweep.cells", "crash", out_option=None)
+
+
+def interval(root: Path, name: str, partner: str | None, timeout_s: float) -> tuple[float, float]:
+    """A job that records when it ran: ``(start, end)`` in ``time.time()`` seconds.
+
+    With ``partner``, it waits (up to ``timeout_s``) until the partner job has
+    started too, so the two are known to have run at the same time.
+    """
+    start = time.time()
+    (root / f"{name}.started").touch()
+    if partner is not None:
+        deadline = time.monotonic() + timeout_s
+        while not (root / f"{partner}.started").exists():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{name}: {partner} did not start within {timeout_s} s")
+            time.sleep(0.01)
+    return start, time.time()

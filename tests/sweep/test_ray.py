@@ -21,7 +21,7 @@ from hybrid_deepc.sweep.engine import run_sweep
 from hybrid_deepc.sweep.grid import SweepSpec
 from hybrid_deepc.sweep.store import ResultStore, read_table
 from tests.interrupt import default_interrupt
-from tests.sweep.cells import CRASH
+from tests.sweep.cells import CRASH, interval
 
 pytestmark = pytest.mark.integration
 
@@ -135,19 +135,44 @@ def test_ctrl_c_on_ray_keeps_the_finished_rows_and_stops_ray(
     assert not left, f"Ray processes left after Ctrl-C: {left}"
 
 
-def test_a_cell_that_kills_its_worker_is_an_error_row(tmp_path: Path, ray_folder: Path) -> None:
-    backend = backends.RayBackend(num_cpus=2, temp_dir=ray_folder)
-    try:
-        spec = SweepSpec(("crash", "--root", str(tmp_path)), {"x": ("0", "1", "2", "3")})
-        outcome = run_sweep(
-            spec, tmp_path / "out", backend, progress=False, commands={"crash": CRASH}
-        )
-    finally:
-        backend.close()
+@pytest.fixture(scope="module")
+def ray_backend() -> Iterator[backends.RayBackend]:
+    """One local Ray of 2 CPUs for the tests of the backend itself."""
+    folder = Path(tempfile.mkdtemp(prefix="hdray", dir="/tmp"))
+    backend = backends.RayBackend(num_cpus=2, temp_dir=folder)
+    yield backend
+    backend.close()
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_a_cell_that_kills_its_worker_is_an_error_row(
+    tmp_path: Path, ray_backend: backends.RayBackend
+) -> None:
+    spec = SweepSpec(("crash", "--root", str(tmp_path)), {"x": ("0", "1", "2", "3")})
+    outcome = run_sweep(
+        spec, tmp_path / "out", ray_backend, progress=False, commands={"crash": CRASH}
+    )
     assert [row["status"] for row in outcome.rows] == ["ok", "error", "ok", "error"]
     assert [row.get("square") for row in outcome.rows[::2]] == [0, 4]
     assert all("Worker" in row["error"] for row in outcome.rows[1::2]), outcome.rows
     assert outcome.ran == 4 and not outcome.interrupted
+
+
+def test_a_whole_node_job_runs_alone_and_one_cpu_jobs_share_the_node(
+    tmp_path: Path, ray_backend: backends.RayBackend
+) -> None:
+    def job(name: str, partner: str | None = None, whole_node: bool = False) -> backends.Job:
+        return backends.Job(interval, (tmp_path, name, partner, 120.0), whole_node)
+
+    jobs = [job("a", "b"), job("b", "a"), job("node", whole_node=True), job("c", "d")]
+    jobs.append(job("d", "c"))
+    ran: dict[str, tuple[float, float]] = {}
+    ray_backend.run(jobs, lambda done, value: ran.update({done.args[1]: value}))
+    assert sorted(ran) == ["a", "b", "c", "d", "node"]
+    assert all(isinstance(value, tuple) for value in ran.values()), ran  # no JobFailure
+    start, end = ran.pop("node")
+    overlapping = [name for name, (s, e) in ran.items() if s < end and e > start]
+    assert not overlapping, f"{overlapping} ran beside the whole-node job"
 
 
 @pytest.mark.slow

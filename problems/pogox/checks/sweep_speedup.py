@@ -71,8 +71,7 @@ TICKS = os.sysconf("SC_CLK_TCK")
 def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> None:
     """Record the CPU seconds (user + system) and the names of ``root`` and every process under it.
 
-    A name is the process's command line, cut to its program (Ray's workers
-    name themselves ``ray::<what they run>``).
+    A process's name is the last :func:`program_name` of its command line.
     """
     parents: dict[int, int] = {}
     times: dict[int, float] = {}
@@ -97,10 +96,23 @@ def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> Non
             words = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        program = [Path(w.decode()).name for w in words[:3] if w and not w.startswith(b"-")]
-        if not program:  # a process that has ended
-            continue
-        names[pid] = " ".join(program[1:] if program[0].startswith("python") else program[:1])
+        name = program_name(words)
+        if name != "?" or pid not in names:  # an ended process has no command line
+            names[pid] = name
+
+
+def program_name(words: list[bytes]) -> str:
+    """What a command line runs: a Python program's script or module, else the program.
+
+    Ray's workers name themselves ``ray::<class>[.<method running>]``: the method is dropped.
+    """
+    program = [w.decode(errors="replace") for w in words if w]
+    if not program:
+        return "?"
+    if not Path(program[0]).name.startswith("python"):
+        return Path(program[0]).name.split(".")[0]
+    rest = [w for w in program[1:] if not w.startswith("-")]
+    return "python -c" if "-c" in program[1:2] else Path(rest[0]).name if rest else "python"
 
 
 def timed(arguments: list[str]) -> dict[str, Any]:
