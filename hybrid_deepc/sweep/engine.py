@@ -168,10 +168,15 @@ def _threads(whole_node: bool) -> contextlib.AbstractContextManager[object]:
 
 
 def execute_shared(work: SharedWork, cwd: str) -> str:
-    """Produce one shared item where this function is called; the error text, empty if none."""
+    """Produce one shared item where this function is called; the error text, empty if none.
+
+    On one BLAS thread, as a one-CPU cell: the product is the same bit for bit
+    whichever process makes it (this one while Ray starts, or a worker).
+    """
     os.chdir(cwd)
     try:
-        produce(work)
+        with _threads(False):
+            produce(work)
     except Exception as failure:
         return error_text(failure)
     return ""

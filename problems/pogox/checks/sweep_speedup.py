@@ -7,15 +7,23 @@
 
 The sweep is ``pogox run --cycles C --noise`` over controller (dapc, sd-mpc)
 x seed (0 .. S-1). The shared work (the mattress dataset and its plans) is
-made first and not timed. Then the same cells run as two ``hybrid-deepc
-sweep`` commands, each in a fresh process (``--force``: every cell runs),
-serially and on a local Ray of ``--workers`` CPUs, and the finished serial
-sweep once more (every cell skipped). Printed: each command's wall time
-(Python's start, the imports and Ray's start-up included) and the sweep's own
-(as its summary line says), the speed-ups, the rerun's share of the first
-run, the load average before and after, and whether the rows agree (the
+made first and not timed. Then the same cells run as ``hybrid-deepc sweep``
+commands, each in a fresh process (``--force``: every cell runs), serially
+and on a local Ray of ``--workers`` CPUs, alternately ``--repeats`` times
+(medians), and the finished serial sweep once more (every cell skipped). Each
+timed sweep starts alike: its shared stage finds the caches valid.
+
+Printed: each command's wall time (Python's start, the imports and Ray's
+start-up included) and the sweep's own (as its summary line says), the
+speed-ups; the CPU seconds of every process of each command (Ray's own
+processes and workers included) and their ratio, the cores each command got
+(CPU / wall) and the cores the rest of the machine left idle (on a machine
+loaded by others, a command gets a share of the cores, not the cores); the
+cells' own seconds summed (each row's ``wall_s``) and the seconds each
+command spent outside its cells (per worker on Ray); the rerun's share of the
+first run, the load average before and after, and whether the rows agree (the
 deterministic columns, bit for bit). Written to ``--out``: ``speedup.json``
-(with the two commands) and the two result folders.
+(every run, the CPU seconds by process, the commands) and the result folders.
 """
 
 from __future__ import annotations
