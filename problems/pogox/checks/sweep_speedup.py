@@ -76,21 +76,28 @@ SAMPLE_S = 0.2
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
-def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> None:
+def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> int:
     """Record the CPU seconds (user + system) and the names of ``root`` and every process under it.
 
     A process's name is the last :func:`program_name` of its command line.
+    Returns how many other scheduling groups have a process running now: with
+    the kernel's autogroups (``/proc/sys/kernel/sched_autogroup_enabled``) each
+    session gets a fair share of the cores however many processes it runs, and
+    Ray's workers are in the sweep's session.
     """
     parents: dict[int, int] = {}
     times: dict[int, float] = {}
+    running: set[str] = set()
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
             stat = (entry / "stat").read_text()
+            fields = stat[stat.rindex(")") + 2 :].split()
+            group = (entry / "autogroup").read_text().split() if fields[0] == "R" else []
+            running.update(group[:1])  # a kernel thread has none
         except OSError:
             continue
-        fields = stat[stat.rindex(")") + 2 :].split()
         parents[int(entry.name)] = int(fields[1])
         times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / TICKS
     tree, grew = {root}, True
@@ -107,6 +114,11 @@ def cpu_of_tree(root: int, seen: dict[int, float], names: dict[int, str]) -> Non
         name = program_name(words)
         if name != "?" or pid not in names:  # an ended process has no command line
             names[pid] = name
+    try:
+        ours = Path(f"/proc/{root}/autogroup").read_text().split()[0]
+    except OSError:
+        ours = ""
+    return len(running - {ours, Path("/proc/self/autogroup").read_text().split()[0]})
 
 
 def program_name(words: list[bytes]) -> str:
@@ -130,8 +142,9 @@ def timed(arguments: list[str]) -> dict[str, Any]:
     what its summary line says: after Python's start and the imports), the CPU
     seconds of the command and every process under it (``cpu_s``: Ray's
     processes and workers included; sampled every :data:`SAMPLE_S`, so up to
-    that much of each process's last CPU time is missed) and the cores the rest of the machine
-    left idle meanwhile (``idle_cores``).
+    that much of each process's last CPU time is missed), the cores the rest of
+    the machine left idle meanwhile (``idle_cores``) and the median number of
+    other sessions with a process running (``other_sessions_running``).
     """
     seen: dict[int, float] = {}
     names: dict[int, str] = {}
@@ -146,9 +159,15 @@ def timed(arguments: list[str]) -> dict[str, Any]:
     lines: list[str] = []
     reader = threading.Thread(target=lambda: lines.extend(process.stderr or ()), daemon=True)
     reader.start()
-    while process.poll() is None:
-        cpu_of_tree(process.pid, seen, names)
-        time.sleep(SAMPLE_S)
+    others: list[int] = []
+    try:
+        while process.poll() is None:
+            others.append(cpu_of_tree(process.pid, seen, names))
+            time.sleep(SAMPLE_S)
+    finally:
+        if process.poll() is None:  # the measurement failed: stop the command too
+            process.kill()
+            process.wait()
     wall = time.perf_counter() - start
     idle_cores = (idle_s() - idle) / wall
     reader.join()
@@ -162,6 +181,7 @@ def timed(arguments: list[str]) -> dict[str, Any]:
         "cpu_s": sum(seen.values()),
         "idle_cores": idle_cores,
         "cores_used": sum(seen.values()) / wall,
+        "other_sessions_running": statistics.median(others) if others else 0.0,
         "cpu_by_process": by_name(seen, names),
     }
 
@@ -259,7 +279,9 @@ def main() -> int:
         f"CPU seconds (every process): serial {serial['cpu_s']:.1f}, Ray {ray['cpu_s']:.1f} "
         f"({report['cpu_ratio']:.2f}x); cores used: serial {serial['cores_used']:.2f}, "
         f"Ray {ray['cores_used']:.2f}; cores the machine left idle: serial "
-        f"{serial['idle_cores']:.2f}, Ray {ray['idle_cores']:.2f}\n"
+        f"{serial['idle_cores']:.2f}, Ray {ray['idle_cores']:.2f}; other sessions running "
+        f"(median): serial {serial['other_sessions_running']:.0f}, "
+        f"Ray {ray['other_sessions_running']:.0f}\n"
         f"cells: serial {serial['cells_s']:.1f} s in all, Ray {ray['cells_s']:.1f} s "
         f"({report['cell_slowdown']:.2f}x); outside the cells: serial "
         f"{report['overhead_serial_s']:.1f} s, Ray {report['overhead_ray_s']:.1f} s per worker\n"
