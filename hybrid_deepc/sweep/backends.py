@@ -185,8 +185,7 @@ class RayBackend:
         self._started = threading.Event()
         self._stop = threading.Event()
         self._failure: BaseException | None = None
-        #: CPUs of the largest node; jobs in flight at most (known once started).
-        self.node_cpus = 1
+        #: Workers: jobs in flight at most (known once started).
         self.capacity = 1
         self._host = threading.Thread(target=self._host_ray, name="ray-start", daemon=True)
         self._host.start()
@@ -201,9 +200,6 @@ class RayBackend:
         try:
             with _quiet_about_the_thread():
                 ray.init(**self._options)
-            nodes = [node for node in ray.nodes() if node.get("Alive")]
-            cpus = [int(node.get("Resources", {}).get("CPU", 0)) for node in nodes]
-            self.node_cpus = max(cpus, default=1)
             total = int(ray.cluster_resources().get("CPU", 1))
             self.capacity = max(1, min(total, self._num_cpus) if self._num_cpus else total)
             # a job that crashes its worker is a failure, not retried: a cell runs once
@@ -237,9 +233,15 @@ class RayBackend:
         return self._slots
 
     def _node(self, slot: _Slot) -> str:
-        """The node ``slot``'s worker runs on (waits for its imports)."""
+        """The node ``slot``'s worker runs on (waits for its imports; ``""`` if it died).
+
+        A dead worker's next job fails as any job on a dead worker does.
+        """
         if slot.node is None:
-            slot.node = self._ray.get(slot.node_ref)
+            try:
+                slot.node = str(self._ray.get(slot.node_ref))
+            except self._ray.exceptions.RayError:
+                slot.node = ""
         return slot.node
 
     def _free(self, job: Job, pool: list[_Slot], reserved: set[str]) -> _Slot | None:
@@ -274,7 +276,8 @@ class RayBackend:
                 done, _ = ray.wait(list(in_flight), num_returns=1, timeout=POLL_S)
                 for reference in done:
                     job, slot, node = in_flight.pop(reference)
-                    reserved.discard(node)
+                    if node is not None:
+                        reserved.discard(node)
                     slot.busy = False
                     try:
                         value = ray.get(reference)
