@@ -23,13 +23,9 @@ from problems.pogox.data.collect import CollectionConfig, collect, default_folde
 from problems.pogox.data.dataset import PogoXDataset
 
 
-def collect_from_args(args: argparse.Namespace) -> tuple[PogoXDataset, Path]:
-    """The collection ``pogox collect`` makes with these options, and its folder.
-
-    Ctrl-C (:class:`KeyboardInterrupt`) keeps the finished cycles in the folder.
-    """
-    terrain = terrain_from_args(args)
-    config = CollectionConfig(
+def collection_config(args: argparse.Namespace) -> CollectionConfig:
+    """What ``pogox collect`` collects with these options."""
+    return CollectionConfig(
         cycles=args.cycles,
         heights=parse_heights(args.heights),
         height_step=args.height_step,
@@ -37,14 +33,29 @@ def collect_from_args(args: argparse.Namespace) -> tuple[PogoXDataset, Path]:
         seed=args.seed,
         noise=MeasurementNoise(args.noise_position, args.noise_velocity, args.noise_acceleration),
     )
-    out = collection_folder(args)
-    dataset = collect(terrain, config, out, progress=not args.no_progress, resume=not args.restart)
-    return dataset, out
 
 
 def collection_folder(args: argparse.Namespace) -> Path:
-    """The folder ``pogox collect`` writes: ``--out``, else the terrain's default folder."""
-    return Path(args.out) if args.out else default_folder(terrain_from_args(args).name)
+    """The folder ``pogox collect`` writes: ``--out``, else the default folder of its settings."""
+    if args.out:
+        return Path(args.out)
+    return default_folder(terrain_from_args(args), collection_config(args))
+
+
+def collect_from_args(args: argparse.Namespace) -> tuple[PogoXDataset, Path]:
+    """The collection ``pogox collect`` makes with these options, and its folder.
+
+    Ctrl-C (:class:`KeyboardInterrupt`) keeps the finished cycles in the folder.
+    """
+    out = collection_folder(args)
+    dataset = collect(
+        terrain_from_args(args),
+        collection_config(args),
+        out,
+        progress=not args.no_progress,
+        resume=not args.restart,
+    )
+    return dataset, out
 
 
 def summary(dataset: PogoXDataset) -> dict[str, object]:
@@ -97,7 +108,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--noise-acceleration", type=float, default=0.0, help="accelerometer noise std (m/s^2)"
     )
-    parser.add_argument("--out", help="dataset folder (default runs/pogox/<terrain>)")
+    parser.add_argument(
+        "--out",
+        help="dataset folder (default runs/pogox/<terrain>/<key>, <key> the fingerprint of "
+        "every setting that changes the data)",
+    )
     parser.add_argument(
         "--restart",
         action="store_true",
