@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
 
+from hybrid_deepc.cli import main
 from hybrid_deepc.sweep.shared import unique
 from problems.pogox.data.collect import CollectionConfig, collect, collection_key
 from problems.pogox.data.dataset import load_dataset
@@ -58,3 +60,23 @@ def test_a_plan_from_named_data_is_keyed_by_its_settings(
     (plans,) = run_shared(["--terrain", "rigid", "--data", str(data)])
     key = load_dataset(data).settings_key
     assert plans.target == tmp_path / "runs" / "pogox-plan" / "rigid" / key / "apex-1.30"
+
+
+def test_a_collect_sweep_gives_each_seed_the_collection_of_the_library(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    arguments = ["sweep", "--backend", "serial", "--out", str(out), "--json", "--no-progress"]
+    arguments += ["--grid", "seed=0,1", "--", "pogox", "collect", "--terrain", "mattress"]
+    assert main([*arguments, "--cycles", "1", "--heights", "1.2"]) == 0, capsys.readouterr().err
+    rows = json.loads(capsys.readouterr().out)
+    assert [(row["seed"], row["status"]) for row in rows] == [(0, "ok"), (1, "ok")]
+    for row in rows:
+        config = CollectionConfig(cycles=1, heights=(1.2, 1.2), seed=row["seed"])
+        reference = collect(
+            make_terrain("mattress"), config, tmp_path / f"ref{row['seed']}", progress=False
+        )
+        cycle = reference.meta["cycles"][0]
+        assert (row["cycles"], row["samples"]) == (1, len(reference))
+        assert row["apex_error_mean_m"] == cycle["apex"] - cycle["target"]
+    assert rows[0]["apex_error_mean_m"] != rows[1]["apex_error_mean_m"]  # the seeds' jitters differ

@@ -29,13 +29,15 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
-from bayes_opt import BayesianOptimization, acquisition
 from tqdm import tqdm
 
 from problems.pogox.types import PogoXError
+
+if TYPE_CHECKING:
+    from bayes_opt import BayesianOptimization
 
 
 @dataclass(frozen=True)
@@ -159,6 +161,10 @@ def bayesian_search(
     -------
     SearchResult
     """
+    # imported here: a run that reads a cached plan (a sweep's cell) never needs it, and it
+    # pulls in scikit-learn (about half of the command's import time)
+    from bayes_opt import BayesianOptimization, acquisition
+
     check_n2_range(low, high)
     size = high - low + 1
     budget = min(budget, size)
@@ -198,6 +204,8 @@ def bayesian_search(
 
 def _best_unevaluated(optimizer: BayesianOptimization, low: int, high: int, done: set[int]) -> int:
     """The unevaluated ``N2`` of largest expected improvement under the optimizer's GP."""
+    from bayes_opt import acquisition  # imported by the search that calls this
+
     candidates = [n2 for n2 in range(low, high + 1) if n2 not in done]
     # bayes_opt annotates predict without overloads; with return_std it returns (mean, std)
     mean, std = cast(
