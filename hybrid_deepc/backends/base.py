@@ -131,6 +131,7 @@ class QPBackend(ABC):
         self.n = 0
         self.m = 0
         self.P: sp.csc_matrix | None = None
+        self._A_pattern: tuple[np.ndarray, np.ndarray] = (np.zeros(1), np.zeros(0))
         self._q = np.empty(0)
         self._call_s = 0.0
 
@@ -184,6 +185,7 @@ class QPBackend(ABC):
             self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
         self.P = P
+        self._A_pattern = (A.indptr.copy(), A.indices.copy())
         self._P_product = evaluation_copy(P)
         self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
         self._curvature = curvature if self._keeps_residual_data() else None
@@ -227,6 +229,53 @@ class QPBackend(ABC):
         self._keep_bounds(l, u)
         if self.n:
             self._update(self._q, l, u)
+
+    def update_matrix(
+        self, A: sp.spmatrix | FloatArray, q: FloatArray, l: FloatArray, u: FloatArray
+    ) -> None:
+        """Replace the values of ``A`` (its sparsity pattern as at setup) and the vectors.
+
+        Backends with a native matrix update (OSQP, PIQP) change the values
+        in place; the others set up again (``setup_calls`` grows by one).
+        After it, :meth:`layout` may have changed (DAQP derives it from ``A``).
+
+        Parameters
+        ----------
+        A : sparse or dense, shape (m, n)
+            The same pattern (stored entries, explicit zeros included) as at
+            setup; a dense ``A`` has the pattern of its non-zeros.
+        q : numpy.ndarray, shape (n,)
+        l, u : numpy.ndarray, shape (m,)
+
+        Raises
+        ------
+        BackendError
+            Before setup, on a malformed matrix or vectors, or another
+            pattern (the backend is left unchanged).
+        """
+        if self.P is None:
+            raise BackendError(f"backend '{self.name}': call setup() before update_matrix()")
+        A = check_matrix("A", A, (self.m, self.n))
+        indptr, indices = self._A_pattern
+        if not (np.array_equal(A.indptr, indptr) and np.array_equal(A.indices, indices)):
+            raise BackendError(
+                f"matrix 'A' must keep the sparsity pattern of setup ({indices.size} stored "
+                f"entries), got {A.nnz} entries or other positions"
+            )
+        q, l, u = check_vectors(q, l, u, self.n, self.m)
+        if not self.n:
+            self.update(q, l, u, validate=False)
+            return
+        self._update_matrix(A, q, l, u)
+
+    def _update_matrix(self, A: sp.csc_matrix, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        """Solver-specific matrix update on validated input; here: set up again."""
+        assert self.P is not None
+        self.setup(self.P, q, A, l, u)
+
+    def _matrix_replaced(self, A: sp.csc_matrix) -> None:
+        """Keep what the residual checks read of a new ``A`` (native matrix updates)."""
+        self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
 
     def layout(self) -> tuple[IntArray, FloatArray]:
         """Where the solver's own vectors come from, for :meth:`update_vectors`.

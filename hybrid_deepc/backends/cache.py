@@ -58,6 +58,13 @@ class PatternCache(Generic[Entry]):
         """Every instance kept, least recently used first."""
         return list(self._entries.values())
 
+    def items(self) -> list[tuple[NDArray[np.int64], Entry]]:
+        """Every ``int64`` pattern (a copy) and its instance, least recently used first."""
+        return [
+            (np.frombuffer(key, dtype=np.int64).copy(), entry)
+            for key, entry in self._entries.items()
+        ]
+
     def lookup(self, pattern: NDArray[np.integer]) -> Entry | None:
         """The instance set up for ``pattern``, or ``None``."""
         key = pattern.tobytes()

@@ -1,6 +1,8 @@
 """OSQP backend: ADMM, native vector updates and warm starts.
 
-Setup: once per :meth:`OsqpBackend.setup` (one KKT factorisation). Row types
+Setup: once per :meth:`OsqpBackend.setup` (one KKT factorisation); new
+values of ``A`` on its pattern (:meth:`~hybrid_deepc.backends.QPBackend.update_matrix`)
+go in place (``update_data_mat``, a refactorisation, no setup). Row types
 may change freely between updates: OSQP takes ``l``/``u`` with infinite entries
 as they are, so equality, inequality and free rows are switched by
 ``update(l=..., u=...)`` alone and ``setup_calls`` stays 1.
@@ -144,6 +146,13 @@ class OsqpBackend(QPBackend):
         self._u = np.minimum(u, self._infinity)
         self._solver = interface._solver
         self.setup_calls += 1
+
+    def _update_matrix(self, A: sp.csc_matrix, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        """New values of ``A`` in place (``update_data_mat``: OSQP refactors its KKT matrix)."""
+        self._call(self._solver.update_data_mat, P_x=None, P_i=None, A_x=A.data, A_i=None)
+        self._A = A
+        self._matrix_replaced(A)
+        self.update(q, l, u, validate=False)
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         np.maximum(l, -self._infinity, out=self._l)

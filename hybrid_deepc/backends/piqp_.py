@@ -8,7 +8,9 @@ left out of ``G``: PIQP zeroes the ``G`` rows whose two bounds are infinite
 (and warns on every update), after which that row can no longer be switched
 back on. Setup: once per distinct pattern of free and equality rows (a
 :class:`~hybrid_deepc.backends.pattern_cached.PatternCachedBackend`); within a pattern
-``update(c=, b=, h_l=, h_u=)`` only. (Equalities as ``h_l == h_u`` in ``G``
+``update(c=, b=, h_l=, h_u=)`` only; new values of ``A`` on its pattern
+(:meth:`~hybrid_deepc.backends.QPBackend.update_matrix`) go into every kept
+instance in place (``update(A=, G=)``). (Equalities as ``h_l == h_u`` in ``G``
 also converge, but PIQP's documented place for them is ``A``.)
 
 Defaults (:data:`DEFAULTS`): ``eps_abs`` 1e-8, ``eps_rel`` 1e-9 and the
@@ -133,6 +135,19 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         self._call(solver.setup, self._P_triu, q, **matrices, **instance.fill(l, u))
         self.setup_calls += 1
         return instance
+
+    def _update_matrix(self, A: sp.csc_matrix, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
+        """New values of ``A`` in every kept instance (``update(A=, G=)``), then the vectors."""
+        self._A_rows = A.tocsr()
+        for instance in self._cache.values():
+            matrices = {}
+            if instance.eq.size:
+                matrices["A"] = self._A_rows[instance.eq].tocsc()
+            if instance.ineq.size:
+                matrices["G"] = self._A_rows[instance.ineq].tocsc()
+            self._call(instance.solver.update, **matrices)
+        self._matrix_replaced(A)
+        self.update(q, l, u, validate=False)
 
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         self._call(entry.solver.update, c=q, **entry.fill(l, u))

@@ -123,10 +123,14 @@ class Scaling:
     def scale_matrices(
         self, P: sp.csc_matrix, A: sp.csc_matrix
     ) -> tuple[sp.csc_matrix, sp.csc_matrix]:
-        """``c D P D`` and ``E A D``, same sparsity as given."""
-        D = sp.diags(self.variables)
-        P_hat = sp.csc_matrix(D @ P @ D * self.cost)
-        A_hat = sp.csc_matrix(sp.diags(self.rows) @ A @ D)
+        """``c D P D`` and ``E A D``, the same pattern as given (explicit zeros kept).
+
+        The entries are scaled in place of a copy, so the pattern a solver is
+        set up with does not depend on the values (a data block's rows keep
+        their reserved entries, :mod:`hybrid_deepc.compile.data_rows`).
+        """
+        P_hat = _scaled_entries(P, self.variables, self.variables, self.cost)
+        A_hat = _scaled_entries(A, self.rows, self.variables, 1.0)
         return P_hat, A_hat
 
     def scale_cost_map(
@@ -141,6 +145,16 @@ class Scaling:
     ) -> tuple[FloatArray, sp.csr_matrix]:
         """``E b0`` and ``E B_theta`` for a bound and its map (infinite entries stay infinite)."""
         return b0 * self.rows, sp.csr_matrix(sp.diags(self.rows) @ B_theta)
+
+
+def _scaled_entries(
+    matrix: sp.spmatrix, rows: FloatArray, columns: FloatArray, factor: float
+) -> sp.csc_matrix:
+    """``factor * diag(rows) @ matrix @ diag(columns)`` as CSC on ``matrix``'s own pattern."""
+    scaled = sp.csc_matrix(matrix, dtype=float, copy=True)
+    entry_columns = np.repeat(np.arange(scaled.shape[1]), np.diff(scaled.indptr))
+    scaled.data *= rows[scaled.indices] * columns[entry_columns] * factor
+    return scaled
 
 
 def _column_norms(matrix: sp.spmatrix, n: int) -> FloatArray:

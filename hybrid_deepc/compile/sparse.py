@@ -22,13 +22,14 @@ constant vectors (with their ``±inf`` entries). The condensed form builds its m
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from hybrid_deepc.arrays import FloatArray, IntArray
+from hybrid_deepc.compile.data_rows import DataRows
 from hybrid_deepc.compile.scaling import (
     SCALING_MODES,
     Scaling,
@@ -36,10 +37,11 @@ from hybrid_deepc.compile.scaling import (
     scaling_for,
     signal_magnitudes,
 )
-from hybrid_deepc.errors import HybridDeepcError
+from hybrid_deepc.errors import HybridDeepcError, PredictorError
 from hybrid_deepc.model.expressions import ModelError, pad_columns
 from hybrid_deepc.model.problem import HybridMPC
 from hybrid_deepc.numerics import all_finite, evaluation_copy
+from hybrid_deepc.predictors.affine import AffinePredictor
 from hybrid_deepc.validation import real_array
 
 
@@ -278,6 +280,9 @@ class CompiledQP:
         ``state``, ``input``, ``auxiliary`` or ``variable`` for each signal.
     modes : tuple of str
     horizon : int
+    data_rows : dict of str to DataRows
+        The rows of each data-augmented block and how they follow its
+        predictor (:meth:`with_predictor`).
     scaling : Scaling or None
         How ``P``, ``A`` and the vector maps were scaled
         (:mod:`hybrid_deepc.compile.scaling`): the QP's decision vector is then
@@ -309,6 +314,7 @@ class CompiledQP:
     modes: tuple[str, ...]
     horizon: int
     scaling: Scaling | None = None
+    data_rows: dict[str, DataRows] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         # one stacked map for q, l, u shared by every schedule: a single product per step
@@ -478,6 +484,66 @@ class CompiledQP:
         original = replace(self, scaling=None).scaled(self.scaling.inverse())
         return replace(original, scaling=None)
 
+    def with_predictor(self, block: str, predictor: AffinePredictor) -> CompiledQP:
+        """This QP with data block ``block``'s predictor replaced (same pattern of ``A``).
+
+        Only the block's rows change: their values in ``A`` (on the pattern
+        kept for the predictor's structure, :mod:`hybrid_deepc.compile.data_rows`),
+        their parameter maps in ``L_theta``, ``U_theta`` (the history term)
+        and their constant bounds in ``l0``, ``u0`` (the offset and constant
+        parts), all scaled by this QP's :attr:`scaling`, which is kept (a QP
+        compiled from scratch with ``"equilibrate"`` may scale differently;
+        its solutions are the same). ``P``, ``q`` and everything else are shared.
+
+        Parameters
+        ----------
+        block : str
+            Name of a block declared with
+            :meth:`~hybrid_deepc.model.HybridMPC.data_dynamics`.
+        predictor : AffinePredictor
+            Same ``m, p, t_ini, horizon``; zero wherever the block's compiled
+            structure is.
+
+        Returns
+        -------
+        CompiledQP
+            A new compiled QP (this one is unchanged).
+
+        Raises
+        ------
+        PredictorError
+            On an unknown block, or a predictor of another layout or shape,
+            with a non-finite entry, or non-zero outside the structure (naming
+            the block and the shape or entry).
+        """
+        rows = self.data_rows.get(block)
+        if rows is None:
+            raise PredictorError(
+                f"unknown data block '{block}'; data blocks: {sorted(self.data_rows)}"
+            )
+        values, Theta, c = rows.evaluate(rows.check(predictor))
+        span = rows.rows
+        # the block's rows are the equality ``output - prediction == 0``: l = u = -c - Theta theta
+        bounds, maps = -c, -Theta
+        A = self.A.copy()
+        if self.scaling is not None:
+            factors = self.scaling.rows[span]
+            values = values * factors[rows.entry_rows] * self.scaling.variables[rows.entry_columns]
+            bounds, maps = bounds * factors, maps * factors[:, None]
+        A.data[rows.positions] = values
+        l0, u0 = self.l0.copy(), self.u0.copy()
+        l0[span] = bounds
+        u0[span] = bounds
+        return replace(
+            self,
+            A=A,
+            l0=l0,
+            u0=u0,
+            L_theta=_with_rows(self.L_theta, span, sp.csr_matrix(maps)),
+            U_theta=_with_rows(self.U_theta, span, sp.csr_matrix(maps)),
+            data_rows={**self.data_rows, block: rows.with_predictor(predictor)},
+        )
+
     def objective_constant(self, theta: FloatArray) -> float:
         """The part of the cost that does not depend on ``x``."""
         v = self._cost_map @ theta + self.cost_r0
@@ -528,6 +594,13 @@ class CompiledQP:
         }
 
 
+def _with_rows(matrix: sp.csr_matrix, rows: slice, block: sp.csr_matrix) -> sp.csr_matrix:
+    """``matrix`` with its ``rows`` replaced by ``block``."""
+    return sp.csr_matrix(
+        sp.vstack([matrix[: rows.start], block, matrix[rows.stop :]], format="csr")
+    )
+
+
 def _checked_parameter(name: str, block: Block, value: ArrayLike) -> FloatArray:
     """``value`` of parameter ``name`` checked (shape, finiteness) and flattened (time-major)."""
     array = real_array(value, f"parameter '{name}'", ParameterError)
@@ -576,16 +649,26 @@ def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> Com
     constraints: dict[str, Block] = {}
     row = 0
     equality = []
+    data_rows: dict[str, DataRows] = {}
+    data_constraints = {id(block.constraint): block for block in problem.data_blocks}
     for block in problem.constraints:
         expr = block.expr
-        X, Theta = pad_columns(expr.X, n), pad_columns(expr.Theta, n_theta)
+        data_block = data_constraints.get(id(block))
+        if data_block is None:
+            X, Theta = pad_columns(expr.X, n), pad_columns(expr.Theta, n_theta)
+            c = expr.c
+        else:  # on the pattern of its predictor's structure, as every later update
+            rows_of = DataRows.of(data_block, row, n, n_theta)
+            values, Theta_dense, c = rows_of.evaluate(data_block.predictor)
+            X, Theta = rows_of.matrix(values, n), sp.csr_matrix(Theta_dense)
+            data_rows[data_block.name] = rows_of
         A_blocks.append(X)
         finite_lower = np.isfinite(block.lower)
         finite_upper = np.isfinite(block.upper)
         L_blocks.append(-sp.diags(finite_lower.astype(float)) @ Theta)
         U_blocks.append(-sp.diags(finite_upper.astype(float)) @ Theta)
-        l0.append(np.where(finite_lower, block.lower - expr.c, -np.inf))
-        u0.append(np.where(finite_upper, block.upper - expr.c, np.inf))
+        l0.append(np.where(finite_lower, block.lower - c, -np.inf))
+        u0.append(np.where(finite_upper, block.upper - c, np.inf))
         equality.append(block.lower == block.upper)
         constraints[block.name] = Block(slice(row, row + expr.size), expr.shape)
         if block.modes is not None:
@@ -637,9 +720,10 @@ def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> Com
         for name, parameter in problem.parameters.items()
     }
     empty_rows = np.zeros(0, dtype=np.int64)
+    A = sp.csc_matrix(sp.vstack(A_blocks, format="csr")) if A_blocks else sp.csc_matrix((0, n))
     compiled = CompiledQP(
         P=sp.csc_matrix(P),
-        A=sp.csc_matrix(sp.vstack(A_blocks)) if A_blocks else sp.csc_matrix((0, n)),
+        A=A,
         q0=q0,
         l0=np.concatenate(l0) if l0 else np.zeros(0),
         u0=np.concatenate(u0) if u0 else np.zeros(0),
@@ -665,6 +749,7 @@ def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> Com
         variable_kinds={name: signal.kind for name, signal in problem.signals.items()},
         modes=problem.modes,
         horizon=problem.horizon,
+        data_rows={name: rows.located(A) for name, rows in data_rows.items()},
     )
     chosen = scaling_for(scaling, compiled.P, compiled.A, signal_magnitudes(problem))
     return compiled if chosen is None else compiled.scaled(chosen)

@@ -41,7 +41,7 @@ import time
 import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Literal
 
@@ -53,8 +53,9 @@ from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
-from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
+from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError, VectorMap
 from hybrid_deepc.control.plan import StepPlan
+from hybrid_deepc.predictors.affine import AffinePredictor
 
 Form = Literal["auto", "sparse", "condensed"]
 
@@ -385,6 +386,78 @@ class MPCSolver:
         self._unset.discard(name)
         return self.theta[block.indices].reshape(block.shape)
 
+    # -- predictors ----------------------------------------------------------------------
+
+    def update_predictor(self, block: str, predictor: AffinePredictor) -> None:
+        """Replace the predictor of data block ``block`` without recompiling.
+
+        The compiled QP's block rows take the new values
+        (:meth:`CompiledQP.with_predictor <hybrid_deepc.compile.CompiledQP.with_predictor>`:
+        the history term and the offset reach the vector maps, ``G_future``
+        the values of ``A`` on its fixed pattern). Then every schedule kept
+        follows. Sparse form: the backend gets the new ``A``
+        (:meth:`QPBackend.update_matrix <hybrid_deepc.backends.QPBackend.update_matrix>`:
+        OSQP and PIQP in place, the others set up again) and each kept
+        schedule a new plan from its new vector map. Condensed form: each kept
+        (prepared or seen) schedule is condensed again and a new backend set
+        up on it; schedules still condensing in the background are waited
+        for first. Warm starts survive where the backend keeps them (OSQP).
+
+        The backends get their first vectors from the current parameter
+        values (as :meth:`prepare` does).
+
+        Parameters
+        ----------
+        block : str
+            Name of a block declared with
+            :meth:`~hybrid_deepc.model.HybridMPC.data_dynamics`.
+        predictor : AffinePredictor
+            Same ``m, p, t_ini, horizon`` as the block's; zero wherever the
+            compiled structure is (a dense ``G`` for the Hankel predictors,
+            the diagonal blocks for a :class:`~hybrid_deepc.predictors.StaticLaw`).
+
+        Raises
+        ------
+        PredictorError
+            On an unknown block, a predictor of another layout or shape, with
+            a non-finite entry or outside the structure (naming the block and
+            the shape or entry).
+        ParameterError
+            When the current parameter values hold a non-finite value.
+
+        Any raise leaves the solver as it was.
+        """
+        compiled = self.compiled.with_predictor(block, predictor)
+        for key, future in list(self._pending.items()):  # condensations of the old QP
+            self._store(np.frombuffer(key, dtype=np.int64).copy(), future.result())
+            del self._pending[key]
+        condenser = None
+        condensed: list[tuple[IntArray, _Scheduled]] = []
+        if self.form == "condensed":
+            condenser = Condenser(compiled)
+            for codes, entry in self._cache.items():
+                kept = entry.backend if self._given_instance else None
+                condensed.append(
+                    (codes, self._condensed_entry(codes, self.theta, 0, False, condenser, kept))
+                )
+        if self._sparse_backend is not None:  # in place: after everything else that may raise
+            recent = self._sparse_entries.items() or self._cache.items()
+            vector_map = compiled.vector_map(recent[-1][0])
+            q, l, u = vector_map.vectors(vector_map.products(self.theta))
+            self._sparse_backend.update_matrix(compiled.A, q, l, u)
+        self.compiled, self._condenser = compiled, condenser
+        for codes, entry in condensed:
+            self._cache.store(codes, replace(entry, key=self._next_key()))
+        sparse_caches = [self._sparse_entries] + ([self._cache] if self.form == "sparse" else [])
+        for cache in sparse_caches:
+            for codes, _ in cache.items():
+                cache.store(codes, self._sparse_plan(codes))
+
+    def _next_key(self) -> int:
+        """A new key for a schedule's vectors (:meth:`QPBackend.update_vectors`)."""
+        self._keys += 1
+        return self._keys
+
     # -- solving -----------------------------------------------------------------------
 
     def prepare(self, schedules: Sequence[Sequence[str] | Sequence[int] | IntArray]) -> None:
@@ -547,26 +620,42 @@ class MPCSolver:
                 self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
         else:
             self._sparse_backend.update(q, l, u)
+        return self._sparse_plan(codes, vector_map)
+
+    def _sparse_plan(self, codes: IntArray, vector_map: VectorMap | None = None) -> _Scheduled:
+        """The sparse-form entry of ``codes`` on the shared backend as it is set up now."""
         backend = self._sparse_backend
-        self._keys += 1
+        assert backend is not None
+        vector_map = vector_map or self.compiled.vector_map(codes)
         return _Scheduled(
-            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._keys
+            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._next_key()
         )
 
     def _condensed_entry(
-        self, codes: IntArray, theta: FloatArray, key: int, reuse: bool
+        self,
+        codes: IntArray,
+        theta: FloatArray,
+        key: int,
+        reuse: bool,
+        condenser: Condenser | None = None,
+        backend: QPBackend | None = None,
     ) -> _Scheduled:
         """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
 
         ``reuse``: take the kept backend instance if there is one (not from a
-        worker thread, which only makes new ones).
+        worker thread, which only makes new ones). ``condenser``: another
+        QP's (default: this solver's). ``backend``: set this one up again.
         """
-        if self._condenser is None:
-            self._condenser = Condenser(self.compiled)
-        condensed = self._condenser.condense(codes)
+        if condenser is None:
+            if self._condenser is None:
+                self._condenser = Condenser(self.compiled)
+            condenser = self._condenser
+        condensed = condenser.condense(codes)
         vector_map = condensed.vector_map
         f, lo, hi = vector_map.vectors(vector_map.products(theta))
-        if reuse:
+        if backend is not None:
+            backend.setup(condensed.H, f, condensed.G, lo, hi)
+        elif reuse:
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi)
         else:
             backend = make_backend(self._solver_name, **self._settings)

@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.data import Trajectory, hankel_mosaic, persistency_of_excitation
 from hybrid_deepc.model.expressions import Affine, Constraint, ModelError, Parameter, Signal, hstack
-from hybrid_deepc.predictors.linear import LinearPredictor
+from hybrid_deepc.predictors.affine import AffinePredictor
 from hybrid_deepc.validation import positive_scalar, real_array, real_scalar
 
 
@@ -98,21 +98,34 @@ class LinearCostTerm:
 
 @dataclass
 class DataBlock:
-    """A data-augmented dynamics block ``y = G_future vec(inputs) + G_ini [u_ini; y_ini]``.
+    """A data-augmented block ``vec(y) = G_future vec(inputs) + G_ini [u_ini; y_ini] + offset``.
 
     Attributes
     ----------
     name : str
-    predictor : LinearPredictor
-    u_ini, y_ini : Parameter
+    predictor : AffinePredictor
+        The predictor declared (the compiled QP may since hold another one:
+        :meth:`~hybrid_deepc.control.MPCSolver.update_predictor`).
+    u_ini, y_ini : Parameter or None
         History windows, shapes ``(t_ini, m)`` and ``(t_ini, p)``, named
-        ``"<name>.u_ini"`` and ``"<name>.y_ini"``.
+        ``"<name>.u_ini"`` and ``"<name>.y_ini"``; None when ``t_ini = 0``.
+    inputs : Affine, shape (horizon, m)
+        The predictor's future inputs (stacked along the channels).
+    output : Affine, shape (horizon, p)
+    history : Affine or None, shape (1, (m + p) * t_ini)
+        ``[vec(u_ini); vec(y_ini)]``; None when ``t_ini = 0``.
+    constraint : ConstraintBlock
+        The rows ``"<name>.prediction"``: ``output - prediction == 0``.
     """
 
     name: str
-    predictor: LinearPredictor
-    u_ini: Parameter
-    y_ini: Parameter
+    predictor: AffinePredictor
+    u_ini: Parameter | None
+    y_ini: Parameter | None
+    inputs: Affine
+    output: Affine
+    history: Affine | None
+    constraint: ConstraintBlock
 
 
 @dataclass
@@ -616,17 +629,25 @@ class HybridMPC:
     def data_dynamics(
         self,
         name: str,
-        predictor: LinearPredictor,
+        predictor: AffinePredictor,
         inputs: Affine | Sequence[Affine],
         output: Affine,
     ) -> DataBlock:
-        """Tie ``output`` to ``inputs`` through a fitted predictor (data-augmented dynamics).
+        """Tie ``output`` to ``inputs`` through a predictor (data-augmented dynamics).
 
         Adds the always-active equality
-        ``vec(output) = G_future vec(inputs) + G_ini [vec(u_ini); vec(y_ini)]``
-        where the history windows are new parameters ``"<name>.u_ini"``
-        (``(t_ini, m)``) and ``"<name>.y_ini"`` (``(t_ini, p)``): ``G_ini`` times the
-        history lands in the bounds, ``G_future`` in the constraint matrix.
+        ``vec(output) = G_future vec(inputs) + G_ini [vec(u_ini); vec(y_ini)] + offset``
+        named ``"<name>.prediction"``, where the history windows are new
+        parameters ``"<name>.u_ini"`` (``(t_ini, m)``) and ``"<name>.y_ini"``
+        (``(t_ini, p)``), absent when the predictor has no history
+        (``t_ini = 0``, e.g. a :class:`~hybrid_deepc.predictors.StaticLaw`):
+        ``G_ini`` times the history and the offset land in the bounds,
+        ``G_future`` in the constraint matrix. The compiled matrix reserves an
+        entry for every entry of ``G_future`` that the predictor's
+        :attr:`~hybrid_deepc.predictors.AffinePredictor.structure` allows, so
+        another predictor of the same layout and structure can replace it
+        without recompiling
+        (:meth:`~hybrid_deepc.control.MPCSolver.update_predictor`).
 
         Order: the windows are oldest sample first (row ``j`` is the sample
         ``t - t_ini + j``) and every vector is time-major, so column
@@ -644,36 +665,44 @@ class HybridMPC:
         Parameters
         ----------
         name : str
-        predictor : LinearPredictor
-            E.g. a fitted :class:`~hybrid_deepc.predictors.DataTransitionMatrix`.
+        predictor : AffinePredictor
+            E.g. a fitted :class:`~hybrid_deepc.predictors.DataTransitionMatrix`
+            or a :class:`~hybrid_deepc.predictors.StaticLaw`.
         inputs : Affine or sequence of Affine
             The predictor's future inputs, ``predictor.horizon`` steps and ``m``
             channels in total (a sequence is stacked along the channels).
         output : Affine
             The predicted output, ``predictor.horizon`` steps, ``p`` channels.
         """
-        if not isinstance(predictor, LinearPredictor):
+        if not isinstance(predictor, AffinePredictor):
             raise ModelError(
-                f"data block '{name}': predictor must be a fitted LinearPredictor, got "
-                f"{type(predictor).__name__}"
+                f"data block '{name}': predictor must be an AffinePredictor (e.g. a fitted "
+                f"DataTransitionMatrix), got {type(predictor).__name__}"
             )
+        if any(block.name == name for block in self.data_blocks):
+            raise ModelError(f"data block '{name}' is already declared in this problem")
         layout = predictor.layout
         stacked = hstack(list(inputs)) if isinstance(inputs, Sequence) else inputs
         self._check_block_shapes(name, "inputs", stacked, layout.horizon, layout.m)
         self._check_block_shapes(name, "output", output, layout.horizon, layout.p)
-        u_ini = self.parameter(f"{name}.u_ini", dim=layout.m, steps=layout.t_ini)
-        y_ini = self.parameter(f"{name}.y_ini", dim=layout.p, steps=layout.t_ini)
-        history = hstack(
-            [
-                u_ini.map_stacked(np.eye(u_ini.size), 1, u_ini.size, u_ini.name),
-                y_ini.map_stacked(np.eye(y_ini.size), 1, y_ini.size, y_ini.name),
-            ]
-        )
         prediction = stacked.map_stacked(
             predictor.G_future, layout.horizon, layout.p, f"G_future@{stacked.label}"
-        ) + history.map_stacked(predictor.G_ini, layout.horizon, layout.p, "G_ini@history")
-        self.constrain(output == prediction, name=f"{name}.prediction")
-        block = DataBlock(name, predictor, u_ini, y_ini)
+        ) + predictor.offset.reshape(layout.horizon, layout.p)
+        u_ini = y_ini = history = None
+        if layout.t_ini:
+            u_ini = self.parameter(f"{name}.u_ini", dim=layout.m, steps=layout.t_ini)
+            y_ini = self.parameter(f"{name}.y_ini", dim=layout.p, steps=layout.t_ini)
+            history = hstack(
+                [
+                    u_ini.map_stacked(np.eye(u_ini.size), 1, u_ini.size, u_ini.name),
+                    y_ini.map_stacked(np.eye(y_ini.size), 1, y_ini.size, y_ini.name),
+                ]
+            )
+            prediction = prediction + history.map_stacked(
+                predictor.G_ini, layout.horizon, layout.p, "G_ini@history"
+            )
+        constraint = self.constrain(output == prediction, name=f"{name}.prediction")
+        block = DataBlock(name, predictor, u_ini, y_ini, stacked, output, history, constraint)
         self.data_blocks.append(block)
         return block
 

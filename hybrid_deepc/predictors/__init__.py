@@ -1,5 +1,8 @@
-"""Data-driven predictors: data transition matrix (slacked PEM-MPC) and least squares (SPC)."""
+"""Data-driven predictors: data transition matrix (slacked PEM-MPC), least squares (SPC),
+a memoryless per-step law, and guarded online refits."""
 
+from hybrid_deepc.predictors.affine import AffinePredictor
+from hybrid_deepc.predictors.law import StaticLaw
 from hybrid_deepc.predictors.layout import PredictorLayout
 from hybrid_deepc.predictors.linear import (
     DataTransitionMatrix,
@@ -7,4 +10,11 @@ from hybrid_deepc.predictors.linear import (
     LinearPredictor,
 )
 
-__all__ = ["DataTransitionMatrix", "LeastSquaresPredictor", "LinearPredictor", "PredictorLayout"]
+__all__ = [
+    "AffinePredictor",
+    "DataTransitionMatrix",
+    "LeastSquaresPredictor",
+    "LinearPredictor",
+    "PredictorLayout",
+    "StaticLaw",
+]

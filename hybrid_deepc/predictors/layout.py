@@ -32,7 +32,7 @@ class PredictorLayout:
     m, p : int
         Numbers of input and output channels.
     t_ini : int
-        History length (samples).
+        History length (samples); 0 for a predictor without memory.
     horizon : int
         Prediction horizon (samples).
     """
@@ -45,8 +45,10 @@ class PredictorLayout:
     def __post_init__(self) -> None:
         for name in ("m", "p", "t_ini", "horizon"):
             value = getattr(self, name)
-            if not isinstance(value, int | np.integer) or value < 1:
-                raise DataError(f"predictor {name} must be a positive integer, got {value!r}")
+            least = 0 if name == "t_ini" else 1
+            if not isinstance(value, int | np.integer) or isinstance(value, bool) or value < least:
+                kind = "a non-negative" if least == 0 else "a positive"
+                raise DataError(f"predictor {name} must be {kind} integer, got {value!r}")
 
     @property
     def depth(self) -> int:
@@ -131,6 +133,8 @@ class PredictorLayout:
 
     @staticmethod
     def _window(name: str, values: ArrayLike, steps: int, channels: int) -> FloatArray:
+        if steps == 0 and (values is None or np.size(values) == 0):
+            return np.empty((0, channels))
         try:
             window = as_signal(name, values)
         except DataError as error:

@@ -25,17 +25,18 @@ kept, a symmetric eigen-decomposition pseudo-solve.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Sequence
 from typing import Literal, Self
 
 import numpy as np
 import scipy.linalg
-from numpy.typing import ArrayLike
 
 from hybrid_deepc.arrays import FloatArray
 from hybrid_deepc.data import Trajectory, excitation_report, persistency_of_excitation
 from hybrid_deepc.errors import DataError, PredictorError
+from hybrid_deepc.predictors.affine import AffinePredictor
 from hybrid_deepc.predictors.layout import PredictorLayout
 from hybrid_deepc.validation import positive_scalar, real_scalar
 
@@ -65,10 +66,13 @@ def _as_trajectories(trajectories: Trajectory | Sequence[Trajectory]) -> list[Tr
     return items
 
 
-class LinearPredictor:
+class LinearPredictor(AffinePredictor):
     """Common machinery of the Hankel-data predictors ``y_future = G b``.
 
-    Use the subclasses' ``fit`` class methods to construct one.
+    Use the subclasses' ``fit`` class methods to construct one. The fit has
+    no offset (:attr:`offset` is zero) and a dense :attr:`structure`: data
+    with a constant part belong in the inputs' nominal values, or in a
+    :class:`~hybrid_deepc.predictors.law.StaticLaw` when memoryless.
 
     Attributes
     ----------
@@ -128,6 +132,8 @@ class LinearPredictor:
         forgetting: float,
     ) -> Self:
         items = _as_trajectories(trajectories)
+        if not isinstance(t_ini, int | np.integer) or isinstance(t_ini, bool) or t_ini < 1:
+            raise DataError(f"predictor t_ini must be a positive integer, got {t_ini!r}")
         layout = PredictorLayout(items[0].m, items[0].p, t_ini, horizon)
         predictor = cls.__new__(cls)
         LinearPredictor.__init__(predictor, layout, rho, items[0].dt, window, forgetting)
@@ -159,6 +165,13 @@ class LinearPredictor:
         self, gram: FloatArray, count: float, data: FloatArray | None
     ) -> tuple[FloatArray, SolveMethod]:
         """Solve for ``G`` from the Gram sums of ``count`` columns (and the data rows if kept)."""
+        G, method, _ = self._solve_conditioned(gram, count, data)
+        return G, method
+
+    def _solve_conditioned(
+        self, gram: FloatArray, count: float, data: FloatArray | None
+    ) -> tuple[FloatArray, SolveMethod, float]:
+        """:meth:`_solve` and the reciprocal condition estimate of ``Z Z' + rho E``."""
         self._require_finite(gram)
         nz = self.layout.n_regressor
         regularised = gram[:nz, :nz] + np.diag(self._regulariser)
@@ -170,11 +183,12 @@ class LinearPredictor:
         except np.linalg.LinAlgError:
             rcond = 0.0
         if rcond >= CHOLESKY_MIN_RCOND:
-            return scipy.linalg.cho_solve(factor, cross.T, check_finite=False).T, "cholesky"
+            G = scipy.linalg.cho_solve(factor, cross.T, check_finite=False).T
+            return G, "cholesky", float(rcond)
         self._require_excitation(gram, count)
         if data is not None:
-            return self._solve_qr(data), "qr"
-        return self._solve_eigh(regularised, cross), "eigh"
+            return self._solve_qr(data), "qr", float(rcond)
+        return self._solve_eigh(regularised, cross), "eigh", float(rcond)
 
     @staticmethod
     def _require_finite(gram: FloatArray) -> None:
@@ -290,58 +304,66 @@ class LinearPredictor:
         return self._G
 
     @property
-    def G_ini(self) -> FloatArray:
-        """Columns of ``G`` that multiply the history ``[vec(u_ini); vec(y_ini)]``.
-
-        Shape ``(p * horizon, (m + p) * t_ini)``; ``vec`` is time-major with the
-        oldest sample first: column ``j * m + i`` multiplies channel ``i`` of
-        ``u_ini[j]``, column ``m * t_ini + j * p + i`` channel ``i`` of ``y_ini[j]``.
-        """
-        return self._G[:, : self.layout.n_history]
-
-    @property
-    def G_future(self) -> FloatArray:
-        """Columns of ``G`` that multiply the future inputs ``u_future``."""
-        return self._G[:, self.layout.n_history :]
-
-    @property
     def n_columns(self) -> float:
         """Effective number of Hankel columns behind the fit (weighted by forgetting)."""
         return self._n_columns
 
-    @property
-    def t_ini(self) -> int:
-        """History length (samples)."""
-        return self.layout.t_ini
+    # -- refit hooks (hybrid_deepc.predictors.adaptation) -----------------------------------
 
     @property
-    def horizon(self) -> int:
-        """Prediction horizon (samples)."""
-        return self.layout.horizon
+    def sample_depth(self) -> int:
+        """Consecutive samples behind one regression (Hankel) column: ``t_ini + horizon``."""
+        return self.layout.depth
 
-    def predict(self, u_ini: ArrayLike, y_ini: ArrayLike, u_future: ArrayLike) -> FloatArray:
-        """Predict the future outputs.
+    @property
+    def n_targets(self) -> int:
+        """Entries of the target part of a column (``y_future``): ``p * horizon``."""
+        return self.layout.n_output
+
+    def regression_columns(self, u: FloatArray, y: FloatArray) -> FloatArray:
+        """Hankel columns ``[b; y_future]`` of samples (:meth:`PredictorLayout.data_columns`)."""
+        return self.layout.data_columns(u, y)
+
+    def column_residuals(self, columns: FloatArray) -> FloatArray:
+        """``y_future - G b`` of each column, shape ``(k, p * horizon)``."""
+        nz = self.layout.n_regressor
+        return columns[:, nz:] - columns[:, :nz] @ self._G.T
+
+    def prior_gram(self) -> tuple[FloatArray | None, float]:
+        """The Gram sums ``[Z; Y_f] [Z; Y_f]'`` behind the fit and their number of columns."""
+        return self._gram, self._n_columns
+
+    def from_gram(self, gram: FloatArray, count: float) -> tuple[LinearPredictor, float]:
+        """The predictor of Gram sums (same layout and ``rho``) and the reciprocal condition.
 
         Parameters
         ----------
-        u_ini : array_like, shape (t_ini, m)
-            Past inputs, oldest first.
-        y_ini : array_like, shape (t_ini, p)
-            Past outputs, oldest first.
-        u_future : array_like, shape (horizon, m)
-            Future inputs.
+        gram : numpy.ndarray, shape (n_regressor + n_output, n_regressor + n_output)
+        count : float
+            Effective number of columns behind ``gram``.
 
         Returns
         -------
-        numpy.ndarray, shape (horizon, p)
+        predictor : LinearPredictor
+            A new predictor (this one is unchanged).
+        rcond : float
+            LAPACK estimate of the reciprocal condition number of
+            ``Z Z' + rho E`` (0 when it is not positive definite).
 
         Raises
         ------
-        PredictorError
-            On a wrong shape or a non-finite value (naming the window).
+        NotPersistentlyExcitingError
+            When ``Z Z' + rho E`` is ill conditioned and the inputs are not
+            persistently exciting.
+        DataError
+            When the Gram sums are not finite.
         """
-        b = self.layout.regressor(u_ini, y_ini, u_future)
-        return (self._G @ b).reshape(self.layout.horizon, self.layout.p)
+        G, method, rcond = self._solve_conditioned(gram, count, None)
+        predictor = copy.copy(self)
+        predictor._G, predictor.method = G, method
+        predictor._gram, predictor._n_columns = gram.copy(), float(count)
+        predictor._columns = deque()
+        return predictor, rcond
 
 
 class DataTransitionMatrix(LinearPredictor):

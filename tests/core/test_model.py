@@ -186,7 +186,7 @@ def test_data_block_checks_shapes_against_the_predictor() -> None:
     w = mpc.auxiliary("w")
     with pytest.raises(ModelError, match=r"inputs must be shaped \(6, 2\)"):
         mpc.data_dynamics("w", case.predictor, inputs=[x[:-1]], output=w)
-    with pytest.raises(ModelError, match="predictor must be a fitted LinearPredictor"):
+    with pytest.raises(ModelError, match="predictor must be an AffinePredictor"):
         mpc.data_dynamics("w", object(), inputs=[x[:-1]], output=w)  # type: ignore[arg-type]
 
 
