@@ -157,7 +157,7 @@ class GuardedRefit:
         gate_memory: int = 100,
         max_residual: float | None = None,
         held: int = 50,
-        min_rcond: float = 1e-10,
+        min_rcond: float = 1e-12,
         min_improvement: float = 0.0,
     ) -> None:
         needed = ("regression_columns", "column_residuals", "prior_gram", "from_gram")
@@ -257,8 +257,8 @@ class GuardedRefit:
             )
         if continues:
             u_new, y_new = np.vstack([self._tail_u, u_new]), np.vstack([self._tail_y, y_new])
-        keep = self.predictor.sample_depth - 1
-        self._tail_u, self._tail_y = u_new[u_new.shape[0] - keep :], y_new[y_new.shape[0] - keep :]
+        first = max(0, u_new.shape[0] - (self.predictor.sample_depth - 1))
+        self._tail_u, self._tail_y = u_new[first:], y_new[first:]
         columns = self.predictor.regression_columns(u_new, y_new)
         if not columns.shape[0]:
             return 0

@@ -87,9 +87,10 @@ def plant(u: np.ndarray, pole: float, gain: float) -> np.ndarray:
     gain=st.floats(0.3, 2.0),
     window=st.integers(40, 90),
     held=st.integers(1, 15),
+    chunk=st.integers(1, 12),
 )
 def test_a_windowed_transition_matrix_refit_equals_a_fit_with_that_window(
-    pole: float, gain: float, window: int, held: int
+    pole: float, gain: float, window: int, held: int, chunk: int
 ) -> None:
     """Reference: ``DataTransitionMatrix.fit(..., window=N)`` on the samples before the held set."""
     t_ini, horizon = 2, 3
@@ -98,8 +99,8 @@ def test_a_windowed_transition_matrix_refit_equals_a_fit_with_that_window(
     refit = GuardedRefit(old, window=window, prior_weight=0.0, gate=np.inf, held=held)
     u_new = multisine(140, phase=7.0)[:, :1]
     y_new = plant(u_new, pole, gain)
-    for start in range(0, u_new.shape[0], 10):  # windows of ten samples
-        refit.add(u_new[start : start + 10], y_new[start : start + 10])
+    for start in range(0, u_new.shape[0], chunk):  # windows shorter or longer than a column
+        refit.add(u_new[start : start + chunk], y_new[start : start + chunk])
     result = refit.refresh()
     assert result.reason in (ACCEPTED, NOT_BETTER)
     cut = u_new.shape[0] - held
