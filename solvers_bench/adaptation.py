@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from hybrid_deepc import MPCSolver
 from hybrid_deepc.predictors.adaptation import GuardedRefit
@@ -55,7 +56,15 @@ def _timed(function: Callable[[], object], repeats: int) -> dict[str, float]:
 
 
 def measure_adaptation(out: Path, quick: bool) -> list[dict[str, Any]]:
-    """The entries of the ``adapt`` case (one per measurement), timings in ms."""
+    """The entries of the ``adapt`` case (one per measurement), timings in ms.
+
+    BLAS runs on one thread, as in the other cases.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _measure(out, quick)
+
+
+def _measure(out: Path, quick: bool) -> list[dict[str, Any]]:
     recording = record(20, 1 if quick else 3, out)
     predictor = recording.predictor
     trajectories = interaction_trajectories(ensure_dataset(make_terrain(TERRAIN), progress=False))
@@ -95,9 +104,9 @@ def measure_adaptation(out: Path, quick: bool) -> list[dict[str, Any]]:
         solver = MPCSolver(recording.compiled, name, form, max_cached_schedules=256)
         solver.set(recording.steps[0].values)
         solver.prepare(schedules)
-        turn = iter(range(10**9))
+        turns = iter(range(10**9))
         summary = _timed(
-            lambda s=solver: s.update_predictor("ground", fits[next(turn) % 2]),
+            lambda s=solver, turn=turns: s.update_predictor("ground", fits[next(turn) % 2]),
             5 if quick else 20,
         )
         entries.append(

@@ -5,6 +5,9 @@ Cases (``--case``; all by default, all but ``deepc`` with ``--quick``):
 warm-started), ``dapc-cold`` (the same steps, cold), ``horizon`` (horizons
 10-80), ``data`` (data lengths 1k-100k), ``deepc`` (classic DeePC on the
 four-tank system) and ``mhe`` (the PogoX MHE); see :mod:`solvers_bench.cases`.
+``adapt`` (online adaptation of the DAPC: per-sample Gram update, model
+refresh, refresh of every prepared schedule; :mod:`solvers_bench.adaptation`)
+runs only when ``--case`` names it.
 Prints a markdown table per case and the goals, and writes ``bench.md``,
 ``bench.json`` and ``bench.png`` to ``--out``. ``--json`` prints the JSON
 entries instead of the tables.
@@ -26,6 +29,7 @@ from typing import Any
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
+from solvers_bench.adaptation import adapt_markdown, measure_adaptation
 from solvers_bench.cases import CASES, QUICK_CASES, Options
 from solvers_bench.contenders import make_contender
 from solvers_bench.metrics import Tier
@@ -39,7 +43,7 @@ def measure(args: argparse.Namespace, tier: Tier) -> tuple[list[Case], list[dict
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     options = Options(quick=args.quick, out=out, seed=args.seed)
-    names = args.case or (QUICK_CASES if args.quick else list(CASES))
+    names = _solver_cases(args)
     reference = shared_references(high_accuracy_reference)
     cases, rows = [], []
     with threadpool_limits(limits=1, user_api="blas"):
@@ -49,6 +53,13 @@ def measure(args: argparse.Namespace, tier: Tier) -> tuple[list[Case], list[dict
                 rows += run_case(case, contenders, reference, tier, args.seed, not args.json)
                 cases.append(case)
     return cases, rows
+
+
+def _solver_cases(args: argparse.Namespace) -> list[str]:
+    """The contender cases ``args`` name (all by default; ``adapt`` is no such case)."""
+    if args.case:
+        return [name for name in args.case if name in CASES]
+    return QUICK_CASES if args.quick else list(CASES)
 
 
 def sweep_cell(options: Sequence[str]) -> dict[str, object]:
@@ -76,10 +87,14 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     out = Path(args.out)
     tier = Tier()
-    names = args.case or (QUICK_CASES if args.quick else list(CASES))
-    cases, rows = measure(args, tier)
+    names = _solver_cases(args)
+    cases, rows = measure(args, tier) if names else ([], [])
+    adapt = "adapt" in (args.case or [])
+    adapt_entries = measure_adaptation(out, args.quick) if adapt else []
     elapsed = time.perf_counter() - start
-    not_run = [name for name in CASES if name not in names]
+    not_run = [
+        name for name in [*CASES, "adapt"] if name not in names and not (adapt and name == "adapt")
+    ]
     header = (
         f"# solvers_bench{' (--quick)' if args.quick else ''}\n\n"
         + (f"Cases not run: {', '.join(not_run)} (--case names them). " if not_run else "")
@@ -90,14 +105,13 @@ def run(args: argparse.Namespace) -> int:
         f"(primal {tier.primal:g}, dual {tier.dual:g}, gap {tier.gap:g}); objective error against "
         "CVXPY + Clarabel at 1e-10 on the independent formulation."
     )
-    entries, text = write_outputs(out, cases, rows, header)
+    entries, text = write_outputs(out, cases, rows, header, adapt_entries, adapt_markdown)
     if args.json:
         print(json.dumps(entries))
     else:
         print(text)
-        print(
-            f"\nreport: {out / 'bench.md'}  json: {out / 'bench.json'}  plot: {out / 'bench.png'}"
-        )
+        plotted = f"  plot: {out / 'bench.png'}" if cases else ""
+        print(f"\nreport: {out / 'bench.md'}  json: {out / 'bench.json'}{plotted}")
     return 0
 
 
@@ -105,7 +119,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of the benchmark."""
     parser.add_argument("--quick", action="store_true", help="short run (< 60 s), CI smoke test")
     parser.add_argument(
-        "--case", action="append", choices=list(CASES), help="case to run (repeat; default all)"
+        "--case",
+        action="append",
+        choices=[*CASES, "adapt"],
+        help="case to run (repeat; default all but adapt)",
     )
     parser.add_argument("--json", action="store_true", help="print the JSON entries")
     parser.add_argument("--out", default="runs/bench", help="output folder")

@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -340,13 +340,26 @@ def plot(cases: Sequence[Case], rows: Sequence[dict[str, Any]], path: Path) -> N
 
 
 def write_outputs(
-    out: Path, cases: Sequence[Case], rows: Sequence[dict[str, Any]], header: str
+    out: Path,
+    cases: Sequence[Case],
+    rows: Sequence[dict[str, Any]],
+    header: str,
+    extra_entries: Sequence[dict[str, Any]] = (),
+    extra_markdown: Callable[[list[dict[str, Any]]], str] | None = None,
 ) -> tuple[list[dict[str, Any]], str]:
-    """Save ``bench.json``, ``bench.md`` and ``bench.png`` in ``out``; the entries and text."""
-    entries = summarise(rows, cases)
-    text = markdown(cases, entries, header)
+    """Save ``bench.json``, ``bench.md`` and ``bench.png`` in ``out``; the entries and text.
+
+    ``extra_entries`` (measurements that are no contender case, such as
+    ``adapt``) join the JSON entries and, through ``extra_markdown``, the report.
+    """
+    entries = summarise(rows, cases) if cases else []
+    text = markdown(cases, entries, header) if cases else header
+    if extra_entries and extra_markdown is not None:
+        text += "\n\n" + extra_markdown(list(extra_entries))
+    entries = [*entries, *extra_entries]
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "bench.json", json.dumps(entries, indent=2))
     atomic_write(out / "bench.md", text + "\n")
-    plot(cases, rows, out / "bench.png")
+    if cases:
+        plot(cases, rows, out / "bench.png")
     return entries, text
