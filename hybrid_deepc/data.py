@@ -124,8 +124,12 @@ def hankel_columns(w: FloatArray, depth: int) -> FloatArray:
     -------
     numpy.ndarray, shape (T - depth + 1, q * depth)
     """
-    windows = np.lib.stride_tricks.sliding_window_view(w, (depth, w.shape[1]))[:, 0]
-    return windows.reshape(w.shape[0] - depth + 1, depth * w.shape[1])
+    w = np.ascontiguousarray(w)
+    # column j is the contiguous run of rows j .. j + depth - 1: a strided view, then a copy
+    windows = np.lib.stride_tricks.as_strided(
+        w, (w.shape[0] - depth + 1, depth * w.shape[1]), (w.strides[0], w.itemsize), writeable=False
+    )
+    return windows.copy()
 
 
 def _check_depth(name: str, length: int, depth: int) -> None:

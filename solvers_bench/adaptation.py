@@ -78,13 +78,14 @@ def _measure(out: Path, quick: bool) -> list[dict[str, Any]]:
         start = time.perf_counter()
         refit.add(u[k : k + 1], y[k : k + 1])
         durations[k] = time.perf_counter() - start
-    gram = percentiles(durations[predictor.sample_depth :] * 1e3)  # once columns come
+    first = predictor.sample_depth - 1  # the first sample that completes a column
+    gram = percentiles(durations[first:] * 1e3)
     entries: list[dict[str, Any]] = [
         {
             "case": "adapt",
             "contender": "gram-update",
             **{f"{key}_ms": value for key, value in gram.items()},
-            "samples": samples - predictor.sample_depth,
+            "samples": samples - first,
             "accepted": refit.counts["accepted samples"],
             "rejected": refit.counts["rejected samples"],
             "goal_ms": GRAM_GOAL_MS,

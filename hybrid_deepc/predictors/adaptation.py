@@ -40,6 +40,7 @@ predictor in use stays. Every decision is counted with its reason
 
 from __future__ import annotations
 
+import statistics
 from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Protocol
@@ -262,7 +263,8 @@ class GuardedRefit:
         columns = self.predictor.regression_columns(u_new, y_new)
         if not columns.shape[0]:
             return 0
-        errors = np.sqrt(np.mean(self.predictor.column_residuals(columns) ** 2, axis=1))
+        residuals = self.predictor.column_residuals(columns)
+        errors = np.sqrt(np.einsum("ij,ij->i", residuals, residuals) / residuals.shape[1])
         accepted = 0
         for column, error in zip(columns, errors, strict=True):
             if self._passes_gate(float(error)):
@@ -278,7 +280,7 @@ class GuardedRefit:
             return False
         if not self._recent_errors or self.gate == np.inf:
             return True
-        return error <= self.gate * float(np.median(self._recent_errors))
+        return error <= self.gate * statistics.median(self._recent_errors)
 
     def _queue(self, column: FloatArray) -> None:
         """Into the held set; the oldest held column (when full) into the sums."""

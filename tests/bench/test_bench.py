@@ -211,3 +211,30 @@ def test_hand_written_anchors_give_the_answers_of_the_contenders_they_measure() 
         assert row["anchor_readout_diff"] < 1e-8, anchor
         assert row["anchor_x_diff"] < 1e-8, anchor
         assert math.isfinite(row["anchor_ratio"]) and row["anchor_ratio"] > 0
+
+
+def test_the_adapt_case_reports_every_measurement_against_its_goal(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``bench --case adapt --quick``: the entries and the report section (times not asserted)."""
+    from hybrid_deepc.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "--case", "adapt", "--quick", "--json", "--out", str(tmp_path)]) == 0
+    saved = json.loads((tmp_path / "bench.json").read_text())
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1]) == saved
+    assert [entry["contender"] for entry in saved] == [
+        "gram-update",
+        "model-refresh",
+        "solver-refresh hd:daqp/condensed",
+        "solver-refresh hd:osqp/sparse",
+    ]
+    for entry in saved:
+        assert entry["case"] == "adapt"
+        assert 0 < entry["p50_ms"] <= entry["p95_ms"] <= entry["max_ms"]
+    gram, _, daqp, _ = saved
+    assert gram["accepted"] + gram["rejected"] == gram["samples"]
+    assert gram["goal_ms"] == 0.2 and daqp["goal_ms"] == 20.0
+    assert daqp["schedules"] >= 4  # the four contact-sequence types at least
+    report = (tmp_path / "bench.md").read_text()
+    assert "## adapt: online adaptation" in report and "solver-refresh hd:daqp/condensed" in report
