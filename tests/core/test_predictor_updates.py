@@ -216,3 +216,21 @@ def test_an_update_before_the_first_solve_compiles_nothing_and_holds() -> None:
     fresh.set(case.values)
     for got, expected in zip(solutions(solver, case), solutions(fresh, case), strict=True):
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10)
+
+
+def test_schedules_condensing_in_the_background_follow_the_update() -> None:
+    """The background's sparse stand-in and its pending condensations both take the new model."""
+    case = small_case()
+    plant, law = case.predictors(1)
+    solver = MPCSolver(compile_problem(case.problem(0)), "daqp", new_schedules="background")
+    solver.set(case.values)
+    first = [solver.solve(schedule) for schedule in case.schedules]  # all on the stand-in
+    assert {solution.form for solution in first} == {"sparse"}
+    solver.update_predictor("plant", plant)  # waits for the pending condensations first
+    solver.update_predictor("law", law)
+    fresh = MPCSolver(compile_problem(case.problem(1)), "daqp")
+    fresh.set(case.values)
+    for schedule in case.schedules:
+        got, expected = solver.solve(schedule), fresh.solve(schedule)
+        assert got.form == "condensed"
+        np.testing.assert_allclose(got.x, expected.x, rtol=0, atol=1e-10)
