@@ -166,8 +166,10 @@ class Curvature:
 
     @property
     def singular(self) -> bool:
-        """Whether ``P`` is singular or nearly so (smallest eigenvalue at most
-        :data:`SINGULAR_RTOL` times the largest): costless directions."""
+        """Whether ``P`` is singular or nearly so: costless directions.
+
+        Singular means a smallest eigenvalue at most :data:`SINGULAR_RTOL` times the largest.
+        """
         if self.eigenvalues.size == 0:
             return False
         return bool(self.eigenvalues.min() <= SINGULAR_RTOL * self.eigenvalues.max())
