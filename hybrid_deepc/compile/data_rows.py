@@ -182,7 +182,7 @@ class DataRows:
         )
 
     def located(self, A: sp.csc_matrix) -> DataRows:
-        """This block with :attr:`positions` found in the assembled ``A`` (canonical CSC)."""
+        """The block with :attr:`positions` found in the assembled ``A`` (canonical CSC)."""
         columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
         keys = columns.astype(np.int64) * A.shape[0] + A.indices
         wanted = self.entry_columns * A.shape[0] + (self.rows.start + self.entry_rows)
@@ -194,5 +194,5 @@ class DataRows:
         return replace(self, positions=positions)
 
     def with_predictor(self, predictor: AffinePredictor) -> DataRows:
-        """This block holding ``predictor``'s values."""
+        """The block holding ``predictor``'s values."""
         return replace(self, predictor=predictor)

@@ -451,7 +451,7 @@ class CompiledQP:
         return y if self.scaling is None else self.scaling.unscale_duals(y)
 
     def scaled(self, scaling: Scaling) -> CompiledQP:
-        """This (unscaled) QP in the variables, rows and cost of ``scaling``.
+        """The (unscaled) QP in the variables, rows and cost of ``scaling``.
 
         Raises
         ------
@@ -485,7 +485,7 @@ class CompiledQP:
         return replace(original, scaling=None)
 
     def with_predictor(self, block: str, predictor: AffinePredictor) -> CompiledQP:
-        """This QP with data block ``block``'s predictor replaced (same pattern of ``A``).
+        """The QP with data block ``block``'s predictor replaced (same pattern of ``A``).
 
         Only the block's rows change: their values in ``A`` (on the pattern
         kept for the predictor's structure, :mod:`hybrid_deepc.compile.data_rows`),

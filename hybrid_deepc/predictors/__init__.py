@@ -1,5 +1,8 @@
-"""Data-driven predictors: data transition matrix (slacked PEM-MPC), least squares (SPC),
-a memoryless per-step law, and guarded online refits."""
+"""Data-driven predictors: transition matrix, least squares, memoryless laws, online refits.
+
+The data transition matrix (slacked PEM-MPC), the least-squares (SPC)
+predictor, a memoryless per-step law, and guarded online refits.
+"""
 
 from hybrid_deepc.predictors.affine import AffinePredictor
 from hybrid_deepc.predictors.law import StaticLaw
