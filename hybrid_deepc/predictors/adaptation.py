@@ -8,11 +8,14 @@ regression column (a Hankel column ``[b; y_future]`` of a
 :class:`~hybrid_deepc.predictors.StaticLaw`) passes two stages:
 
 1. **Residual gate.** The column's prediction error under the predictor in
-   use, ``rms(y - prediction)``, must not exceed ``gate`` times the median
-   of the last ``gate_memory`` columns' errors (rejected ones included, so
-   that a lasting change of the plant opens the gate after about half that
-   many columns, while a spike or a short sensor fault stays out), nor
-   ``max_residual`` when given. Rejected columns never enter the sums.
+   use, ``rms(y - prediction)``, must not exceed ``gate`` times the larger
+   of the median of the last ``gate_memory`` columns' errors (rejected ones
+   included, so that a lasting change of the plant opens the gate after
+   about half that many columns, while a spike or a short sensor fault
+   stays out) and the starting fit's RMS error on its own data
+   (:attr:`GuardedRefit.fit_error`; so that columns with exactly zero error,
+   such as flight samples of a contact-gated predictor, do not close the
+   gate), nor ``max_residual`` when given. Rejected columns never enter the sums.
 2. **Held set.** Accepted columns first wait in a held set of the most recent
    ``held`` columns; the oldest one leaves it into the Gram sums. The held
    set is what a refreshed predictor is judged on, so it never saw it.
@@ -219,6 +222,8 @@ class GuardedRefit:
         prior, prior_count = predictor.prior_gram()
         if prior is None:
             prior, prior_count = np.zeros((layout_size, layout_size)), 0.0
+        #: RMS error of the starting fit on its own data: the least scale of the gate
+        self.fit_error = _fit_error(predictor, prior, prior_count)
         prior, prior_count = prior * float(prior_weight), prior_count * float(prior_weight)
         self._constant = prior if window is not None else np.zeros_like(prior)
         self._constant_count = prior_count if window is not None else 0.0
@@ -290,9 +295,11 @@ class GuardedRefit:
     def _passes_gate(self, error: float) -> bool:
         if self.max_residual is not None and error > self.max_residual:
             return False
-        if not self._recent_errors or self.gate == np.inf:
+        if self.gate == np.inf:
             return True
-        return error <= self.gate * statistics.median(self._recent_errors)
+        recent = statistics.median(self._recent_errors) if self._recent_errors else 0.0
+        scale = max(recent, self.fit_error)
+        return scale == 0.0 or error <= self.gate * scale
 
     def _queue(self, column: FloatArray) -> None:
         """Into the held set; the oldest held column (when full) into the sums."""
@@ -358,6 +365,21 @@ class GuardedRefit:
     def _decide(self, result: RefreshResult) -> RefreshResult:
         self.counts[f"refresh {result.reason}"] += 1
         return result
+
+
+def _fit_error(predictor: Refittable, gram: FloatArray, count: float) -> float:
+    """RMS error per target entry of the fit of ``gram`` (0 without data).
+
+    The residual is linear in a column, so its sum of squares over the
+    columns is that over any factor ``C`` of ``gram = C' C``: the rows of
+    ``V sqrt(Lambda)`` of its eigen-decomposition.
+    """
+    if count <= 0.0 or not np.isfinite(gram).all():
+        return 0.0
+    eigenvalues, vectors = np.linalg.eigh(gram)
+    factor = (vectors * np.sqrt(np.maximum(eigenvalues, 0.0))).T
+    squares = float(np.sum(predictor.column_residuals(factor) ** 2))
+    return float(np.sqrt(max(squares, 0.0) / (count * predictor.n_targets)))
 
 
 def _rms(residuals: FloatArray) -> float:

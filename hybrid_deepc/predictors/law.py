@@ -168,9 +168,14 @@ class StaticLaw(AffinePredictor):
         return np.hstack(parts)
 
     def column_residuals(self, columns: FloatArray) -> FloatArray:
-        """Target minus prediction of each column, shape ``(k, p)``."""
+        """Target minus prediction of each column, shape ``(k, p)`` (linear in the column).
+
+        The offset multiplies the column's constant entry (1 in a sample's column).
+        """
         m = self.layout.m
-        predicted = columns[:, :m] @ self.gain.T + self.law_offset
+        predicted = columns[:, :m] @ self.gain.T
+        if self.fit_offset:
+            predicted += columns[:, m : m + 1] * self.law_offset
         return columns[:, self.n_coefficients :] - predicted
 
     def prior_gram(self) -> tuple[FloatArray | None, float]:

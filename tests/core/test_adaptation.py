@@ -201,3 +201,21 @@ def test_nothing_held_nothing_refreshed_and_bad_settings_are_named() -> None:
         refit.add(np.zeros((3, 2)), np.zeros((4, 1)))
     with pytest.raises(DataError, match="signal 'y'"):
         refit.add(np.zeros((3, 2)), np.full((3, 1), np.nan))
+
+
+def test_the_gate_scale_is_the_fits_own_rms_error() -> None:
+    """Reference: the residuals of the fit's own samples, computed sample by sample."""
+    rng = np.random.default_rng(7)
+    u = multisine(300)
+    y = law_samples((-8.0, -1.5), 2.0, u) + 0.05 * rng.standard_normal((300, 1))
+    law = StaticLaw.fit(u, y, horizon=3)
+    direct = y[:, 0] - u @ law.gain[0] - law.law_offset[0]
+    assert GuardedRefit(law).fit_error == pytest.approx(np.sqrt(np.mean(direct**2)), rel=1e-6)
+    u1 = u[:, :1]
+    data = Trajectory(u1, plant(u1, 0.7, 1.0) + 0.01 * rng.standard_normal((300, 1)))
+    predictor = DataTransitionMatrix.fit(data, 2, 3, 1.0, 10.0)
+    columns = predictor.layout.data_columns(data.u, data.y)
+    nz = predictor.layout.n_regressor
+    residuals = columns[:, nz:] - columns[:, :nz] @ predictor.G.T
+    expected = np.sqrt(np.mean(residuals**2))
+    assert GuardedRefit(predictor).fit_error == pytest.approx(expected, rel=1e-6)
