@@ -13,8 +13,10 @@ On the recorded DAPC loop of the ``dapc`` case (horizon 20, ``t_ini`` 30,
 * **solver refresh**: :meth:`MPCSolver.update_predictor
   <hybrid_deepc.control.MPCSolver.update_predictor>` with a refitted predictor
   on a DAQP condensed solver that has prepared every schedule of the
-  recording (each condensed again and set up), and for comparison OSQP
-  sparse (matrix values in place).
+  recording (each condensed again and set up in the call); the same with
+  ``new_schedules="background"`` (the call, and the call until the worker
+  has condensed every schedule again); for comparison OSQP sparse (matrix
+  values in place).
 
 Goals (the adaptation issue): Gram update p95 < 0.2 ms, refresh of all
 prepared DAPC schedules < 20 ms p95 (DAQP condensed).
@@ -23,7 +25,7 @@ prepared DAPC schedules < 20 ms p95 (DAQP condensed).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,8 +42,8 @@ from solvers_bench.cases.dapc import TERRAIN, record
 
 GRAM_GOAL_MS = 0.2
 REFRESH_GOAL_MS = 20.0
-#: The solvers whose refresh is timed (backend, form).
-SOLVERS = [("daqp", "condensed"), ("osqp", "sparse")]
+#: The solvers whose refresh is timed (backend, form, new schedules condensed in the background).
+SOLVERS = [("daqp", "condensed", False), ("daqp", "condensed", True), ("osqp", "sparse", False)]
 
 
 def _timed(function: Callable[[], object], repeats: int) -> dict[str, float]:
@@ -101,24 +103,41 @@ def _measure(out: Path, quick: bool) -> list[dict[str, Any]]:
         raise RuntimeError("the refit of the interaction samples could not be solved")
     fits = [candidate, predictor]  # the solver alternates between the two
     schedules = list({step.codes.tobytes(): step.codes for step in recording.steps}.values())
-    for name, form in SOLVERS:
-        solver = MPCSolver(recording.compiled, name, form, max_cached_schedules=256)
+    repeats = 5 if quick else 20
+    for name, form, background in SOLVERS:
+        solver = MPCSolver(
+            recording.compiled,
+            name,
+            form,
+            max_cached_schedules=256,
+            new_schedules="background" if background else "wait",
+        )
         solver.set(recording.steps[0].values)
         solver.prepare(schedules)
         turns = iter(range(10**9))
-        summary = _timed(
-            lambda s=solver, turn=turns: s.update_predictor("ground", fits[next(turn) % 2]),
-            5 if quick else 20,
-        )
-        entries.append(
-            {
-                "case": "adapt",
-                "contender": f"solver-refresh hd:{name}/{form}",
-                **{f"{key}_ms": value for key, value in summary.items()},
-                "schedules": len(schedules),
-                "goal_ms": REFRESH_GOAL_MS if name == "daqp" else None,
-            }
-        )
+
+        def refresh(s: MPCSolver = solver, turn: Iterator[int] = turns) -> None:
+            s.update_predictor("ground", fits[next(turn) % 2])
+
+        label = f"solver-refresh hd:{name}/{form}" + (" background" if background else "")
+        timed = {label: _timed(refresh, repeats)}
+        if background:
+
+            def condensed(s: MPCSolver = solver) -> None:
+                refresh(s)
+                s.wait_for_schedules()
+
+            timed[f"{label}, until condensed"] = _timed(condensed, repeats)
+        for contender, summary in timed.items():
+            entries.append(
+                {
+                    "case": "adapt",
+                    "contender": contender,
+                    **{f"{key}_ms": value for key, value in summary.items()},
+                    "schedules": len(schedules),
+                    "goal_ms": REFRESH_GOAL_MS if name == "daqp" else None,
+                }
+            )
     return entries
 
 

@@ -400,8 +400,12 @@ class MPCSolver:
         OSQP and PIQP in place, the others set up again) and each kept
         schedule a new plan from its new vector map. Condensed form: each kept
         (prepared or seen) schedule is condensed again and a new backend set
-        up on it; schedules still condensing in the background are waited
-        for first. Warm starts survive where the backend keeps them (OSQP).
+        up on it before the call returns; with ``new_schedules="background"``
+        the call returns once the shared sparse stand-in has the new ``A``,
+        and the worker thread condenses every kept or pending schedule again
+        while the solves of those schedules run on the sparse form (as for a
+        new schedule; :meth:`wait_for_schedules` waits for them). Warm starts
+        survive where the backend keeps them (OSQP).
 
         The backends get their first vectors from the current parameter
         values (as :meth:`prepare` does).
@@ -428,13 +432,14 @@ class MPCSolver:
         Any raise leaves the solver as it was.
         """
         compiled = self.compiled.with_predictor(block, predictor)
-        for key, future in list(self._pending.items()):  # condensations of the old QP
-            self._store(np.frombuffer(key, dtype=np.int64).copy(), future.result())
-            del self._pending[key]
-        condenser = None
+        stale = [np.frombuffer(key, dtype=np.int64).copy() for key in self._pending]
+        if not self._background:
+            for codes, future in zip(stale, list(self._pending.values()), strict=True):
+                self._store(codes, future.result())  # condensed from the old QP: redone below
+            stale = []
+        condenser = Condenser(compiled) if self.form == "condensed" else None
         condensed: list[tuple[IntArray, _Scheduled]] = []
-        if self.form == "condensed":
-            condenser = Condenser(compiled)
+        if condenser is not None and not self._background:
             for codes, entry in self._cache.items():
                 kept = entry.backend if self._given_instance else None
                 condensed.append(
@@ -448,6 +453,16 @@ class MPCSolver:
         self.compiled, self._condenser = compiled, condenser
         for codes, entry in condensed:
             self._cache.store(codes, replace(entry, key=self._next_key()))
+        if self._background:  # the sparse stand-in serves them until condensed again
+            for future in self._pending.values():
+                future.cancel()
+            stale += [codes for codes, _ in self._cache.items()]
+            self._pending.clear()
+            self._cache.clear()
+            for codes in stale:
+                self._condense_in_background(codes)
+            if stale and self._sparse_backend is None:  # set up now, not in a control step
+                self._sparse_entries.store(stale[-1], self._sparse_entry(stale[-1]))
         sparse_caches = [self._sparse_entries] + ([self._cache] if self.form == "sparse" else [])
         for cache in sparse_caches:
             for codes, _ in cache.items():
@@ -577,12 +592,7 @@ class MPCSolver:
         key = codes.tobytes()
         future = self._pending.get(key)
         if future is None:
-            if self._worker is None:
-                self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
-            self._keys += 1
-            self._pending[key] = self._worker.submit(
-                self._condensed_entry, codes.copy(), self.theta.copy(), self._keys, False
-            )
+            self._condense_in_background(codes)
         elif future.done():
             del self._pending[key]
             return self._store(codes, future.result())  # a failed setup raises here
@@ -590,6 +600,22 @@ class MPCSolver:
         if entry is None:
             entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
         return entry
+
+    def _condense_in_background(self, codes: IntArray) -> None:
+        """Queue ``codes`` for the worker thread (condensed on the current parameter values)."""
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
+        condenser = self._condenser
+        if condenser is None:
+            condenser = self._condenser = Condenser(self.compiled)
+        self._pending[codes.tobytes()] = self._worker.submit(
+            self._condensed_entry,
+            codes.copy(),
+            self.theta.copy(),
+            self._next_key(),
+            False,
+            condenser,
+        )
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
         """The entry of the encoded schedule ``codes``, made on first sight.

@@ -227,12 +227,14 @@ def test_the_adapt_case_reports_every_measurement_against_its_goal(
         "gram-update",
         "model-refresh",
         "solver-refresh hd:daqp/condensed",
+        "solver-refresh hd:daqp/condensed background",
+        "solver-refresh hd:daqp/condensed background, until condensed",
         "solver-refresh hd:osqp/sparse",
     ]
     for entry in saved:
         assert entry["case"] == "adapt"
         assert 0 < entry["p50_ms"] <= entry["p95_ms"] <= entry["max_ms"]
-    gram, _, daqp, _ = saved
+    gram, _, daqp, *_ = saved
     assert gram["accepted"] + gram["rejected"] == gram["samples"]
     assert gram["goal_ms"] == 0.2 and daqp["goal_ms"] == 20.0
     assert daqp["schedules"] >= 4  # the four contact-sequence types at least

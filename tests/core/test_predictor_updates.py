@@ -226,11 +226,32 @@ def test_schedules_condensing_in_the_background_follow_the_update() -> None:
     solver.set(case.values)
     first = [solver.solve(schedule) for schedule in case.schedules]  # all on the stand-in
     assert {solution.form for solution in first} == {"sparse"}
-    solver.update_predictor("plant", plant)  # waits for the pending condensations first
+    solver.update_predictor("plant", plant)  # the pending condensations start again
     solver.update_predictor("law", law)
+    solver.wait_for_schedules()
     fresh = MPCSolver(compile_problem(case.problem(1)), "daqp")
     fresh.set(case.values)
     for schedule in case.schedules:
         got, expected = solver.solve(schedule), fresh.solve(schedule)
         assert got.form == "condensed"
         np.testing.assert_allclose(got.x, expected.x, rtol=0, atol=1e-10)
+
+
+def test_a_background_solver_condenses_its_prepared_schedules_again_after_the_call() -> None:
+    """Until a schedule is condensed again its solves run on the sparse form, with the new model."""
+    case = small_case()
+    plant, law = case.predictors(1)
+    solver = MPCSolver(compile_problem(case.problem(0)), "daqp", new_schedules="background")
+    solver.set(case.values)
+    solver.prepare(case.schedules)  # condensed in the call
+    assert {solver.solve(schedule).form for schedule in case.schedules} == {"condensed"}
+    solver.update_predictor("plant", plant)
+    solver.update_predictor("law", law)
+    fresh = MPCSolver(compile_problem(case.problem(1)), "daqp")
+    fresh.set(case.values)
+    expected = solutions(fresh, case)
+    for _ in range(2):  # before and after the worker is done (either form, the same answer)
+        for schedule, reference in zip(case.schedules, expected, strict=True):
+            np.testing.assert_allclose(solver.solve(schedule).x, reference, rtol=0, atol=1e-9)
+        solver.wait_for_schedules()
+    assert solver.solve(case.schedules[0]).form == "condensed"
