@@ -147,9 +147,9 @@ class DataRows:
         if outside.size:
             row, column = (int(i) for i in outside[0])
             raise PredictorError(
-                f"{what}: the new predictor's G[{row}, {column}] = {G[row, column]:g} lies "
-                "outside the structure the block was compiled with (the compiled matrix has "
-                "no entry there): compile the problem again with it"
+                f"{what}: the predictor's G[{row}, {column}] = {G[row, column]:g} lies "
+                "outside the structure of the block (the compiled matrix keeps no entry "
+                "there): declare the block with a predictor whose structure allows it"
             )
         return predictor
 

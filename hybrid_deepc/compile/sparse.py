@@ -659,7 +659,7 @@ def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> Com
             c = expr.c
         else:  # on the pattern of its predictor's structure, as every later update
             rows_of = DataRows.of(data_block, row, n, n_theta)
-            values, Theta_dense, c = rows_of.evaluate(data_block.predictor)
+            values, Theta_dense, c = rows_of.evaluate(rows_of.check(data_block.predictor))
             X, Theta = rows_of.matrix(values, n), sp.csr_matrix(Theta_dense)
             data_rows[data_block.name] = rows_of
         A_blocks.append(X)

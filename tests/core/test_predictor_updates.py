@@ -255,3 +255,14 @@ def test_a_background_solver_condenses_its_prepared_schedules_again_after_the_ca
             np.testing.assert_allclose(solver.solve(schedule).x, reference, rtol=0, atol=1e-9)
         solver.wait_for_schedules()
     assert solver.solve(case.schedules[0]).form == "condensed"
+
+
+def test_a_predictor_outside_its_own_structure_does_not_compile() -> None:
+    case = small_case()
+    mpc = HybridMPC(case.horizon)
+    d, u, F = mpc.auxiliary("d"), mpc.input("u"), mpc.auxiliary("F")
+    law = StaticLaw([[-3.0, -0.5]], [2.0], case.horizon)
+    mpc.data_dynamics("law", DenseLaw(law), inputs=[d, u], output=F)
+    mpc.minimize(F, 1.0)
+    with pytest.raises(PredictorError, match=r"data block 'law'.*G\[0, 2\].*outside the structure"):
+        compile_problem(mpc)
