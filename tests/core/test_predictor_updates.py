@@ -24,6 +24,9 @@ BACKENDS = [
     ("daqp", "condensed", {}),
     ("piqp", "condensed", {}),
     ("clarabel", "condensed", {}),
+    ("osqp", "condensed", {"eps_abs": 1e-11, "eps_rel": 1e-11, "max_iter": 200000}),
+    ("cvxpy", "sparse", {}),
+    ("qpsolvers:clarabel", "sparse", {}),
 ]
 T_INI = 2
 
