@@ -28,11 +28,11 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from hybrid_deepc import DataTransitionMatrix, HybridMPC, MPCSolver, hstack
 from hybrid_deepc.compile import CompiledQP, compile_problem
 from hybrid_deepc.compile.condensed import Condenser
+from hybrid_deepc.threads import single_blas_thread
 from problems.compliant.surface import StandardLinearSolid
 
 MODES = ("air", "contact", "slip")
@@ -81,7 +81,7 @@ def _summary(seconds: Sequence[float]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Time the condensations and the preparation; print the results."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_blas_thread():
         compiled = three_mode_problem(args.horizon)
         picked = schedules(args.horizon, args.schedules)
         codes = [compiled.encode_schedule(schedule) for schedule in picked]
