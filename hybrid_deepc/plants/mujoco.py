@@ -48,7 +48,7 @@ refuses further steps until :meth:`MujocoPlant.reset`.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +75,10 @@ DIVERGENCE_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+
+
+#: (qpos, qvel) widths of the joint types wider than one; slide and hinge joints are (1, 1).
+_JOINT_WIDTHS = {int(mujoco.mjtJoint.mjJNT_FREE): (7, 6), int(mujoco.mjtJoint.mjJNT_BALL): (4, 3)}
 
 
 #: A passive force law of one joint: its generalized force (N along a slide
@@ -394,6 +398,60 @@ class MujocoPlant(ClosedOnExit):
         self._check_divergence()
         self._refresh(elapsed=self.dt)
 
+    def continue_from(self, source: MujocoPlant, joints: Sequence[str]) -> None:
+        """Take over the run of another plant: a model swapped at a safe point.
+
+        The simulation time, the positions and velocities of ``joints`` (by
+        name; each must have the same type in both models), the thrust
+        command, the noise generator, the accelerometer bias and the last
+        noise draw are copied from ``source``; every other joint stays where
+        :meth:`reset` left it (``qpos0``, at rest). The readings are then
+        recomputed at the carried-over state with ``source``'s last noise
+        draw, so :meth:`observe` differs from ``source``'s only by what the
+        other joints change (a terrain at rest instead of a moving one), and
+        the next :meth:`step` draws the noise ``source`` would have drawn.
+        The terrain deflection is measured from this model's rest (as after
+        :meth:`reset`).
+
+        Parameters
+        ----------
+        source : MujocoPlant
+            The plant whose run continues here (left untouched).
+        joints : sequence of str
+            The joints whose state is carried over (the robot's).
+
+        Raises
+        ------
+        PlantError
+            If either plant is closed, ``source`` has diverged, or a joint is
+            missing from either model or differs in type.
+        """
+        self._check_open()
+        source._check_open()
+        if source._diverged is not None:
+            raise PlantError(f"cannot continue a diverged simulation ({source._diverged})")
+        mujoco.mj_resetData(self.model, self.data)
+        for name in joints:
+            mine = self._id(mujoco.mjtObj.mjOBJ_JOINT, name, "carried-over joint")
+            theirs = source._id(mujoco.mjtObj.mjOBJ_JOINT, name, "carried-over joint")
+            kind = int(self.model.jnt_type[mine])
+            if kind != int(source.model.jnt_type[theirs]):
+                raise PlantError(f"carried-over joint '{name}' differs in type between the models")
+            nq, nv = _JOINT_WIDTHS.get(kind, (1, 1))
+            q, v = int(self.model.jnt_qposadr[mine]), int(self.model.jnt_dofadr[mine])
+            sq, sv = int(source.model.jnt_qposadr[theirs]), int(source.model.jnt_dofadr[theirs])
+            self.data.qpos[q : q + nq] = source.data.qpos[sq : sq + nq]
+            self.data.qvel[v : v + nv] = source.data.qvel[sv : sv + nv]
+        self.data.time = source.data.time
+        self.data.ctrl[self._actuator] = source.data.ctrl[source._actuator]
+        mujoco.mj_forward(self.model, self.data)
+        self._rng, self._bias = source._rng, source._bias
+        self._warnings = self._warning_counts()
+        self._diverged = None
+        if self._passive:
+            self._apply_passive_forces()
+        self._refresh(elapsed=0.0, draws=source._draws)
+
     def observe(self) -> Measurement:
         """The measurement at the current time (noise drawn once per step)."""
         self._check_open()
@@ -444,11 +502,25 @@ class MujocoPlant(ClosedOnExit):
                 f"reduce the timestep or stiffen less (timestep {self.model.opt.timestep} s)"
             )
 
-    def _refresh(self, elapsed: float) -> None:
+    def _draw_noise(self, elapsed: float) -> tuple[np.ndarray, np.ndarray]:
+        """One step's noise: the offsets of ``(z, zdot, accel_z)`` and which readings are lost.
+
+        ``elapsed`` (s) is the time since the last draw, over which the
+        accelerometer bias walks.
+        """
+        noise, rng = self.noise, self._rng
+        offsets = rng.standard_normal(3) * (noise.position, noise.velocity, noise.acceleration)
+        if noise.accel_bias_walk > 0 and elapsed > 0:
+            self._bias += noise.accel_bias_walk * np.sqrt(elapsed) * rng.standard_normal()
+        lost = rng.random(3) < noise.dropout if noise.dropout > 0 else np.zeros(3, dtype=bool)
+        return offsets, lost
+
+    def _refresh(self, elapsed: float, draws: tuple[np.ndarray, np.ndarray] | None = None) -> None:
         """Recompute derived quantities at the current state and cache the readings.
 
         ``elapsed`` (s) is the time since the last refresh, over which the
-        accelerometer bias walks.
+        accelerometer bias walks; ``draws`` (offsets, lost readings) replaces
+        a new noise draw (:meth:`continue_from`).
         """
         model, data = self.model, self.data
         mujoco.mj_forward(model, data)
@@ -471,13 +543,12 @@ class MujocoPlant(ClosedOnExit):
         if self._range >= 0:
             reading = float(data.sensordata[model.sensor_adr[self._range]])
             range_m = reading if reading >= 0.0 else None
-        noise, rng = self.noise, self._rng
-        draws = rng.standard_normal(3) * (noise.position, noise.velocity, noise.acceleration)
-        if noise.accel_bias_walk > 0 and elapsed > 0:
-            self._bias += noise.accel_bias_walk * np.sqrt(elapsed) * rng.standard_normal()
-        readings = np.array([z, zdot, float(accel[2]) + self._bias]) + draws
-        if noise.dropout > 0:
-            readings[rng.random(3) < noise.dropout] = np.nan
+        if draws is None:
+            draws = self._draw_noise(elapsed)
+        self._draws = draws
+        offsets, lost = draws
+        readings = np.array([z, zdot, float(accel[2]) + self._bias]) + offsets
+        readings[lost] = np.nan
         self._measurement = Measurement(
             time=float(data.time),
             z=float(readings[0]),

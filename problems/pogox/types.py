@@ -6,7 +6,7 @@
 * :class:`EstimatedState`: what an estimator gives a controller at one step;
 * :class:`ControlStep`: what a controller returns at one step;
 * :class:`StateEstimator`, :class:`Controller`, :class:`ControlledPlant` and
-  :data:`TruthSource`: what the closed loop
+  :data:`TruthSource`, :class:`Adaptation` and :data:`ApexHook`: what the closed loop
   (:mod:`problems.pogox.control.loop`) drives.
 """
 
@@ -138,6 +138,30 @@ class ControlledPlant(Protocol):
     def step(self, u: float) -> None: ...
 
     def observe(self) -> Measurement: ...
+
+
+class Adaptation(Protocol):
+    """A controller's online model adaptation, driven by the closed loop.
+
+    The loop feeds it every step's estimate (after the controller's step) and
+    lets it refresh the controller's model at each apex, off the real-time step.
+    """
+
+    def add_sample(self, state: EstimatedState) -> None:
+        """Take the newest estimate (a sample of the contact's deformation, rate and force)."""
+        ...
+
+    def refresh(self) -> None:
+        """Refresh the controller's model from the samples taken, if the guards allow."""
+        ...
+
+    def report(self) -> dict[str, object]:
+        """JSON-ready counts of the adaptation (samples taken and rejected, refreshes made)."""
+        ...
+
+
+#: Called by the closed loop at each apex with the cycle it starts (1, 2, ...).
+ApexHook = Callable[[int], None]
 
 
 #: Where the run's ground truth comes from: called once per step, before the command.

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from problems.pogox.data.collect import default_folder, ensure_dataset
 from problems.pogox.data.dataset import PogoXDataset, load_dataset
+from problems.pogox.robot.terrain_change import TerrainChange
 from problems.pogox.robot.terrains import DEFAULT_TERRAIN, TERRAINS, Terrain, make_terrain
 from problems.pogox.types import PogoXError
 
@@ -37,13 +38,62 @@ def add_terrain_arguments(
 
 def terrain_from_args(args: argparse.Namespace) -> Terrain:
     """The terrain selected by :func:`add_terrain_arguments` options (default if none named)."""
+    return make_terrain(
+        args.terrain or DEFAULT_TERRAIN, parse_overrides(args.terrain_param, "--terrain-param")
+    )
+
+
+def parse_overrides(items: list[str], option: str) -> dict[str, str]:
+    """``KEY=VALUE`` terrain parameters of ``option`` as text by name."""
     overrides = {}
-    for item in args.terrain_param:
+    for item in items:
         key, sep, value = item.partition("=")
         if not sep:
-            raise PogoXError(f"--terrain-param expects KEY=VALUE, got {item!r}")
+            raise PogoXError(f"{option} expects KEY=VALUE, got {item!r}")
         overrides[key.strip()] = value.strip()
-    return make_terrain(args.terrain or DEFAULT_TERRAIN, overrides)
+    return overrides
+
+
+def add_terrain_change_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--terrain-change-at CYCLE``, ``--terrain-to NAME`` and ``--terrain-to-param``."""
+    parser.add_argument(
+        "--terrain-change-at",
+        type=int,
+        metavar="CYCLE",
+        help="switch the plant's terrain at the apex that starts this cycle (MuJoCo plant)",
+    )
+    parser.add_argument(
+        "--terrain-to",
+        choices=sorted(TERRAINS),
+        help="the terrain after --terrain-change-at",
+    )
+    parser.add_argument(
+        "--terrain-to-param",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter of the --terrain-to terrain (repeatable)",
+    )
+
+
+def terrain_change_from_args(args: argparse.Namespace) -> TerrainChange | None:
+    """The terrain change the :func:`add_terrain_change_arguments` options ask for, if any.
+
+    Raises
+    ------
+    PogoXError
+        If only one of ``--terrain-change-at`` and ``--terrain-to`` is given.
+    """
+    if (args.terrain_change_at is None) != (args.terrain_to is None):
+        raise PogoXError("--terrain-change-at CYCLE and --terrain-to NAME go together")
+    if args.terrain_to is None:
+        if args.terrain_to_param:
+            raise PogoXError("--terrain-to-param needs --terrain-to")
+        return None
+    terrain = make_terrain(
+        args.terrain_to, parse_overrides(args.terrain_to_param, "--terrain-to-param")
+    )
+    return TerrainChange(args.terrain_change_at, terrain)
 
 
 def dataset_from_args(args: argparse.Namespace, progress: bool = True) -> tuple[PogoXDataset, Path]:

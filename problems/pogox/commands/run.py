@@ -25,8 +25,10 @@ from pathlib import Path
 from hybrid_deepc.io import atomic_write
 from problems.pogox.commands.options import (
     add_terrain_arguments,
+    add_terrain_change_arguments,
     dataset_from_args,
     parse_settings,
+    terrain_change_from_args,
     terrain_from_args,
 )
 from problems.pogox.control.controllers import (
@@ -45,6 +47,7 @@ from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.ground.spring_damper import DEFAULT_FIT, FITS
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
+from problems.pogox.robot.terrains import terrain_parameters
 from problems.pogox.types import PogoXError, TrackedHop
 
 #: The runs of ``pogox compare --pipelines``: (plan, controller), the two pipelines first.
@@ -84,9 +87,18 @@ def run_one(
         origin_height_m=args.origin_height,
     )
     terrain = terrain_from_args(args)
+    change = terrain_change_from_args(args)
     noise = SENSOR_NOISE if args.noise else None
     with open_plant(
-        args.plant, robot, true_robot, terrain, sim, plan_apex(reference), px4, noise=noise
+        args.plant,
+        robot,
+        true_robot,
+        terrain,
+        sim,
+        plan_apex(reference),
+        px4,
+        noise=noise,
+        terrain_change=change,
     ) as session:
         result = run_closed_loop(
             controller,
@@ -99,8 +111,15 @@ def run_one(
             progress=not args.json,
             truth=session.truth,
             seed=args.seed,
+            apex_hooks=session.apex_hooks,
         )
         result.metrics |= session.report()
+        if change is not None:
+            result.metrics["terrain_change"] = {
+                "cycle": change.cycle,
+                "to": terrain_parameters(change.terrain),
+                "at_s": getattr(session.plant, "switched_at", None),
+            }
     result.metrics |= {
         "terrain": args.terrain,
         "solver": args.solver if name != "pd" else "n/a",
@@ -179,6 +198,10 @@ EXTRA_KEYS = (
     "nonfinite_steps",
     "rss_mb",
     "gc",
+    "height_rmse_by_cycle_m",
+    "steps_by_cycle",
+    "terrain_change",
+    "adaptation",
 )
 
 
@@ -287,6 +310,7 @@ def compare(args: argparse.Namespace) -> int:
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
     add_terrain_arguments(parser)
+    add_terrain_change_arguments(parser)
     parser.add_argument("--solver", default="daqp", help="QP backend of the MPC controllers")
     parser.add_argument(
         "--solver-setting",

@@ -16,6 +16,18 @@ the loop, collecting once a hop at the apex
 the resident memory at the start and end of the loop (``rss_mb``) and the
 collections made (``gc``).
 
+Apexes: the loop detects each apex (the estimated velocity turning
+downward in flight); the apex that ends a hop starts the next cycle (cycle 0
+starts at the run's first apex), so ``height_rmse_by_cycle_m`` holds the
+height RMSE of each hop, apex to apex (``steps_by_cycle`` their steps; the few
+steps after the last counted apex belong to the last cycle). At each apex the
+loop calls its ``apex_hooks`` with the cycle starting (a scenario changing the
+terrain, :mod:`problems.pogox.robot.terrain_change`) and then lets the
+controller's :class:`~problems.pogox.types.Adaptation` refresh its model, off
+the real-time step; the adaptation is fed every step's estimate after the
+controller's step. Its counts and the times of its sample updates and
+refreshes are the run's ``adaptation`` metrics.
+
 A run stops early as ``fell`` when the robot stops hopping: no touchdown for
 three plan periods, or the body below the foot radius.
 
@@ -34,6 +46,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,11 +55,14 @@ from tqdm import tqdm
 
 from hybrid_deepc.plants.base import GroundTruth, Measurement
 from hybrid_deepc.realtime import CollectorAtSafePoints, resident_mb
+from hybrid_deepc.timing import tail_percentiles
 from problems.pogox.control.metrics import RunScore
 from problems.pogox.control.recorder import LogRow, RunRecorder, read_log
 from problems.pogox.control.schedule import HopClock, event_lag, plan_apex
 from problems.pogox.robot.params import RobotParams
 from problems.pogox.types import (
+    Adaptation,
+    ApexHook,
     ControlledPlant,
     Controller,
     ControlStep,
@@ -93,6 +109,8 @@ def run_closed_loop(
     progress: bool = True,
     truth: TruthSource | None = None,
     seed: int | None = None,
+    apex_hooks: Sequence[ApexHook] = (),
+    adaptation: Adaptation | None = None,
 ) -> RunResult:
     """Run ``cycles`` plan periods from the plan's apex at rest; see the module docstring.
 
@@ -117,6 +135,12 @@ def run_closed_loop(
         Ground truth for the log; default ``plant.ground_truth`` (a simulator).
     seed : int, optional
         Seed of the plant's measurement noise.
+    apex_hooks : sequence of ApexHook
+        Called at each apex with the cycle it starts (1, 2, ...), before the
+        adaptation refreshes.
+    adaptation : Adaptation, optional
+        The controller's online model adaptation: fed every step's estimate,
+        refreshed at each apex.
 
     Raises
     ------
@@ -134,8 +158,9 @@ def run_closed_loop(
     clock.reset(0.0, measurement.contact)
     state = estimator.update(None, measurement)
     steps = round(cycles * reference.period / dt)
-    score = RunScore(steps, reference.touchdown_time)
-    since_touchdown, fell, rising = 0, False, False
+    score = RunScore(steps, reference.touchdown_time, cycles)
+    timing = AdaptationTiming(steps)
+    since_touchdown, fell, rising, cycle = 0, False, False, 0
     rss_start = resident_mb()
     wall_start = time.perf_counter()
     with (
@@ -154,12 +179,20 @@ def run_closed_loop(
             raw = plant.observe()
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
+            if adaptation is not None:
+                timing.sample(adaptation, state)
             event, cycle_time_before = advance_clock(clock, measurement.contact, state, guards)
             score.events.event(event, cycle_time_before, clock.touchdowns)
             since_touchdown = 0 if event == "touchdown" else since_touchdown + 1
             _show_progress(bar, measurement.time, wall_start)
             if rising and state.zdot <= 0.0 and not measurement.contact:
-                collector.collect()  # the apex: the most slack of the hop
+                cycle += 1  # the apex: the most slack of the hop
+                score.next_cycle()
+                for hook in apex_hooks:
+                    hook(cycle)
+                if adaptation is not None:
+                    timing.refresh(adaptation)
+                collector.collect()
             rising = state.zdot > 0.0 and not measurement.contact
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
                 fell = True
@@ -177,7 +210,45 @@ def run_closed_loop(
             "gc": {"collections": collector.collections, "longest_ms": collector.longest_ms},
         }
     )
+    if adaptation is not None:
+        metrics["adaptation"] = adaptation.report() | timing.metrics()
     return RunResult(controller.name, metrics, log_path, score.step_ms.copy())
+
+
+class AdaptationTiming:
+    """Wall times of an adaptation's sample updates (one a step) and refreshes (one an apex).
+
+    Parameters
+    ----------
+    steps : int
+        The steps the run plans to make (the sample times are preallocated).
+    """
+
+    def __init__(self, steps: int) -> None:
+        self._sample_ms = np.empty(steps)
+        self._samples = 0
+        self._refresh_ms: list[float] = []
+
+    def sample(self, adaptation: Adaptation, state: EstimatedState) -> None:
+        """Feed ``state`` to ``adaptation``, timed."""
+        start = time.perf_counter()
+        adaptation.add_sample(state)
+        self._sample_ms[self._samples] = (time.perf_counter() - start) * 1e3
+        self._samples += 1
+
+    def refresh(self, adaptation: Adaptation) -> None:
+        """Let ``adaptation`` refresh its model, timed."""
+        start = time.perf_counter()
+        adaptation.refresh()
+        self._refresh_ms.append((time.perf_counter() - start) * 1e3)
+
+    def metrics(self) -> dict[str, object]:
+        """``sample_ms`` and ``refresh_ms``: percentiles of the times (ms); None if none."""
+        times = {"sample_ms": self._sample_ms[: self._samples], "refresh_ms": self._refresh_ms}
+        return {
+            name: tail_percentiles(values) if len(values) else None
+            for name, values in times.items()
+        }
 
 
 def _progress_bar(steps: int, name: str, progress: bool) -> tqdm:

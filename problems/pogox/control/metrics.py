@@ -17,7 +17,9 @@
   over the first and last tenth of the steps (a slowdown over a long run);
   ``steps_over_period`` the steps longer than the control period;
 * ``steps``, ``nonfinite_steps``: steps made, and those with a non-finite
-  thrust, true state or force estimate.
+  thrust, true state or force estimate;
+* ``height_rmse_by_cycle_m``, ``steps_by_cycle``: the height RMS and the
+  steps of each cycle, as the loop delimits them (:meth:`RunScore.next_cycle`).
 
 :class:`RunScore` accumulates all of them step by step (running sums, the
 force plans only while they still predict a coming step), so a run's memory
@@ -165,10 +167,15 @@ class RunScore:
         The steps the run plans to make.
     touchdown_time : float
         The plan's touchdown time (s).
+    cycles : int
+        The cycles the run plans to make: steps after the start of the last
+        one count in it.
     """
 
-    def __init__(self, steps: int, touchdown_time: float) -> None:
+    def __init__(self, steps: int, touchdown_time: float, cycles: int) -> None:
         self.height = RunningRms()
+        self.height_by_cycle = [RunningRms()]
+        self._cycles = max(1, cycles)
         self.height_stance = RunningRms()
         self.height_flight = RunningRms()
         self.velocity = RunningRms()
@@ -182,6 +189,7 @@ class RunScore:
         """Take the log row of one step."""
         error = row.z - row.z_ref
         self.height.add(error)
+        self.height_by_cycle[-1].add(error)
         (self.height_stance if row.contact else self.height_flight).add(error)
         self.velocity.add(row.zdot - row.zdot_ref)
         self.events.height(row.z)
@@ -189,6 +197,11 @@ class RunScore:
             self.nonfinite += 1
         self._step_ms[self.steps] = row.step_ms
         self.steps += 1
+
+    def next_cycle(self) -> None:
+        """The next steps belong to a new cycle (until the planned cycles are all begun)."""
+        if len(self.height_by_cycle) < self._cycles:
+            self.height_by_cycle.append(RunningRms())
 
     @property
     def step_ms(self) -> np.ndarray:
@@ -226,4 +239,6 @@ class RunScore:
             "step_ms_first_tenth": tail_percentiles(step_ms[:tenth]),
             "step_ms_last_tenth": tail_percentiles(step_ms[-tenth:]),
             "nonfinite_steps": self.nonfinite,
+            "height_rmse_by_cycle_m": [cycle.value for cycle in self.height_by_cycle],
+            "steps_by_cycle": [cycle.count for cycle in self.height_by_cycle],
         }

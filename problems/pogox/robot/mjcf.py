@@ -24,6 +24,9 @@ from hybrid_deepc.plants.mujoco import MeasurementNoise, MujocoBindings, MujocoP
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrains import Terrain, TerrainMjcf
 
+#: The robot's joints (the body's height and the leg), carried over when the terrain changes.
+ROBOT_JOINTS = ("body_z", "leg")
+
 
 def pogox_mjcf(robot: RobotParams, terrain: Terrain, sim: SimulationParams) -> str:
     """MJCF XML of PogoX on ``terrain``.

@@ -48,8 +48,9 @@ from hybrid_deepc.plants.px4 import (
 )
 from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
+from problems.pogox.robot.terrain_change import TerrainChange, TerrainSwitchingPlant
 from problems.pogox.robot.terrains import Terrain
-from problems.pogox.types import ControlledPlant, PogoXError, TruthSource
+from problems.pogox.types import ApexHook, ControlledPlant, PogoXError, TruthSource
 
 #: Plant kinds of :func:`open_plant`.
 PLANTS = ("mujoco", "px4-loopback", "px4")
@@ -214,12 +215,15 @@ class PlantSession:
         on a vehicle.
     report : callable
         Extra metrics of the run (empty for MuJoCo; :class:`LinkReport` over PX4).
+    apex_hooks : tuple of ApexHook
+        The loop's apex hooks of the scenario (the terrain change; empty without one).
     """
 
     plant: ControlledPlant
     truth: TruthSource
     simulator: Any | None
     report: Callable[[], dict[str, object]]
+    apex_hooks: tuple[ApexHook, ...] = ()
 
 
 @contextmanager
@@ -233,6 +237,7 @@ def open_plant(
     px4: Px4Config | None = None,
     loopback: LoopbackConfig | None = None,
     noise: MeasurementNoise | None = None,
+    terrain_change: TerrainChange | None = None,
 ) -> Iterator[PlantSession]:
     """Open the plant ``kind`` (one of :data:`PLANTS`); over PX4, engaged and at ``apex``.
 
@@ -255,11 +260,16 @@ def open_plant(
         Loopback autopilot settings; default :func:`loopback_config` at ``apex``.
     noise : MeasurementNoise, optional
         Sensor noise of the simulated robot (``mujoco``, ``px4-loopback``).
+    terrain_change : TerrainChange, optional
+        The terrain changes at an apex (``mujoco`` only): the plant is a
+        :class:`~problems.pogox.robot.terrain_change.TerrainSwitchingPlant`
+        and the session's ``apex_hooks`` make the change.
 
     Raises
     ------
     PogoXError
-        Unknown kind, or a terrain the range sensor cannot see over PX4.
+        Unknown kind, a terrain the range sensor cannot see over PX4, or a
+        terrain change on a plant other than ``mujoco``.
     hybrid_deepc.plants.PlantError
         The PX4 link failed (e.g. :class:`~hybrid_deepc.plants.px4.MessageTimeout`
         naming the PX4 HEARTBEAT when nothing answers).
@@ -267,7 +277,13 @@ def open_plant(
     if kind not in PLANTS:
         raise PogoXError(f"unknown plant '{kind}'; choose one of {', '.join(PLANTS)}")
     px4 = px4 or px4_config(robot, sim)
-    if kind == "mujoco":
+    if terrain_change is not None and kind != "mujoco":
+        raise PogoXError(f"the terrain can change during a run on --plant mujoco only, not {kind}")
+    if kind == "mujoco" and terrain_change is not None:
+        with TerrainSwitchingPlant(true_robot, terrain, sim, noise) as switching:
+            hooks = (terrain_change.hook(switching),)
+            yield PlantSession(switching, switching.ground_truth, switching, dict, hooks)
+    elif kind == "mujoco":
         with make_plant(true_robot, terrain, sim, noise) as plant:
             yield PlantSession(plant, plant.ground_truth, plant, dict)
     elif kind == "px4-loopback":
