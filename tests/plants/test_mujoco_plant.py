@@ -258,3 +258,31 @@ def test_passive_laws_name_their_joint_and_a_non_finite_force_diverges() -> None
             simulate(plant, 100)
         with pytest.raises(PlantError, match="diverged"):
             plant.step(0.0)
+
+
+def test_a_plant_continues_another_ones_run_with_a_stiffer_spring() -> None:
+    noise = MeasurementNoise(position=1e-3, accel_bias_walk=0.1, dropout=0.1)
+    soft = MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise)
+    soft.reset(z0=EQUILIBRIUM + 0.05, seed=4)
+    simulate(soft, 37)
+    reference = MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise)
+    reference.reset(z0=EQUILIBRIUM + 0.05, seed=4)
+    simulate(reference, 37)
+    same = MujocoPlant(spring_xml(), BINDINGS, dt=0.005, noise=noise)
+    same.continue_from(soft, ["z"])
+    assert same.observe() == soft.observe() and same.ground_truth() == soft.ground_truth()
+    # the same model continued is the uninterrupted run, noise and dropouts included
+    np.testing.assert_array_equal(simulate(same, 50), simulate(reference, 50))
+    stiff = MujocoPlant(spring_xml(4 * STIFFNESS), BINDINGS, dt=0.005)
+    stiff.continue_from(reference, ["z"])
+    x0, v0 = reference.ground_truth().z, reference.ground_truth().zdot
+    t0 = reference.time
+    log = simulate(stiff, 200)
+    # from the carried-over state, the stiffer spring's own oscillation (hand-derived)
+    omega = 2 * OMEGA
+    equilibrium = REST_HEIGHT - MASS * GRAVITY / (4 * STIFFNESS)
+    t = log[:, 0] - t0
+    expected = equilibrium + (x0 - equilibrium) * np.cos(omega * t) + v0 / omega * np.sin(omega * t)
+    np.testing.assert_allclose(log[:, 1], expected, atol=2e-3 * abs(x0 - equilibrium) + 1e-4)
+    with pytest.raises(PlantError, match="carried-over joint 'q'"):
+        stiff.continue_from(reference, ["q"])
