@@ -155,6 +155,14 @@ class Adaptation(Protocol):
         """Refresh the controller's model from the samples taken, if the guards allow."""
         ...
 
+    def new_reference(self) -> TrackedHop | None:
+        """A new plan to track from this apex on (a re-plan), or None; asked after :meth:`refresh`.
+
+        The adaptation has given it to its controller already; the loop
+        restarts its hop clock on it.
+        """
+        ...
+
     def report(self) -> dict[str, object]:
         """JSON-ready counts of the adaptation (samples taken and rejected, refreshes made)."""
         ...

@@ -25,8 +25,11 @@ loop calls its ``apex_hooks`` with the cycle starting (a scenario changing the
 terrain, :mod:`problems.pogox.robot.terrain_change`) and then lets the
 controller's :class:`~problems.pogox.types.Adaptation` refresh its model, off
 the real-time step; the adaptation is fed every step's estimate after the
-controller's step. Its counts and the times of its sample updates and
-refreshes are the run's ``adaptation`` metrics.
+controller's step. When the adaptation has a new plan (a re-plan), the loop
+tracks it from that apex on: the hop clock restarts at its cycle time 0 with
+its event times, the touchdown and liftoff counts going on. The adaptation's
+counts and the times of its sample updates and refreshes are the run's
+``adaptation`` metrics.
 
 A run stops early as ``fell`` when the robot stops hopping: no touchdown for
 three plan periods, or the body below the foot radius.
@@ -192,6 +195,13 @@ def run_closed_loop(
                     hook(cycle)
                 if adaptation is not None:
                     timing.refresh(adaptation)
+                    if (replanned := adaptation.new_reference()) is not None:
+                        reference = replanned
+                        clock.retime(reference)
+                        guards, _ = reference.state_at(
+                            np.array([reference.touchdown_time, reference.liftoff_time])
+                        )
+                        score.events.touchdown_time = reference.touchdown_time
                 collector.collect()
             rising = state.zdot > 0.0 and not measurement.contact
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:

@@ -130,6 +130,17 @@ class HopClock:
         self.time = float(cycle_time) % self.period
         self.in_contact = bool(in_contact)
 
+    def retime(self, reference: TrackedHop) -> None:
+        """Follow the plan ``reference`` from its apex (cycle time 0) on; the counts go on.
+
+        Called at an apex, in flight, when the plan tracked is swapped.
+        """
+        check_hop_timing(reference.touchdown_time, reference.liftoff_time, reference.period)
+        self.period = reference.period
+        self.touchdown_time = reference.touchdown_time
+        self.liftoff_time = reference.liftoff_time
+        self.time = 0.0
+
     def advance(self, in_contact: bool, lag: float = 0.0) -> str | None:
         """Move one control period on and process the measured contact.
 

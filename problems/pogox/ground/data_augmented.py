@@ -45,6 +45,10 @@ class DataAugmentedGround:
         ``G_future`` only through the fit.
     lambda_g, lambda_y : float
         Regularisation weights of the data transition matrix.
+    forgetting : float
+        Forgetting factor per Hankel column of the fits, in (0, 1]: the
+        trajectories are in time order, the newest last, and older columns
+        weigh less (1: all alike).
     """
 
     name: ClassVar[str] = "data-augmented"
@@ -52,6 +56,7 @@ class DataAugmentedGround:
     t_ini: int = DEFAULT_T_INI
     lambda_g: float = DEFAULT_LAMBDA_G
     lambda_y: float = DEFAULT_LAMBDA_Y
+    forgetting: float = 1.0
     _fits: dict[int, DataTransitionMatrix] = field(default_factory=dict, init=False, repr=False)
 
     @classmethod
@@ -75,7 +80,12 @@ class DataAugmentedGround:
         """
         if n2 not in self._fits:
             self._fits[n2] = DataTransitionMatrix.fit(
-                self.trajectories, self.t_ini, n2, lambda_g=self.lambda_g, lambda_y=self.lambda_y
+                self.trajectories,
+                self.t_ini,
+                n2,
+                lambda_g=self.lambda_g,
+                lambda_y=self.lambda_y,
+                forgetting=self.forgetting,
             )
         return self._fits[n2]
 
@@ -102,10 +112,11 @@ class DataAugmentedGround:
         mpc.data_dynamics("ground", self.predictor(mpc.horizon), inputs=[zg, zdotg], output=Fg)
 
     def describe(self) -> dict[str, float | int | str]:
-        """Name, ``t_ini`` and regularisation weights."""
+        """Name, ``t_ini``, regularisation weights (and the forgetting factor, when not 1)."""
+        forgetting = {"forgetting": self.forgetting} if self.forgetting != 1.0 else {}
         return {
             "name": self.name,
             "t_ini": self.t_ini,
             "lambda_g": self.lambda_g,
             "lambda_y": self.lambda_y,
-        }
+        } | forgetting

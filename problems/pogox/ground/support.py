@@ -29,12 +29,23 @@ def contact_support(dataset: PogoXDataset, min_contacts: int = MIN_SUPPORTING_CO
     PogoXError
         If fewer than ``min_contacts`` contacts are in the dataset.
     """
-    contact = np.r_[0, dataset.samples["contact"].astype(bool).astype(int), 0]
-    edges = np.flatnonzero(np.diff(contact))
+    return samples_support(dataset.samples["contact"], min_contacts)
+
+
+def samples_support(contact: np.ndarray, min_contacts: int = MIN_SUPPORTING_CONTACTS) -> int:
+    """:func:`contact_support` of the contact flags ``contact``, shape ``(T,)`` (0/1).
+
+    Raises
+    ------
+    PogoXError
+        If fewer than ``min_contacts`` contacts are in the samples.
+    """
+    flags = np.r_[0, np.asarray(contact).astype(bool).astype(int), 0]
+    edges = np.flatnonzero(np.diff(flags))
     lengths = np.sort(edges[1::2] - edges[::2])[::-1]
     if lengths.size < min_contacts:
         raise PogoXError(
-            f"the dataset has {lengths.size} contacts; the ground models need at least "
+            f"the samples hold {lengths.size} contacts; the ground models need at least "
             f"{min_contacts} to support a ground phase"
         )
     return int(lengths[min_contacts - 1])

@@ -217,22 +217,25 @@ def capped_range(requested: tuple[int, int], support: int, extrapolate: bool) ->
     return low, support
 
 
-def plan_variant(
+def search_plan(
     ground: GroundModel,
     settings: HopSettings,
     apex: float,
     n2_range: tuple[int, int],
     options: SearchOptions,
-    terrain: Terrain,
-    sim: SimulationParams,
-) -> VariantResult:
-    """BO over ``N2`` for one ground model, then residuals and the open-loop replay.
+) -> tuple[HopPlanner, SearchResult]:
+    """DAMP's search: BO of ``J(N2)`` over ``n2_range`` for one ground model.
+
+    Returns
+    -------
+    planner : HopPlanner
+        Its plans solved (``planner.plan(search.best.n2)`` is the best).
+    search : SearchResult
 
     Raises
     ------
     PlanError
-        If no ``N2`` of the range gives a hop (the message says which bound
-        is in the way, see :meth:`HopPlanner.diagnose`).
+        If no ``N2`` of the range gives a hop (naming the bound in the way).
     """
     planner = HopPlanner(ground, settings, apex)
     low, high = n2_range
@@ -251,6 +254,28 @@ def plan_variant(
         raise PlanError(
             f"no N2 in {low}:{high} gives a hop ({ground.name} ground): {planner.diagnose(high)}"
         )
+    return planner, search
+
+
+def plan_variant(
+    ground: GroundModel,
+    settings: HopSettings,
+    apex: float,
+    n2_range: tuple[int, int],
+    options: SearchOptions,
+    terrain: Terrain,
+    sim: SimulationParams,
+) -> VariantResult:
+    """BO over ``N2`` for one ground model, then residuals and the open-loop replay.
+
+    Raises
+    ------
+    PlanError
+        If no ``N2`` of the range gives a hop (the message says which bound
+        is in the way, see :meth:`HopPlanner.diagnose`).
+    """
+    planner, search = search_plan(ground, settings, apex, n2_range, options)
+    low, high = n2_range
     exhaustive = (
         exhaustive_search(
             planner.cost, low, high, progress=options.progress, label=f"({ground.name})"
