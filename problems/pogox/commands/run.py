@@ -20,6 +20,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from hybrid_deepc.io import atomic_write
@@ -31,24 +33,28 @@ from problems.pogox.commands.options import (
     terrain_change_from_args,
     terrain_from_args,
 )
+from problems.pogox.control.adaptation import AdaptationConfig, GroundAdaptation
 from problems.pogox.control.controllers import (
     CONTROLLERS,
     FittedModels,
     fit_models,
     make_controller,
 )
-from problems.pogox.control.dapc import EFFORTS, DapcConfig
+from problems.pogox.control.dapc import EFFORTS, DapcConfig, HybridMPCController
 from problems.pogox.control.loop import RunResult, run_closed_loop
+from problems.pogox.control.pd import PDTracker
 from problems.pogox.control.plots import plot_force_predictions, plot_step_times, plot_tracking
 from problems.pogox.control.reference import PLANS, PlannedHop, planned_hops, recorded_hop
+from problems.pogox.control.replan import BackgroundReplanner
 from problems.pogox.control.schedule import plan_apex
+from problems.pogox.estimation.faults import ForceSensorFault
 from problems.pogox.estimation.model import SENSOR_NOISE
 from problems.pogox.estimation.simple import ESTIMATORS, make_estimator
 from problems.pogox.ground.spring_damper import DEFAULT_FIT, FITS
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.plants import DEFAULT_CONNECTION, PLANTS, open_plant, px4_config
 from problems.pogox.robot.terrains import terrain_parameters
-from problems.pogox.types import PogoXError, TrackedHop
+from problems.pogox.types import PogoXError, StateEstimator, TrackedHop
 
 #: The runs of ``pogox compare --pipelines``: (plan, controller), the two pipelines first.
 PIPELINES = (
@@ -77,6 +83,7 @@ def run_one(
         solver_settings=parse_settings(args.solver_setting),
     )
     controller = make_controller(name, robot, sim, reference, models, config)
+    adaptation = adaptation_from_args(args, controller, models, reference)
     true_robot = dataclasses.replace(robot, body_mass=robot.body_mass * (1.0 + args.mass_error))
     estimator_name = args.estimator or ("mhe" if args.plant == "mujoco" else "newton")
     px4 = px4_config(
@@ -89,21 +96,24 @@ def run_one(
     terrain = terrain_from_args(args)
     change = terrain_change_from_args(args)
     noise = SENSOR_NOISE if args.noise else None
-    with open_plant(
-        args.plant,
-        robot,
-        true_robot,
-        terrain,
-        sim,
-        plan_apex(reference),
-        px4,
-        noise=noise,
-        terrain_change=change,
-    ) as session:
+    with (
+        closing_adaptation(adaptation),
+        open_plant(
+            args.plant,
+            robot,
+            true_robot,
+            terrain,
+            sim,
+            plan_apex(reference),
+            px4,
+            noise=noise,
+            terrain_change=change,
+        ) as session,
+    ):
         result = run_closed_loop(
             controller,
             session.plant,
-            make_estimator(estimator_name, robot, session.simulator),
+            with_fault(args, make_estimator(estimator_name, robot, session.simulator)),
             reference,
             robot,
             args.cycles,
@@ -112,6 +122,7 @@ def run_one(
             truth=session.truth,
             seed=args.seed,
             apex_hooks=session.apex_hooks,
+            adaptation=adaptation,
         )
         result.metrics |= session.report()
         if change is not None:
@@ -129,12 +140,74 @@ def run_one(
         "noise": bool(args.noise),
         "effort": args.effort if name != "pd" else "n/a",
         "spring_damper_fit": args.spring_damper_fit if name == "sd-mpc" else "n/a",
+        "adapt": adaptation is not None,
+        "force_fault": (
+            {"at_s": args.force_fault_at, "gain": args.force_fault_gain}
+            if args.force_fault_at is not None
+            else None
+        ),
         "plan": plan,
         "plan_effort_n2s": (
             reference.plan.effort if isinstance(reference, PlannedHop) else float("nan")
         ),
     }
     return result
+
+
+def adaptation_from_args(
+    args: argparse.Namespace,
+    controller: HybridMPCController | PDTracker,
+    models: FittedModels,
+    reference: TrackedHop,
+) -> GroundAdaptation | None:
+    """The online adaptation ``--adapt`` and its options ask for.
+
+    None without ``--adapt``, and for ``pd`` (which has no ground model).
+
+    Raises
+    ------
+    PogoXError
+        For ``--replan``, ``--window`` or ``--forgetting`` without ``--adapt``.
+    """
+    if not args.adapt:
+        if args.replan or args.window is not None or args.forgetting is not None:
+            raise PogoXError("--replan, --window and --forgetting need --adapt")
+        return None
+    if not isinstance(controller, HybridMPCController):
+        return None
+    config = AdaptationConfig(
+        window=args.window,
+        forgetting=args.forgetting,
+        per_sample=args.adapt_per_sample,
+        gate=args.adapt_gate,
+        max_residual=args.adapt_max_residual,
+        replan=args.replan,
+        replan_threshold=args.replan_threshold,
+        replan_wait=args.replan_swap == "next",
+    )
+    replanner = (
+        BackgroundReplanner(models.hop_settings, plan_apex(reference), config.replan_wait)
+        if args.replan
+        else None
+    )
+    return GroundAdaptation(controller, models.trajectories, config, replanner)
+
+
+@contextmanager
+def closing_adaptation(adaptation: GroundAdaptation | None) -> Iterator[None]:
+    """Close ``adaptation`` (its planner's process) on leaving, when there is one."""
+    try:
+        yield
+    finally:
+        if adaptation is not None:
+            adaptation.close()
+
+
+def with_fault(args: argparse.Namespace, estimator: StateEstimator) -> StateEstimator:
+    """``estimator``, its force wrong from ``--force-fault-at`` on (when given)."""
+    if args.force_fault_at is None:
+        return estimator
+    return ForceSensorFault(estimator, args.force_fault_at, args.force_fault_gain)
 
 
 def prepare(
@@ -201,7 +274,9 @@ EXTRA_KEYS = (
     "height_rmse_by_cycle_m",
     "steps_by_cycle",
     "terrain_change",
+    "adapt",
     "adaptation",
+    "force_fault",
 )
 
 
@@ -390,6 +465,69 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", help="output folder (default runs/pogox-run/<terrain>)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    _add_adaptation(parser)
+
+
+def _add_adaptation(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("online adaptation (dapc, sd-mpc)")
+    group.add_argument(
+        "--adapt",
+        action="store_true",
+        help="refit the ground model online from the estimated contacts (guarded refits; "
+        "sd-mpc: recursive least squares of k, c, F0)",
+    )
+    forget = group.add_mutually_exclusive_group()
+    forget.add_argument("--window", type=int, help="refit on the last N accepted columns")
+    forget.add_argument(
+        "--forgetting",
+        type=float,
+        metavar="LAMBDA",
+        help="forgetting factor per refit column (default 0.996 dapc, 0.99 sd-mpc)",
+    )
+    group.add_argument(
+        "--adapt-per-sample",
+        action="store_true",
+        help="refresh the model after every contact sample instead of at each apex",
+    )
+    group.add_argument(
+        "--adapt-gate", type=float, default=5.0, help="residual gate factor of the refit"
+    )
+    group.add_argument(
+        "--adapt-max-residual",
+        type=float,
+        metavar="NEWTON",
+        help="reject samples whose prediction error exceeds this (N)",
+    )
+    group.add_argument(
+        "--replan",
+        action="store_true",
+        help="re-plan (DAMP, background process) when the adapted model has moved",
+    )
+    group.add_argument(
+        "--replan-threshold",
+        type=float,
+        default=0.1,
+        help="relative change of the plan's ground forces that triggers a re-plan",
+    )
+    group.add_argument(
+        "--replan-swap",
+        choices=("next", "ready"),
+        default="next",
+        help="take a re-plan at the next apex, waiting for it (next, reproducible), or at "
+        "the first apex after it is ready (ready)",
+    )
+    group.add_argument(
+        "--force-fault-at",
+        type=float,
+        metavar="SECONDS",
+        help="inject a force-sensor fault from this time on (s)",
+    )
+    group.add_argument(
+        "--force-fault-gain",
+        type=float,
+        default=0.0,
+        help="the faulty force is this times the estimate (default 0: a dead sensor)",
+    )
 
 
 def register_run(subparsers: argparse._SubParsersAction) -> None:

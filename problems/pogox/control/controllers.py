@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hybrid_deepc.data import Trajectory
 from problems.pogox.control.dapc import DapcConfig, HybridMPCController
 from problems.pogox.control.pd import PDGains, PDHeightController, PDTracker
 from problems.pogox.data.dataset import PogoXDataset
@@ -24,6 +25,8 @@ from problems.pogox.ground.spring_damper import (
     SpringDamperGround,
     SpringDamperModel,
 )
+from problems.pogox.planning.nlp import HopSettings
+from problems.pogox.planning.pipeline import PERIOD_BOUNDS, hop_settings
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.types import PogoXError, TrackedHop
 
@@ -61,11 +64,19 @@ class FittedModels:
         The static law (sd-mpc).
     samples : int
         Data samples both were fitted on.
+    hop_settings : HopSettings
+        The hop NLP's settings for these data (DAMP's, for a re-plan).
     """
 
     data_augmented: DataAugmentedGround
     spring_damper: SpringDamperGround
     samples: int
+    hop_settings: HopSettings
+
+    @property
+    def trajectories(self) -> list[Trajectory]:
+        """The interaction data both models were fitted on."""
+        return list(self.data_augmented.trajectories)
 
     def ground(self, controller: str) -> GroundModel:
         """The ground model of MPC controller ``controller`` (``"dapc"`` or ``"sd-mpc"``).
@@ -102,6 +113,7 @@ def fit_models(
         DataAugmentedGround(trajectories, config.t_ini, lambda_g, lambda_y),
         SpringDamperGround(SpringDamperModel.fit(trajectories, spring_damper_fit)),
         used,
+        hop_settings(dataset, PERIOD_BOUNDS),
     )
 
 

@@ -35,15 +35,16 @@ REPLAN_N2_RANGE = (10, 80)
 
 
 def plan_force_change(
-    old: tuple[np.ndarray, float], new: tuple[np.ndarray, float], plan: HopPlan
+    old: tuple[np.ndarray, np.ndarray], new: tuple[np.ndarray, np.ndarray], plan: HopPlan
 ) -> float:
     """Relative RMS change of the ground force two models predict along the plan's ground phase.
 
     Parameters
     ----------
-    old, new : tuple of (numpy.ndarray, float)
+    old, new : tuple of (numpy.ndarray, numpy.ndarray)
         Each model's force matrix ``M_n``, shape ``(n, 2 n)`` (time-major
-        ``vec([z - z_nominal, zdot])``, zero history), and offset ``F0`` (N).
+        ``vec([z - z_nominal, zdot])``, zero history), and offset, shape
+        ``(n,)`` (N).
         ``n`` may be shorter than the plan's ground phase (its first ``n``
         samples are compared).
     plan : HopPlan
@@ -58,7 +59,7 @@ def plan_force_change(
     forces = []
     for matrix, offset in (old, new):
         n = min(matrix.shape[0], deformation.shape[0])
-        forces.append(matrix[:n, : 2 * n] @ deformation[:n].ravel() + offset)
+        forces.append(matrix[:n, : 2 * n] @ deformation[:n].ravel() + offset[:n])
     return float(np.linalg.norm(forces[1] - forces[0]) / max(np.linalg.norm(forces[0]), 1e-9))
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import DataError
 from hybrid_deepc.model import Affine, HybridMPC
+from hybrid_deepc.predictors import StaticLaw
 from problems.pogox.data.dataset import PogoXDataset
 from problems.pogox.data.interaction import interaction_trajectories
 
@@ -123,10 +124,18 @@ class SpringDamperGround:
         """``kron(I_n2, [-k, -c])``, shape ``(n2, 2 n2)``."""
         return np.kron(np.eye(n2), [[-self.model.stiffness, -self.model.damping]])
 
-    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
-        """``Fg = -k zg - c zdotg + F0`` as an always-active equality (used in ground mode)."""
+    def law(self, horizon: int) -> StaticLaw:
+        """The law ``Fg_k = [-k, -c] [zg_k; zdotg_k] + F0`` over ``horizon`` steps, no memory."""
         k, c, f0 = self.model.stiffness, self.model.damping, self.model.offset
-        mpc.constrain(Fg == -k * zg - c * zdotg + f0, name="spring_damper")
+        return StaticLaw([[-k, -c]], [f0], horizon)
+
+    def declare(self, mpc: HybridMPC, zg: Affine, zdotg: Affine, Fg: Affine) -> None:
+        """``Fg = -k zg - c zdotg + F0`` as the data block ``ground`` (:meth:`law`).
+
+        Declared as a block, the law's values can change without recompiling
+        (:meth:`~hybrid_deepc.control.MPCSolver.update_predictor`).
+        """
+        mpc.data_dynamics("ground", self.law(mpc.horizon), inputs=[zg, zdotg], output=Fg)
 
     def describe(self) -> dict[str, float | int | str]:
         """Name, stiffness, damping and offset."""

@@ -62,6 +62,8 @@ DEFAULT_N2_RANGE = "10:80"
 DEFAULT_EVALUATIONS = 12
 DEFAULT_INITIAL = 4
 DEFAULT_PERIOD = "0.3:1.5"
+#: The period bounds ``(T_min, T_max)`` (s) of :func:`plan_hops` by default.
+PERIOD_BOUNDS = (0.3, 1.5)
 
 
 @dataclass(frozen=True)
@@ -310,7 +312,7 @@ def plan_hops(
     dataset: PogoXDataset,
     apex: float = DEFAULT_APEX,
     options: SearchOptions | None = None,
-    period_bounds: tuple[float, float] = (0.3, 1.5),
+    period_bounds: tuple[float, float] = PERIOD_BOUNDS,
     t_ini: int = DEFAULT_T_INI,
     lambda_g: float = DEFAULT_LAMBDA_G,
     lambda_y: float = DEFAULT_LAMBDA_Y,
