@@ -482,7 +482,7 @@ def _add_adaptation(parser: argparse.ArgumentParser) -> None:
         "--forgetting",
         type=float,
         metavar="LAMBDA",
-        help="forgetting factor per refit column (default 0.996 dapc, 0.99 sd-mpc)",
+        help="forgetting factor per refit column (default 0.99 dapc, 0.97 sd-mpc)",
     )
     group.add_argument(
         "--adapt-per-sample",

@@ -35,11 +35,11 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
-from hybrid_deepc.predictors.adaptation import GuardedRefit
 
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.predictors import AffinePredictor, StaticLaw
+from hybrid_deepc.predictors.adaptation import GuardedRefit
 from problems.pogox.control.dapc import HybridMPCController
 from problems.pogox.control.reference import PlannedHop
 from problems.pogox.control.replan import BackgroundReplanner, plan_force_change
@@ -50,8 +50,15 @@ from problems.pogox.types import EstimatedState, PogoXError, TrackedHop
 
 #: Default forgetting factors per refit column: the data transition matrix has a
 #: column per sample of a contact and its surrounding flight (about 80 a hop),
-#: the law one per contact sample (about 30 a hop); both forget over about 3 hops.
-DEFAULT_FORGETTING = {"dapc": 0.996, "sd-mpc": 0.99}
+#: the law one per contact sample (about 30 a hop); both forget over about a hop.
+DEFAULT_FORGETTING = {"dapc": 0.99, "sd-mpc": 0.97}
+
+#: The refit's held set (columns) by controller: about one contact's columns.
+DEFAULT_HELD = {"dapc": 75, "sd-mpc": 25}
+
+#: The residual gate's memory (columns) by controller: about two contacts' columns, so
+#: that a lasting change opens the gate after about one contact, a shorter fault never.
+DEFAULT_GATE_MEMORY = {"dapc": 150, "sd-mpc": 50}
 
 #: Recent samples kept for a DAPC re-plan (about 9 hops).
 REPLAN_SAMPLES = 2000
@@ -148,7 +155,9 @@ class GroundAdaptation:
             window=config.window,
             forgetting=forgetting,
             gate=config.gate,
+            gate_memory=DEFAULT_GATE_MEMORY[controller.name],
             max_residual=config.max_residual,
+            held=DEFAULT_HELD[controller.name],
         )
         self._padding = predictor.layout.depth - 1 if predictor.layout.t_ini else 0
         self._zeros = (np.zeros((self._padding, 2)), np.zeros((self._padding, 1)))
@@ -258,6 +267,12 @@ class GroundAdaptation:
             "model_updates": self.updates,
             "update_failures": self.update_failures,
         } | counts
+        current = self.refit.current
+        if isinstance(current, StaticLaw):
+            (stiffness, damping), offset = -current.gain[0], float(current.law_offset[0])
+            law = {"stiffness": float(stiffness), "damping": float(damping), "offset": offset}
+            report["spring_damper"] = law
         if self.replanner is not None:
             report |= self.replanner.report()
+            report["plan_period_s"] = self.controller.reference.period
         return report
