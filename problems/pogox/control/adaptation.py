@@ -56,9 +56,10 @@ DEFAULT_FORGETTING = {"dapc": 0.99, "sd-mpc": 0.97}
 #: The refit's held set (columns) by controller: about one contact's columns.
 DEFAULT_HELD = {"dapc": 75, "sd-mpc": 25}
 
-#: The residual gate's memory (columns) by controller: about two contacts' columns, so
-#: that a lasting change opens the gate after about one contact, a shorter fault never.
-DEFAULT_GATE_MEMORY = {"dapc": 150, "sd-mpc": 50}
+#: The residual gate's memory (columns) by controller: more than two contacts' columns,
+#: so that a lasting change opens the gate after more than a contact and a fault over
+#: one contact stays out.
+DEFAULT_GATE_MEMORY = {"dapc": 200, "sd-mpc": 80}
 
 #: Recent samples kept for a DAPC re-plan (about 9 hops).
 REPLAN_SAMPLES = 2000
@@ -80,6 +81,10 @@ class AdaptationConfig:
         The refit's residual gate factor.
     max_residual : float, optional
         Absolute bound (N) on a column's RMS prediction error.
+    min_rcond : float, optional
+        Least reciprocal condition number of a refit's normal matrix; default:
+        a tenth of the starting model's (the data transition matrix of the
+        training data has about 5e-11 on the mattress).
     replan : bool
         Re-plan when the model has moved by more than ``replan_threshold``.
     replan_threshold : float
@@ -93,6 +98,7 @@ class AdaptationConfig:
     per_sample: bool = False
     gate: float = 5.0
     max_residual: float | None = None
+    min_rcond: float | None = None
     replan: bool = False
     replan_threshold: float = 0.1
     replan_wait: bool = True
@@ -150,8 +156,14 @@ class GroundAdaptation:
         if forgetting is None:
             forgetting = 1.0 if config.window else DEFAULT_FORGETTING[controller.name]
         self.forgetting = forgetting
+        min_rcond = config.min_rcond
+        if min_rcond is None:
+            gram, count = predictor.prior_gram()
+            min_rcond = 0.1 * predictor.from_gram(gram, count)[1]
+        self.min_rcond = min_rcond
         self.refit = GuardedRefit(
             predictor,
+            min_rcond=min_rcond,
             window=config.window,
             forgetting=forgetting,
             gate=config.gate,
@@ -263,6 +275,7 @@ class GroundAdaptation:
             "mode": "per-sample" if self.config.per_sample else "apex",
             "forgetting": self.forgetting if self.config.window is None else None,
             "window": self.config.window,
+            "min_rcond": self.min_rcond,
             "refreshes": self.refreshes,
             "model_updates": self.updates,
             "update_failures": self.update_failures,
