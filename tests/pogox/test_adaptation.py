@@ -22,6 +22,7 @@ from problems.pogox.control.replan import (
 from problems.pogox.control.schedule import HopClock, contact_schedule
 from problems.pogox.data.dataset import load_dataset
 from problems.pogox.ground.spring_damper import SpringDamperGround, SpringDamperModel
+from problems.pogox.planning.hop_plan import HopPlan
 from problems.pogox.planning.nlp import HopSettings
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.types import EstimatedState
@@ -140,10 +141,8 @@ def test_a_lasting_sensor_fault_in_the_loop_is_kept_out_and_the_robot_hops_on(
     assert len(report["height_rmse_by_cycle_m"]) == 4
 
 
-def test_plan_force_change_is_the_relative_change_of_the_plans_ground_forces(
-    mattress_folder: Path, tmp_path: Path
-) -> None:
-    plan = small_plan(tmp_path)
+def test_plan_force_change_is_the_relative_change_of_the_plans_ground_forces() -> None:
+    plan = small_plan()
     ground = plan.ground
     d, v = plan.z[ground] - plan.z_nominal, plan.zdot[ground]
     n = d.size
@@ -159,7 +158,7 @@ def test_plan_force_change_is_the_relative_change_of_the_plans_ground_forces(
     assert plan_force_change(matrices(old), matrices(old), plan) == 0.0
 
 
-def small_plan(tmp_path: Path) -> object:
+def small_plan() -> HopPlan:
     """A DAMP-style plan on a spring-damper law with a short ground phase (fast)."""
     request = ReplanRequest(
         SpringDamperGround(SpringDamperModel(600.0, 2.0, -1.0)),
