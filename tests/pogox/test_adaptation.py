@@ -134,6 +134,12 @@ def test_a_lasting_sensor_fault_in_the_loop_is_kept_out_and_the_robot_hops_on(
     # three contacts of dead readings, every one rejected; no refresh learns them
     assert adaptation["rejected_samples"] >= 60
     assert adaptation["refreshes"] >= 3
+    rejected_refreshes = sum(
+        count
+        for key, count in adaptation.items()
+        if key.startswith("refresh_") and key not in ("refresh_accepted", "refresh_ms")
+    )
+    assert rejected_refreshes >= 1  # refreshes turned down, and the loop went on
     prior = SpringDamperModel.fit(
         fit_models(load_dataset(mattress_folder), DapcConfig(), 1000, 1.0, 1e4).trajectories
     )
