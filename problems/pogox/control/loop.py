@@ -27,7 +27,8 @@ controller's :class:`~problems.pogox.types.Adaptation` refresh its model, off
 the real-time step; the adaptation is fed every step's estimate after the
 controller's step. When the adaptation has a new plan (a re-plan), the loop
 tracks it from that apex on: the hop clock restarts at its cycle time 0 with
-its event times, the touchdown and liftoff counts going on. The adaptation's
+its event times, the touchdown and liftoff counts going on, and the cycles
+left run at the new plan's period. The adaptation's
 counts and the times of its sample updates and refreshes are the run's
 ``adaptation`` metrics.
 
@@ -171,7 +172,9 @@ def run_closed_loop(
         _progress_bar(steps, controller.name, progress) as bar,
         CollectorAtSafePoints() as collector,
     ):
-        for _ in range(steps):
+        step = 0
+        while step < steps:
+            step += 1
             out = controller.step(state, clock)
             actual = truth()
             predicted = score.forces.step(out.force_plan, actual.leg_force, measurement.contact)
@@ -202,6 +205,10 @@ def run_closed_loop(
                             np.array([reference.touchdown_time, reference.liftoff_time])
                         )
                         score.events.touchdown_time = reference.touchdown_time
+                        steps = step + round((cycles - cycle) * reference.period / dt)
+                        score.reserve(steps)
+                        timing.reserve(steps)
+                        bar.total = steps
                 collector.collect()
             rising = state.zdot > 0.0 and not measurement.contact
             if since_touchdown * dt > 3 * reference.period or actual.z < robot.foot_radius:
@@ -238,6 +245,11 @@ class AdaptationTiming:
         self._sample_ms = np.empty(steps)
         self._samples = 0
         self._refresh_ms: list[float] = []
+
+    def reserve(self, steps: int) -> None:
+        """Room for ``steps`` sample times in all (the run's length changed)."""
+        if steps > self._sample_ms.size:
+            self._sample_ms = np.resize(self._sample_ms, steps)
 
     def sample(self, adaptation: Adaptation, state: EstimatedState) -> None:
         """Feed ``state`` to ``adaptation``, timed."""

@@ -198,6 +198,11 @@ class RunScore:
         self._step_ms[self.steps] = row.step_ms
         self.steps += 1
 
+    def reserve(self, steps: int) -> None:
+        """Room for ``steps`` step times in all (the run's length changed)."""
+        if steps > self._step_ms.size:
+            self._step_ms = np.resize(self._step_ms, steps)
+
     def next_cycle(self) -> None:
         """The next steps belong to a new cycle (until the planned cycles are all begun)."""
         if len(self.height_by_cycle) < self._cycles:
