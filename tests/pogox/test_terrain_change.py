@@ -21,7 +21,7 @@ from problems.pogox.robot.mjcf import make_plant
 from problems.pogox.robot.params import RobotParams, SimulationParams
 from problems.pogox.robot.terrain_change import TerrainChange, TerrainSwitchingPlant
 from problems.pogox.robot.terrains import make_terrain
-from problems.pogox.types import PogoXError
+from problems.pogox.types import PogoXError, VerticalMeasurement
 
 pytestmark = pytest.mark.integration
 
@@ -32,11 +32,11 @@ MATTRESS, AIR = make_terrain("mattress"), make_terrain("air-mattress")
 def drop(plant: Any, steps: int, switch_at: int | None = None) -> np.ndarray:
     """Readings of ``steps`` steps of a drop from 1.3 m at a constant thrust (noisy sensors)."""
     rows = []
-    plant.reset(z0=1.3, seed=3)
+    plant.reset({"z": 1.3}, seed=3)
     for k in range(steps):
         if k == switch_at:
             plant.switch_terrain(AIR)
-        m, t = plant.observe(), plant.ground_truth()
+        m, t = VerticalMeasurement.of(plant.observe()), plant.ground_truth()
         rows.append((m.z, m.zdot, m.accel_z, m.contact, t.leg_force, t.terrain_deflection))
         plant.step(5.0)
     return np.array(rows, dtype=float)
@@ -64,16 +64,16 @@ def test_before_the_switch_the_plant_is_the_first_terrains_and_after_it_the_new_
 
 def test_the_terrain_changes_only_in_flight_and_back_at_reset() -> None:
     plant = TerrainSwitchingPlant(ROBOT, MATTRESS, SIM)
-    plant.reset(z0=ROBOT.z_nominal - 0.01)
+    plant.reset({"z": ROBOT.z_nominal - 0.01})
     for _ in range(20):
         plant.step(0.0)
-    assert plant.observe().contact
+    assert VerticalMeasurement.of(plant.observe()).contact
     with pytest.raises(PogoXError, match="only in flight"):
         plant.switch_terrain(AIR)
-    plant.reset(z0=1.3)
+    plant.reset({"z": 1.3})
     plant.switch_terrain(AIR)
     assert plant.terrain == AIR and plant.switched_at == 0.0
-    plant.reset(z0=1.3)
+    plant.reset({"z": 1.3})
     assert plant.terrain == MATTRESS and plant.switched_at is None
     with pytest.raises(PogoXError, match="cycle >= 1"):
         TerrainChange(0, AIR)

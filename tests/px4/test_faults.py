@@ -60,6 +60,9 @@ from hybrid_deepc.plants.px4.link import mavlink2
 from hybrid_deepc.plants.px4.modes import OFFBOARD
 from tests.px4.faults import HEARTBEAT_ID, NO_FAULTS, SILENCE, FaultProxy, Faults
 
+# PX4 over MAVLink in real time: each case flies seconds of wall time whatever the machine
+pytestmark = pytest.mark.integration
+
 MASS, GRAVITY = 1.0, 9.81
 THRUST = ThrustModel(max_thrust_n=2.5 * MASS * GRAVITY)
 DT = 0.01
@@ -132,7 +135,7 @@ def hover(px4: Px4Plant, steps: int, until: Callable[[], bool] | None = None) ->
     """PD height control at TARGET_M for ``steps`` periods (or until ``until()``)."""
     m, log = px4.observe(), []
     for _ in range(steps):
-        px4.step(MASS * (GRAVITY + 16.0 * (TARGET_M - m.z) - 8.0 * m.zdot))
+        px4.step(MASS * (GRAVITY + 16.0 * (TARGET_M - m["z"]) - 8.0 * m["zdot"]))
         m = px4.observe()
         log.append(m)
         if until is not None and until():
@@ -143,8 +146,8 @@ def hover(px4: Px4Plant, steps: int, until: Callable[[], bool] | None = None) ->
 def assert_kept_flying(setup: Rig, log: list[Measurement]) -> None:
     assert setup.px4.link_lost is None
     assert (setup.pilot.mode, setup.pilot.armed) == (OFFBOARD, True)
-    assert all(abs(m.z - TARGET_M) < 0.1 for m in log), min(log, key=lambda m: m.z)
-    assert abs(setup.pilot.measurement.z - TARGET_M) < 0.1  # the body, not the telemetry
+    assert all(abs(m["z"] - TARGET_M) < 0.1 for m in log), min(log, key=lambda m: m["z"])
+    assert abs(setup.pilot.measurement["z"] - TARGET_M) < 0.1  # the body, not the telemetry
 
 
 @pytest.mark.parametrize(

@@ -57,7 +57,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from hybrid_deepc.plants.base import GroundTruth, Measurement
+from hybrid_deepc.plants.base import GroundTruth, SteppedPlant
 from hybrid_deepc.realtime import CollectorAtSafePoints, resident_mb
 from hybrid_deepc.timing import tail_percentiles
 from problems.pogox.control.metrics import RunScore
@@ -67,7 +67,6 @@ from problems.pogox.robot.params import RobotParams
 from problems.pogox.types import (
     Adaptation,
     ApexHook,
-    ControlledPlant,
     Controller,
     ControlStep,
     EstimatedState,
@@ -75,6 +74,7 @@ from problems.pogox.types import (
     StateEstimator,
     TrackedHop,
     TruthSource,
+    VerticalMeasurement,
 )
 
 
@@ -104,7 +104,7 @@ class RunResult:
 
 def run_closed_loop(
     controller: Controller,
-    plant: ControlledPlant,
+    plant: SteppedPlant,
     estimator: StateEstimator,
     reference: TrackedHop,
     robot: RobotParams,
@@ -121,8 +121,8 @@ def run_closed_loop(
     Parameters
     ----------
     controller : Controller
-    plant : ControlledPlant
-        ``plant.reset(z0=apex)`` starts it (a real vehicle, or the loopback
+    plant : SteppedPlant
+        ``plant.reset({"z": apex})`` starts it (a real vehicle, or the loopback
         autopilot, must already be at the apex).
     estimator : StateEstimator
     reference : TrackedHop
@@ -156,7 +156,7 @@ def run_closed_loop(
     clock = HopClock(reference.period, reference.touchdown_time, reference.liftoff_time, dt)
     apex = plan_apex(reference)
     guards, _ = reference.state_at(np.array([reference.touchdown_time, reference.liftoff_time]))
-    measurement = plant.reset(z0=apex, seed=seed)
+    measurement = VerticalMeasurement.of(plant.reset({"z": apex}, seed=seed))
     start_time = measurement.time
     measurement = dataclasses.replace(measurement, time=0.0)
     clock.reset(0.0, measurement.contact)
@@ -182,7 +182,7 @@ def run_closed_loop(
             recorder.add(row)
             score.add(row)
             plant.step(out.thrust)
-            raw = plant.observe()
+            raw = VerticalMeasurement.of(plant.observe())
             measurement = dataclasses.replace(raw, time=raw.time - start_time)
             state = estimator.update(out.thrust, measurement)
             if adaptation is not None:
@@ -224,7 +224,11 @@ def run_closed_loop(
             "fell": fell,
             "real_time_factor": float(measurement.time / wall) if wall > 0 else float("nan"),
             "rss_mb": {"start": rss_start, "end": resident_mb()},
-            "gc": {"collections": collector.collections, "longest_ms": collector.longest_ms},
+            "gc": {
+                "generation": collector.generation,
+                "collections": collector.collections,
+                "longest_ms": collector.longest_ms,
+            },
         }
     )
     if adaptation is not None:
@@ -316,7 +320,7 @@ def advance_clock(
     return clock.advance(contact, lag), cycle_time_before
 
 
-def _simulator_truth(plant: ControlledPlant) -> TruthSource:
+def _simulator_truth(plant: SteppedPlant) -> TruthSource:
     """A simulated plant's ``ground_truth`` method.
 
     Raises
@@ -334,7 +338,7 @@ def _simulator_truth(plant: ControlledPlant) -> TruthSource:
 
 
 def log_row(
-    measurement: Measurement,
+    measurement: VerticalMeasurement,
     cycle_time: float,
     actual: GroundTruth,
     out: ControlStep,

@@ -13,6 +13,7 @@ plant is the plain plant of the first terrain, step for step.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from hybrid_deepc.plants.base import ClosedOnExit, GroundTruth, Measurement
@@ -58,14 +59,16 @@ class TerrainSwitchingPlant(ClosedOnExit):
         self.dt = self.plant.dt
         self.switched_at: float | None = None
 
-    def reset(self, z0: float | None = None, seed: int | None = None) -> Measurement:
+    def reset(
+        self, initial: Mapping[str, float] | None = None, seed: int | None = None
+    ) -> Measurement:
         """Back on the first terrain, reset as :meth:`MujocoPlant.reset`."""
         if self.terrain != self._initial:
             self.plant.close()
             self.plant = make_plant(self._robot, self._initial, self._sim, self._noise)
             self.terrain = self._initial
         self.switched_at = None
-        return self.plant.reset(z0=z0, seed=seed)
+        return self.plant.reset(initial, seed)
 
     def step(self, u: float) -> None:
         """Hold the thrust ``u`` (N) for one control period."""
@@ -91,7 +94,7 @@ class TerrainSwitchingPlant(ClosedOnExit):
         PogoXError
             If the foot touches the ground (switch in flight only).
         """
-        if self.plant.observe().contact:
+        if self.plant.observe().scalar("contact"):
             raise PogoXError(
                 f"the terrain can change only in flight; the foot touches "
                 f"'{self.terrain.name}' at t = {self.plant.time:.4f} s"
