@@ -12,8 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from hybrid_deepc.plants.base import Measurement
-from problems.pogox.types import EstimatedState, StateEstimator
+from problems.pogox.types import EstimatedState, StateEstimator, VerticalMeasurement
 
 
 @dataclass
@@ -42,7 +41,7 @@ class ForceSensorFault:
         """The wrapped estimator's name, marked faulty."""
         return f"{self.estimator.name}+force-fault"
 
-    def update(self, thrust: float | None, measurement: Measurement) -> EstimatedState:
+    def update(self, thrust: float | None, measurement: VerticalMeasurement) -> EstimatedState:
         """The wrapped estimate, its force ``gain * F + bias`` from ``start`` on."""
         state = self.estimator.update(thrust, measurement)
         if measurement.time < self.start:
