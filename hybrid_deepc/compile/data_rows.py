@@ -147,9 +147,9 @@ class DataRows:
         if outside.size:
             row, column = (int(i) for i in outside[0])
             raise PredictorError(
-                f"{what}: the new predictor's G[{row}, {column}] = {G[row, column]:g} lies "
-                "outside the structure the block was compiled with (the compiled matrix has "
-                "no entry there): compile the problem again with it"
+                f"{what}: the predictor's G[{row}, {column}] = {G[row, column]:g} lies "
+                "outside the structure of the block (the compiled matrix keeps no entry "
+                "there): declare the block with a predictor whose structure allows it"
             )
         return predictor
 
@@ -182,7 +182,7 @@ class DataRows:
         )
 
     def located(self, A: sp.csc_matrix) -> DataRows:
-        """This block with :attr:`positions` found in the assembled ``A`` (canonical CSC)."""
+        """The block with :attr:`positions` found in the assembled ``A`` (canonical CSC)."""
         columns = np.repeat(np.arange(A.shape[1]), np.diff(A.indptr))
         keys = columns.astype(np.int64) * A.shape[0] + A.indices
         wanted = self.entry_columns * A.shape[0] + (self.rows.start + self.entry_rows)
@@ -194,5 +194,5 @@ class DataRows:
         return replace(self, positions=positions)
 
     def with_predictor(self, predictor: AffinePredictor) -> DataRows:
-        """This block holding ``predictor``'s values."""
+        """The block holding ``predictor``'s values."""
         return replace(self, predictor=predictor)

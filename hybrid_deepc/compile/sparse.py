@@ -451,7 +451,7 @@ class CompiledQP:
         return y if self.scaling is None else self.scaling.unscale_duals(y)
 
     def scaled(self, scaling: Scaling) -> CompiledQP:
-        """This (unscaled) QP in the variables, rows and cost of ``scaling``.
+        """The same (unscaled) QP in the variables, rows and cost of ``scaling``.
 
         Raises
         ------
@@ -485,7 +485,7 @@ class CompiledQP:
         return replace(original, scaling=None)
 
     def with_predictor(self, block: str, predictor: AffinePredictor) -> CompiledQP:
-        """This QP with data block ``block``'s predictor replaced (same pattern of ``A``).
+        """The QP with data block ``block``'s predictor replaced (same pattern of ``A``).
 
         Only the block's rows change: their values in ``A`` (on the pattern
         kept for the predictor's structure, :mod:`hybrid_deepc.compile.data_rows`),
@@ -659,7 +659,7 @@ def compile_problem(problem: HybridMPC, scaling: ScalingMode = "signals") -> Com
             c = expr.c
         else:  # on the pattern of its predictor's structure, as every later update
             rows_of = DataRows.of(data_block, row, n, n_theta)
-            values, Theta_dense, c = rows_of.evaluate(data_block.predictor)
+            values, Theta_dense, c = rows_of.evaluate(rows_of.check(data_block.predictor))
             X, Theta = rows_of.matrix(values, n), sp.csr_matrix(Theta_dense)
             data_rows[data_block.name] = rows_of
         A_blocks.append(X)

@@ -8,11 +8,14 @@ regression column (a Hankel column ``[b; y_future]`` of a
 :class:`~hybrid_deepc.predictors.StaticLaw`) passes two stages:
 
 1. **Residual gate.** The column's prediction error under the predictor in
-   use, ``rms(y - prediction)``, must not exceed ``gate`` times the median
-   of the last ``gate_memory`` columns' errors (rejected ones included, so
-   that a lasting change of the plant opens the gate after about half that
-   many columns, while a spike or a short sensor fault stays out), nor
-   ``max_residual`` when given. Rejected columns never enter the sums.
+   use, ``rms(y - prediction)``, must not exceed ``gate`` times the larger
+   of the median of the last ``gate_memory`` columns' errors (rejected ones
+   included, so that a lasting change of the plant opens the gate after
+   about half that many columns, while a spike or a short sensor fault
+   stays out) and the starting fit's RMS error on its own data
+   (:attr:`GuardedRefit.fit_error`; so that columns with exactly zero error,
+   such as flight samples of a contact-gated predictor, do not close the
+   gate), nor ``max_residual`` when given. Rejected columns never enter the sums.
 2. **Held set.** Accepted columns first wait in a held set of the most recent
    ``held`` columns; the oldest one leaves it into the Gram sums. The held
    set is what a refreshed predictor is judged on, so it never saw it.
@@ -40,6 +43,7 @@ predictor in use stays. Every decision is counted with its reason
 
 from __future__ import annotations
 
+import statistics
 from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Protocol
@@ -61,18 +65,30 @@ class Refittable(Protocol):
     layout: PredictorLayout
 
     @property
-    def sample_depth(self) -> int: ...
+    def sample_depth(self) -> int:
+        """Consecutive samples behind one regression column."""
+        ...
 
     @property
-    def n_targets(self) -> int: ...
+    def n_targets(self) -> int:
+        """Entries of the target part of a regression column."""
+        ...
 
-    def regression_columns(self, u: FloatArray, y: FloatArray) -> FloatArray: ...
+    def regression_columns(self, u: FloatArray, y: FloatArray) -> FloatArray:
+        """Regression columns ``[regressor; target]`` of samples ``u`` (T, m), ``y`` (T, p)."""
+        ...
 
-    def column_residuals(self, columns: FloatArray) -> FloatArray: ...
+    def column_residuals(self, columns: FloatArray) -> FloatArray:
+        """Target minus prediction of each column, shape ``(k, n_targets)``."""
+        ...
 
-    def prior_gram(self) -> tuple[FloatArray | None, float]: ...
+    def prior_gram(self) -> tuple[FloatArray | None, float]:
+        """Gram sums behind the predictor's fit and their weight (``None``: none kept)."""
+        ...
 
-    def from_gram(self, gram: FloatArray, count: float) -> tuple[AffinePredictor, float]: ...
+    def from_gram(self, gram: FloatArray, count: float) -> tuple[AffinePredictor, float]:
+        """The predictor of Gram sums and the reciprocal condition of its normal matrix."""
+        ...
 
 
 #: Reasons of :meth:`GuardedRefit.refresh`.
@@ -157,7 +173,7 @@ class GuardedRefit:
         gate_memory: int = 100,
         max_residual: float | None = None,
         held: int = 50,
-        min_rcond: float = 1e-10,
+        min_rcond: float = 1e-12,
         min_improvement: float = 0.0,
     ) -> None:
         needed = ("regression_columns", "column_residuals", "prior_gram", "from_gram")
@@ -206,6 +222,8 @@ class GuardedRefit:
         prior, prior_count = predictor.prior_gram()
         if prior is None:
             prior, prior_count = np.zeros((layout_size, layout_size)), 0.0
+        #: RMS error of the starting fit on its own data: the least scale of the gate
+        self.fit_error = _fit_error(predictor, prior, prior_count)
         prior, prior_count = prior * float(prior_weight), prior_count * float(prior_weight)
         self._constant = prior if window is not None else np.zeros_like(prior)
         self._constant_count = prior_count if window is not None else 0.0
@@ -257,12 +275,13 @@ class GuardedRefit:
             )
         if continues:
             u_new, y_new = np.vstack([self._tail_u, u_new]), np.vstack([self._tail_y, y_new])
-        keep = self.predictor.sample_depth - 1
-        self._tail_u, self._tail_y = u_new[u_new.shape[0] - keep :], y_new[y_new.shape[0] - keep :]
+        first = max(0, u_new.shape[0] - (self.predictor.sample_depth - 1))
+        self._tail_u, self._tail_y = u_new[first:], y_new[first:]
         columns = self.predictor.regression_columns(u_new, y_new)
         if not columns.shape[0]:
             return 0
-        errors = np.sqrt(np.mean(self.predictor.column_residuals(columns) ** 2, axis=1))
+        residuals = self.predictor.column_residuals(columns)
+        errors = np.sqrt(np.einsum("ij,ij->i", residuals, residuals) / residuals.shape[1])
         accepted = 0
         for column, error in zip(columns, errors, strict=True):
             if self._passes_gate(float(error)):
@@ -276,9 +295,11 @@ class GuardedRefit:
     def _passes_gate(self, error: float) -> bool:
         if self.max_residual is not None and error > self.max_residual:
             return False
-        if not self._recent_errors or self.gate == np.inf:
+        if self.gate == np.inf:
             return True
-        return error <= self.gate * float(np.median(self._recent_errors))
+        recent = statistics.median(self._recent_errors) if self._recent_errors else 0.0
+        scale = max(recent, self.fit_error)
+        return scale == 0.0 or error <= self.gate * scale
 
     def _queue(self, column: FloatArray) -> None:
         """Into the held set; the oldest held column (when full) into the sums."""
@@ -344,6 +365,21 @@ class GuardedRefit:
     def _decide(self, result: RefreshResult) -> RefreshResult:
         self.counts[f"refresh {result.reason}"] += 1
         return result
+
+
+def _fit_error(predictor: Refittable, gram: FloatArray, count: float) -> float:
+    """RMS error per target entry of the fit of ``gram`` (0 without data).
+
+    The residual is linear in a column, so its sum of squares over the
+    columns is that over any factor ``C`` of ``gram = C' C``: the rows of
+    ``V sqrt(Lambda)`` of its eigen-decomposition.
+    """
+    if count <= 0.0 or not np.isfinite(gram).all():
+        return 0.0
+    eigenvalues, vectors = np.linalg.eigh(gram)
+    factor = (vectors * np.sqrt(np.maximum(eigenvalues, 0.0))).T
+    squares = float(np.sum(predictor.column_residuals(factor) ** 2))
+    return float(np.sqrt(max(squares, 0.0) / (count * predictor.n_targets)))
 
 
 def _rms(residuals: FloatArray) -> float:

@@ -87,9 +87,10 @@ def plant(u: np.ndarray, pole: float, gain: float) -> np.ndarray:
     gain=st.floats(0.3, 2.0),
     window=st.integers(40, 90),
     held=st.integers(1, 15),
+    chunk=st.integers(1, 12),
 )
 def test_a_windowed_transition_matrix_refit_equals_a_fit_with_that_window(
-    pole: float, gain: float, window: int, held: int
+    pole: float, gain: float, window: int, held: int, chunk: int
 ) -> None:
     """Reference: ``DataTransitionMatrix.fit(..., window=N)`` on the samples before the held set."""
     t_ini, horizon = 2, 3
@@ -98,8 +99,8 @@ def test_a_windowed_transition_matrix_refit_equals_a_fit_with_that_window(
     refit = GuardedRefit(old, window=window, prior_weight=0.0, gate=np.inf, held=held)
     u_new = multisine(140, phase=7.0)[:, :1]
     y_new = plant(u_new, pole, gain)
-    for start in range(0, u_new.shape[0], 10):  # windows of ten samples
-        refit.add(u_new[start : start + 10], y_new[start : start + 10])
+    for start in range(0, u_new.shape[0], chunk):  # windows shorter or longer than a column
+        refit.add(u_new[start : start + chunk], y_new[start : start + chunk])
     result = refit.refresh()
     assert result.reason in (ACCEPTED, NOT_BETTER)
     cut = u_new.shape[0] - held
@@ -200,3 +201,21 @@ def test_nothing_held_nothing_refreshed_and_bad_settings_are_named() -> None:
         refit.add(np.zeros((3, 2)), np.zeros((4, 1)))
     with pytest.raises(DataError, match="signal 'y'"):
         refit.add(np.zeros((3, 2)), np.full((3, 1), np.nan))
+
+
+def test_the_gate_scale_is_the_fits_own_rms_error() -> None:
+    """Reference: the residuals of the fit's own samples, computed sample by sample."""
+    rng = np.random.default_rng(7)
+    u = multisine(300)
+    y = law_samples((-8.0, -1.5), 2.0, u) + 0.05 * rng.standard_normal((300, 1))
+    law = StaticLaw.fit(u, y, horizon=3)
+    direct = y[:, 0] - u @ law.gain[0] - law.law_offset[0]
+    assert GuardedRefit(law).fit_error == pytest.approx(np.sqrt(np.mean(direct**2)), rel=1e-6)
+    u1 = u[:, :1]
+    data = Trajectory(u1, plant(u1, 0.7, 1.0) + 0.01 * rng.standard_normal((300, 1)))
+    predictor = DataTransitionMatrix.fit(data, 2, 3, 1.0, 10.0)
+    columns = predictor.layout.data_columns(data.u, data.y)
+    nz = predictor.layout.n_regressor
+    residuals = columns[:, nz:] - columns[:, :nz] @ predictor.G.T
+    expected = np.sqrt(np.mean(residuals**2))
+    assert GuardedRefit(predictor).fit_error == pytest.approx(expected, rel=1e-6)
