@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hybrid_deepc import HybridMPC, MPCSolver, Trajectory, compile_problem
-from hybrid_deepc.backends import make_backend
+from hybrid_deepc.backends import SolveStatus, make_backend
 from hybrid_deepc.backends.osqp_ import DEFAULTS as OSQP_DEFAULTS
 from hybrid_deepc.backends.piqp_ import DEFAULTS as PIQP_DEFAULTS
 
@@ -99,11 +99,18 @@ def test_a_callers_settings_replace_the_defaults_one_by_one() -> None:
     assert piqp.settings["eps_duality_gap_rel"] == PIQP_DEFAULTS["eps_duality_gap_rel"]
 
 
-def test_osqp_checks_its_points_only_at_its_default_accuracy() -> None:
-    """At OSQP's own eps 1e-3 the caller accepts its points: no check turns them down."""
+def test_osqp_checks_its_points_at_any_accuracy_unless_the_caller_turns_the_check_off() -> None:
+    """At OSQP's own eps 1e-3 its point is still checked (and turned down here, 0.43 % low).
+
+    Only ``verify_residuals=False`` accepts OSQP's points as it reports them.
+    """
     compiled = compile_problem(two_tank_deepc())
-    loose = MPCSolver(compiled, "osqp", eps_abs=1e-3, eps_rel=1e-3, polishing=False)
-    solution = loose.solve(parameters=VALUES)
+    loose = {"eps_abs": 1e-3, "eps_rel": 1e-3, "polishing": False}
+    checked_loose = MPCSolver(compiled, "osqp", **loose).solve(parameters=VALUES)
+    assert "residuals" in checked_loose.raw.info
+    assert checked_loose.status is SolveStatus.SOLVED_INACCURATE
+    unchecked = MPCSolver(compiled, "osqp", **loose, verify_residuals=False)
+    solution = unchecked.solve(parameters=VALUES)
     assert solution.found and "residuals" not in solution.raw.info
     checked = MPCSolver(compiled, "osqp").solve(parameters=VALUES)
     assert checked.found and "residuals" in checked.raw.info
