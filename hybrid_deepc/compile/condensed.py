@@ -89,6 +89,12 @@ class CondensedQP:
         the equalities when they are rank deficient (possibly inconsistent).
     check_A, check_l0, check_L_theta, check_u0, check_U_theta
         Those rows of ``A`` (dense) and their bound maps.
+    equality_rows : numpy.ndarray of int
+        The equality rows active under the schedule, when ``check_rows`` is
+        not empty (else none); with ``equality_A``, ``equality_b0``,
+        ``equality_B_theta`` (their rows of ``A`` and right-hand side maps)
+        they make the Farkas certificate of a violated checked row
+        (:meth:`infeasibility_certificate`).
     method : {"inputs", "nullspace"}
     vector_map : VectorMap
         ``[f; lo; hi]`` and, after them, the offset ``t0 + T_theta theta`` of ``x``.
@@ -104,6 +110,10 @@ class CondensedQP:
     check_L_theta: FloatArray
     check_u0: FloatArray
     check_U_theta: FloatArray
+    equality_rows: IntArray
+    equality_A: FloatArray
+    equality_b0: FloatArray
+    equality_B_theta: FloatArray
     method: Literal["inputs", "nullspace"]
     vector_map: VectorMap
     _expansions: dict[tuple[int | None, int | None], tuple] = field(
@@ -175,6 +185,50 @@ class CondensedQP:
         return bool(
             np.all(values >= lower - rtol * scale) and np.all(values <= upper + rtol * scale)
         )
+
+    def infeasibility_certificate(
+        self, x: FloatArray, theta: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """A Farkas certificate of the sparse QP from the checked row ``x`` violates most.
+
+        A checked row ``a`` does not depend on ``w``: ``a`` lies in the row
+        space of the active equalities ``E`` (``a T = 0``), so ``a = lambda' E``
+        and every point satisfying them has ``a x = lambda' e(theta)``. With
+        ``s = +1`` (upper bound violated) or ``-1`` (lower), ``y = s`` on
+        that row and ``-s lambda`` on the equalities (a rank-deficient
+        equality row itself: ``lambda`` over the others) has ``A'y = 0`` and
+        a negative support when the value is out of bounds. Checked by the
+        caller (:func:`hybrid_deepc.backends.certificates.certifies_infeasibility`)
+        on the returned rows, as every backend's certificate is.
+
+        Parameters
+        ----------
+        x : numpy.ndarray, shape (n,)
+            The expanded point.
+        theta : numpy.ndarray, shape (n_theta,)
+
+        Returns
+        -------
+        y : numpy.ndarray, shape (r,)
+            In OSQP's sign convention, over the rows below.
+        A : numpy.ndarray, shape (r, n)
+            The violated row and the active equality rows (dense).
+        l, u : numpy.ndarray, shape (r,)
+            Their bounds at ``theta``.
+        """
+        values = self.check_A @ x
+        lower = self.check_l0 + self.check_L_theta @ theta
+        upper = self.check_u0 + self.check_U_theta @ theta
+        over, under = values - upper, lower - values
+        row = int(np.argmax(np.maximum(over, under)))
+        sign = 1.0 if over[row] >= under[row] else -1.0
+        others = self.equality_rows != self.check_rows[row]
+        E = self.equality_A[others]
+        b = self.equality_b0[others] + self.equality_B_theta[others] @ theta
+        multipliers = np.linalg.lstsq(E.T, self.check_A[row], rcond=None)[0]
+        y = np.concatenate([[sign], -sign * multipliers])
+        A = np.vstack([self.check_A[row], E])
+        return y, A, np.concatenate([[lower[row]], b]), np.concatenate([[upper[row]], b])
 
 
 class Condenser:
@@ -285,6 +339,7 @@ class Condenser:
         check = inequality_rows[fixed]
         if deficient:
             check = np.concatenate([equality_rows, check])
+        certifying = equality_rows if check.size else equality_rows[:0]
         k, r = T.shape[1], lo0.size
         # one stacked map for f, lo, hi and, in its last rows, the offset of x
         matrix, index = compact_map(np.vstack([F_theta, Lo_theta, Hi_theta, T_theta]), k + 2 * r)
@@ -308,6 +363,10 @@ class Condenser:
             check_L_theta=self.L_theta[check],
             check_u0=qp.u0[check],
             check_U_theta=self.U_theta[check],
+            equality_rows=certifying,
+            equality_A=self.A[certifying],
+            equality_b0=qp.l0[certifying],
+            equality_B_theta=self.L_theta[certifying],
             method=method,
             vector_map=vector_map,
         )

@@ -52,6 +52,7 @@ from numpy.typing import ArrayLike
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStatus, make_backend
 from hybrid_deepc.backends.cache import PatternCache
+from hybrid_deepc.backends.certificates import certifies_infeasibility
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
 from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
 from hybrid_deepc.control.plan import StepPlan
@@ -66,6 +67,38 @@ class CacheThrashWarning(RuntimeWarning):
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
 CONDENSED_CHECK_TOL = 1e-6
+
+
+def _checked_row_failure(
+    raw: QPSolution, condensed: CondensedQP, expanded: FloatArray, theta: FloatArray
+) -> QPSolution:
+    """The failure of a condensed solve whose point violates a row the condensed QP cannot enforce.
+
+    ``primal_infeasible`` only when the Farkas certificate of that row
+    (:meth:`CondensedQP.infeasibility_certificate`) passes the check every
+    backend's certificate passes
+    (:func:`~hybrid_deepc.backends.certificates.certifies_infeasibility`), on
+    the sparse QP's rows; else ``numerical_error`` (``info["reported"]`` the
+    verdict, ``info["certificate"]`` the measures), as for a backend.
+    """
+    y, A, l, u = condensed.infeasibility_certificate(expanded, theta)
+    proved, measures = certifies_infeasibility(y, sp.csc_matrix(A), l, u)
+    reason = "a row the condensed QP cannot enforce is violated"
+    if proved:
+        failed = QPSolution.failed(
+            SolveStatus.PRIMAL_INFEASIBLE, raw.iterations, raw.solver_time, reason=reason
+        )
+    else:
+        failed = QPSolution.failed(
+            SolveStatus.NUMERICAL_ERROR,
+            raw.iterations,
+            raw.solver_time,
+            reason=reason,
+            reported=SolveStatus.PRIMAL_INFEASIBLE.value,
+            certificate=measures,
+        )
+    failed.call_time = raw.call_time
+    return failed
 
 
 @dataclass(frozen=True)
@@ -441,14 +474,7 @@ class MPCSolver:
         if raw.x is not None and condensed is not None and condensed.check_rows.size:
             expanded = condensed.expand(raw.x, theta)
             if not condensed.satisfies_checked_rows(expanded, theta, CONDENSED_CHECK_TOL):
-                call_time = raw.call_time
-                raw = QPSolution.failed(
-                    SolveStatus.PRIMAL_INFEASIBLE,
-                    raw.iterations,
-                    raw.solver_time,
-                    reason="a row the condensed QP cannot enforce is violated",
-                )
-                raw.call_time, expanded = call_time, None
+                raw, expanded = _checked_row_failure(raw, condensed, expanded, theta), None
         self.solves += 1
         return MPCSolution(
             status=raw.status,

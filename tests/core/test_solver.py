@@ -373,3 +373,51 @@ def test_a_failed_first_setup_leaves_the_solver_usable() -> None:
     objective, _ = case.reference(["coupled"] * case.horizon)
     assert solution.objective == pytest.approx(objective, rel=1e-5, abs=1e-6)
     assert mpc_solver.setup_calls == 1
+
+
+@pytest.mark.parametrize("backend", ["daqp", "clarabel", "osqp", "piqp"])
+def test_condensed_form_certifies_a_row_the_parameters_fix_out_of_bounds(backend: str) -> None:
+    """x[0] = x0 = 2 against x <= 1: the condensed QP cannot enforce the row; its certificate."""
+    mpc = HybridMPC(horizon=3)
+    x = mpc.state("x", ub=1.0)
+    u = mpc.input("u", lb=-1.0, ub=1.0)
+    x0 = mpc.parameter("x0")
+    mpc.constrain(x[1:] == 0.5 * x[:-1] + u)
+    mpc.constrain(x[:1] == x0)
+    mpc.minimize(u, 1.0)
+    solver = MPCSolver(compile_problem(mpc), backend, form="condensed")
+    solver.set(x0=2.0)
+    solution = solver.solve()
+    assert solution.status == SolveStatus.PRIMAL_INFEASIBLE
+    assert solution.raw.info["reason"] == "a row the condensed QP cannot enforce is violated"
+    solver.set(x0=0.5)  # inside the bound: the same rows checked, satisfied
+    assert solver.solve().status == SolveStatus.SOLVED
+
+
+def test_a_checked_row_without_a_valid_certificate_is_a_numerical_error() -> None:
+    """The Farkas certificate of a violated checked row is verified before it is believed."""
+    from hybrid_deepc.backends.solution import QPSolution
+    from hybrid_deepc.compile.condensed import Condenser
+    from hybrid_deepc.control.solver import _checked_row_failure
+
+    mpc = HybridMPC(horizon=2)
+    x = mpc.state("x", ub=1.0)
+    u = mpc.input("u", lb=-1.0, ub=1.0)
+    x0 = mpc.parameter("x0")
+    mpc.constrain(x[1:] == x[:-1] + u)
+    mpc.constrain(x[:1] == x0)
+    mpc.minimize(u, 1.0)
+    qp = compile_problem(mpc)
+    condensed = Condenser(qp).condense(qp.encode_schedule(None))
+    assert condensed.check_rows.size
+    raw = QPSolution.failed(SolveStatus.SOLVED)
+    inside = qp.pack_parameters({"x0": 0.5})
+    # a point violating the fixed row while its equalities say x[0] = 0.5: no certificate
+    point = np.zeros(qp.n)
+    point[condensed.check_A[0] != 0] = 3.0
+    failed = _checked_row_failure(raw, condensed, point, inside)
+    assert failed.status == SolveStatus.NUMERICAL_ERROR
+    assert failed.info["reported"] == "primal_infeasible"
+    outside = qp.pack_parameters({"x0": 2.0})
+    failed = _checked_row_failure(raw, condensed, point, outside)
+    assert failed.status == SolveStatus.PRIMAL_INFEASIBLE
