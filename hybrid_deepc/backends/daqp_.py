@@ -20,6 +20,16 @@ working set to the equality rows. DAQP's kept working set is wrong once row
 types change (seen: NaN or non-optimal points reported optimal), so a pattern
 change costs the warm start, not a setup.
 
+A solve whose result is not ``solved`` is retried once on a freshly set-up
+``daqp.Model`` (new workspace, working set of the equality rows), the retry
+marked ``info["cold_retry"]``: with a singular ``H``, DAQP 0.11 given the same
+sequence of identical updates ends differently from run to run, even within
+one process (measured on a warm-started schedule switch: 26 iterations and
+optimal in most runs, 20-29 iterations, a NaN point reported optimal, or a
+``-1`` infeasibility verdict in 1 run of 10 to 40), so the failure of a kept
+workspace is not the solver's last word; a fresh one ends as that schedule
+solved alone does.
+
 Warm start: from the previous working set within a pattern; ``solve(y0=...)``
 activates the rows whose multiplier in ``y0`` is nonzero (on the side its sign
 says, when that bound is finite). ``x0`` is ignored (``daqp.Model`` takes a
@@ -132,28 +142,35 @@ class DaqpBackend(QPBackend):
         self._bu = self._bounds[:m]
         self._bl = self._bounds[m:]
         self._free = (l, u)
-        model = daqp.Model()
-        unknown = set(self.settings) - set(model.settings)
+        unknown = set(self.settings) - set(daqp.Model().settings)
         if unknown:
             raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
-        model.settings = self.settings
-        H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
-        flag, _ = model.setup(
-            H,
-            np.zeros(n),
-            np.ascontiguousarray(A_dense[general][:, self._perm]),
-            np.full(m, np.inf),
-            np.full(m, -np.inf),
-            np.zeros(m, dtype=np.intc),
-        )
-        if flag < 0:
-            raise BackendError(f"daqp: setup failed with exit flag {flag}")
+        self._H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
+        self._A_general = np.ascontiguousarray(A_dense[general][:, self._perm])
+        model = self._new_model()
         self._model = model
         self._pattern = b""  # the update below passes the sense flags
         self._key = -1
         self._views: tuple[FloatArray | None, ...] = ()
         self.setup_calls += 1
         self._update(q, l, u)
+
+    def _new_model(self) -> daqp.Model:
+        """A ``daqp.Model`` set up with every constraint switched off (module docstring)."""
+        n, m = self.n, self._bu.size
+        model = daqp.Model()
+        model.settings = self.settings
+        flag, _ = model.setup(
+            self._H,
+            np.zeros(n),
+            self._A_general,
+            np.full(m, np.inf),
+            np.full(m, -np.inf),
+            np.zeros(m, dtype=np.intc),
+        )
+        if flag < 0:
+            raise BackendError(f"daqp: setup failed with exit flag {flag}")
+        return model
 
     def _fill(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         """Write ``f``, ``bupper``, ``blower`` (DAQP order and scaling) into their buffers."""
@@ -207,7 +224,9 @@ class DaqpBackend(QPBackend):
         n, m = self.n, self.m
         self._key = key
         # Model.update(H, f, A, bupper, blower), positionally
-        self._views = (None, vectors[:n], None, vectors[n : n + m], vectors[n + m :])
+        f, bupper, blower = vectors[:n], vectors[n : n + m], vectors[n + m :]
+        self._vector_views = (f, bupper, blower)
+        self._views = (None, f, None, bupper, blower)
         self._call_s = 0.0
         np.copyto(self._f, vectors[:n])
         np.copyto(self._bounds, vectors[n:])
@@ -223,10 +242,9 @@ class DaqpBackend(QPBackend):
         if self._update_flag < 0:
             self._call_s = time.perf_counter() - start
             return self.solve()  # reports the failed update
-        x_daqp, objective, flag, info = model.solve()
-        call_time = time.perf_counter() - start
-        solution = self._native_result(x_daqp, objective, flag, info)
-        solution.call_time, self._call_s = call_time, 0.0
+        self._call_s = time.perf_counter() - start
+        solution = self._solved(*self._vector_views)
+        solution.call_time, self._call_s = self._call_s, 0.0
         return solution
 
     def _update(self, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
@@ -257,7 +275,34 @@ class DaqpBackend(QPBackend):
         if self._update_flag < 0:  # e.g. -1: the new vectors are infeasible
             status = _STATUS.get(self._update_flag, SolveStatus.SOLVER_ERROR)
             return self._result(status, None, None, -1, float("nan"), update_flag=self._update_flag)
-        x_daqp, objective, flag, info = self._call(self._model.solve)
+        return self._solved(self._f, self._bu, self._bl)
+
+    def _solved(self, f: FloatArray, bupper: FloatArray, blower: FloatArray) -> QPSolution:
+        """``Model.solve``'s result; one that is not ``solved`` is retried once on a new model.
+
+        ``f``, ``bupper``, ``blower``: the vectors of the last update. The
+        retry sets up a fresh ``daqp.Model`` (a new workspace; the working
+        set of the equality rows) and solves once more (module docstring:
+        why); ``info["cold_retry"]`` says it happened, the iterations and
+        solver time are those of both solves.
+        """
+        solution = self._result_of(*self._call(self._model.solve))
+        if solution.status == SolveStatus.SOLVED:
+            return solution
+        model = self._new_model()
+        if self._call(model.update, f=f, bupper=bupper, blower=blower, sense=self._sense()) < 0:
+            return solution
+        self._model = model
+        retried = self._result_of(*self._call(model.solve))
+        retried.iterations += max(solution.iterations, 0)
+        retried.solver_time += solution.solver_time
+        retried.info["cold_retry"] = True
+        return retried
+
+    def _result_of(
+        self, x_daqp: FloatArray, objective: float, flag: int, info: dict[str, Any]
+    ) -> QPSolution:
+        """The solution of ``Model.solve``'s outputs (residual-checked, or in DAQP's order)."""
         if self.verify_residuals:  # the residuals are computed in the QP's order
             x = x_daqp.take(self._unpermute)
             y = (info["lam"] * self._scale).take(self._unorder)

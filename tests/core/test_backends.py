@@ -444,3 +444,57 @@ def test_bad_warm_starts_raise(name: str) -> None:
     with pytest.raises(BackendError, match="warm start 'y0'"):
         backend.solve(y0=np.zeros(3))
     assert backend.solve(x0=solution.x, y0=solution.y).status is SolveStatus.SOLVED
+
+
+class _FailingOnce:
+    """A ``daqp.Model`` stand-in whose first solve ends with DAQP's infeasibility flag."""
+
+    def __init__(self, model) -> None:
+        self.model, self.calls = model, 0
+
+    def update(self, *args, **kwargs):
+        return self.model.update(*args, **kwargs)
+
+    def solve(self):
+        self.calls += 1
+        x, objective, _, info = self.model.solve()
+        return x, objective, -1, {**info, "iterations": 7}
+
+
+def test_daqp_retries_a_failed_solve_once_on_a_new_model() -> None:
+    """A failed solve from the kept workspace is repeated cold on a fresh model, and says so."""
+    P = sp.csc_matrix(np.diag([2.0, 1.0]))
+    A = sp.csc_matrix(np.array([[1.0, 1.0], [1.0, 0.0]]))
+    backend = make_backend("daqp")
+    backend.setup(P, np.array([-2.0, -1.0]), A, np.array([-np.inf, 0.0]), np.array([1.0, 5.0]))
+    assert backend.solve().status == SolveStatus.SOLVED
+    failing = _FailingOnce(backend._model)
+    backend._model = failing
+    solution = backend.solve()
+    assert failing.calls == 1 and backend._model is not failing
+    assert solution.status == SolveStatus.SOLVED
+    assert solution.info["cold_retry"] is True and solution.iterations >= 7
+    # min x1^2 + x2^2/2 - 2 x1 - x2 s.t. x1 + x2 <= 1: x = (2/3, 1/3)
+    np.testing.assert_allclose(solution.x, [2.0 / 3.0, 1.0 / 3.0], atol=1e-9)
+    assert "cold_retry" not in backend.solve().info
+
+
+def test_daqp_warm_started_schedule_switch_ends_as_the_schedule_alone() -> None:
+    """The fuzzer's DAQP case: every run of the same schedules ends solved or at the documented
+    limit of a singular H (``solved_inaccurate``), as the switched-to schedule solved alone."""
+    from hybrid_deepc import MPCSolver
+    from hybrid_deepc.compile import compile_problem
+    from tests.core import fuzz_cases
+    from tests.differential.library import declare, fit_predictor
+
+    spec = fuzz_cases.DAQP_WARM_SCHEDULE_SWITCH
+    declared = declare(spec, fit_predictor(spec))
+    compiled = compile_problem(declared.mpc)
+    statuses = set()
+    for _ in range(100):  # DAQP's failure of the kept workspace comes in a few runs of 100
+        solver = MPCSolver(compiled, "daqp", form="sparse")
+        solver.set(declared.values)
+        for schedule in spec.schedules:
+            solution = solver.solve([compiled.modes[code] for code in schedule])
+            statuses.add(solution.status)
+    assert statuses <= {SolveStatus.SOLVED, SolveStatus.SOLVED_INACCURATE}
