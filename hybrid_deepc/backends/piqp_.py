@@ -33,6 +33,16 @@ explicitly.
 
 Warm start: none (interior point); ``x0``/``y0`` are ignored.
 
+An instance that was updated since its setup and whose solve ends with any
+status but ``solved`` is set up afresh with the same vectors and solved once
+more (``info["fresh_retry"]``; the retry's setup is counted in
+``setup_calls``, the iterations and solver time are those of both solves):
+PIQP 0.7 solves a QP differently after ``update`` than after ``setup`` with
+the same vectors (seen: a pure feasibility problem, every cost zero, solved
+in 12 iterations after a setup and ending ``max_iterations`` at 250 after a
+setup and an update with the setup's own ``c``, ``b``, ``h_l``, ``h_u``;
+each of those updated alone, it solved).
+
 Statuses: PIQP's infeasibility verdicts are checked by their certificates
 (the multipliers ``y``, ``z_u - z_l`` for ``primal_infeasible``, ``x`` for
 ``dual_infeasible``) on the QP's own data
@@ -70,9 +80,12 @@ _STATUS = {
 class _Instance:
     """A PIQP solver set up for one pattern, with its row indices and bound buffers."""
 
+    pattern: NDArray[np.int8]
     eq: NDArray[np.intp]
     ineq: NDArray[np.intp]
     solver: piqp.SparseSolver
+    #: The vectors of the last ``update`` since ``setup`` (None: none since).
+    updated: tuple[FloatArray, FloatArray, FloatArray] | None = field(default=None, init=False)
     b: FloatArray = field(init=False)
     h_l: FloatArray = field(init=False)
     h_u: FloatArray = field(init=False)
@@ -141,6 +154,7 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
         for key, value in self.settings.items():
             setattr(solver.settings, key, value)
         instance = _Instance(
+            pattern,
             np.flatnonzero(pattern == RowType.EQUAL),
             np.flatnonzero(pattern == RowType.RANGE),
             solver,
@@ -156,11 +170,21 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
 
     def _refresh(self, entry: _Instance, q: FloatArray, l: FloatArray, u: FloatArray) -> None:
         self._call(entry.solver.update, c=q, **entry.fill(l, u))
+        entry.updated = (q, l, u)
 
     def _solve(self, x0: FloatArray | None, y0: FloatArray | None) -> QPSolution:
         """Solve the current pattern's instance (``x0``/``y0`` are ignored)."""
         instance = self._current
         status = self._call(instance.solver.solve)
+        iterations, solver_time, fresh_retry = 0, 0.0, False
+        if status != piqp.Status.PIQP_SOLVED and instance.updated is not None:
+            # an updated instance that fails is set up afresh with its vectors and solved once
+            # more (module docstring: PIQP 0.7 after an update is not PIQP after a setup)
+            iterations = int(instance.solver.result.info.iter)
+            solver_time = float(instance.solver.result.info.solve_time)
+            instance.solver = self._build(instance.pattern, *instance.updated).solver
+            instance.updated, fresh_retry = None, True
+            status = self._call(instance.solver.solve)
         result = instance.solver.result
         y = np.zeros(self.m)
         y[instance.eq] = result.y
@@ -171,8 +195,9 @@ class PiqpBackend(PatternCachedBackend[_Instance]):
             verdict,
             x,
             y,
-            int(result.info.iter),
-            float(result.info.solve_time),
+            int(result.info.iter) + iterations,
+            float(result.info.solve_time) + solver_time,
             raw_status=status.name,
+            fresh_retry=fresh_retry,
             certificate=x if verdict is SolveStatus.DUAL_INFEASIBLE else y,
         )

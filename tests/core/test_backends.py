@@ -498,3 +498,29 @@ def test_daqp_warm_started_schedule_switch_ends_as_the_schedule_alone() -> None:
             solution = solver.solve([compiled.modes[code] for code in schedule])
             statuses.add(solution.status)
     assert statuses <= {SolveStatus.SOLVED, SolveStatus.SOLVED_INACCURATE}
+
+
+def test_piqp_sets_up_afresh_an_updated_instance_that_fails() -> None:
+    """The fuzzer's PIQP case: solved after a setup, ``max_iterations`` after setup + update
+    with the same vectors; the backend sets the instance up again and solves it."""
+    from hybrid_deepc.compile import compile_problem
+    from tests.core import fuzz_cases
+    from tests.differential.library import declare, fit_predictor
+
+    spec = fuzz_cases.PIQP_UPDATED_FEASIBILITY
+    declared = declare(spec, fit_predictor(spec))
+    compiled, values = compile_problem(declared.mpc), declared.values
+    q, l, u = compiled.vectors(compiled.pack_parameters(values), np.array(spec.schedules[0]))
+    backend = make_backend("piqp")
+    backend.setup(compiled.P, q, compiled.A, l, u)
+    alone = backend.solve()
+    assert alone.status == SolveStatus.SOLVED
+    assert alone.info["fresh_retry"] is False
+    backend.update(q, l, u)
+    solution = backend.solve()
+    assert solution.status == SolveStatus.SOLVED
+    assert solution.info["fresh_retry"] is True and backend.setup_calls == 2
+    assert abs(solution.objective - alone.objective) <= 1e-9
+    np.testing.assert_allclose(
+        compiled.A @ solution.x, np.clip(compiled.A @ solution.x, l, u), atol=1e-7
+    )
