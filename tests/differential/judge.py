@@ -29,6 +29,11 @@ Verdicts (those in :data:`FAILURES` make a test or a fuzz run fail; ``agree``,
     turns into an answer that agrees: the tight tolerances were out of the
     solver's reach on that draw (docs/backends.rst). The relaxed answer is
     judged like any other; its verdict, if not ``agree``, is the one counted.
+    Also: a failure status of an interior-point backend
+    (:attr:`Backend.interior_point`) on a draw whose optimal set is
+    unbounded (:func:`tests.differential.limits.optimal_set_ray` finds a
+    ray of it in the schedule's compiled QP): the central path has no limit
+    (docs/backends.rst), detail ``"<status>: unbounded optimal set"``.
 ``infeasible``
     Not solved with a failure status on a draw the reference finds infeasible.
 ``false_infeasible``
@@ -61,6 +66,7 @@ from tests.differential.library import (
     fit_predictor,
     solve_all,
 )
+from tests.differential.limits import optimal_set_ray
 from tests.differential.spec import ProblemSpec
 
 FAILURES = frozenset(
@@ -104,6 +110,9 @@ class Backend:
         feasible draw is solved again: an answer that agrees there makes the
         failure a documented limit of the tight tolerances (``None``: no
         retry).
+    interior_point : bool
+        An interior-point solver: a failure status on a draw with an
+        unbounded optimal set is its documented limit.
     """
 
     name: str
@@ -112,6 +121,7 @@ class Backend:
     limits: frozenset = frozenset()
     forms: tuple[str, ...] = ("sparse", "condensed")
     relaxed: dict | None = None
+    interior_point: bool = False
 
 
 #: Interior-point settings 10-100 times looser than the defaults, more iterations
@@ -140,10 +150,20 @@ NATIVE = (
     ),
     # Clarabel: the backend's tol_gap_abs = tol_gap_rel = 1e-10, tol_feas = 1e-8.
     Backend(
-        "clarabel", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=CLARABEL_RELAXED
+        "clarabel",
+        rtol=1e-6,
+        limits=frozenset({"solved_inaccurate"}),
+        relaxed=CLARABEL_RELAXED,
+        interior_point=True,
     ),
     # PIQP: the backend's eps_abs = eps_rel (and the gap's) = 1e-10.
-    Backend("piqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"}), relaxed=PIQP_RELAXED),
+    Backend(
+        "piqp",
+        rtol=1e-6,
+        limits=frozenset({"solved_inaccurate"}),
+        relaxed=PIQP_RELAXED,
+        interior_point=True,
+    ),
     # DAQP: active set, exact up to primal_tol = 1e-6 on the bounds; with a
     # singular H its proximal iterations are residual-checked (solved_inaccurate).
     Backend("daqp", rtol=1e-6, limits=frozenset({"solved_inaccurate"})),
@@ -156,6 +176,7 @@ GENERIC = (
         limits=frozenset({"solved_inaccurate"}),
         forms=("sparse",),
         relaxed=CLARABEL_RELAXED,
+        interior_point=True,  # CVXPY's default QP solver is Clarabel
     ),
     # OSQP and SCS through CVXPY: "unbounded" is not a certificate (numerical_error).
     Backend(
@@ -188,6 +209,7 @@ GENERIC = (
         rtol=1e-5,
         limits=frozenset({"solved_inaccurate", "solver_error"}),
         forms=("sparse",),
+        interior_point=True,
     ),
 )
 
@@ -269,6 +291,7 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
         outcome.skipped = f"{type(error).__name__}: {error}"
         return outcome
     outcome.references = [ref.build(spec, predictor, schedule) for schedule in spec.schedules]
+    rays: dict[int, np.ndarray | None] = {}  # per schedule, decided once when needed
     if not all(r.feasible or r.infeasible for r in outcome.references):
         outcome.skipped = f"reference status {[r.status for r in outcome.references]}"
         return outcome
@@ -304,8 +327,22 @@ def run_spec(spec: ProblemSpec, backends: Iterable[Backend]) -> Outcome:
                         result,
                         reference,
                     )
+                if kind == "unexpected_status" and backend.interior_point:
+                    if index not in rays:
+                        rays[index] = _optimal_set_ray(compiled, declared.values, spec, index)
+                    if rays[index] is not None:
+                        kind, detail = "limit", f"{result.status}: unbounded optimal set"
                 outcome.verdicts.append(Verdict(backend.name, form, index, kind, detail))
     return outcome
+
+
+def _optimal_set_ray(
+    compiled: CompiledQP, values: dict[str, np.ndarray], spec: ProblemSpec, index: int
+) -> np.ndarray | None:
+    """A ray of the optimal set of schedule ``index``'s compiled QP, or ``None``."""
+    theta = compiled.pack_parameters(values)
+    q, l, u = compiled.vectors(theta, np.asarray(spec.schedules[index]))
+    return optimal_set_ray(compiled.P, q, compiled.A, l, u)
 
 
 def _retry_relaxed(
