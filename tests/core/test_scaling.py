@@ -12,11 +12,12 @@ import cvxpy as cp
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given, settings
+from hypothesis import event, given, reject, settings
 from hypothesis import strategies as st
 
 from hybrid_deepc import HybridMPC, ModelError, MPCSolver, compile_problem
 from hybrid_deepc.compile.scaling import ScalingMode, equilibrate, signal_magnitudes
+from tests.differential.reference import solve_checked
 
 SCALED: list[ScalingMode] = ["signals", "equilibrate"]
 BACKENDS = [
@@ -76,8 +77,14 @@ class UnitsProblem:
                 gamma[t * n : (t + 1) * n, k * m : (k + 1) * m] = block
         return gamma.T @ np.kron(np.eye(N), self.Q) @ gamma + np.kron(np.eye(N), self.R)
 
-    def reference(self) -> tuple[float, np.ndarray, np.ndarray]:
-        """Optimal cost, inputs ``(N, m)``, multipliers of ``u <= u_max`` minus ``u >= -u_max``."""
+    def reference(self) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """Optimal cost, inputs ``(N, m)``, multipliers of ``u <= u_max`` minus ``u >= -u_max``.
+
+        As the differential test's reference (:func:`tests.differential.reference.solve_checked`):
+        solved by Clarabel and PIQP, a point counted only where it satisfies every
+        constraint to 1e-8 of the largest constant, the lowest objective of those;
+        ``None`` when neither solver gives such a point.
+        """
         n, m = self.B.shape
         N = self.horizon
         x, u = cp.Variable((N + 1, n)), cp.Variable((N, m))
@@ -89,11 +96,12 @@ class UnitsProblem:
             cp.quad_form(x[t + 1] - self.x_ref, self.Q) + cp.quad_form(u[t], self.R)
             for t in range(N)
         )
-        problem = cp.Problem(cp.Minimize(cost), constraints)
-        problem.solve(solver=cp.CLARABEL, **TIGHT)
-        assert problem.status == cp.OPTIMAL
-        duals = np.array([c.dual_value for c in upper]) - np.array([c.dual_value for c in lower])
-        return float(problem.value), np.asarray(u.value), duals
+        reference = solve_checked(cp.Problem(cp.Minimize(cost), constraints), {"u": u})
+        if not reference.feasible:
+            return None
+        multipliers = reference.duals[1 : 1 + 2 * N]
+        duals = np.array(multipliers[:N]) - np.array(multipliers[N:])
+        return reference.objective, np.asarray(u.value), duals
 
 
 @st.composite
@@ -152,7 +160,11 @@ def assert_matches(
 def test_every_backend_and_form_solves_the_scaled_qp_in_the_signals_units(
     problem: UnitsProblem, hinted: bool, scaling: ScalingMode
 ) -> None:
-    objective, u, duals = problem.reference()
+    reference = problem.reference()
+    if reference is None:  # neither reference solver certified a point: counted, skipped
+        event("no trustworthy reference")
+        reject()
+    objective, u, duals = reference
     compiled = compile_problem(problem.declare(hinted), scaling=scaling)
     bounds = compiled.constraints["u.bounds"].indices
     for name, form in BACKENDS:
