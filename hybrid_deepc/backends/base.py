@@ -44,8 +44,8 @@ import scipy.sparse as sp
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.backends.certificates import certifies_infeasibility, certifies_unboundedness
 from hybrid_deepc.backends.checks import (
-    check_convex,
     check_matrix,
+    check_symmetric_convex,
     check_vectors,
     check_warm_start,
 )
@@ -54,6 +54,7 @@ from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
 Result = TypeVar("Result")
+_NAN = float("nan")
 
 
 class QPBackend(ABC):
@@ -147,6 +148,7 @@ class QPBackend(ABC):
         A: sp.spmatrix | FloatArray,
         l: FloatArray,
         u: FloatArray,
+        convex: bool = False,
     ) -> None:
         """Set up the problem; the sparsity of ``P`` and ``A`` is fixed from here on.
 
@@ -158,34 +160,37 @@ class QPBackend(ABC):
         A : sparse or dense, shape (m, n)
         l, u : numpy.ndarray, shape (m,)
             Bounds, ``-inf``/``+inf`` where absent.
+        convex : bool
+            The caller guarantees that ``P`` is exactly symmetric and positive
+            semi-definite: the check of both
+            (:func:`~hybrid_deepc.backends.checks.check_symmetric_convex`) is
+            skipped. For a ``P`` derived from a checked one, such as a
+            condensed ``T' P T`` symmetrised (:class:`~hybrid_deepc.control.MPCSolver`
+            checks the compiled ``P`` once and sets up one backend per
+            schedule). Shapes and finiteness are checked either way.
 
         Raises
         ------
         BackendError
             On malformed input, a ``P`` that is not symmetric positive
-            semi-definite (:func:`~hybrid_deepc.backends.checks.check_convex`),
+            semi-definite (:func:`~hybrid_deepc.backends.checks.check_symmetric_convex`),
             or settings the solver rejects.
         """
         P = check_matrix("P", P, (None, None))
         n = P.shape[0]
         if P.shape != (n, n):
             raise BackendError(f"matrix 'P' must be square, got shape {P.shape}")
-        asymmetry = abs(P - P.T)
-        if asymmetry.nnz and asymmetry.max() > 1e-10 * max(1.0, abs(P).max()):
-            raise BackendError("matrix 'P' must be symmetric (give both triangles)")
-        check_convex(P)
+        if not convex:
+            check_symmetric_convex(P)
         A = check_matrix("A", A, (None, n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
         self.n, self.m = n, A.shape[0]
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
-        curvature = None
-        decides = not (self._verify_forced or self.certifies_singular)
-        if self._keeps_residual_data() or decides:
-            curvature = Curvature.of(P)
-            if decides:
-                self.verify_residuals = self.verify_residuals or curvature.singular
+        if not (self._verify_forced or self.certifies_singular or self.verify_residuals):
+            self.verify_residuals = Curvature.singular_of(P)  # the eigenvalues suffice
+        curvature = Curvature.of(P) if self._keeps_residual_data() else None
         if n:
             self._setup(P, self._q, A, l, u)
         self._keep_bounds(l, u)
@@ -343,6 +348,7 @@ class QPBackend(ABC):
         objective: float | None = None,
         verify: bool | None = None,
         certificate: FloatArray | None = None,
+        order: tuple[IntArray, tuple[IntArray, FloatArray]] | None = None,
         **info: Any,
     ) -> QPSolution:
         """Package a solver's output; a non-finite ``x`` reported as solved is a numerical error.
@@ -359,7 +365,10 @@ class QPBackend(ABC):
         is reported ``solved_inaccurate`` (residuals in ``info["residuals"]``).
         ``x`` and ``y`` must be arrays owned by the caller (copies of solver memory).
         ``objective`` is the solver's own value of ``1/2 x'Px + q'x`` where it
-        reports one (computed here otherwise).
+        reports one (computed here otherwise). ``order``: ``x`` and ``y`` are in
+        the solver's own order, ``(x_index, y_order)`` put them in the QP's
+        (:class:`QPSolution`'s parameters; only without ``verify``, whose
+        residuals are computed in the QP's order).
         """
         if status in (SolveStatus.PRIMAL_INFEASIBLE, SolveStatus.DUAL_INFEASIBLE):
             return self._infeasible(status, certificate, iterations, solver_time, **info)
@@ -386,7 +395,10 @@ class QPBackend(ABC):
                 )
         if objective is None:
             objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
-        return QPSolution(status, x, y, objective, iterations, solver_time, info)
+        x_index, y_order = (None, None) if order is None else order
+        return QPSolution(
+            status, x, y, objective, iterations, solver_time, info, _NAN, x_index, y_order
+        )
 
     def _infeasible(
         self,

@@ -62,6 +62,7 @@ outside the tier, unless ``verify_residuals`` was given explicitly.
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, ClassVar
 
@@ -86,6 +87,8 @@ _STATUS = {
     -7: SolveStatus.TIME_LIMIT,
 }
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+_NAN = float("nan")
+_SOLVED, _SOLVER_ERROR = SolveStatus.SOLVED, SolveStatus.SOLVER_ERROR  # module constants: hot path
 
 
 class DaqpBackend(QPBackend):
@@ -126,6 +129,7 @@ class DaqpBackend(QPBackend):
         self._unpermute = np.argsort(self._perm)
         self._unorder = np.argsort(self._order)[: self.m]  # not the free row added for m = 0
         self._scale = np.concatenate((1.0 / coefficient, np.ones(general.size)))
+        self._order_back = (self._unpermute, (self._unorder, self._scale))
         flip = np.concatenate((coefficient < 0, np.zeros(general.size, dtype=bool)))
         # [bupper; blower] = [l; u][source] * [scale; scale]: one gather, one product.
         self._source = np.concatenate(
@@ -317,18 +321,42 @@ class DaqpBackend(QPBackend):
         return self._native_result(x_daqp, objective, flag, info)
 
     def _native_result(
-        self, x_daqp: FloatArray, objective: float, flag: int, info: dict[str, Any]
+        self,
+        x_daqp: FloatArray,
+        objective: float,
+        flag: int,
+        info: dict[str, Any],
+        call_time: float = _NAN,
     ) -> QPSolution:
         """The solution of ``Model.solve``'s outputs: x and y stay in DAQP's order until read.
 
-        The objective is DAQP's own.
+        The objective is DAQP's own. The native paths never residual-check
+        (:meth:`_native`), so a solved point whose ``x'x`` is finite (then
+        every entry is) is packaged here directly, as :meth:`_result` would;
+        anything else goes through it (which tests entry by entry).
         """
-        return self._result(
-            _STATUS.get(flag, SolveStatus.SOLVER_ERROR),
+        status = _STATUS.get(flag, _SOLVER_ERROR)
+        if status is _SOLVED and math.isfinite(x_daqp.dot(x_daqp)):
+            return QPSolution(
+                status,
+                x_daqp,
+                info["lam"],
+                float(objective),
+                int(info["iterations"]),
+                float(info["solve_time"]),
+                {"raw_status": int(flag)},
+                call_time,
+                *self._order_back,
+            )
+        solution = self._result(
+            status,
             x_daqp,
             info["lam"],
             int(info["iterations"]),
             float(info["solve_time"]),
             objective=float(objective),
+            order=self._order_back,
             raw_status=int(flag),
-        ).reorder(self._unpermute, self._unorder, self._scale)
+        )
+        solution.call_time = call_time
+        return solution

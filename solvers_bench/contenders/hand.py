@@ -2,7 +2,8 @@
 
 They take only the compiled QP's matrices and layout
 (:class:`~hybrid_deepc.compile.CompiledQP`: ``P``, ``A``, the affine maps of
-``theta``, the conditional rows, the parameter and signal blocks) and call the
+``theta``, the conditional rows, the parameter and signal blocks, the
+variables' scaling, which they fold into their read-outs) and call the
 solver libraries directly; none of :mod:`hybrid_deepc.control`,
 :mod:`hybrid_deepc.backends` or :mod:`hybrid_deepc.compile.condensed` is used.
 They measure what the library's per-step path costs over a hand-written loop
@@ -22,11 +23,6 @@ contenders and compares their answers).
   Per step: the parameter vector, ``q``, ``l``, ``u`` from the sparse maps,
   the schedule's switched-off rows set free, ``update(q=, l=, u=)``,
   ``solve()``, the read-out signal.
-
-Both answer in the signals' units: the compiled QP is in scaled variables
-(:mod:`hybrid_deepc.compile.scaling`, ``x = D x_hat``), so the read-out signal
-is multiplied by its entries of ``D`` (folded into ``hand:daqp``'s read-out
-map; one product per step in ``hand:osqp``), as hybrid_deepc's solutions are.
 """
 
 from __future__ import annotations
@@ -57,6 +53,11 @@ def _parameter_views(compiled: CompiledQP, theta: FloatArray) -> dict[str, Float
     }
 
 
+def _unit_scale(compiled: CompiledQP) -> FloatArray:
+    """Each variable's factor to the signals' units (``x = D x_hat`` of a scaled QP; else ones)."""
+    return np.ones(compiled.n) if compiled.scaling is None else compiled.scaling.variables
+
+
 def _active_rows(compiled: CompiledQP, codes: IntArray) -> np.ndarray:
     """Which rows of ``A`` are switched on under the encoded schedule ``codes``."""
     active = np.ones(compiled.m, dtype=bool)
@@ -79,8 +80,8 @@ class _Condensed:
     upper: FloatArray
     lower: FloatArray
     readout_offset: FloatArray
-    readout_map: FloatArray  # readout = readout_map @ x_daqp + readout_offset (unscaled)
-    T: FloatArray  # x_hat = T @ x_daqp + t0 + T_theta @ theta (the compiled QP's variables)
+    readout_map: FloatArray  # readout = readout_map @ x_daqp + readout_offset
+    T: FloatArray  # x = T @ x_daqp + t0 + T_theta @ theta (in the signals' units)
     t0: FloatArray
     T_theta: FloatArray
 
@@ -111,7 +112,7 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
             S[basic] = np.linalg.inv(E_B)
             if np.linalg.cond(T) > MAX_ELIMINATION_COND:
                 T = S = None
-    if T is None:
+    if T is None or S is None:
         T, S = scipy.linalg.null_space(E), np.linalg.pinv(E)
     t0 = S @ compiled.l0[equal]
     T_theta = S @ L_theta[equal]
@@ -144,9 +145,11 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
     lower0 = np.where(flip, hi0[order], lo0[order]) / coefficient
     upper_map = np.where(flip[:, None], Lo[order], Hi[order]) / coefficient[:, None]
     lower_map = np.where(flip[:, None], Hi[order], Lo[order]) / coefficient[:, None]
-    unscaling = compiled.unscale(np.ones(n))[readout]  # x = D x_hat on the read-out entries
-    matrix = np.vstack([F_theta[perm], upper_map, lower_map, unscaling[:, None] * T_theta[readout]])
-    offset = np.concatenate([f0[perm], upper0, lower0, unscaling * t0[readout]])
+    # x in the signals' units: D (T w + t0 + T_theta theta)
+    D = _unit_scale(compiled)
+    T, t0, T_theta = T * D[:, None], t0 * D, T_theta * D[:, None]
+    matrix = np.vstack([F_theta[perm], upper_map, lower_map, T_theta[readout]])
+    offset = np.concatenate([f0[perm], upper0, lower0, t0[readout]])
     rows = order.size
     model = daqp.Model()
     flag, _ = model.setup(
@@ -169,7 +172,7 @@ def _condense(compiled: CompiledQP, codes: IntArray, readout: slice) -> _Condens
         upper=vectors[k : k + rows],
         lower=vectors[k + rows : k + 2 * rows],
         readout_offset=vectors[k + 2 * rows :],
-        readout_map=np.ascontiguousarray(unscaling[:, None] * T[readout][:, perm]),
+        readout_map=np.ascontiguousarray(T[readout][:, perm]),
         T=T[:, perm],
         t0=t0,
         T_theta=T_theta,
@@ -193,7 +196,7 @@ class HandDaqp(Contender):
 
     def prepare(self, case: Case) -> None:
         """Condense every schedule of the case and set its model up (untimed)."""
-        compiled = self.compiled = case.compiled
+        compiled = case.compiled
         self.theta = np.zeros(compiled.n_theta)
         self.views = _parameter_views(compiled, self.theta)
         readout = _readout(compiled, case)
@@ -218,11 +221,11 @@ class HandDaqp(Contender):
         return Outcome(flag == 1, payload, info["solve_time"], info["iterations"])
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
-        """``x`` in the signals' units from the condensed solution (untimed)."""
+        """``x`` of the compiled QP from the condensed solution (untimed)."""
         if not outcome.solved:
             return None
         plan, w, theta, _ = outcome.payload
-        return self.compiled.unscale(plan.T @ w + plan.t0 + plan.T_theta @ theta)
+        return plan.T @ w + plan.t0 + plan.T_theta @ theta
 
     def readout(self, outcome: Outcome) -> FloatArray | None:
         """The read-out signal of the step (flat)."""
@@ -252,6 +255,8 @@ class HandOsqp(Contender):
         self.theta = np.zeros(compiled.n_theta)
         self.views = _parameter_views(compiled, self.theta)
         self.readout_rows = _readout(compiled, case)
+        self.unit_scale = _unit_scale(compiled)
+        self.readout_scale = self.unit_scale[self.readout_rows]
         self.off: dict[bytes, IntArray] = {}
         for step in case.steps:
             key = step.codes.tobytes()
@@ -286,7 +291,7 @@ class HandOsqp(Contender):
             self.solver.update(q=q, l=l, u=u)
         result = self.solver.solve(raise_error=False)
         solved = result.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-        readout = self.compiled.unscale(result.x[self.readout_rows], self.readout_rows)
+        readout = result.x[self.readout_rows] * self.readout_scale
         return Outcome(
             solved,
             (result.x, readout),
@@ -296,7 +301,7 @@ class HandOsqp(Contender):
 
     def decision_vector(self, outcome: Outcome) -> FloatArray | None:
         """OSQP's ``x`` in the signals' units (untimed)."""
-        return self.compiled.unscale(outcome.payload[0]) if outcome.solved else None
+        return outcome.payload[0] * self.unit_scale if outcome.solved else None
 
     def readout(self, outcome: Outcome) -> FloatArray | None:
         """The read-out signal of the step (flat)."""
