@@ -41,7 +41,7 @@ import time
 import warnings
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -54,9 +54,10 @@ from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.backends.certificates import certifies_infeasibility
 from hybrid_deepc.backends.checks import check_matrix, check_symmetric_convex
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
-from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError
+from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError, VectorMap
 from hybrid_deepc.control.plan import StepPlan
 from hybrid_deepc.control.readout import SignalReadout
+from hybrid_deepc.predictors.affine import AffinePredictor
 
 Form = Literal["auto", "sparse", "condensed"]
 
@@ -507,6 +508,96 @@ class MPCSolver:
         self._unset.discard(name)
         return self.theta[block.indices].reshape(block.shape)
 
+    # -- predictors ----------------------------------------------------------------------
+
+    def update_predictor(self, block: str, predictor: AffinePredictor) -> None:
+        """Replace the predictor of data block ``block`` without recompiling.
+
+        The compiled QP's block rows take the new values
+        (:meth:`CompiledQP.with_predictor <hybrid_deepc.compile.CompiledQP.with_predictor>`:
+        the history term and the offset reach the vector maps, ``G_future``
+        the values of ``A`` on its fixed pattern). Then every schedule kept
+        follows. Sparse form: the backend gets the new ``A``
+        (:meth:`QPBackend.update_matrix <hybrid_deepc.backends.QPBackend.update_matrix>`:
+        OSQP and PIQP in place, the others set up again) and each kept
+        schedule a new plan from its new vector map. Condensed form: each kept
+        (prepared or seen) schedule is condensed again and a new backend set
+        up on it before the call returns; with ``new_schedules="background"``
+        the call returns once the shared sparse stand-in has the new ``A``,
+        and the worker thread condenses every kept or pending schedule again
+        while the solves of those schedules run on the sparse form (as for a
+        new schedule; :meth:`wait_for_schedules` waits for them). Warm starts
+        survive where the backend keeps them (OSQP).
+
+        The backends get their first vectors from the current parameter
+        values (as :meth:`prepare` does).
+
+        Parameters
+        ----------
+        block : str
+            Name of a block declared with
+            :meth:`~hybrid_deepc.model.HybridMPC.data_dynamics`.
+        predictor : AffinePredictor
+            Same ``m, p, t_ini, horizon`` as the block's; zero wherever the
+            compiled structure is (a dense ``G`` for the Hankel predictors,
+            the diagonal blocks for a :class:`~hybrid_deepc.predictors.StaticLaw`).
+
+        Raises
+        ------
+        PredictorError
+            On an unknown block, a predictor of another layout or shape, with
+            a non-finite entry or outside the structure (naming the block and
+            the shape or entry).
+        ParameterError
+            When the current parameter values hold a non-finite value.
+
+        Any raise leaves the solver as it was.
+        """
+        compiled = self.compiled.with_predictor(block, predictor)
+        stale = [np.frombuffer(key, dtype=np.int64).copy() for key in self._pending]
+        if not self._background:
+            for codes, future in zip(stale, list(self._pending.values()), strict=True):
+                self._store(codes, future.result())  # condensed from the old QP: redone below
+            stale = []
+        condenser = None
+        if self.form == "condensed":
+            self._checked_condenser()  # P is the updated QP's too
+            condenser = Condenser(compiled)
+        condensed: list[tuple[IntArray, _Scheduled]] = []
+        if condenser is not None and not self._background:
+            for codes, entry in self._cache.items():
+                kept = entry.backend if self._given_instance else None
+                condensed.append(
+                    (codes, self._condensed_entry(codes, self.theta, 0, False, condenser, kept))
+                )
+        if self._sparse_backend is not None:  # in place: after everything else that may raise
+            recent = self._sparse_entries.items() or self._cache.items()
+            vector_map = compiled.vector_map(recent[-1][0])
+            q, l, u = vector_map.vectors(vector_map.products(self.theta))
+            self._sparse_backend.update_matrix(compiled.A, q, l, u)
+        self.compiled, self._condenser = compiled, condenser
+        for codes, entry in condensed:
+            self._cache.store(codes, replace(entry, key=self._next_key()))
+        if self._background:  # the sparse stand-in serves them until condensed again
+            for future in self._pending.values():
+                future.cancel()
+            stale += [codes for codes, _ in self._cache.items()]
+            self._pending.clear()
+            self._cache.clear()
+            for codes in stale:
+                self._condense_in_background(codes)
+            if stale and self._sparse_backend is None:  # set up now, not in a control step
+                self._sparse_entries.store(stale[-1], self._sparse_entry(stale[-1]))
+        sparse_caches = [self._sparse_entries] + ([self._cache] if self.form == "sparse" else [])
+        for cache in sparse_caches:
+            for codes, _ in cache.items():
+                cache.store(codes, self._sparse_plan(codes))
+
+    def _next_key(self) -> int:
+        """A new key for a schedule's vectors (:meth:`QPBackend.update_vectors`)."""
+        self._keys += 1
+        return self._keys
+
     # -- solving -----------------------------------------------------------------------
 
     def prepare(self, schedules: Sequence[Sequence[str] | Sequence[int] | IntArray]) -> None:
@@ -616,12 +707,7 @@ class MPCSolver:
         key = codes.tobytes()
         future = self._pending.get(key)
         if future is None:
-            if self._worker is None:
-                self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
-            self._keys += 1
-            self._pending[key] = self._worker.submit(
-                self._condensed_entry, codes.copy(), self.theta.copy(), self._keys, False
-            )
+            self._condense_in_background(codes)
         elif future.done():
             del self._pending[key]
             return self._store(codes, future.result())  # a failed setup raises here
@@ -629,6 +715,20 @@ class MPCSolver:
         if entry is None:
             entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
         return entry
+
+    def _condense_in_background(self, codes: IntArray) -> None:
+        """Queue ``codes`` for the worker thread (condensed on the current parameter values)."""
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
+        condenser = self._checked_condenser()
+        self._pending[codes.tobytes()] = self._worker.submit(
+            self._condensed_entry,
+            codes.copy(),
+            self.theta.copy(),
+            self._next_key(),
+            False,
+            condenser,
+        )
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
         """The entry of the encoded schedule ``codes``, made on first sight.
@@ -659,25 +759,39 @@ class MPCSolver:
                 self._sparse_backend.setup(self.compiled.P, q, self.compiled.A, l, u)
         else:
             self._sparse_backend.update(q, l, u)
+        return self._sparse_plan(codes, vector_map)
+
+    def _sparse_plan(self, codes: IntArray, vector_map: VectorMap | None = None) -> _Scheduled:
+        """The sparse-form entry of ``codes`` on the shared backend as it is set up now."""
         backend = self._sparse_backend
-        self._keys += 1
+        assert backend is not None
+        vector_map = vector_map or self.compiled.vector_map(codes)
         return _Scheduled(
-            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._keys
+            StepPlan(vector_map, *backend.layout(), fuse=False), backend, None, self._next_key()
         )
 
     def _condensed_entry(
-        self, codes: IntArray, theta: FloatArray, key: int, reuse: bool
+        self,
+        codes: IntArray,
+        theta: FloatArray,
+        key: int,
+        reuse: bool,
+        condenser: Condenser | None = None,
+        backend: QPBackend | None = None,
     ) -> _Scheduled:
         """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
 
         ``reuse``: take the kept backend instance if there is one (not from a
-        worker thread, which only makes new ones).
+        worker thread, which only makes new ones). ``condenser``: another
+        QP's (default: this solver's). ``backend``: set this one up again.
         """
-        condensed = self._condense(codes)
+        condensed = (condenser or self._checked_condenser()).condense(codes)
         vector_map = condensed.vector_map
         f, lo, hi = vector_map.vectors(vector_map.products(theta))
-        # H = T' P T, symmetrised, of the compiled P checked once (_condense): convex
-        if reuse:
+        # H = T' P T, symmetrised, of the compiled P checked once: convex
+        if backend is not None:
+            backend.setup(condensed.H, f, condensed.G, lo, hi, convex=True)
+        elif reuse:
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi, convex=True)
         else:
             backend = make_backend(self._solver_name, **self._settings)
@@ -686,11 +800,13 @@ class MPCSolver:
             StepPlan(vector_map, *backend.layout(), fuse=True), backend, condensed, key
         )
 
-    def _condense(self, codes: IntArray) -> CondensedQP:
-        """The condensation of ``codes``; the first one checks the compiled ``P`` for all.
+    def _checked_condenser(self) -> Condenser:
+        """The solver's condenser; made on first use, after checking the compiled ``P`` for all.
 
         Every condensed ``H = T' P T`` (symmetrised) of a symmetric positive
         semi-definite ``P`` is one too: its backend's setup skips that check.
+        A predictor update changes ``A`` only, so the check holds for the
+        condensers of updated QPs as well.
 
         Raises
         ------
@@ -700,7 +816,7 @@ class MPCSolver:
         if self._condenser is None:
             check_symmetric_convex(check_matrix("P", self.compiled.P, (None, None)))
             self._condenser = Condenser(self.compiled)
-        return self._condenser.condense(codes)
+        return self._condenser
 
     def _store(self, codes: IntArray, entry: _Scheduled) -> _Scheduled:
         """Cache ``entry``, warning when evictions have turned a whole cache over."""

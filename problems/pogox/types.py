@@ -7,8 +7,9 @@
 * :class:`ControlStep`: what a controller returns at one step;
 * :class:`VerticalMeasurement`: the robot's sensors at one step, read from a
   plant's :class:`~hybrid_deepc.plants.base.Measurement` by :meth:`VerticalMeasurement.of`;
-* :class:`StateEstimator`, :class:`Controller` and :data:`TruthSource`: what
-  the closed loop (:mod:`problems.pogox.control.loop`) drives, with a
+* :class:`StateEstimator`, :class:`Controller`, :data:`TruthSource`,
+  :class:`Adaptation` and :data:`ApexHook`: what the closed loop
+  (:mod:`problems.pogox.control.loop`) drives, with a
   :class:`~hybrid_deepc.plants.base.SteppedPlant`.
 """
 
@@ -199,11 +200,46 @@ class Controller(Protocol):
 class StateEstimator(Protocol):
     """Turns measurements (and the applied thrust) into the controller's state."""
 
-    name: str
+    @property
+    def name(self) -> str:
+        """Name of the estimator (in logs and metrics)."""
+        ...
 
     def update(self, thrust: float | None, measurement: VerticalMeasurement) -> EstimatedState:
         """Estimate after ``thrust`` (N) was applied and ``measurement`` arrived."""
         ...
+
+
+class Adaptation(Protocol):
+    """A controller's online model adaptation, driven by the closed loop.
+
+    The loop feeds it every step's estimate (after the controller's step) and
+    lets it refresh the controller's model at each apex, off the real-time step.
+    """
+
+    def add_sample(self, state: EstimatedState) -> None:
+        """Take the newest estimate (a sample of the contact's deformation, rate and force)."""
+        ...
+
+    def refresh(self) -> None:
+        """Refresh the controller's model from the samples taken, if the guards allow."""
+        ...
+
+    def new_reference(self) -> TrackedHop | None:
+        """A new plan to track from this apex on (a re-plan), or None; asked after :meth:`refresh`.
+
+        The adaptation has given it to its controller already; the loop
+        restarts its hop clock on it.
+        """
+        ...
+
+    def report(self) -> dict[str, object]:
+        """JSON-ready counts of the adaptation (samples taken and rejected, refreshes made)."""
+        ...
+
+
+#: Called by the closed loop at each apex with the cycle it starts (1, 2, ...).
+ApexHook = Callable[[int], None]
 
 
 #: Where the run's ground truth comes from: called once per step, before the command.
