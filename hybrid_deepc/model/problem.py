@@ -267,16 +267,21 @@ class HybridMPC:
         return signal
 
     @staticmethod
-    def _scale(name: str, value: ArrayLike, signal: Signal) -> FloatArray:
-        """The ``scale=`` hint of signal ``name`` checked and broadcast (flat, time-major)."""
-        array = real_array(value, f"signal '{name}': scale", ModelError)
+    def _broadcast(name: str, which: str, value: ArrayLike, signal: Signal) -> FloatArray:
+        """``value`` (a real array) broadcast to ``signal``'s shape, flat and time-major."""
+        array = real_array(value, f"signal '{name}': {which}", ModelError)
         try:
-            full = np.broadcast_to(array, signal.shape).ravel().copy()
+            return np.broadcast_to(array, signal.shape).ravel().copy()
         except ValueError:
             raise ModelError(
-                f"signal '{name}': scale of shape {array.shape} does not broadcast to "
+                f"signal '{name}': {which} of shape {array.shape} does not broadcast to "
                 f"{signal.shape} (give a scalar, ({signal.shape[1]},) or {signal.shape})"
             ) from None
+
+    @staticmethod
+    def _scale(name: str, value: ArrayLike, signal: Signal) -> FloatArray:
+        """The ``scale=`` hint of signal ``name`` checked and broadcast (flat, time-major)."""
+        full = HybridMPC._broadcast(name, "scale", value, signal)
         bad = np.flatnonzero(~((full >= MIN_SCALE) & (full <= MAX_SCALE)))  # False on NaN
         if bad.size:
             step, channel = divmod(int(bad[0]), signal.shape[1])
@@ -292,14 +297,7 @@ class HybridMPC:
     ) -> FloatArray:
         if value is None:
             return np.full(signal.size, default)
-        array = real_array(value, f"signal '{name}': {which}", ModelError)
-        try:
-            full = np.broadcast_to(array, signal.shape).ravel().copy()
-        except ValueError:
-            raise ModelError(
-                f"signal '{name}': {which} of shape {array.shape} does not broadcast to "
-                f"{signal.shape}"
-            ) from None
+        full = HybridMPC._broadcast(name, which, value, signal)
         if np.isnan(full).any():
             raise ModelError(f"signal '{name}': {which} has NaN")
         wrong = -default  # +inf as a lower bound, -inf as an upper one: nothing is feasible
