@@ -138,13 +138,13 @@ def test_commands_without_their_extra_fail_with_one_line(
 @pytest.mark.core
 def test_python_m_solvers_bench_is_the_guarded_bench_command() -> None:
     result = run_without(
-        ["threadpoolctl"],
+        ["tqdm"],
         "import runpy\nsys.argv = ['solvers_bench', '--out', 'unused']\n"
         "runpy.run_module('solvers_bench', run_name='__main__')\n",
     )
     assert result.returncode == 2, result.stderr
     assert result.stderr.strip() == (
-        "hybrid-deepc: error: hybrid-deepc bench needs the optional package 'threadpoolctl': "
+        "hybrid-deepc: error: hybrid-deepc bench needs the optional package 'tqdm': "
         "pip install 'hybrid-deepc[bench]'"
     )
 
