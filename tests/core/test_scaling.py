@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from hybrid_deepc import HybridMPC, ModelError, MPCSolver, compile_problem
 from hybrid_deepc.compile.scaling import ScalingMode, equilibrate, signal_magnitudes
+from tests.budget import examples
 from tests.differential.reference import solve_checked
 
 SCALED: list[ScalingMode] = ["signals", "equilibrate"]
@@ -155,7 +156,7 @@ def assert_matches(
     assert d @ problem.input_curvature() @ d <= tolerance + 1e-6 * (1 + objective), name
 
 
-@settings(max_examples=25)
+@settings(max_examples=examples(12))
 @given(problem=units_problems(), hinted=st.booleans(), scaling=st.sampled_from(SCALED))
 def test_every_backend_and_form_solves_the_scaled_qp_in_the_signals_units(
     problem: UnitsProblem, hinted: bool, scaling: ScalingMode
