@@ -185,15 +185,78 @@ class QPBackend(ABC):
             check_symmetric_convex(P)
         A = check_matrix("A", A, (None, n))
         q, l, u = check_vectors(q, l, u, n, A.shape[0])
+        self._accept(P, P, q, A, l, u, lambda: self._setup(P, self._q, A, l, u))
+
+    def setup_like(
+        self,
+        other: QPBackend,
+        P: sp.spmatrix | FloatArray,
+        q: FloatArray,
+        A: sp.spmatrix | FloatArray,
+        l: FloatArray,
+        u: FloatArray,
+    ) -> None:
+        """:meth:`setup` with ``convex=True``, reusing what ``other`` derived from the same pattern.
+
+        For a problem of the same shapes and sparsity as the one ``other``
+        (a backend of the same class) is set up with, such as a condensed
+        schedule after a predictor update: when ``P`` and ``A`` are dense
+        float arrays of ``other``'s shapes, finite and with no non-zero
+        outside ``other``'s patterns, they take those patterns (no conversion
+        and no checks beyond that finiteness) and the solver-specific setup
+        may reuse ``other``'s (DAQP: its simple bounds and permutation, when
+        the unit rows are the same). Anything else goes through
+        :meth:`setup` ``(convex=True)``, whose checks name what is wrong.
+        ``other`` is not changed. The singularity of ``P`` (which decides
+        the residual checks) is derived anew either way.
+
+        Raises
+        ------
+        BackendError
+            As :meth:`setup`.
+        """
+        P_like = _on_pattern(P, other.P) if type(other) is type(self) else None
+        A_like = _on_pattern(A, other._A) if P_like is not None else None
+        if P_like is None or A_like is None:
+            self.setup(P, q, A, l, u, convex=True)
+            return
+        assert isinstance(P, np.ndarray) and isinstance(A, np.ndarray)
+        dense_P, dense_A = P, A
+        q, l, u = check_vectors(q, l, u, P_like.shape[0], A_like.shape[0])
+        self._accept(
+            P_like,
+            dense_P,
+            q,
+            A_like,
+            l,
+            u,
+            lambda: self._setup_like(other, P_like, dense_P, self._q, A_like, dense_A, l, u),
+        )
+
+    def _accept(
+        self,
+        P: sp.csc_matrix,
+        P_values: sp.csc_matrix | FloatArray,
+        q: FloatArray,
+        A: sp.csc_matrix,
+        l: FloatArray,
+        u: FloatArray,
+        solver_setup: Callable[[], None],
+    ) -> None:
+        """Set up on checked input: the solver's part (``solver_setup``) and what is kept.
+
+        ``P_values``: ``P`` as given (dense or CSC), for its eigenvalues.
+        """
+        n = P.shape[0]
         self.n, self.m = n, A.shape[0]
         self.P = None  # until the solver accepted the problem
         self._q = q.copy()
         self.verify_residuals = self._verify_choice
         if not (self._verify_forced or self.certifies_singular or self.verify_residuals):
-            self.verify_residuals = Curvature.singular_of(P)  # the eigenvalues suffice
+            self.verify_residuals = Curvature.singular_of(P_values)  # the eigenvalues suffice
         curvature = Curvature.of(P) if self._keeps_residual_data() else None
         if n:
-            self._setup(P, self._q, A, l, u)
+            solver_setup()
         self._keep_bounds(l, u)
         self.P, self._A = P, A
         self._A_pattern = (A.indptr.copy(), A.indices.copy())
@@ -201,6 +264,20 @@ class QPBackend(ABC):
         self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
         self._curvature = curvature if self._keeps_residual_data() else None
         self._call_s = 0.0
+
+    def _setup_like(
+        self,
+        other: QPBackend,
+        P: sp.csc_matrix,
+        P_dense: FloatArray,
+        q: FloatArray,
+        A: sp.csc_matrix,
+        A_dense: FloatArray,
+        l: FloatArray,
+        u: FloatArray,
+    ) -> None:
+        """The solver's setup for :meth:`setup_like` (dense copies beside); here :meth:`_setup`."""
+        self._setup(P, q, A, l, u)
 
     def _keeps_residual_data(self) -> bool:
         """Whether ``A`` and the bounds are kept for residual checks (:meth:`_result`)."""
@@ -475,3 +552,27 @@ class QPBackend(ABC):
             certificate=found,
             **info,
         )
+
+
+def _on_pattern(
+    matrix: sp.spmatrix | FloatArray, pattern: sp.csc_matrix | None
+) -> sp.csc_matrix | None:
+    """The dense float ``matrix`` on ``pattern``'s positions, if finite and none of it lies outside.
+
+    ``None`` for anything else (not a float64 array of the pattern's shape, a
+    non-finite entry, a non-zero where ``pattern`` keeps none), which then
+    takes the checked path.
+    """
+    if (
+        pattern is None
+        or type(matrix) is not np.ndarray
+        or matrix.dtype != np.float64
+        or matrix.shape != pattern.shape
+        or not np.isfinite(matrix).all()
+    ):
+        return None
+    columns = np.repeat(np.arange(pattern.shape[1]), np.diff(pattern.indptr))
+    values = matrix[pattern.indices, columns]
+    if np.count_nonzero(values) != np.count_nonzero(matrix):
+        return None
+    return sp.csc_matrix((values, pattern.indices, pattern.indptr), shape=pattern.shape)

@@ -117,12 +117,15 @@ class DaqpBackend(QPBackend):
             A, l, u = sp.csc_matrix((1, self.n)), np.full(1, -np.inf), np.full(1, np.inf)
         A_dense = A.toarray()
         n, m = self.n, A.shape[0]
-        unit_rows = np.flatnonzero(np.count_nonzero(A_dense, axis=1) == 1)
+        unit = np.count_nonzero(A_dense, axis=1) == 1
+        unit_rows = np.flatnonzero(unit)
         unit_vars = np.argmax(A_dense[unit_rows] != 0, axis=1)
         bound_vars, first = np.unique(unit_vars, return_index=True)
         bound_rows = unit_rows[first]
         coefficient = A_dense[bound_rows, bound_vars]
         general = np.setdiff1d(np.arange(m), bound_rows)
+        # what setup_like compares a new problem's A with (the unit rows and their entries)
+        self._bound_structure = (unit, unit_vars, bound_rows, bound_vars, coefficient, general)
         self._perm = np.concatenate((bound_vars, np.setdiff1d(np.arange(n), bound_vars)))
         # DAQP constraint k is row order[k] of A, scaled by scale[k].
         self._order = np.concatenate((bound_rows, general))
@@ -140,16 +143,74 @@ class DaqpBackend(QPBackend):
         )
         self._scale2 = np.concatenate((self._scale, self._scale))
         self._scaled = bool((self._scale2 != 1.0).any())
+        self._free = (l, u)
+        unknown = set(self.settings) - set(daqp.Model().settings)
+        if unknown:
+            raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
+        self._set_model(P.toarray(), A_dense, q, l, u)
+
+    def _setup_like(
+        self,
+        other: QPBackend,
+        P: sp.csc_matrix,
+        P_dense: FloatArray,
+        q: FloatArray,
+        A: sp.csc_matrix,
+        A_dense: FloatArray,
+        l: FloatArray,
+        u: FloatArray,
+    ) -> None:
+        """Reuse ``other``'s simple bounds and permutation when ``A`` has the same unit rows.
+
+        The same unit rows: the same rows with one non-zero each, in the
+        same columns, with the same values on the rows taken as bounds;
+        then everything :meth:`_setup` derives from ``A`` is ``other``'s.
+        """
+        if (
+            not isinstance(other, DaqpBackend)
+            or self.m == 0
+            or other.settings != self.settings
+            or other.m != self.m
+        ):
+            self._setup(P, q, A, l, u)
+            return
+        unit, unit_vars, bound_rows, bound_vars, coefficient, _ = other._bound_structure
+        new_unit = np.count_nonzero(A_dense, axis=1) == 1
+        if not (
+            np.array_equal(new_unit, unit)
+            and np.array_equal(np.argmax(A_dense[unit] != 0, axis=1), unit_vars)
+            and np.array_equal(A_dense[bound_rows, bound_vars], coefficient)
+        ):
+            self._setup(P, q, A, l, u)
+            return
+        for name in (
+            "_bound_structure",
+            "_perm",
+            "_order",
+            "_unpermute",
+            "_unorder",
+            "_scale",
+            "_order_back",
+            "_source",
+            "_scale2",
+            "_scaled",
+            "_free",
+        ):
+            setattr(self, name, getattr(other, name))
+        self._set_model(P_dense, A_dense, q, l, u)
+
+    def _set_model(
+        self, P_dense: FloatArray, A_dense: FloatArray, q: FloatArray, l: FloatArray, u: FloatArray
+    ) -> None:
+        """The buffers and the ``daqp.Model`` of the permuted problem, then its first vectors."""
+        n, m = self.n, self._order.size
+        general = self._bound_structure[5]
         self._f = np.empty(n)
         self._lu = np.empty(2 * m)
         self._bounds = np.empty(2 * m)
         self._bu = self._bounds[:m]
         self._bl = self._bounds[m:]
-        self._free = (l, u)
-        unknown = set(self.settings) - set(daqp.Model().settings)
-        if unknown:
-            raise BackendError(f"daqp: unknown settings {sorted(unknown)}")
-        self._H = np.ascontiguousarray(P.toarray()[np.ix_(self._perm, self._perm)])
+        self._H = np.ascontiguousarray(P_dense[np.ix_(self._perm, self._perm)])
         self._A_general = np.ascontiguousarray(A_dense[general][:, self._perm])
         model = self._new_model()
         self._model = model

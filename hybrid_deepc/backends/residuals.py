@@ -178,9 +178,14 @@ class Curvature:
     @staticmethod
     def singular_of(P: sp.spmatrix | sp.sparray | FloatArray) -> bool:
         """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors)."""
-        matrix = sp.csr_matrix(P)
-        n = matrix.shape[0]
-        if n > 1 and matrix.nnz == n * n:  # one dense block (a condensed QP's H)
+        if isinstance(P, np.ndarray) and P.shape[0] > 1 and np.count_nonzero(P) == P.size:
+            matrix, n = P, P.shape[0]  # one dense block (a condensed QP's H), given dense
+        else:
+            matrix = sp.csr_matrix(P)
+            n = matrix.shape[0]
+        if n > 1 and isinstance(matrix, np.ndarray):
+            eigenvalues = scipy.linalg.eigvalsh(matrix)
+        elif n > 1 and matrix.nnz == n * n:  # one dense block (a condensed QP's H)
             eigenvalues = scipy.linalg.eigvalsh(matrix.toarray())
         else:
             eigenvalues = np.empty(n)

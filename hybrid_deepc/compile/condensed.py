@@ -50,11 +50,13 @@ computed per distinct schedule and cached.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse as sp
+from numpy.typing import NDArray
 
 from hybrid_deepc.arrays import FloatArray, IntArray
 from hybrid_deepc.compile.sparse import CompiledQP, VectorMap, compact_map
@@ -103,6 +105,9 @@ class CondensedQP:
     method : {"inputs", "nullspace"}
     vector_map : VectorMap
         ``[f; lo; hi]`` and, after them, the offset ``t0 + T_theta theta`` of ``x``.
+    basis : PredictorBasis or None
+        What a predictor update condenses this schedule again from
+        (:meth:`Condenser.recondense`); ``None`` where it condenses from scratch.
     """
 
     H: FloatArray
@@ -121,6 +126,7 @@ class CondensedQP:
     equality_B_theta: FloatArray
     method: Literal["inputs", "nullspace"]
     vector_map: VectorMap
+    basis: PredictorBasis | None = None
     _expansions: dict[tuple[int | None, int | None], tuple] = field(
         default_factory=dict, init=False, repr=False
     )
@@ -236,6 +242,100 @@ class CondensedQP:
         return y, A, np.concatenate([[lower[row]], b]), np.concatenate([[upper[row]], b])
 
 
+@dataclass(frozen=True)
+class PredictorBasis:
+    """A schedule's condensation kept for predictor updates, in the low-rank form they take.
+
+    A predictor update (:meth:`CompiledQP.with_predictor
+    <hybrid_deepc.compile.CompiledQP.with_predictor>`) changes only the data
+    blocks' rows ``D`` of the equalities: their values in ``A`` and their
+    right-hand sides. When the inputs are kept, the elimination through the
+    new ``E_B`` is this one plus a rank-``r`` correction (``r = |D|``): with
+    ``Z`` the columns of ``E_B^-1`` at the rows ``D`` (zero on the inputs),
+    ``a = A_new[D]`` and ``C = a Z`` (``r x r``), all of
+    ``Y = [T, t0, T_theta]`` becomes
+
+        Y_new = Y + Z W,   W = C^-1 ([0, e_new[D]] - a Y),
+
+    since ``a Y_new`` meets the new rows' right-hand sides and ``E Z`` is
+    zero on every other equality row (Woodbury's identity for
+    ``E_B + S (a_B - a_B,old)``, ``S`` selecting ``D``). ``H``, ``f``, ``G``
+    and the bound shifts are quadratic or linear in ``Y``, so they change by
+    products of ``W`` with the ``r``-column pieces below (made once per
+    schedule): ``r x r``, ``k x r`` and ``r x n_theta`` products instead of a
+    factorisation of ``E_B`` and products with ``n`` rows. Every update
+    starts from this basis (the first condensation), so none accumulates
+    the rounding of the one before.
+
+    Attributes
+    ----------
+    rows : numpy.ndarray of int, shape (r,)
+        ``D``, rows of ``A``.
+    columns : numpy.ndarray of int
+        The columns those rows may have non-zeros in (their fixed pattern).
+    Z : numpy.ndarray, shape (n, r)
+    Y : numpy.ndarray, shape (len(columns), k + 1 + n_theta)
+        ``[T, t0, T_theta]`` at ``columns``.
+    T, t0, T_theta, H, f0, F_theta
+        This condensation's (:class:`CondensedQP`, module docstring).
+    G, shift0, shift_theta
+        ``A_in T``, ``A_in t0``, ``A_in T_theta`` of every bounded active
+        inequality row ``A_in`` (fixed ones included).
+    TPZ, ZPZ : numpy.ndarray, shapes (k, r), (r, r)
+        ``T' P Z`` and ``Z' P Z``.
+    g, g_theta : numpy.ndarray, shapes (r,), (r, n_theta)
+        ``Z' (P t0 + q0)`` and ``Z' (P T_theta + Q_theta)``.
+    AZ : numpy.ndarray, shape (len(A_in), r)
+        ``A_in Z``.
+    fixed : numpy.ndarray of bool, shape (len(A_in),)
+        Which of those rows are fixed (checked rows) here.
+    U, U_base : numpy.ndarray or None
+        When the fixed rows stay the same, the compact map of the vectors
+        (:class:`~hybrid_deepc.compile.sparse.VectorMap`) keeps its rows and
+        changes by ``U W_theta`` and its constant parts by ``U_base w_t``,
+        plus the quadratic terms of ``f`` at ``f_rows`` (its rows in the
+        map); ``None`` where a row the map leaves out as zero would change.
+    f_rows : numpy.ndarray of int, shape (k,)
+    """
+
+    rows: IntArray
+    columns: IntArray
+    Z: FloatArray
+    Y: FloatArray
+    T: FloatArray
+    t0: FloatArray
+    T_theta: FloatArray
+    H: FloatArray
+    f0: FloatArray
+    F_theta: FloatArray
+    G: FloatArray
+    shift0: FloatArray
+    shift_theta: FloatArray
+    TPZ: FloatArray
+    ZPZ: FloatArray
+    g: FloatArray
+    g_theta: FloatArray
+    AZ: FloatArray
+    fixed: NDArray[np.bool_]
+    matrix: FloatArray | sp.csr_matrix
+    vector_base: FloatArray
+    U: FloatArray | None
+    U_base: FloatArray | None
+    f_rows: IntArray
+
+
+@dataclass(frozen=True)
+class _Elimination:
+    """``x = T w + t0 + T_theta theta`` of one schedule; ``Z`` for a :class:`PredictorBasis`."""
+
+    T: FloatArray
+    t0: FloatArray
+    T_theta: FloatArray
+    deficient: bool
+    method: Literal["inputs", "nullspace"]
+    Z: FloatArray | None = None
+
+
 class Condenser:
     """Condenses one compiled QP for any schedule; its dense matrices are made once and shared.
 
@@ -243,6 +343,8 @@ class Condenser:
     and the parameter maps, and solves for ``T``, ``t0`` and ``T_theta``
     together (one factorisation, one solve with every right-hand side):
     a few milliseconds per schedule for problems of a few hundred variables.
+    After a predictor update, :meth:`recondense` condenses a schedule again
+    from its :class:`PredictorBasis`.
 
     Parameters
     ----------
@@ -264,19 +366,23 @@ class Condenser:
         D = np.ones(qp.n) if qp.scaling is None else qp.scaling.variables
         # the factor of each entry of B (basic rows, input columns) to the signals' units
         self.unit_ratio = D[self.basic][:, None] / D[self.free][None, :]
+        spans = [np.arange(rows.rows.start, rows.rows.stop) for rows in qp.data_rows.values()]
+        self.data_rows = np.concatenate(spans) if spans else np.zeros(0, dtype=np.int64)
+        # the columns of their fixed pattern (explicit zeros included)
+        self.data_columns = np.unique(sp.csr_matrix(qp.A)[self.data_rows].indices)
 
-    def _elimination(
-        self, rows: IntArray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, bool, Literal["inputs", "nullspace"]]:
+    def _elimination(self, rows: IntArray) -> _Elimination:
         """``T``, ``t0``, ``T_theta`` (``x = T w + t0 + T_theta theta``), whether E is deficient.
 
         When deficient, ``t0 + T_theta theta`` satisfies a maximal independent
         subset of the rows (the others are checked after each solve, see
-        :attr:`CondensedQP.check_rows`).
+        :attr:`CondensedQP.check_rows`). With the inputs kept, ``Z`` (the
+        columns of ``E_B^-1`` at the active data rows, :class:`PredictorBasis`)
+        comes from the same solve.
         """
         qp, n = self.qp, self.qp.n
         if rows.size == 0:  # no equality row under this schedule: every variable stays free
-            return np.eye(n), np.zeros(n), np.zeros((n, qp.n_theta)), False, "inputs"
+            return _Elimination(np.eye(n), np.zeros(n), np.zeros((n, qp.n_theta)), False, "inputs")
         E = self.A[rows]
         # the right-hand sides e(theta) = l0 + L_theta theta, as one block [l0, L_theta]
         e = np.hstack([qp.l0[rows, None], self.L_theta[rows]])
@@ -288,18 +394,21 @@ class Condenser:
             rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
             if rcond >= ELIMINATION_MIN_RCOND:
                 k = free.size
-                solved = scipy.linalg.lu_solve(lu, np.hstack([E[:, free], e]), check_finite=False)
+                data = np.flatnonzero(np.isin(rows, self.data_rows))
+                S = np.zeros((rows.size, data.size))
+                S[data, np.arange(data.size)] = 1.0
+                solved = scipy.linalg.lu_solve(
+                    lu, np.hstack([E[:, free], e, S]), check_finite=False
+                )
                 T = np.zeros((n, k))
                 T[free, np.arange(k)] = 1.0
                 T[basic] = -solved[:, :k]
-                # cond(T)^2 = cond(T'T), T'T = I + B'B: eigenvalues of a small matrix, no SVD;
-                # T in the signals' units, B = D_basic B_hat D_inputs^-1 (see the module docstring)
-                B = solved[:, :k] * self.unit_ratio
-                eigenvalues = np.linalg.eigvalsh(np.eye(k) + B.T @ B)
-                if eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0]:
+                if self._well_conditioned(T):
                     offset = np.zeros((n, e.shape[1]))
-                    offset[basic] = solved[:, k:]
-                    return T, offset[:, 0], offset[:, 1:], False, "inputs"
+                    offset[basic] = solved[:, k : k + e.shape[1]]
+                    Z = np.zeros((n, data.size))
+                    Z[basic] = solved[:, k + e.shape[1] :]
+                    return _Elimination(T, offset[:, 0], offset[:, 1:], False, "inputs", Z)
         # E' [:, pivots] = Q R: the first `rank` pivoted rows of E are independent, and
         # t = Q_r R_r^-T e[pivots[:rank]] solves them with the least norm (t in range(E'))
         Q, R, pivots = scipy.linalg.qr(E.T, pivoting=True, check_finite=False)
@@ -308,7 +417,27 @@ class Condenser:
         offset = Q[:, :rank] @ scipy.linalg.solve_triangular(
             R[:rank, :rank], e[pivots[:rank]], trans="T", check_finite=False
         )
-        return Q[:, rank:], offset[:, 0], offset[:, 1:], rank < rows.size, "nullspace"
+        return _Elimination(Q[:, rank:], offset[:, 0], offset[:, 1:], rank < rows.size, "nullspace")
+
+    def _well_conditioned(self, T: FloatArray) -> bool:
+        """Whether the input elimination's ``T`` has ``cond(T) <= ELIMINATION_MAX_COND``.
+
+        ``cond(T)^2 = cond(T'T)``, ``T'T = I + B'B``: eigenvalues of a small
+        matrix, no SVD; ``T`` in the signals' units, ``B = D_basic B_hat
+        D_inputs^-1`` (see the module docstring).
+        """
+        B = T[self.basic] * self.unit_ratio
+        eigenvalues = np.linalg.eigvalsh(np.eye(B.shape[1]) + B.T @ B)
+        return bool(eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0])
+
+    def _rows(self, codes: IntArray) -> tuple[IntArray, IntArray]:
+        """The active equality rows and bounded active inequality rows under ``codes``."""
+        qp = self.qp
+        active = np.ones(qp.m, dtype=bool)
+        active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
+        # rows without a finite bound constrain nothing: left out (a solver would carry them)
+        bounded = np.isfinite(qp.l0) | np.isfinite(qp.u0)
+        return np.flatnonzero(active & qp.equality), np.flatnonzero(active & ~qp.equality & bounded)
 
     @single_blas_thread()
     def condense(self, codes: IntArray) -> CondensedQP:
@@ -317,27 +446,182 @@ class Condenser:
         BLAS runs on one thread meanwhile (:mod:`hybrid_deepc.threads`).
         """
         qp = self.qp
-        active = np.ones(qp.m, dtype=bool)
-        active[qp.conditional_rows[~qp.active_conditional(codes)]] = False
-        equality_rows = np.flatnonzero(active & qp.equality)
-        # rows without a finite bound constrain nothing: left out (a solver would carry them)
-        bounded = np.isfinite(qp.l0) | np.isfinite(qp.u0)
-        inequality_rows = np.flatnonzero(active & ~qp.equality & bounded)
-        T, t0, T_theta, deficient, method = self._elimination(equality_rows)
-        P = self.P
-        PT = P @ T
+        equality_rows, inequality_rows = self._rows(codes)
+        elimination = self._elimination(equality_rows)
+        T, t0, T_theta = elimination.T, elimination.t0, elimination.T_theta
+        PT = self.P @ T
         H = T.T @ PT
         H = 0.5 * (H + H.T)
         f0 = PT.T @ t0 + T.T @ qp.q0
         F_theta = PT.T @ T_theta + T.T @ self.Q_theta
         A_in = self.A[inequality_rows]
         G = A_in @ T
+        shift0, shift_theta = A_in @ t0, A_in @ T_theta
+        products = (H, f0, F_theta, G, shift0, shift_theta)
+        condensed, index = self._assemble(equality_rows, inequality_rows, elimination, products)
+        if elimination.Z is not None and not elimination.deficient:
+            condensed.basis = self._basis(
+                condensed, equality_rows, elimination, products, A_in, index
+            )
+        return condensed
+
+    def _basis(
+        self,
+        condensed: CondensedQP,
+        equality_rows: IntArray,
+        elimination: _Elimination,
+        products: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+        A_in: FloatArray,
+        index: IntArray,
+    ) -> PredictorBasis:
+        """The :class:`PredictorBasis` of a condensation that keeps the inputs."""
+        qp = self.qp
+        T, t0, T_theta, Z = elimination.T, elimination.t0, elimination.T_theta, elimination.Z
+        assert Z is not None
+        H, f0, F_theta, G, shift0, shift_theta = products
+        PZ = self.P @ Z
+        TPZ, AZ, columns = T.T @ PZ, A_in @ Z, self.data_columns
+        norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(A_in.shape[0])
+        fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
+        # the head rows [f; lo; hi] of the map change by [TPZ; -AZ; -AZ] (finite bounds only)
+        vector_map, k, r = condensed.vector_map, condensed.n, condensed.G.shape[0]
+        lo, hi = vector_map.base[k : k + r], vector_map.base[k + r :]
+        AZ_kept = AZ[~fixed]
+        U_head = np.vstack(
+            [TPZ, -AZ_kept * np.isfinite(lo)[:, None], -AZ_kept * np.isfinite(hi)[:, None]]
+        )
+        own = np.bincount(index, minlength=vector_map.matrix.shape[0]) == 1
+        shared = ~own[index]  # head rows mapped to the zero row the map keeps for them
+        compact = not (shared[:k].any() or U_head[shared].any())
+        U = U_base = None
+        if compact and isinstance(vector_map.matrix, np.ndarray):
+            U = np.zeros((vector_map.matrix.shape[0], Z.shape[1]))
+            U[index[~shared]] = U_head[~shared]
+            U[vector_map.matrix.shape[0] - T.shape[0] :] = Z
+            U_base = U_head
+        return PredictorBasis(
+            rows=equality_rows[np.isin(equality_rows, self.data_rows)],
+            columns=columns,
+            Z=Z,
+            Y=np.hstack([T[columns], t0[columns, None], T_theta[columns]]),
+            T=T,
+            t0=t0,
+            T_theta=T_theta,
+            H=H,
+            f0=f0,
+            F_theta=F_theta,
+            G=G,
+            shift0=shift0,
+            shift_theta=shift_theta,
+            TPZ=TPZ,
+            ZPZ=Z.T @ PZ,
+            g=PZ.T @ t0 + Z.T @ qp.q0,
+            g_theta=PZ.T @ T_theta + Z.T @ self.Q_theta,
+            AZ=AZ,
+            fixed=fixed,
+            matrix=vector_map.matrix,
+            vector_base=vector_map.base,
+            U=U,
+            U_base=U_base,
+            f_rows=index[:k],
+        )
+
+    @single_blas_thread()
+    def recondense(self, condensed: CondensedQP, codes: IntArray) -> CondensedQP:
+        """The schedule ``codes`` condensed again after a predictor update, from its basis.
+
+        This condenser's QP must differ from the one ``condensed`` was made
+        from only in its data blocks' rows (:meth:`CompiledQP.with_predictor
+        <hybrid_deepc.compile.CompiledQP.with_predictor>`). With a
+        :class:`PredictorBasis` the update is its rank-``r`` correction;
+        the schedule is condensed from scratch (:meth:`condense`) instead
+        when there is none, or when the new elimination would not keep the
+        inputs: ``C`` with a reciprocal condition below
+        :data:`ELIMINATION_MIN_RCOND` or a new ``T`` conditioned worse than
+        :data:`ELIMINATION_MAX_COND`. The result is the elimination through
+        the new equalities, as :meth:`condense` would make it, to rounding.
+        """
+        basis = condensed.basis
+        if basis is None:
+            return self.condense(codes)
+        qp, rows, k = self.qp, basis.rows, condensed.n
+        a = self.A[np.ix_(rows, basis.columns)]
+        target = np.hstack([np.zeros((rows.size, k)), qp.l0[rows, None], self.L_theta[rows]])
+        C = a @ basis.Z[basis.columns]
+        lu = scipy.linalg.lu_factor(C, check_finite=False)
+        norm = np.abs(C).sum(axis=0).max()
+        rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
+        if not rcond >= ELIMINATION_MIN_RCOND:
+            return self.condense(codes)
+        W = scipy.linalg.lu_solve(lu, target - a @ basis.Y, check_finite=False)
+        W_T, w_t, W_theta = W[:, :k], W[:, k], W[:, k + 1 :]
+        Z = basis.Z
+        T = basis.T + Z @ W_T
+        if not self._well_conditioned(T):
+            return self.condense(codes)
+        M = basis.TPZ @ W_T
+        H = basis.H + M + M.T + W_T.T @ (basis.ZPZ @ W_T)
+        H = 0.5 * (H + H.T)
+        G = basis.G + basis.AZ @ W_T
+        t0 = basis.t0 + Z @ w_t
+        norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(0)
+        fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
+        f_quadratic = W_T.T @ (basis.g + basis.ZPZ @ w_t)
+        F_quadratic = W_T.T @ (basis.g_theta + basis.ZPZ @ W_theta)
+        if basis.U is not None and basis.U_base is not None and np.array_equal(fixed, basis.fixed):
+            # the same rows: the compact map changes in place of its rows (class docstring)
+            vector_map = condensed.vector_map
+            matrix = basis.U @ W_theta
+            matrix += basis.matrix
+            matrix[basis.f_rows] += F_quadratic
+            base = basis.U_base @ w_t
+            base += basis.vector_base
+            base[:k] += f_quadratic
+            return replace(
+                condensed,
+                H=H,
+                G=G[~fixed],
+                T=T,
+                t0=t0,
+                equality_A=self.A[condensed.equality_rows],
+                vector_map=replace(vector_map, matrix=matrix, base=base),
+            )
+        f0 = basis.f0 + basis.TPZ @ w_t + f_quadratic
+        F_theta = basis.F_theta + basis.TPZ @ W_theta + F_quadratic
+        elimination = _Elimination(T, t0, basis.T_theta + Z @ W_theta, False, "inputs", Z)
+        products = (
+            H,
+            f0,
+            F_theta,
+            G,
+            basis.shift0 + basis.AZ @ w_t,
+            basis.shift_theta + basis.AZ @ W_theta,
+        )
+        recondensed, _ = self._assemble(*self._rows(codes), elimination, products)
+        recondensed.basis = basis
+        return recondensed
+
+    def _assemble(
+        self,
+        equality_rows: IntArray,
+        inequality_rows: IntArray,
+        elimination: _Elimination,
+        products: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
+    ) -> tuple[CondensedQP, IntArray]:
+        """The condensed QP from the elimination and ``H, f0, F_theta, G, shift0, shift_theta``.
+
+        ``G`` and the shifts (``A_in t0``, ``A_in T_theta``) are over every
+        bounded active inequality row; those that do not depend on ``w``
+        become checked rows here. Also returns where each row of
+        ``[f; lo; hi]`` went in the compact map (:func:`compact_map`).
+        """
+        qp = self.qp
+        T, t0, T_theta = elimination.T, elimination.t0, elimination.T_theta
+        H, f0, F_theta, G, shift0_all, shift_theta_all = products
         norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(inequality_rows.size)
         fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
         kept = inequality_rows[~fixed]
-        A_kept = self.A[kept]
-        shift0 = A_kept @ t0
-        shift_theta = A_kept @ T_theta
+        shift0, shift_theta = shift0_all[~fixed], shift_theta_all[~fixed]
 
         def bound(constant: FloatArray, theta_map: FloatArray) -> tuple[FloatArray, FloatArray]:
             finite = np.isfinite(constant[kept])
@@ -348,7 +632,7 @@ class Condenser:
         lo0, Lo_theta = bound(qp.l0, self.L_theta)
         hi0, Hi_theta = bound(qp.u0, self.U_theta)
         check = inequality_rows[fixed]
-        if deficient:
+        if elimination.deficient:
             check = np.concatenate([equality_rows, check])
         certifying = equality_rows if check.size else equality_rows[:0]
         k, r = T.shape[1], lo0.size
@@ -363,7 +647,7 @@ class Condenser:
             np.isfinite(hi0),
             qp.parameters,
         )
-        return CondensedQP(
+        condensed = CondensedQP(
             H=H,
             G=G[~fixed],
             T=T,
@@ -378,9 +662,10 @@ class Condenser:
             equality_A=self.A[certifying],
             equality_b0=qp.l0[certifying],
             equality_B_theta=self.L_theta[certifying],
-            method=method,
+            method=elimination.method,
             vector_map=vector_map,
         )
+        return condensed, index
 
 
 def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:

@@ -568,7 +568,10 @@ class MPCSolver:
             for codes, entry in self._cache.items():
                 kept = entry.backend if self._given_instance else None
                 condensed.append(
-                    (codes, self._condensed_entry(codes, self.theta, 0, False, condenser, kept))
+                    (
+                        codes,
+                        self._condensed_entry(codes, self.theta, 0, False, condenser, kept, entry),
+                    )
                 )
         if self._sparse_backend is not None:  # in place: after everything else that may raise
             recent = self._sparse_entries.items() or self._cache.items()
@@ -778,19 +781,32 @@ class MPCSolver:
         reuse: bool,
         condenser: Condenser | None = None,
         backend: QPBackend | None = None,
+        previous: _Scheduled | None = None,
     ) -> _Scheduled:
         """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
 
         ``reuse``: take the kept backend instance if there is one (not from a
         worker thread, which only makes new ones). ``condenser``: another
         QP's (default: this solver's). ``backend``: set this one up again.
+        ``previous``: the schedule's entry before a predictor update (its
+        condensation made again from its basis, :meth:`Condenser.recondense
+        <hybrid_deepc.compile.condensed.Condenser.recondense>`, and a new
+        backend set up like its backend, :meth:`QPBackend.setup_like
+        <hybrid_deepc.backends.QPBackend.setup_like>`).
         """
-        condensed = (condenser or self._checked_condenser()).condense(codes)
+        condenser = condenser or self._checked_condenser()
+        if previous is None or previous.condensed is None:
+            condensed = condenser.condense(codes)
+        else:
+            condensed = condenser.recondense(previous.condensed, codes)
         vector_map = condensed.vector_map
         f, lo, hi = vector_map.vectors(vector_map.products(theta))
         # H = T' P T, symmetrised, of the compiled P checked once: convex
         if backend is not None:
             backend.setup(condensed.H, f, condensed.G, lo, hi, convex=True)
+        elif previous is not None:
+            backend = make_backend(self._solver_name, **self._settings)
+            backend.setup_like(previous.backend, condensed.H, f, condensed.G, lo, hi)
         elif reuse:
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi, convex=True)
         else:
