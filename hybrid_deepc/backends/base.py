@@ -48,6 +48,7 @@ from hybrid_deepc.backends.checks import (
     check_symmetric_convex,
     check_vectors,
     check_warm_start,
+    dense_convex,
 )
 from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
@@ -196,19 +197,20 @@ class QPBackend(ABC):
         l: FloatArray,
         u: FloatArray,
     ) -> None:
-        """:meth:`setup` with ``convex=True``, reusing what ``other`` derived from the same pattern.
+        """:meth:`setup` (with its checks), reusing what ``other`` derived from the same pattern.
 
         For a problem of the same shapes and sparsity as the one ``other``
         (a backend of the same class) is set up with, such as a condensed
         schedule after a predictor update: when ``P`` and ``A`` are dense
-        float arrays of ``other``'s shapes, finite and with no non-zero
-        outside ``other``'s patterns, they take those patterns (no conversion
-        and no checks beyond that finiteness) and the solver-specific setup
-        may reuse ``other``'s (DAQP: its simple bounds and permutation, when
-        the unit rows are the same). Anything else goes through
-        :meth:`setup` ``(convex=True)``, whose checks name what is wrong.
-        ``other`` is not changed. The singularity of ``P`` (which decides
-        the residual checks) is derived anew either way.
+        float arrays of ``other``'s shapes, finite, with no non-zero outside
+        ``other``'s patterns and ``P`` symmetric positive semi-definite (one
+        dense Cholesky factorisation, :func:`~hybrid_deepc.backends.checks.dense_convex`),
+        they take those patterns (no conversion) and the solver-specific
+        setup may reuse ``other``'s (DAQP: its simple bounds and
+        permutation, when the unit rows are the same). Anything else goes
+        through :meth:`setup`, whose checks name what is wrong. ``other`` is
+        not changed. The singularity of ``P`` (which decides the residual
+        checks) is derived anew either way.
 
         Raises
         ------
@@ -217,8 +219,8 @@ class QPBackend(ABC):
         """
         P_like = _on_pattern(P, other.P) if type(other) is type(self) else None
         A_like = _on_pattern(A, other._A) if P_like is not None else None
-        if P_like is None or A_like is None:
-            self.setup(P, q, A, l, u, convex=True)
+        if P_like is None or A_like is None or not dense_convex(P):
+            self.setup(P, q, A, l, u)
             return
         assert isinstance(P, np.ndarray) and isinstance(A, np.ndarray)
         dense_P, dense_A = P, A

@@ -160,6 +160,25 @@ def check_symmetric_convex(P: sp.csc_matrix) -> None:
     check_convex(P)
 
 
+def dense_convex(P: FloatArray) -> bool:
+    """Whether the dense finite square ``P`` passes :func:`check_symmetric_convex`'s tests.
+
+    The same tolerances (symmetry to 1e-10 of the largest entry and 1;
+    a Cholesky factor of ``P + CONVEXITY_RTOL * max|P_ij| * I``), on the
+    matrix as one block: the check of a small dense matrix without the
+    sparse conversions. False means "take :func:`check_symmetric_convex`",
+    which says what is wrong.
+    """
+    largest = float(np.abs(P).max(initial=0.0))
+    if largest == 0.0:
+        return True
+    if np.abs(P - P.T).max() > 1e-10 * max(1.0, largest):
+        return False
+    shifted = P + CONVEXITY_RTOL * largest * np.eye(P.shape[0])
+    _, info = scipy.linalg.lapack.dpotrf(shifted, lower=False, clean=False, overwrite_a=True)
+    return info == 0
+
+
 def check_convex(P: sp.csc_matrix) -> None:
     """Raise unless the symmetric ``P`` is positive semi-definite (the QP is convex).
 

@@ -263,7 +263,9 @@ class PredictorBasis:
     and the bound shifts are quadratic or linear in ``Y``, so they change by
     products of ``W`` with the ``r``-column pieces below (made once per
     schedule): ``r x r``, ``k x r`` and ``r x n_theta`` products instead of a
-    factorisation of ``E_B`` and products with ``n`` rows. Every update
+    factorisation of ``E_B`` and products with ``n`` rows (``H`` itself is
+    made as ``T' P T`` of the new ``T``, which keeps it positive
+    semi-definite to rounding). Every update
     starts from this basis (the first condensation), so none accumulates
     the rounding of the one before.
 
@@ -276,7 +278,7 @@ class PredictorBasis:
     Z : numpy.ndarray, shape (n, r)
     Y : numpy.ndarray, shape (len(columns), k + 1 + n_theta)
         ``[T, t0, T_theta]`` at ``columns``.
-    T, t0, T_theta, H, f0, F_theta
+    T, t0, T_theta, f0, F_theta
         This condensation's (:class:`CondensedQP`, module docstring).
     G, shift0, shift_theta
         ``A_in T``, ``A_in t0``, ``A_in T_theta`` of every bounded active
@@ -305,7 +307,6 @@ class PredictorBasis:
     T: FloatArray
     t0: FloatArray
     T_theta: FloatArray
-    H: FloatArray
     f0: FloatArray
     F_theta: FloatArray
     G: FloatArray
@@ -427,7 +428,11 @@ class Condenser:
         D_inputs^-1`` (see the module docstring).
         """
         B = T[self.basic] * self.unit_ratio
-        eigenvalues = np.linalg.eigvalsh(np.eye(B.shape[1]) + B.T @ B)
+        with np.errstate(over="ignore", invalid="ignore"):
+            gram = np.eye(B.shape[1]) + B.T @ B
+        if not np.isfinite(gram).all():  # entries beyond 1e154: as ill-conditioned as can be
+            return False
+        eigenvalues = np.linalg.eigvalsh(gram)
         return bool(eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0])
 
     def _rows(self, codes: IntArray) -> tuple[IntArray, IntArray]:
@@ -478,7 +483,7 @@ class Condenser:
         qp = self.qp
         T, t0, T_theta, Z = elimination.T, elimination.t0, elimination.T_theta, elimination.Z
         assert Z is not None
-        H, f0, F_theta, G, shift0, shift_theta = products
+        _, f0, F_theta, G, shift0, shift_theta = products
         PZ = self.P @ Z
         TPZ, AZ, columns = T.T @ PZ, A_in @ Z, self.data_columns
         norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(A_in.shape[0])
@@ -507,7 +512,6 @@ class Condenser:
             T=T,
             t0=t0,
             T_theta=T_theta,
-            H=H,
             f0=f0,
             F_theta=F_theta,
             G=G,
@@ -535,11 +539,13 @@ class Condenser:
         <hybrid_deepc.compile.CompiledQP.with_predictor>`). With a
         :class:`PredictorBasis` the update is its rank-``r`` correction;
         the schedule is condensed from scratch (:meth:`condense`) instead
-        when there is none, or when the new elimination would not keep the
-        inputs: ``C`` with a reciprocal condition below
-        :data:`ELIMINATION_MIN_RCOND` or a new ``T`` conditioned worse than
-        :data:`ELIMINATION_MAX_COND`. The result is the elimination through
-        the new equalities, as :meth:`condense` would make it, to rounding.
+        when there is none, when the correction overflows, or when the new
+        elimination would not keep the inputs: ``C`` with a reciprocal
+        condition below :data:`ELIMINATION_MIN_RCOND` or a new ``T``
+        conditioned worse than :data:`ELIMINATION_MAX_COND`. The result is
+        the elimination through the new equalities, as :meth:`condense`
+        would make it, to rounding; ``H`` is ``T' P T`` of the new ``T``, as
+        there (positive semi-definite with ``P``).
         """
         basis = condensed.basis
         if basis is None:
@@ -553,14 +559,15 @@ class Condenser:
         rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
         if not rcond >= ELIMINATION_MIN_RCOND:
             return self.condense(codes)
-        W = scipy.linalg.lu_solve(lu, target - a @ basis.Y, check_finite=False)
+        with np.errstate(over="ignore", invalid="ignore"):
+            W = scipy.linalg.lu_solve(lu, target - a @ basis.Y, check_finite=False)
         W_T, w_t, W_theta = W[:, :k], W[:, k], W[:, k + 1 :]
         Z = basis.Z
         T = basis.T + Z @ W_T
-        if not self._well_conditioned(T):
+        if not (np.isfinite(W).all() and self._well_conditioned(T)):
             return self.condense(codes)
-        M = basis.TPZ @ W_T
-        H = basis.H + M + M.T + W_T.T @ (basis.ZPZ @ W_T)
+        # H as condense() makes it (T' P T symmetrised: PSD as P, to rounding), not low-rank
+        H = T.T @ (self.P @ T)
         H = 0.5 * (H + H.T)
         G = basis.G + basis.AZ @ W_T
         t0 = basis.t0 + Z @ w_t

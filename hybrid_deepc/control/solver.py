@@ -567,12 +567,8 @@ class MPCSolver:
         if condenser is not None and not self._background:
             for codes, entry in self._cache.items():
                 kept = entry.backend if self._given_instance else None
-                condensed.append(
-                    (
-                        codes,
-                        self._condensed_entry(codes, self.theta, 0, False, condenser, kept, entry),
-                    )
-                )
+                updated = self._condensed_entry(codes, self.theta, 0, False, condenser, kept, entry)
+                condensed.append((codes, updated))
         if self._sparse_backend is not None:  # in place: after everything else that may raise
             recent = self._sparse_entries.items() or self._cache.items()
             vector_map = compiled.vector_map(recent[-1][0])
