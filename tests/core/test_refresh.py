@@ -1,0 +1,168 @@
+"""Refreshing condensed schedules after a predictor update: the rank-r correction and setup_like.
+
+References: the condensation of the updated QP from scratch (``Condenser.condense``),
+a fresh compile solved on the sparse form, and CVXPY on the dense QPs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hybrid_deepc import MPCSolver, compile_problem
+from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
+from hybrid_deepc.compile.condensed import Condenser
+
+from .test_predictor_updates import Case, cases, solutions
+
+
+def updated(case: Case):
+    """The case's QP compiled with its first predictors, then updated to its second."""
+    plant, law = case.predictors(1)
+    qp = compile_problem(case.problem(0), case.scaling)
+    return qp, qp.with_predictor("plant", plant).with_predictor("law", law)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=cases(), theta_scale=st.floats(0.1, 3.0), full_assembly=st.booleans())
+def test_a_schedule_condensed_again_from_its_basis_equals_its_condensation_from_scratch(
+    case: Case, theta_scale: float, full_assembly: bool
+) -> None:
+    """Both ways of the correction: the compact map changed in place, or assembled anew."""
+    qp, new = updated(case)
+    before, after = Condenser(qp), Condenser(new)
+    theta = theta_scale * np.cos(np.arange(qp.n_theta))
+    corrected = 0
+    for schedule in case.schedules:
+        codes = qp.encode_schedule(schedule)
+        old = before.condense(codes)
+        expected = after.condense(codes)
+        if old.basis is not None and full_assembly:
+            old.basis = replace(old.basis, U=None, U_base=None)  # as when a zero row changes
+        got = after.recondense(old, codes)
+        if old.basis is not None and expected.method == "inputs":
+            assert got.basis is old.basis  # the correction, not a condensation from scratch
+            corrected += 1
+        assert got.method == expected.method
+        np.testing.assert_array_equal(got.check_rows, expected.check_rows)
+        scale = 1.0 + np.abs(expected.H).max()
+        np.testing.assert_allclose(got.H, expected.H, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(
+            got.G, expected.G, rtol=0, atol=1e-10 * (1 + np.abs(expected.G).max())
+        )
+        for g, e in zip(got.vectors(theta), expected.vectors(theta), strict=True):
+            finite = np.isfinite(e)
+            np.testing.assert_array_equal(np.isfinite(g), finite)
+            np.testing.assert_allclose(
+                g[finite], e[finite], rtol=0, atol=1e-9 * (1 + np.abs(e[finite]).max(initial=0))
+            )
+        w = np.sin(np.arange(expected.n))
+        np.testing.assert_allclose(
+            got.expand(w, theta), expected.expand(w, theta), rtol=0, atol=1e-9
+        )
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=cases())
+def test_refreshed_daqp_condensed_schedules_solve_like_the_sparse_form_of_a_fresh_compile(
+    case: Case,
+) -> None:
+    """Two updates in a row (each from the first condensation), against PIQP on the sparse form."""
+    solver = MPCSolver(compile_problem(case.problem(0), case.scaling), "daqp", "condensed")
+    solver.set(case.values)
+    solver.prepare(case.schedules)
+    plant, law = case.predictors(1)
+    _, first_law = case.predictors(0)
+    for block, predictor in (("plant", plant), ("law", law), ("law", first_law), ("law", law)):
+        solver.update_predictor(block, predictor)
+    fresh = MPCSolver(compile_problem(case.problem(1), case.scaling), "piqp", "sparse")
+    fresh.set(case.values)
+    for got, expected in zip(solutions(solver, case), solutions(fresh, case), strict=True):
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-7 * (1 + np.abs(expected).max()))
+
+
+def dense_qp(seed: int, n: int = 6, m: int = 8):
+    """A strictly convex dense QP with simple bounds (unit rows) and general rows."""
+    rng = np.random.default_rng(seed)
+    M = rng.standard_normal((n, n))
+    G = np.vstack([np.eye(n)[: n // 2], rng.standard_normal((m - n // 2, n))])
+    return M @ M.T + 0.5 * np.eye(n), rng.standard_normal(n), G, -np.ones(m), np.ones(m)
+
+
+def cvxpy_solution(H, f, G, lo, hi) -> np.ndarray:
+    x = cp.Variable(H.shape[0])
+    cp.Problem(
+        cp.Minimize(0.5 * cp.quad_form(x, cp.psd_wrap(H)) + f @ x), [G @ x >= lo, G @ x <= hi]
+    ).solve(solver=cp.CLARABEL)
+    return x.value
+
+
+def changed(G: np.ndarray, pattern: str) -> np.ndarray:
+    """``G`` of :func:`dense_qp` with other values: on its pattern or off it."""
+    bounds = G.shape[1] // 2
+    new = G.copy()
+    new[bounds:] = 0.5 * G[bounds:] + 0.1  # the general rows, other values (no entry zero)
+    if pattern == "a general row becomes a simple bound":  # zeros inside the pattern
+        new[bounds] = 0.0
+        new[bounds, 0] = 2.0
+    elif pattern == "a simple bound becomes a general row":  # non-zeros outside it
+        new[0, 1] = 0.5
+    return new
+
+
+@pytest.mark.parametrize("name", ["daqp", "piqp", "osqp"])
+@pytest.mark.parametrize(
+    "pattern",
+    ["the same", "a general row becomes a simple bound", "a simple bound becomes a general row"],
+)
+def test_a_backend_set_up_like_another_solves_its_own_problem_and_leaves_the_other(
+    name: str, pattern: str
+) -> None:
+    options = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 100000} if name == "osqp" else {}
+    H1, f1, G1, lo, hi = dense_qp(1)
+    H2, f2, _, _, _ = dense_qp(2)
+    G2 = changed(G1, pattern)
+    first = make_backend(name, **options)
+    first.setup(H1, f1, G1, lo, hi)
+    before = first.solve().x.copy()
+    second = make_backend(name, **options)
+    second.setup_like(first, H2, f2, G2, lo, hi)
+    if name == "daqp":  # what it derived from the unit rows is reused exactly when they stay
+        assert (second._perm is first._perm) == (pattern == "the same")
+    solution = second.solve()
+    assert solution.status == SolveStatus.SOLVED
+    np.testing.assert_allclose(solution.x, cvxpy_solution(H2, f2, G2, lo, hi), atol=1e-6)
+    np.testing.assert_allclose(first.solve().x, before, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["daqp", "osqp"])
+def test_setup_like_checks_what_setup_checks(name: str) -> None:
+    H, f, G, lo, hi = dense_qp(3)
+    first = make_backend(name)
+    first.setup(H, f, G, lo, hi)
+    before = first.solve().x.copy()
+    broken = H.copy()
+    broken[1, 2] = broken[2, 1] = np.inf
+    with pytest.raises(
+        BackendError, match=r"matrix 'P' has a non-finite entry inf at row 2, column 1"
+    ):
+        make_backend(name).setup_like(first, broken, f, G, lo, hi)
+    concave = -H
+    with pytest.raises(BackendError, match=r"matrix 'P' is not positive semi-definite"):
+        make_backend(name).setup_like(first, concave, f, G, lo, hi)
+    asymmetric = H.copy()
+    asymmetric[0, 1] += 1.0
+    with pytest.raises(BackendError, match=r"matrix 'P' must be symmetric"):
+        make_backend(name).setup_like(first, asymmetric, f, G, lo, hi)
+    bad_G = G.copy()
+    bad_G[3, 0] = np.nan
+    with pytest.raises(
+        BackendError, match=r"matrix 'A' has a non-finite entry nan at row 3, column 0"
+    ):
+        make_backend(name).setup_like(first, H, f, bad_G, lo, hi)
+    np.testing.assert_allclose(first.solve().x, before, atol=1e-12)
