@@ -179,12 +179,12 @@ class Curvature:
     def singular_of(P: sp.spmatrix | sp.sparray | FloatArray) -> bool:
         """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors)."""
         if isinstance(P, np.ndarray) and P.shape[0] > 1 and np.count_nonzero(P) == P.size:
-            eigenvalues = scipy.linalg.eigvalsh(P)  # one dense block (a condensed QP's H)
+            eigenvalues = np.linalg.eigvalsh(P)  # one dense block (a condensed QP's H)
         else:
             matrix = sp.csr_matrix(P)
             n = matrix.shape[0]
             if n > 1 and matrix.nnz == n * n:  # the same, given sparse
-                eigenvalues = scipy.linalg.eigvalsh(matrix.toarray())
+                eigenvalues = np.linalg.eigvalsh(matrix.toarray())
             else:
                 eigenvalues = np.empty(n)
                 for indices in _blocks(matrix):
@@ -192,7 +192,7 @@ class Curvature:
                         eigenvalues[indices] = matrix[indices[0], indices[0]]
                     else:
                         block = matrix[indices][:, indices].toarray()
-                        eigenvalues[indices] = scipy.linalg.eigvalsh(block)
+                        eigenvalues[indices] = np.linalg.eigvalsh(block)
         largest = float(eigenvalues.max(initial=0.0))
         eigenvalues = np.where(eigenvalues <= NULL_RTOL * largest, 0.0, eigenvalues)
         return bool(eigenvalues.size) and bool(eigenvalues.min() <= SINGULAR_RTOL * largest)

@@ -580,11 +580,13 @@ class MPCSolver:
         if self._background:  # the sparse stand-in serves them until condensed again
             for future in self._pending.values():
                 future.cancel()
-            stale += [codes for codes, _ in self._cache.items()]
+            kept_entries = self._cache.items()
+            stale += [codes for codes, _ in kept_entries]
+            previous = {codes.tobytes(): entry for codes, entry in kept_entries}
             self._pending.clear()
             self._cache.clear()
             for codes in stale:
-                self._condense_in_background(codes)
+                self._condense_in_background(codes, previous.get(codes.tobytes()))
             if stale and self._sparse_backend is None:  # set up now, not in a control step
                 self._sparse_entries.store(stale[-1], self._sparse_entry(stale[-1]))
         sparse_caches = [self._sparse_entries] + ([self._cache] if self.form == "sparse" else [])
@@ -715,8 +717,11 @@ class MPCSolver:
             entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
         return entry
 
-    def _condense_in_background(self, codes: IntArray) -> None:
-        """Queue ``codes`` for the worker thread (condensed on the current parameter values)."""
+    def _condense_in_background(self, codes: IntArray, previous: _Scheduled | None = None) -> None:
+        """Queue ``codes`` for the worker thread (condensed on the current parameter values).
+
+        ``previous``: its entry before a predictor update (see :meth:`_condensed_entry`).
+        """
         if self._worker is None:
             self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
         condenser = self._checked_condenser()
@@ -727,6 +732,8 @@ class MPCSolver:
             self._next_key(),
             False,
             condenser,
+            None,
+            previous,
         )
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
