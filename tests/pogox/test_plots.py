@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 from problems.pogox.control.loop import RunResult
-from problems.pogox.control.plots import plot_tracking, run_label, tracking_figure
+from problems.pogox.control.plots import (
+    planned_ground_phase,
+    plot_tracking,
+    run_label,
+    tracking_figure,
+)
 from problems.pogox.plotting import pyplot
 
 DT = 0.005
@@ -87,3 +92,35 @@ def test_a_run_without_its_plan_named_is_refused_by_key(tmp_path: Path) -> None:
     run = logged_run(tmp_path / "a.csv", "dapc", "damp", np.ones(40))
     with pytest.raises(KeyError):
         tracking_figure([run], {"spring-damper": Hop(0.2, 0.1, 0.15)})
+
+
+def test_a_run_that_re_planned_draws_each_plan_from_the_apex_it_was_taken_at(
+    tmp_path: Path,
+) -> None:
+    first, second = Hop(0.2, 0.10, 0.15), Hop(0.2, 0.02, 0.08)
+    run = logged_run(tmp_path / "a.csv", "dapc", "damp", np.ones(120))
+    run = RunResult(
+        run.controller, run.metrics, run.log_path, run.step_ms, ((0.0, first), (0.3, second))
+    )
+    s = run.samples
+    time_s, cycle_time = s["time"].astype(float), s["cycle_time"].astype(float)
+    planned = planned_ground_phase(time_s, cycle_time, run.plans)
+    before, after = time_s < 0.3, time_s >= 0.3
+    np.testing.assert_array_equal(
+        planned[before], ((cycle_time >= 0.10) & (cycle_time < 0.15))[before]
+    )
+    np.testing.assert_array_equal(
+        planned[after], ((cycle_time >= 0.02) & (cycle_time < 0.08))[after]
+    )
+    assert planned[after].any() and not np.array_equal(
+        planned[after], ((cycle_time >= 0.10) & (cycle_time < 0.15))[after]
+    )
+    figure = tracking_figure([run], {"damp": first})
+    marks = [
+        line for line in figure.axes[0].get_lines() if line.get_label() == "DAMP plan: re-planned"
+    ]
+    assert len(marks) == 1 and list(marks[0].get_xdata()) == [0.3, 0.3]
+    band = figure.axes[3].collections[0].get_paths()[0].vertices
+    top = band[band[:, 1] > 0.5, 0]  # the band's upper edge: where the plan is on the ground
+    assert (top >= 0.3).any() and (top < 0.3).any()
+    pyplot().close(figure)

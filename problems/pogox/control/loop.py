@@ -91,12 +91,17 @@ class RunResult:
     log_path : pathlib.Path
     step_ms : numpy.ndarray, shape (steps,)
         Controller step time of each step (ms).
+    plans : tuple of (float, TrackedHop)
+        Each plan tracked and the plant time (s) from which it was: the
+        reference given at 0, then each re-plan from the apex it was taken
+        at (log rows at or after that time track it). Empty when not recorded.
     """
 
     controller: str
     metrics: Record
     log_path: Path
     step_ms: np.ndarray = field(repr=False)
+    plans: tuple[tuple[float, TrackedHop], ...] = field(default=(), repr=False)
 
     @functools.cached_property
     def samples(self) -> dict[str, np.ndarray]:
@@ -167,6 +172,7 @@ def run_closed_loop(
     score = RunScore(steps, reference.touchdown_time, cycles)
     timing = AdaptationTiming(steps)
     since_touchdown, fell, rising, cycle = 0, False, False, 0
+    plans = [(0.0, reference)]
     rss_start = resident_mb()
     wall_start = time.perf_counter()
     with (
@@ -202,6 +208,7 @@ def run_closed_loop(
                     timing.refresh(adaptation)
                     if (replanned := adaptation.new_reference()) is not None:
                         reference = replanned
+                        plans.append((measurement.time, reference))
                         clock.retime(reference)
                         guards, _ = reference.state_at(
                             np.array([reference.touchdown_time, reference.liftoff_time])
@@ -235,7 +242,7 @@ def run_closed_loop(
     )
     if adaptation is not None:
         metrics["adaptation"] = adaptation.report() | timing.metrics()
-    return RunResult(controller.name, metrics, log_path, score.step_ms.copy())
+    return RunResult(controller.name, metrics, log_path, score.step_ms.copy(), tuple(plans))
 
 
 class AdaptationTiming:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,22 +38,34 @@ def tracking_figure(results: list[RunResult], references: dict[str, TrackedHop])
     Each run's curves are labelled with its controller and the plan it tracked
     (its ``"plan"`` metric, a key of ``references``); each plan the runs
     tracked is drawn once, dashed or dotted, with its planned ground phase,
-    and each run's height error is to its own plan. Four panels: height (m),
-    velocity (m/s), height error (mm), contact.
+    and each run's height error is to its own plan. A run that re-planned
+    (:attr:`RunResult.plans <problems.pogox.control.loop.RunResult.plans>`)
+    draws each plan from the apex it was taken at, the re-plans marked by
+    vertical lines. Four panels: height (m), velocity (m/s), height error
+    (mm), contact.
     """
     plt = pyplot()
     figure, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
     plans = list(dict.fromkeys(str(r.metrics["plan"]) for r in results))
     for index, plan in enumerate(plans):
-        s = next(r for r in results if r.metrics["plan"] == plan).samples
+        run = next(r for r in results if r.metrics["plan"] == plan)
+        s = run.samples
         time_s = s["time"].astype(float)
         style = {"color": str(0.45 * index), "ls": ("--", ":")[index % 2], "lw": 1.2}
         label = f"{PLAN_LABELS.get(plan, plan)} plan"
         axes[0].plot(time_s, s["z_ref"].astype(float), label=label, **style)
         axes[1].plot(time_s, s["zdot_ref"].astype(float), label=label, **style)
-        cycle_time = s["cycle_time"].astype(float)
-        reference = references[plan]
-        planned = (cycle_time >= reference.touchdown_time) & (cycle_time < reference.liftoff_time)
+        spans = [(0.0, references[plan]), *run.plans[1:]]
+        planned = planned_ground_phase(time_s, s["cycle_time"].astype(float), spans)
+        for number, (start, _) in enumerate(spans[1:]):
+            for axis in axes:
+                axis.axvline(
+                    start,
+                    color=style["color"],
+                    ls="-.",
+                    lw=0.8,
+                    label=f"{label}: re-planned" if number == 0 and axis is axes[0] else None,
+                )
         axes[3].fill_between(
             time_s,
             0,
@@ -86,6 +99,30 @@ def tracking_figure(results: list[RunResult], references: dict[str, TrackedHop])
         axis.legend(loc="upper right", fontsize=7)
     figure.tight_layout()
     return figure
+
+
+def planned_ground_phase(
+    time_s: np.ndarray, cycle_time: np.ndarray, spans: Sequence[tuple[float, TrackedHop]]
+) -> np.ndarray:
+    """Where the plan tracked at each logged step is in its ground phase.
+
+    Parameters
+    ----------
+    time_s, cycle_time : numpy.ndarray, shape (steps,)
+        The log's plant time and time in the hop cycle (s).
+    spans : sequence of (float, TrackedHop)
+        Each plan and the time from which it was tracked, in order, the first from
+        the start (:attr:`RunResult.plans <problems.pogox.control.loop.RunResult.plans>`).
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape (steps,)
+    """
+    starts = np.array([start for start, _ in spans])
+    which = np.maximum(np.searchsorted(starts, time_s, side="right") - 1, 0)
+    touchdown = np.array([hop.touchdown_time for _, hop in spans])[which]
+    liftoff = np.array([hop.liftoff_time for _, hop in spans])[which]
+    return (cycle_time >= touchdown) & (cycle_time < liftoff)
 
 
 def plot_force_predictions(results: list[RunResult], path: Path) -> bool:
