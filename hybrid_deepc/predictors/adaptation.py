@@ -49,6 +49,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import ArrayLike
 
 from hybrid_deepc.arrays import FloatArray
@@ -227,7 +228,9 @@ class GuardedRefit:
         prior, prior_count = prior * float(prior_weight), prior_count * float(prior_weight)
         self._constant = prior if window is not None else np.zeros_like(prior)
         self._constant_count = prior_count if window is not None else 0.0
+        # the sums are _scale * _sums: forgetting scales the number, not the matrix, per column
         self._sums = np.zeros_like(prior) if window is not None else prior.copy()
+        self._scale = 1.0
         self._count = 0.0 if window is not None else prior_count
         self._in_sums: deque[FloatArray] = deque()
         self._since_recompute = 0
@@ -308,18 +311,27 @@ class GuardedRefit:
         self._held.append(column)
 
     def _accumulate(self, column: FloatArray) -> None:
-        """One column into the Gram sums (forgetting or window)."""
+        """One column into the Gram sums (forgetting or window), in place.
+
+        With forgetting the sums are kept as ``_scale * _sums``: a column
+        multiplies ``_scale`` by the factor and adds ``column column' /
+        _scale`` (one BLAS rank-one update, no pass over the matrix for the
+        forgetting); the scale is folded into the matrix before it underflows.
+        """
         if self.window is None:
             if self.forgetting != 1.0:
-                self._sums *= self.forgetting
-            self._sums += np.outer(column, column)
+                self._scale *= self.forgetting
+                if self._scale < _FOLD_SCALE_BELOW:
+                    self._sums *= self._scale
+                    self._scale = 1.0
+            _add_outer(self._sums, column, 1.0 / self._scale)
             self._count = self.forgetting * self._count + 1.0
             return
         self._in_sums.append(column)
-        self._sums += np.outer(column, column)
+        _add_outer(self._sums, column, 1.0)
         if len(self._in_sums) > self.window:
             old = self._in_sums.popleft()
-            self._sums -= np.outer(old, old)
+            _add_outer(self._sums, old, -1.0)
         self._since_recompute += 1
         if self._since_recompute >= self.window:
             stacked = np.asarray(self._in_sums)
@@ -341,7 +353,7 @@ class GuardedRefit:
         current = self.current
         if not self._held:
             return self._decide(RefreshResult(False, NO_HELD_SAMPLES, current))
-        gram = self._sums + self._constant
+        gram = self._scale * self._sums + self._constant
         count = self._count + self._constant_count
         try:
             candidate, rcond = self.predictor.from_gram(gram, count)
@@ -365,6 +377,17 @@ class GuardedRefit:
     def _decide(self, result: RefreshResult) -> RefreshResult:
         self.counts[f"refresh {result.reason}"] += 1
         return result
+
+
+#: The forgetting's scale of the sums is folded into them below this (far above underflow).
+_FOLD_SCALE_BELOW = 1e-100
+
+
+def _add_outer(matrix: FloatArray, column: FloatArray, weight: float) -> None:
+    """``matrix += weight * column column'`` in place (BLAS ``dger`` on the C-ordered square)."""
+    # the transpose is Fortran-ordered: dger updates it in place; the update is symmetric
+    updated = scipy.linalg.blas.dger(weight, column, column, a=matrix.T, overwrite_a=True)
+    assert np.shares_memory(updated, matrix)
 
 
 def _fit_error(predictor: Refittable, gram: FloatArray, count: float) -> float:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybrid_deepc.data import Trajectory
@@ -72,6 +72,37 @@ def test_a_windowed_law_refit_equals_least_squares_on_the_window(
     if np.abs(np.subtract(old, new)).max() + abs(offset) > 0.1:
         assert result.accepted  # the exact new law predicts the held samples better
     assert refit.counts["accepted samples"] == u.shape[0]
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    law=laws,
+    forgetting=st.floats(0.6, 0.999),
+    held=st.integers(1, 20),
+    summed=st.integers(20, 480),
+    noise=st.floats(0.05, 1.0),
+)
+@example(law=(-8.0, -1.5), forgetting=0.6, held=5, summed=480, noise=0.5)  # scale folded
+def test_a_forgetting_law_refit_equals_weighted_least_squares(
+    law: tuple[float, float], forgetting: float, held: int, summed: int, noise: float
+) -> None:
+    """Independent reference: numpy's least squares weighted by the forgetting's powers."""
+    samples = summed + held
+    start = StaticLaw([law], [0.0], horizon=4)
+    refit = GuardedRefit(
+        start, forgetting=forgetting, prior_weight=0.0, gate=np.inf, held=held, min_rcond=0.0
+    )
+    u = multisine(samples)
+    y = law_samples(law, 0.5, u) + noise * np.sin(1.3 * np.arange(samples))[:, None] ** 3
+    for k in range(samples):  # one sample at a time, as in the loop
+        refit.add(u[k : k + 1], y[k : k + 1])
+    candidate = refit.refresh().candidate
+    weights = np.sqrt(forgetting ** np.arange(summed - 1, -1, -1.0))
+    design = np.column_stack([u[:summed], np.ones(summed)]) * weights[:, None]
+    reference, *_ = np.linalg.lstsq(design, y[:summed, 0] * weights, rcond=None)
+    assert isinstance(candidate, StaticLaw)
+    np.testing.assert_allclose(candidate.gain[0], reference[:2], rtol=1e-7, atol=1e-7)
+    np.testing.assert_allclose(candidate.law_offset, reference[2:], rtol=1e-7, atol=1e-7)
 
 
 def plant(u: np.ndarray, pole: float, gain: float) -> np.ndarray:
