@@ -365,14 +365,23 @@ class GuardedRefit:
             return self._decide(
                 RefreshResult(False, ILL_CONDITIONED, current, rcond, candidate=candidate)
             )
-        held = np.asarray(self._held)
-        current_error = _rms(self.predictor.column_residuals(held))
-        candidate_error = _rms(candidate.column_residuals(held))  # type: ignore[attr-defined]
+        current_error = self.held_error(self.predictor)
+        candidate_error = self.held_error(candidate)  # type: ignore[arg-type]
         judged = (rcond, current_error, candidate_error, candidate)
         if not candidate_error < (1.0 - self.min_improvement) * current_error:
             return self._decide(RefreshResult(False, NOT_BETTER, current, *judged))
         self.predictor = candidate  # type: ignore[assignment]
         return self._decide(RefreshResult(True, ACCEPTED, candidate, *judged))
+
+    def held_error(self, predictor: Refittable) -> float:
+        """RMS prediction error of ``predictor`` on the held samples (NaN when none is held).
+
+        The held-out test of :meth:`refresh`; ``predictor`` of this refit's
+        layout (the current one, a candidate, an earlier one).
+        """
+        if not self._held:
+            return float("nan")
+        return _rms(predictor.column_residuals(np.asarray(self._held)))
 
     def _decide(self, result: RefreshResult) -> RefreshResult:
         self.counts[f"refresh {result.reason}"] += 1

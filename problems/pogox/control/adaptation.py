@@ -19,9 +19,12 @@ run's ``adaptation.sample_ms``). An accepted refit reaches the compiled QP
 without recompiling (:meth:`~hybrid_deepc.control.MPCSolver.update_predictor`);
 a rejected one leaves the model in use.
 
-Re-planning (``replan``): when the model in use predicts, along the tracked
-plan's ground phase, forces that differ from those of the model the plan was
-made with by more than ``replan_threshold`` (relative RMS,
+Re-planning (``replan``): after an accepted refit, when the plan's model
+fails the residual gate on the held contacts (:meth:`GroundAdaptation.plan_model_outdated`:
+the re-plan starts with the first trustworthy model after a terrain change)
+or the model in use predicts, along the tracked plan's ground phase, forces
+that differ from those of the model the plan was made with by more than
+``replan_threshold`` (relative RMS,
 :func:`~problems.pogox.control.replan.plan_force_change`), DAMP re-plans in the
 background on the adapted model (:class:`~problems.pogox.control.replan.BackgroundReplanner`):
 for sd-mpc the adapted law, for DAPC the data transition matrix of the
@@ -39,7 +42,7 @@ import numpy as np
 from hybrid_deepc.data import Trajectory
 from hybrid_deepc.errors import HybridDeepcError
 from hybrid_deepc.predictors import AffinePredictor, StaticLaw
-from hybrid_deepc.predictors.adaptation import GuardedRefit
+from hybrid_deepc.predictors.adaptation import GuardedRefit, Refittable
 from problems.pogox.control.dapc import HybridMPCController
 from problems.pogox.control.reference import PlannedHop
 from problems.pogox.control.replan import BackgroundReplanner, plan_force_change
@@ -86,7 +89,9 @@ class AdaptationConfig:
         a tenth of the starting model's (the data transition matrix of the
         training data has about 5e-11 on the mattress).
     replan : bool
-        Re-plan when the model has moved by more than ``replan_threshold``.
+        Re-plan after an accepted refit when the model has moved by more than
+        ``replan_threshold`` or the plan's model is outdated
+        (:meth:`GroundAdaptation.plan_model_outdated`).
     replan_threshold : float
         Relative RMS change of the plan's ground forces that triggers a re-plan.
     replan_wait : bool
@@ -177,6 +182,7 @@ class GroundAdaptation:
         self._zeros = (np.zeros((self._padding, 2)), np.zeros((self._padding, 1)))
         self._in_contact = False
         self._plan_model = self._forces(predictor)
+        self._plan_predictor: Refittable = self.refit.predictor  # the model the plan was made with
         self._recent: deque[tuple[float, float, float, int]] = deque(maxlen=REPLAN_SAMPLES)
         self._new_reference: TrackedHop | None = None
         self.refreshes = 0
@@ -231,14 +237,31 @@ class GroundAdaptation:
         if not isinstance(reference, PlannedHop) or self.replanner.busy:
             return
         model = self._forces(predictor)
-        if (
+        moved = (
             plan_force_change(self._plan_model, model, reference.plan)
-            <= self.config.replan_threshold
-        ):
+            > self.config.replan_threshold
+        )
+        if not (moved or self.plan_model_outdated()):
             return
         recent = np.array(self._recent)
         if self.replanner.request(self._replan_ground(predictor, recent), recent[:, 3]):
-            self._plan_model = model
+            self._plan_model, self._plan_predictor = model, self.refit.predictor
+
+    def plan_model_outdated(self) -> bool:
+        """Whether the plan's model fails the residual gate on the held contacts as a whole.
+
+        Its RMS error on the refit's held samples (the latest accepted
+        contacts) above ``gate`` times the starting fit's own error
+        (:attr:`GuardedRefit.fit_error
+        <hybrid_deepc.predictors.adaptation.GuardedRefit.fit_error>`): the
+        terrain the plan was made for is gone. Asked after a refit the
+        guards accepted (a model that predicts those contacts better), so
+        the re-plan starts with the first trustworthy model after a change,
+        however little it has moved yet, and again while the plan's model
+        stays outdated.
+        """
+        error = self.refit.held_error(self._plan_predictor)
+        return bool(error > self.refit.gate * self.refit.fit_error)
 
     def _replan_ground(self, predictor: AffinePredictor, recent: np.ndarray) -> GroundModel:
         """The ground model a re-plan uses: the adapted law, or the DTM on old then new data."""
