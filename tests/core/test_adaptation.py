@@ -105,6 +105,18 @@ def test_a_forgetting_law_refit_equals_weighted_least_squares(
     np.testing.assert_allclose(candidate.law_offset, reference[2:], rtol=1e-7, atol=1e-7)
 
 
+def test_the_held_error_is_the_rms_prediction_error_on_the_held_samples() -> None:
+    """Independent reference: the law's formula on the last ``held`` samples."""
+    law = StaticLaw([[-8.0, -1.5]], [0.5], horizon=4)
+    refit = GuardedRefit(law, forgetting=0.99, gate=np.inf, held=12)
+    assert np.isnan(refit.held_error(law))
+    u = multisine(40)
+    y = law_samples((-7.0, -1.0), 2.0, u)
+    refit.add(u, y)
+    miss = y[-12:, 0] - (u[-12:] @ np.array([-8.0, -1.5]) + 0.5)
+    assert refit.held_error(law) == pytest.approx(np.sqrt(np.mean(miss**2)), rel=1e-12)
+
+
 def plant(u: np.ndarray, pole: float, gain: float) -> np.ndarray:
     y = np.zeros((u.shape[0], 1))
     for k in range(1, u.shape[0]):

@@ -205,3 +205,30 @@ def test_a_background_replan_is_the_plan_planned_here_and_swaps_in_at_an_apex() 
         0.0,
     )
     assert clock.touchdowns == 4
+
+
+def test_the_plans_model_is_outdated_once_the_held_contacts_fail_its_gate(
+    models: FittedModels, reference: SampledHop
+) -> None:
+    """Contacts the plan's law predicts keep it; a stiffer terrain's fail its residual gate."""
+    controller = make_controller("sd-mpc", ROBOT, SIM, reference, models, DapcConfig())
+    adaptation = GroundAdaptation(controller, models.trajectories, AdaptationConfig(forgetting=0.9))
+    assert not adaptation.plan_model_outdated()  # nothing held yet
+    law = adaptation.refit.current
+    own = (-float(law.gain[0, 0]), -float(law.gain[0, 1]), float(law.law_offset[0]))
+    for _ in range(3):
+        for state in contact_states(own):
+            adaptation.add_sample(state)
+        adaptation.refresh()
+    assert not adaptation.plan_model_outdated()
+    for _ in range(3):
+        for state in contact_states(NEW_LAW):
+            adaptation.add_sample(state)
+        adaptation.refresh()
+    assert adaptation.plan_model_outdated()
+    # independently: the plan's law misses the stiffer contacts by more than the gate allows
+    k, c, f0 = NEW_LAW
+    phase = np.linspace(0.0, np.pi, 30)
+    d, v = -0.1 * np.sin(phase), -0.1 * np.pi / 0.15 * np.cos(phase)
+    miss = (-k * d - c * v + f0) - (-own[0] * d - own[1] * v + own[2])
+    assert np.sqrt(np.mean(miss**2)) > adaptation.refit.gate * adaptation.refit.fit_error
