@@ -111,6 +111,13 @@ class QPBackend(ABC):
         native update path.
     P : scipy.sparse.csc_matrix, shape (n, n)
         The cost matrix of the last setup (both triangles).
+    objective_offset, objective_unit : float
+        The caller's objective of a point is ``(1/2 x'Px + q'x +
+        objective_offset) / objective_unit`` (default 0 and 1): the residual
+        check's objective bound is relative to it
+        (:func:`~hybrid_deepc.backends.residuals.residuals`). A caller that
+        drops a constant (the condensed form, the cost's parameter-only part)
+        or scales the cost sets them before each solve.
     """
 
     name: str = ""
@@ -130,6 +137,8 @@ class QPBackend(ABC):
         self._verify_forced = verify_residuals is not None
         self.verify_residuals = self._verify_choice
         self.residual_tier = residual_tier or Tier()
+        self.objective_offset = 0.0
+        self.objective_unit = 1.0
         self._A_product: sp.csc_matrix | FloatArray | None = None
         self._curvature: Curvature | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
@@ -431,9 +440,11 @@ class QPBackend(ABC):
         if self.verify_residuals if verify is None else verify:
             # any sign-correct multipliers certify x: the solver's own, else recovered ones
             data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
-            found = residuals(*data, self._curvature, y if self.checks_with_duals else None)
+            frame = (self.objective_offset, self.objective_unit)
+            duals = y if self.checks_with_duals else None
+            found = residuals(*data, self._curvature, duals, *frame)
             if self.checks_with_duals and not found.within(self.residual_tier):
-                found = residuals(*data, self._curvature)
+                found = residuals(*data, self._curvature, None, *frame)
             info["residuals"] = found.as_dict()
             if not found.within(self.residual_tier):
                 return QPSolution.failed(

@@ -45,7 +45,13 @@ eigenvalues below :data:`NULL_RTOL` times the largest are its null space).
 The range part is bounded for every ``d``,
 ``-r_R'd - 1/2 d'Pd <= 1/2 r_R' P^+ r_R``, so
 :attr:`Residuals.objective` is ``(1/2 r_R' P^+ r_R + gap) / max(1, |f(x)|)``,
-with no distance to the optimum in it. The null part is not: along a direction
+with no distance to the optimum in it. ``f`` there is the objective the caller
+reads, which may differ from ``1/2 x'Px + q'x`` by a constant and a unit
+(``objective_offset``, ``objective_unit`` of :func:`residuals`): a condensed QP
+drops the value at its particular solution and the cost's parameter-only
+constant, so relative to its own ``|1/2 w'Hw + f'w|`` (4.86) a bound of 3.3e-7
+let DAQP's point 1.6e-6 above the optimum pass, 2.1e-6 relative to the
+objective the controller reports (0.756). The null part is not: along a direction
 without curvature ``f`` is linear and the optimum can be arbitrarily far (a
 data-block output without a cost driven by a predictor with a singular value
 of 2e-5 put it at ``|u| ~ 1e4`` while a solver stopped near the origin with
@@ -243,6 +249,8 @@ def residuals(
     x: FloatArray,
     curvature: Curvature | None = None,
     y: FloatArray | None = None,
+    objective_offset: float = 0.0,
+    objective_unit: float = 1.0,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
 
@@ -266,6 +274,11 @@ def residuals(
     y : numpy.ndarray, shape (m,), optional
         The solver's row multipliers in OSQP's convention (``P x + q + A' y = 0``,
         positive at an upper bound); recovered from ``x`` when not given.
+    objective_offset, objective_unit : float, optional
+        The caller's objective is ``(1/2 x'Px + q'x + objective_offset) /
+        objective_unit`` (a dropped constant; a cost scaling ``c`` as the unit):
+        :attr:`Residuals.objective` is the bound relative to
+        ``max(1, |that objective|)`` (see the module docstring).
     """
     curvature = curvature or Curvature.of(P)
     Ax = np.asarray(A @ x).ravel()
@@ -300,7 +313,7 @@ def residuals(
         primal=primal,
         dual=float(np.abs(r).max(initial=0.0)) / dual_scale,
         gap=gap / max(1.0, abs(float(x @ Px)), abs(float(q @ x))),
-        objective=bound / max(1.0, abs(value)),
+        objective=bound / max(objective_unit, abs(value + objective_offset)),
         null_space=float(np.abs(along[curvature.null]).max(initial=0.0)) / balance,
     )
 

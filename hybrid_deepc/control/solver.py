@@ -73,6 +73,25 @@ _FLOAT64, _INT64 = np.dtype(np.float64), np.dtype(np.int64)
 CONDENSED_CHECK_TOL = 1e-6
 
 
+def _frame_objective(
+    backend: QPBackend, compiled: CompiledQP, condensed: CondensedQP | None, theta: FloatArray
+) -> None:
+    """Tell ``backend`` how its objective maps to the reported one (its residual check's scale).
+
+    The reported objective (:attr:`MPCSolution.objective`) is the backend's
+    ``1/2 x'Px + q'x`` divided by the cost scaling ``c`` plus the value at the
+    origin of its variables: the cost's parameter-only constant, and in the
+    condensed form the cost at the particular solution ``x(w = 0)``.
+    """
+    if condensed is None:
+        origin = np.zeros(compiled.n)
+    else:
+        origin = condensed.expand(np.zeros(condensed.n), theta)
+    unit = 1.0 if compiled.scaling is None else compiled.scaling.cost
+    backend.objective_unit = unit
+    backend.objective_offset = unit * compiled.objective(compiled.unscale(origin), theta)
+
+
 def _checked_row_failure(
     raw: QPSolution, condensed: CondensedQP, expanded: FloatArray, theta: FloatArray
 ) -> QPSolution:
@@ -652,6 +671,8 @@ class MPCSolver:
         else:
             entry, codes = self._lookup(schedule)
         backend = entry.backend
+        if backend.verify_residuals:
+            _frame_objective(backend, self.compiled, entry.condensed, self.theta)
         if warm_start:
             raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
         else:

@@ -21,14 +21,24 @@ Clarabel or DAQP's condensed form, set up once per new pattern of missing data
 in the window.)
 
 Scaling: the QP is written in whitened noise variables, ``w_j = L_Q wh_j`` with
-``Q = L_Q L_Q'`` and ``v_j = R^(1/2) vh_j``, and in states scaled by their
-stationary standard deviations, ``x_j = S xh_j`` with ``S = diag(Pinf)^(1/2)``.
-The dynamics and measurement rows are then in units of their noise standard
-deviations, the Hessian is the identity except for the arrival block (the
-inverse correlation matrix of ``Pinf``), and a solver's absolute tolerances
-mean the same for every channel (in physical units a 1e-3 tolerance on a 1 mm
-sensor is a whole standard deviation). The problem and its solution are the
-same as above; the signal ``x`` of the compiled QP is the scaled ``xh``.
+``Q = L_Q L_Q'`` and ``v_j = R^(1/2) vh_j``, and in the states' deviations from
+the window's *nominal* trajectory, scaled by their stationary standard
+deviations: ``x_j = xnom_j + S xh_j`` with ``S = diag(Pinf)^(1/2)`` and
+``xnom_0 = xbar``, ``xnom_{j+1} = A xnom_j + B u_j + d`` (the arrival mean
+propagated with the known inputs). The dynamics and measurement rows are then
+in units of their noise standard deviations, the Hessian is the identity except
+for the arrival block (the inverse correlation matrix of ``Pinf``), a solver's
+absolute tolerances mean the same for every channel (in physical units a 1e-3
+tolerance on a 1 mm sensor is a whole standard deviation), and the optimum is
+a few standard deviations from the origin whatever the size of the states.
+(Scaled absolute states put it thousands of standard deviations out: the QP's
+value ``1/2 x'Px + q'x`` was then -2.5e7 for a cost of 23, and OSQP at
+``eps = 1e-10`` broke rows by 2e-7 relative, its objective 1e-5 off.) The
+dynamics rows hold no parameter; the nominal trajectory enters the
+measurement residuals (as the innovations ``y_j - H xnom_j``) and the state
+bounds. The problem and its solution are the same as above; the signal ``x``
+of the compiled QP is the scaled deviation ``xh`` and the parameter
+``x_nom`` (shape ``(M, n)``) the nominal trajectory.
 
 Arrival cost: its mean ``xbar`` follows a Kalman filter that runs ``M - 1``
 steps behind the window (prediction of the window's first state from all older
@@ -53,7 +63,8 @@ tolerance-level violations and keeps the (unconstrained) Kalman estimates
 inside them.
 
 Hot path: one update writes the newest measurement and input into
-preallocated window arrays that are views of the solver's parameter vector
+preallocated window arrays, writes the nominal trajectory (two matrix-vector
+products) into a view of the solver's parameter vector
 (:meth:`MPCSolver.parameter_view`), encodes the new window row's mode with a
 bit-mask lookup, runs one Kalman step of the arrival filter (numpy only) and
 solves; the only per-step input checks are the shapes and the finiteness of
@@ -235,19 +246,19 @@ class MovingHorizonEstimator:
         self._scale = np.sqrt(np.diag(self.P_inf))
         self._variances = np.diag(self.R).copy()
         self._variance_limit = warmup_ratio * np.diag(self.P_inf)
-        compiled = compile_problem(self._declare(masks, lower, upper))
+        self.lower, self.upper = self._bounds(lower, upper, n)
+        compiled = compile_problem(self._declare(masks))
         self._solver = MPCSolver(compiled, solver, **settings)
         if solver_wrapper is not None:
             self._solver = solver_wrapper(self._solver)
         # the window lives in the solver's parameter vector; rows fill up, then slide
         self._y = self._solver.parameter_view("y")
-        self._u = self._solver.parameter_view("u")
-        self._x_bar = self._solver.parameter_view("x_bar")[0]
+        self._x_nom = self._solver.parameter_view("x_nom").reshape(-1)
+        self._u = np.zeros((window - 1, model.m))
+        self._nominal = self._nominal_maps()
         self._measured = np.zeros((window, p), dtype=bool)
         self._schedule = np.zeros(window, dtype=np.int64)
         self._x_index = self._solver.compiled.variables["x"].indices
-        self.lower = np.full(n, -np.inf) if lower is None else np.asarray(lower, dtype=float)
-        self.upper = np.full(n, np.inf) if upper is None else np.asarray(upper, dtype=float)
         self.reset(x0, P0)
 
     @property
@@ -291,49 +302,76 @@ class MovingHorizonEstimator:
             raise DataError(f"'{name}' must be finite and shaped ({size},), got {np.shape(value)}")
         return array
 
-    def _declare(
-        self, masks: list[tuple[bool, ...]], lower: ArrayLike | None, upper: ArrayLike | None
-    ) -> HybridMPC:
+    @staticmethod
+    def _bounds(
+        lower: ArrayLike | None, upper: ArrayLike | None, size: int
+    ) -> tuple[FloatArray, FloatArray]:
+        """The state bounds as arrays of shape ``(size,)``, ``-inf``/``inf`` where absent."""
+        bounds = []
+        for name, value, absent in (("lower", lower, -np.inf), ("upper", upper, np.inf)):
+            array = np.full(size, absent) if value is None else np.asarray(value, dtype=float)
+            if array.shape != (size,) or np.isnan(array).any() or (array == -absent).any():
+                raise DataError(
+                    f"state bound '{name}' must be shaped ({size},) without NaN or {-absent}, "
+                    f"got {value!r}"
+                )
+            bounds.append(array)
+        if (bounds[0] > bounds[1]).any():
+            index = int(np.flatnonzero(bounds[0] > bounds[1])[0])
+            raise DataError(f"state bound 'lower' above 'upper' at index {index}")
+        return bounds[0], bounds[1]
+
+    def _declare(self, masks: list[tuple[bool, ...]]) -> HybridMPC:
         model, M = self.model, self.window
-        n, m, p = model.n, model.m, model.p
+        n, p = model.n, model.p
         mpc = HybridMPC(horizon=M, modes=tuple(_mode_name(mask) for mask in masks))
         scale = self._scale
-        x = mpc.variable(  # scaled: x_j / scale
-            "x",
-            steps=M,
-            dim=n,
-            lb=None if lower is None else np.asarray(lower, dtype=float) / scale,
-            ub=None if upper is None else np.asarray(upper, dtype=float) / scale,
-            kind="state",
-        )
+        x = mpc.variable("x", steps=M, dim=n, kind="state")  # (x_j - xnom_j) / scale
         w = mpc.variable("w", steps=M - 1, dim=n, kind="input")  # whitened: L_Q^-1 w_j
         v = mpc.auxiliary("v", dim=p)  # whitened: R^(-1/2) v_j
-        u = mpc.parameter("u", dim=m, steps=M - 1)
         y = mpc.parameter("y", dim=p, steps=M)
-        x_bar = mpc.parameter("x_bar", dim=n)
+        x_nom = mpc.parameter("x_nom", dim=n, steps=M)
         L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(self.Q), np.eye(n), lower=True)
         mpc.constrain(
-            (L_inv * scale) @ x[1:]
-            - (L_inv @ model.A * scale) @ x[:-1]
-            - (L_inv @ model.B) @ u
-            - L_inv @ model.d
-            == w,
-            name="dynamics",
+            (L_inv * scale) @ x[1:] - (L_inv @ model.A * scale) @ x[:-1] == w, name="dynamics"
         )
         std = np.sqrt(np.diag(self.R))
-        H = model.H * scale
         for channel in range(p):
             modes = [_mode_name(mask) for mask in masks if mask[channel]]
+            h = model.H[channel : channel + 1]
             mpc.constrain(
-                v[:, channel] == (y[:, channel] - H[channel : channel + 1] @ x) / std[channel],
+                v[:, channel] == (y[:, channel] - h @ x_nom - (h * scale) @ x) / std[channel],
                 when=modes,
                 name=f"measurement{channel}",
             )
+        for name, values, sense in (("lower", self.lower, 1.0), ("upper", self.upper, -1.0)):
+            for i in np.flatnonzero(np.isfinite(values)).tolist():
+                deviation = sense * (scale[i] * x[:, i] + x_nom[:, i] - values[i])
+                mpc.constrain(deviation >= 0.0, name=f"{name}{i}")
         weight = np.linalg.inv(self.P_inf) * np.outer(scale, scale)
-        mpc.minimize(x[:1] - x_bar / scale, weight, name="arrival")
+        mpc.minimize(x[:1], weight, name="arrival")
         mpc.minimize(w, np.eye(n), name="process")
         mpc.minimize(v, np.eye(p), name="measurement")
         return mpc
+
+    def _nominal_maps(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``xnom = F xbar + G u + c`` over the window, flattened step-major.
+
+        Shapes ``(M n, n)``, ``(M n, (M-1) m)`` and ``(M n,)``: ``xnom_0 = xbar``,
+        ``xnom_{j+1} = A xnom_j + B u_j + d`` (see the module docstring).
+        """
+        model, M = self.model, self.window
+        n, m = model.n, model.m
+        start = np.zeros((M, n, n))
+        inputs = np.zeros((M, n, M - 1, m))
+        offset = np.zeros((M, n))
+        start[0] = np.eye(n)
+        for j in range(1, M):
+            start[j] = model.A @ start[j - 1]
+            inputs[j] = np.einsum("ab,bcd->acd", model.A, inputs[j - 1])
+            inputs[j, :, j - 1] = model.B
+            offset[j] = model.A @ offset[j - 1] + self._offset
+        return start.reshape(M * n, n), inputs.reshape(M * n, (M - 1) * m), offset.ravel()
 
     def _kalman_update(
         self, x: FloatArray, P: FloatArray, y: FloatArray, measured: NDArray[np.bool_]
@@ -413,15 +451,17 @@ class MovingHorizonEstimator:
             return EstimateResult(
                 self._filtered_newest(), SolveStatus.SOLVED, "kalman", skipped, 0.0
             )
-        self._x_bar[:] = self._x_pred
+        start, inputs, offset = self._nominal
+        np.matmul(start, self._x_pred, out=self._x_nom)
+        self._x_nom += inputs @ self._u.reshape(-1)
+        self._x_nom += offset
         solution = self._solver.solve(schedule=self._schedule)
         if not solution.found or solution.x is None:
             return EstimateResult(
                 self._filtered_newest(), solution.status, "kalman", skipped, solution.total_time
             )
-        x_newest = np.clip(
-            solution.x[self._x_index][-model.n :] * self._scale, self.lower, self.upper
-        )
+        deviation = solution.x[self._x_index][-model.n :] * self._scale
+        x_newest = np.clip(self._x_nom[-model.n :] + deviation, self.lower, self.upper)
         return EstimateResult(x_newest, solution.status, "mhe", skipped, solution.total_time)
 
     def _filtered_newest(self) -> FloatArray:

@@ -10,7 +10,8 @@ changes with the data: the contact-switch channel exists in flight only, and
 lost or impact-rejected readings switch their channel off.
 
 The usual way (:func:`mhe_writer`) writes the same window QP variable by
-variable from the estimator's model, covariances and bounds: states scaled by
+variable from the estimator's model, covariances and bounds: the states'
+deviations from the nominal trajectory (a parameter) scaled by
 ``sqrt(diag(Pinf))``, process noise whitened by the Cholesky factor of ``Q``,
 each measurement residual whitened by its standard deviation and gated by a
 0/1 parameter that says whether that channel was measured at that row (the
@@ -46,41 +47,39 @@ def mhe_writer(estimator: MovingHorizonEstimator) -> Writer:
         Its model, window, ``Q``, ``R``, ``P_inf`` and state bounds define the QP.
     """
     model, M = estimator.model, estimator.window
-    n, m, p = model.n, model.m, model.p
+    n, p = model.n, model.p
     scale = np.sqrt(np.diag(estimator.P_inf))
     S = np.diag(scale)
     arrival = scipy.linalg.cholesky(np.linalg.inv(estimator.P_inf))  # ||arrival d||^2 = d'P^-1 d
     L_inv = scipy.linalg.solve_triangular(np.linalg.cholesky(estimator.Q), np.eye(n), lower=True)
     std = np.sqrt(np.diag(estimator.R))
-    lower = np.tile(estimator.lower / scale, M)
-    upper = np.tile(estimator.upper / scale, M)
+    lower, upper = np.tile(estimator.lower, M), np.tile(estimator.upper, M)
     bounded = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper))
 
     def write(modeller: Modeller) -> None:
-        x = modeller.variable("x", M * n)  # scaled
+        x = modeller.variable("x", M * n)  # scaled deviation from the nominal trajectory
         w = modeller.variable("w", (M - 1) * n)  # whitened
         v = modeller.variable("v", M * p)  # whitened
-        u = modeller.parameter("u", (M - 1) * m)
         y = modeller.parameter("y", M * p)
-        x_bar = modeller.parameter("x_bar", n)
+        x_nom = modeller.parameter("x_nom", M * n)
         measured = modeller.parameter("measured", M * p)
         steps = M - 1
         modeller.equal(
             np.kron(np.eye(steps), L_inv @ S) @ x[n:]
             - np.kron(np.eye(steps), L_inv @ model.A @ S) @ x[: steps * n]
-            - np.kron(np.eye(steps), L_inv @ model.B) @ u
-            - np.tile(L_inv @ model.d, steps)
             - w
         )
         whiten = np.kron(np.eye(M), np.diag(1.0 / std))
-        # the whitened data as variables, so that the gated rows hold no parameter (DPP)
+        H = np.kron(np.eye(M), model.H)
+        # the whitened innovations as variables, so that the gated rows hold no parameter (DPP)
         data = modeller.variable("data", M * p)
-        modeller.equal(data - whiten @ y)
-        residual = v - data + (whiten @ np.kron(np.eye(M), model.H @ S)) @ x
+        modeller.equal(data - whiten @ y + (whiten @ H) @ x_nom)
+        residual = v - data + (whiten @ H @ np.kron(np.eye(M), S)) @ x
         modeller.equal(modeller.gate(measured, residual))
         if bounded.size:
-            modeller.box(x[bounded], lower[bounded], upper[bounded])
-        modeller.squares(arrival @ (S @ x[:n] - x_bar), 1.0)
+            states = np.kron(np.eye(M), S) @ x + x_nom
+            modeller.box(states[bounded], lower[bounded], upper[bounded])
+        modeller.squares(arrival @ (S @ x[:n]), 1.0)
         modeller.squares(w, 1.0)
         modeller.squares(v, 1.0)
 

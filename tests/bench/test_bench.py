@@ -42,6 +42,9 @@ KEYS = {
     "objective_rel_error": float,
 }
 
+#: CasADi's OSQP as an independent reference.
+OSQP_TIGHT = {"eps_abs": 1e-9, "eps_rel": 1e-9, "verbose": False}
+
 
 def test_quick_run_writes_the_json_table_and_plot(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
@@ -116,7 +119,7 @@ def test_usual_way_dapc_is_the_compiled_problem(dapc_problem, tool: str) -> None
     modeller = (
         CvxpyModeller("CLARABEL", CLARABEL_TIGHT)
         if tool == "cvxpy"
-        else CasadiModeller("osqp", {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "verbose": False}})
+        else CasadiModeller("osqp", {"osqp": OSQP_TIGHT})
     )
     dapc_writer(predictor, config)(modeller)
     modeller.finish()
@@ -161,15 +164,14 @@ def test_usual_way_mhe_is_the_compiled_window_qp(tool: str) -> None:
     step = recorder.steps[-1]  # rows 42..51: stance with a lost reading, then flight
     modes = {recorder.compiled.modes[code] for code in step.codes}
     assert len(modes) >= 3
-    # DAQP (active set, exact): an interior point's tolerance is relative to terms of ~1e5
-    # here (the whitened data), which cancel to an optimum of ~0.2
+    # the library's answer from DAQP (active set, exact on its working set)
     solver = MPCSolver(recorder.compiled, "daqp")
     solver.set(step.values)
     solution = solver.solve(schedule=step.codes)
     modeller = (
         CvxpyModeller("CLARABEL", CLARABEL_TIGHT)
         if tool == "cvxpy"
-        else CasadiModeller("osqp", {"osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "verbose": False}})
+        else CasadiModeller("osqp", {"osqp": {**OSQP_TIGHT, "max_iter": 100_000}})
     )
     mhe_writer(window)(modeller)
     modeller.finish()

@@ -119,12 +119,20 @@ def test_a_broken_equality_is_priced_by_its_multiplier_in_the_objective_bound() 
 
 
 @pytest.mark.parametrize(
-    "case", ["CLARABEL_CONDENSED_42_PERCENT", "NULL_SPACE_RESIDUAL_PRICED"], ids=str
+    "case",
+    [
+        "CLARABEL_CONDENSED_42_PERCENT",
+        "NULL_SPACE_RESIDUAL_PRICED",
+        "DAQP_CONDENSED_OBJECTIVE_OFFSET",
+    ],
+    ids=str,
 )
 def test_problems_the_fuzzer_found_get_no_wrong_optimum_reported_solved(case: str) -> None:
     """Was: Clarabel condensed solved at 22.52 for 15.79 (a certifying backend, unchecked);
     DAQP, cvxpy:OSQP and qpsolvers:osqp solved at 84.367 for 84.273 (null-space residual
-    within the tier, the optimum far along it)."""
+    within the tier, the optimum far along it); DAQP condensed solved at 0.756410295 for
+    0.756408691 (the objective bound relative to the condensed QP's value, -4.86, not to
+    the reported one)."""
     spec = getattr(fuzz_cases, case)
     outcome = run_spec(spec, NATIVE + GENERIC)
     assert outcome.references[1].feasible

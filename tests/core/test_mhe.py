@@ -24,10 +24,12 @@ R = np.diag([1e-6, 1e-4])
 TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 20000}
 
 
-def simulate(steps: int, seed: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def simulate(
+    steps: int, seed: int, noise: bool, start: tuple[float, float, float] = (1.0, 0.5, 0.2)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     x = np.zeros((steps, 3))
-    x[0] = [1.0, 0.5, 0.2]
+    x[0] = start
     u = 9.81 + rng.normal(0.0, 2.0, (steps - 1, 1))
     for j in range(steps - 1):
         w = rng.multivariate_normal(np.zeros(3), Q) if noise else 0.0
@@ -83,6 +85,22 @@ def test_arrival_cost_recursion_matches_batch_full_information() -> None:
         np.testing.assert_allclose(results[T].x, expected, rtol=1e-5, atol=1e-6)
 
 
+def test_states_far_from_the_origin_in_noise_units_are_estimated_at_default_settings() -> None:
+    """Heights of 1 km on a 1 mm sensor: the window QP's optimum is a few standard deviations
+    from its origin (deviations from the nominal trajectory), not 1e6 of them, so OSQP at the
+    backend's defaults, its answer residual-checked, gives the batch estimate (was: scaled
+    absolute states, a QP value of -1e12 cancelling against the data's constant)."""
+    x, u, y = simulate(30, seed=7, noise=True, start=(1000.0, 0.5, 0.2))
+    x0 = x[0] + np.array([0.001, -0.002, 0.005])
+    estimator = MovingHorizonEstimator(MODEL, 6, Q, R, x0=x0, verify_residuals=True)
+    results = run(estimator, u, y)
+    assert [r.source for r in results[5:]] == ["mhe"] * 25
+    P_inf = scipy.linalg.solve_discrete_are(MODEL.A.T, MODEL.H.T, Q, R)
+    for T in range(5, 30):
+        expected = batch_estimate(u[:T], y[: T + 1], x0, P_inf)
+        np.testing.assert_allclose(results[T].x, expected, rtol=1e-9, atol=1e-5)
+
+
 def test_missing_measurements_are_skipped_and_counted() -> None:
     x, u, y = simulate(20, seed=2, noise=True)
     y = y.copy()
@@ -122,6 +140,15 @@ def test_bad_arguments_raise() -> None:
         MovingHorizonEstimator(MODEL, 1, Q, R, x0=np.zeros(3))
     with pytest.raises(DataError, match="covariance 'R' must be finite and shaped"):
         MovingHorizonEstimator(MODEL, 5, Q, np.eye(3), x0=np.zeros(3))
+    for bounds, message in (
+        ({"lower": [0.0, 0.0]}, r"state bound 'lower' must be shaped \(3,\)"),
+        ({"upper": [np.nan, 0.0, 1.0]}, "state bound 'upper' .* without NaN"),
+        ({"lower": [np.inf, 0.0, 0.0]}, "state bound 'lower' .* without NaN or inf"),
+        ({"upper": [-np.inf, 0.0, 0.0]}, "state bound 'upper' .* without NaN or -inf"),
+        ({"lower": [0.0, 2.0, 0.0], "upper": [1.0, 1.0, 1.0]}, "'lower' above 'upper' at index 1"),
+    ):
+        with pytest.raises(DataError, match=message):
+            MovingHorizonEstimator(MODEL, 5, Q, R, x0=np.zeros(3), **bounds)
     estimator = MovingHorizonEstimator(MODEL, 5, Q, R, x0=np.zeros(3))
     estimator.update(None, [1.0, 0.0])
     with pytest.raises(DataError, match="u_previous is required"):

@@ -358,3 +358,25 @@ def test_an_unknown_scaling_is_a_model_error() -> None:
     mpc, _ = badly_scaled_press()
     with pytest.raises(ModelError, match="scaling must be one of"):
         compile_problem(mpc, scaling="ruiz")  # type: ignore[arg-type]
+
+
+@settings(max_examples=10)
+@given(
+    problem=units_problems(),
+    scaling=st.sampled_from([*SCALED, "off"]),
+    form=st.sampled_from(["sparse", "condensed"]),
+)
+def test_the_residual_check_scales_the_objective_bound_by_the_reported_objective(
+    problem: UnitsProblem, scaling: ScalingMode, form: str
+) -> None:
+    """The backend's ``(1/2 x'Px + q'x + objective_offset) / objective_unit`` is the reported
+    objective: the scaled QP's cost over ``c`` plus the dropped constants (was: the bound was
+    relative to the backend's own value, which misses them)."""
+    compiled = compile_problem(problem.declare(False), scaling=scaling)
+    solver = MPCSolver(compiled, "clarabel", form=form, verify_residuals=True)
+    solution = solver.solve(parameters=problem.values)
+    if not solution.found:
+        reject()
+    backend = solver._cache.lookup(solution.schedule).backend
+    framed = (solution.raw.objective + backend.objective_offset) / backend.objective_unit
+    assert framed == pytest.approx(solution.objective, rel=1e-9, abs=1e-9)

@@ -138,7 +138,7 @@ def test_the_estimator_tracks_noiseless_hops_of_its_own_model() -> None:
     residuals: the estimates are exact up to the noise-weight ratio, not to round-off.
     """
     thrusts, measurements, truth = synthetic_hops(200, seed=4)
-    estimator = PogoXEstimator(ROBOT, SIM, MHETuning(window=8), "osqp")  # eps 1e-10, checked
+    estimator = PogoXEstimator(ROBOT, SIM, MHETuning(window=8), "osqp")  # eps 1e-7, checked
     states = [estimator.update(u, m) for u, m in zip(thrusts, measurements, strict=True)]
     x = truth["x"]
     sources = [s.source for s in states]
@@ -160,7 +160,7 @@ def test_the_estimator_tracks_noiseless_hops_of_its_own_model() -> None:
 def test_a_repeated_measurement_and_a_missing_period_over_a_link() -> None:
     """Same samples as above with a constant thrust; the link repeats sample 60 and loses 120."""
     thrusts, measurements, truth = synthetic_hops(200, seed=5, constant_thrust=9.0)
-    estimator = PogoXEstimator(ROBOT, SIM, MHETuning(window=8), "osqp")  # eps 1e-10, checked
+    estimator = PogoXEstimator(ROBOT, SIM, MHETuning(window=8), "osqp")  # eps 1e-7, checked
     states = {}
     for k, (thrust, measurement) in enumerate(zip(thrusts, measurements, strict=True)):
         if k == 120:

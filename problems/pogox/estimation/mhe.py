@@ -67,23 +67,22 @@ MAX_REJECTIONS_IN_ROW = 3
 #: in the whitened window a smaller initial step ``rho = 0.01`` (default 0.1)
 #: converges in fewer iterations, checking termination every 10 iterations
 #: (not 25) stops soon after, and adapting rho at a fixed interval of 50 keeps
-#: these short solves from refactorising. Accuracy: OSQP's stopping test is
-#: relative to the largest row, the residual check (kept on:
-#: ``verify_residuals``) to each row's own data; polishing failed on every
-#: window solve of a PD run on the mattress, so it is off. At the backend's
-#: 1e-5, 499 of that run's 556 window solves broke a row by 2.3e-6 to 2.6e-6
-#: relative to its data, at 1e-9 still 155; at ``eps = 1e-10`` all 556 pass the
-#: check (median 70 iterations instead of 40, one setup) and the estimates agree
-#: with DAQP's (an exact active-set solver, set up once per schedule) within
-#: 1e-5 N and 1e-10 m.
+#: these short solves from refactorising. Accuracy: ``eps = 1e-7`` with
+#: polishing and the residual check (``verify_residuals``): in the window's
+#: deviation form (:mod:`hybrid_deepc.estimation.mhe`) all 556 window solves of a
+#: PD run on the mattress and all 186 of noiseless hops pass the check (at the
+#: backend's 1e-5, 20 of the 186 noiseless ones fail it: polishing fails there
+#: and the dual residual is 3e-6 relative). (In scaled
+#: absolute states, where the QP's value was -2.5e7 for a cost of 23, even
+#: ``eps = 1e-10`` without polishing left 393 of 556 with an objective bound of
+#: 2e-6 to 1e-5 of the cost.)
 SOLVER_SETTINGS: dict[str, dict[str, Any]] = {
     "osqp": {
         "rho": 0.01,
         "check_termination": 10,
         "adaptive_rho_interval": 50,
-        "eps_abs": 1e-10,
-        "eps_rel": 1e-10,
-        "polishing": False,
+        "eps_abs": 1e-7,
+        "eps_rel": 1e-7,
         "verify_residuals": True,
     },
 }
