@@ -49,7 +49,7 @@ from hybrid_deepc.backends.checks import (
     check_vectors,
     check_warm_start,
 )
-from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
+from hybrid_deepc.backends.residuals import Curvature, ObjectiveFrame, Tier, residuals
 from hybrid_deepc.backends.solution import BackendError, QPSolution, SolveStatus
 from hybrid_deepc.numerics import all_finite, evaluation_copy
 
@@ -111,13 +111,13 @@ class QPBackend(ABC):
         native update path.
     P : scipy.sparse.csc_matrix, shape (n, n)
         The cost matrix of the last setup (both triangles).
-    objective_offset, objective_unit : float
-        The caller's objective of a point is ``(1/2 x'Px + q'x +
-        objective_offset) / objective_unit`` (default 0 and 1): the residual
-        check's objective bound is relative to it
+    objective_frame : ObjectiveFrame or None
+        How the caller's objective of a point differs from ``1/2 x'Px + q'x``
+        (``None``, the default: it does not): the residual check's objective
+        bound is relative to the caller's objective
         (:func:`~hybrid_deepc.backends.residuals.residuals`). A caller that
         drops a constant (the condensed form, the cost's parameter-only part)
-        or scales the cost sets them before each solve.
+        or scales the cost sets it.
     """
 
     name: str = ""
@@ -137,8 +137,7 @@ class QPBackend(ABC):
         self._verify_forced = verify_residuals is not None
         self.verify_residuals = self._verify_choice
         self.residual_tier = residual_tier or Tier()
-        self.objective_offset = 0.0
-        self.objective_unit = 1.0
+        self.objective_frame: ObjectiveFrame | None = None
         self._A_product: sp.csc_matrix | FloatArray | None = None
         self._curvature: Curvature | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
@@ -440,7 +439,7 @@ class QPBackend(ABC):
         if self.verify_residuals if verify is None else verify:
             # any sign-correct multipliers certify x: the solver's own, else recovered ones
             data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
-            frame = (self.objective_offset, self.objective_unit)
+            frame = (self.objective_frame, self.residual_tier.dual)
             duals = y if self.checks_with_duals else None
             found = residuals(*data, self._curvature, duals, *frame)
             if self.checks_with_duals and not found.within(self.residual_tier):

@@ -47,11 +47,11 @@ The range part is bounded for every ``d``,
 :attr:`Residuals.objective` is ``(1/2 r_R' P^+ r_R + gap) / max(1, |f(x)|)``,
 with no distance to the optimum in it. ``f`` there is the objective the caller
 reads, which may differ from ``1/2 x'Px + q'x`` by a constant and a unit
-(``objective_offset``, ``objective_unit`` of :func:`residuals`): a condensed QP
-drops the value at its particular solution and the cost's parameter-only
-constant, so relative to its own ``|1/2 w'Hw + f'w|`` (4.86) a bound of 3.3e-7
-let DAQP's point 1.6e-6 above the optimum pass, 2.1e-6 relative to the
-objective the controller reports (0.756). The null part is not: along a direction
+(:class:`ObjectiveFrame`): a condensed QP drops the value at its particular
+solution and the cost's parameter-only constant. DAQP's condensed point 1.6e-6
+above the optimum had a bound of 1.6e-6: 3.3e-7 relative to the condensed QP's
+own ``|1/2 w'Hw + f'w|`` (4.86), it passed; relative to the objective the
+controller reports (0.756) it is 2.1e-6 and fails. The null part is not: along a direction
 without curvature ``f`` is linear and the optimum can be arbitrarily far (a
 data-block output without a cost driven by a predictor with a singular value
 of 2e-5 put it at ``|u| ~ 1e4`` while a solver stopped near the origin with
@@ -73,7 +73,7 @@ relative, as OSQP's stopping test is, and 1e-9 in the null space of ``P``.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,6 +106,24 @@ class Tier:
     dual: float = 1e-6
     gap: float = 1e-6
     null_space: float = 1e-9
+
+
+@dataclass(frozen=True)
+class ObjectiveFrame:
+    """The caller's objective of a point: ``(1/2 x'Px + q'x + offset()) / unit``.
+
+    Attributes
+    ----------
+    unit : float
+        The cost scaling ``c`` of a scaled QP (1 without one).
+    offset : callable, () -> float
+        The constant the QP leaves out (in its units): the cost's
+        parameter-only part, and in a condensed QP the cost at its
+        particular solution; called only when it matters (:func:`residuals`).
+    """
+
+    unit: float
+    offset: Callable[[], float]
 
 
 @dataclass(frozen=True)
@@ -249,8 +267,8 @@ def residuals(
     x: FloatArray,
     curvature: Curvature | None = None,
     y: FloatArray | None = None,
-    objective_offset: float = 0.0,
-    objective_unit: float = 1.0,
+    frame: ObjectiveFrame | None = None,
+    tolerance: float = 0.0,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
 
@@ -274,11 +292,15 @@ def residuals(
     y : numpy.ndarray, shape (m,), optional
         The solver's row multipliers in OSQP's convention (``P x + q + A' y = 0``,
         positive at an upper bound); recovered from ``x`` when not given.
-    objective_offset, objective_unit : float, optional
-        The caller's objective is ``(1/2 x'Px + q'x + objective_offset) /
-        objective_unit`` (a dropped constant; a cost scaling ``c`` as the unit):
-        :attr:`Residuals.objective` is the bound relative to
-        ``max(1, |that objective|)`` (see the module docstring).
+    frame : ObjectiveFrame, optional
+        How the caller's objective differs from ``1/2 x'Px + q'x`` (a dropped
+        constant, a cost scaling): :attr:`Residuals.objective` is then the
+        bound relative to ``max(1, |the caller's objective|)``, in its units.
+        Its offset is computed only when the bound in those units exceeds
+        ``tolerance`` (below it the point passes whatever the objective; the
+        measure given is then the bound itself, an upper estimate).
+    tolerance : float, optional
+        See ``frame``.
     """
     curvature = curvature or Curvature.of(P)
     Ax = np.asarray(A @ x).ravel()
@@ -313,9 +335,20 @@ def residuals(
         primal=primal,
         dual=float(np.abs(r).max(initial=0.0)) / dual_scale,
         gap=gap / max(1.0, abs(float(x @ Px)), abs(float(q @ x))),
-        objective=bound / max(objective_unit, abs(value + objective_offset)),
+        objective=_relative_bound(bound, value, frame, tolerance),
         null_space=float(np.abs(along[curvature.null]).max(initial=0.0)) / balance,
     )
+
+
+def _relative_bound(
+    bound: float, value: float, frame: ObjectiveFrame | None, tolerance: float
+) -> float:
+    """The objective bound relative to the caller's objective (see :func:`residuals`)."""
+    if frame is None:
+        return bound / max(1.0, abs(value))
+    if bound <= tolerance * frame.unit:
+        return bound / frame.unit
+    return bound / max(frame.unit, abs(value + frame.offset()))
 
 
 def _multipliers(

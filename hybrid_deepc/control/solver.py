@@ -53,6 +53,7 @@ from hybrid_deepc.backends import BackendError, QPBackend, QPSolution, SolveStat
 from hybrid_deepc.backends.cache import PatternCache
 from hybrid_deepc.backends.certificates import certifies_infeasibility
 from hybrid_deepc.backends.checks import check_matrix, check_symmetric_convex
+from hybrid_deepc.backends.residuals import ObjectiveFrame
 from hybrid_deepc.compile.condensed import CondensedQP, Condenser
 from hybrid_deepc.compile.sparse import Block, CompiledQP, ParameterError, VectorMap
 from hybrid_deepc.control.plan import StepPlan
@@ -71,25 +72,6 @@ _FLOAT64, _INT64 = np.dtype(np.float64), np.dtype(np.int64)
 #: Tolerance (relative to the bound scale) for the post-solve checks of the
 #: eliminated equalities and fixed rows in the condensed form.
 CONDENSED_CHECK_TOL = 1e-6
-
-
-def _frame_objective(
-    backend: QPBackend, compiled: CompiledQP, condensed: CondensedQP | None, theta: FloatArray
-) -> None:
-    """Tell ``backend`` how its objective maps to the reported one (its residual check's scale).
-
-    The reported objective (:attr:`MPCSolution.objective`) is the backend's
-    ``1/2 x'Px + q'x`` divided by the cost scaling ``c`` plus the value at the
-    origin of its variables: the cost's parameter-only constant, and in the
-    condensed form the cost at the particular solution ``x(w = 0)``.
-    """
-    if condensed is None:
-        origin = np.zeros(compiled.n)
-    else:
-        origin = condensed.expand(np.zeros(condensed.n), theta)
-    unit = 1.0 if compiled.scaling is None else compiled.scaling.cost
-    backend.objective_unit = unit
-    backend.objective_offset = unit * compiled.objective(compiled.unscale(origin), theta)
 
 
 def _checked_row_failure(
@@ -408,6 +390,10 @@ class MPCSolver:
         self._shapes = {name: view.shape for name, view in self._views.items()}
         self._unset = set(compiled.parameters)
         self.solves = 0
+        # the reported objective of a checked solve (its residual check's scale)
+        unit = 1.0 if compiled.scaling is None else compiled.scaling.cost
+        self._objective_frame = ObjectiveFrame(unit, self._objective_offset)
+        self._framed: CondensedQP | None = None
 
     @property
     def solver_name(self) -> str:
@@ -672,7 +658,8 @@ class MPCSolver:
             entry, codes = self._lookup(schedule)
         backend = entry.backend
         if backend.verify_residuals:
-            _frame_objective(backend, self.compiled, entry.condensed, self.theta)
+            self._framed = entry.condensed
+            backend.objective_frame = self._objective_frame
         if warm_start:
             raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
         else:
@@ -695,6 +682,20 @@ class MPCSolver:
             expanded,
             entry.readouts,
         )
+
+    def _objective_offset(self) -> float:
+        """What the QP being solved leaves out of the reported objective, in its units.
+
+        :attr:`MPCSolution.objective` is the backend's ``1/2 x'Px + q'x`` over
+        the cost scaling plus the cost's parameter-only constant, and in the
+        condensed form plus the cost at the particular solution ``x(w = 0)``
+        of the schedule being solved.
+        """
+        compiled, condensed, unit = self.compiled, self._framed, self._objective_frame.unit
+        if condensed is None:
+            return unit * compiled.objective_constant(self.theta)
+        origin = condensed.expand(np.zeros(condensed.n), self.theta)
+        return unit * compiled.objective(compiled.unscale(origin), self.theta)
 
     def _lookup(
         self, schedule: Sequence[str] | Sequence[int] | str | IntArray | None

@@ -369,7 +369,7 @@ def test_an_unknown_scaling_is_a_model_error() -> None:
 def test_the_residual_check_scales_the_objective_bound_by_the_reported_objective(
     problem: UnitsProblem, scaling: ScalingMode, form: str
 ) -> None:
-    """The backend's ``(1/2 x'Px + q'x + objective_offset) / objective_unit`` is the reported
+    """The backend's ``(1/2 x'Px + q'x + offset) / unit`` (its objective frame) is the reported
     objective: the scaled QP's cost over ``c`` plus the dropped constants (was: the bound was
     relative to the backend's own value, which misses them)."""
     compiled = compile_problem(problem.declare(False), scaling=scaling)
@@ -378,5 +378,7 @@ def test_the_residual_check_scales_the_objective_bound_by_the_reported_objective
     if not solution.found:
         reject()
     backend = solver._cache.lookup(solution.schedule).backend
-    framed = (solution.raw.objective + backend.objective_offset) / backend.objective_unit
+    frame = backend.objective_frame
+    assert frame is not None
+    framed = (solution.raw.objective + frame.offset()) / frame.unit
     assert framed == pytest.approx(solution.objective, rel=1e-9, abs=1e-9)
