@@ -13,7 +13,8 @@ On the recorded DAPC loop of the ``dapc`` case (horizon 20, ``t_ini`` 30,
 * **solver refresh**: :meth:`MPCSolver.update_predictor
   <hybrid_deepc.control.MPCSolver.update_predictor>` with a refitted predictor
   on a DAQP condensed solver that has prepared every schedule of the
-  recording (each condensed again and set up in the call); the same with
+  recording (each condensed again from its basis, a rank-r correction, and
+  its backend set up like the old one, in the call); the same with
   ``new_schedules="background"`` (the call, and the call until the worker
   has condensed every schedule again); for comparison OSQP sparse (matrix
   values in place).

@@ -526,8 +526,12 @@ class MPCSolver:
         (:meth:`QPBackend.update_matrix <hybrid_deepc.backends.QPBackend.update_matrix>`:
         OSQP and PIQP in place, the others set up again) and each kept
         schedule a new plan from its new vector map. Condensed form: each kept
-        (prepared or seen) schedule is condensed again and a new backend set
-        up on it before the call returns; with ``new_schedules="background"``
+        (prepared or seen) schedule is condensed again, by the rank-``r``
+        correction of its first condensation
+        (:meth:`Condenser.recondense <hybrid_deepc.compile.condensed.Condenser.recondense>`),
+        and a new backend set up like its old one
+        (:meth:`QPBackend.setup_like <hybrid_deepc.backends.QPBackend.setup_like>`)
+        before the call returns; with ``new_schedules="background"``
         the call returns once the shared sparse stand-in has the new ``A``,
         and the worker thread condenses every kept or pending schedule again
         while the solves of those schedules run on the sparse form (as for a
