@@ -587,11 +587,17 @@ class MPCSolver:
         for codes, entry in condensed:
             self._cache.store(codes, replace(entry, key=self._next_key()))
         if self._background:  # the sparse stand-in serves them until condensed again
+            # each schedule's entry of the old QP, if made: condensed again from its basis
+            previous = {
+                key: future.result()
+                for key, future in self._pending.items()
+                if future.done() and not future.cancelled() and future.exception() is None
+            }
             for future in self._pending.values():
                 future.cancel()
             kept_entries = self._cache.items()
             stale += [codes for codes, _ in kept_entries]
-            previous = {codes.tobytes(): entry for codes, entry in kept_entries}
+            previous |= {codes.tobytes(): entry for codes, entry in kept_entries}
             self._pending.clear()
             self._cache.clear()
             for codes in stale:

@@ -18,7 +18,7 @@ from hybrid_deepc import MPCSolver, compile_problem
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
 from hybrid_deepc.compile.condensed import Condenser
 
-from .test_predictor_updates import Case, cases, solutions
+from .test_predictor_updates import Case, cases, small_case, solutions
 
 
 def updated(case: Case):
@@ -166,3 +166,23 @@ def test_setup_like_checks_what_setup_checks(name: str) -> None:
     ):
         make_backend(name).setup_like(first, H, f, bad_G, lo, hi)
     np.testing.assert_allclose(first.solve().x, before, atol=1e-12)
+
+
+def test_schedules_condensed_in_the_background_are_condensed_again_from_their_basis() -> None:
+    """A second update starts from the worker's condensations of the first (not from scratch)."""
+    case = small_case()
+    solver = MPCSolver(compile_problem(case.problem(0)), "daqp", new_schedules="background")
+    solver.set(case.values)
+    solver.prepare(case.schedules)
+    bases = {id(entry.condensed.basis) for entry in solver._cache.values()}
+    plant, law = case.predictors(1)
+    _, first_law = case.predictors(0)
+    for block, predictor in (("plant", plant), ("law", first_law), ("law", law)):
+        solver.update_predictor(block, predictor)
+        solver.wait_for_schedules()
+    condensed = [future.result().condensed for future in solver._pending.values()]
+    assert condensed and {id(c.basis) for c in condensed} <= bases
+    fresh = MPCSolver(compile_problem(case.problem(1)), "piqp", "sparse")
+    fresh.set(case.values)
+    for got, expected in zip(solutions(solver, case), solutions(fresh, case), strict=True):
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-7 * (1 + np.abs(expected).max()))
