@@ -107,7 +107,10 @@ class CondensedQP:
         ``[f; lo; hi]`` and, after them, the offset ``t0 + T_theta theta`` of ``x``.
     basis : PredictorBasis or None
         What a predictor update condenses this schedule again from
-        (:meth:`Condenser.recondense`); ``None`` where it condenses from scratch.
+        (:meth:`Condenser.recondense`), made at the first update from
+        ``basis_source`` (what the condensation left for it; so that
+        :meth:`Condenser.condense` costs no more for it); ``None`` with no
+        source either where an update condenses from scratch.
     """
 
     H: FloatArray
@@ -127,6 +130,7 @@ class CondensedQP:
     method: Literal["inputs", "nullspace"]
     vector_map: VectorMap
     basis: PredictorBasis | None = None
+    basis_source: _BasisSource | None = field(default=None, repr=False)
     _expansions: dict[tuple[int | None, int | None], tuple] = field(
         default_factory=dict, init=False, repr=False
     )
@@ -327,14 +331,28 @@ class PredictorBasis:
 
 @dataclass(frozen=True)
 class _Elimination:
-    """``x = T w + t0 + T_theta theta`` of one schedule; ``Z`` for a :class:`PredictorBasis`."""
+    """``x = T w + t0 + T_theta theta`` of one schedule; with the inputs kept, ``E_B``'s LU.
+
+    The LU gives a :class:`PredictorBasis` its ``Z`` when one is made.
+    """
 
     T: FloatArray
     t0: FloatArray
     T_theta: FloatArray
     deficient: bool
     method: Literal["inputs", "nullspace"]
-    Z: FloatArray | None = None
+    lu: tuple[FloatArray, IntArray] | None = None
+
+
+@dataclass(frozen=True)
+class _BasisSource:
+    """What a condensation that keeps the inputs leaves for its :class:`PredictorBasis`."""
+
+    equality_rows: IntArray
+    elimination: _Elimination
+    products: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+    A_in: FloatArray
+    index: IntArray
 
 
 class Condenser:
@@ -377,9 +395,8 @@ class Condenser:
 
         When deficient, ``t0 + T_theta theta`` satisfies a maximal independent
         subset of the rows (the others are checked after each solve, see
-        :attr:`CondensedQP.check_rows`). With the inputs kept, ``Z`` (the
-        columns of ``E_B^-1`` at the active data rows, :class:`PredictorBasis`)
-        comes from the same solve.
+        :attr:`CondensedQP.check_rows`). With the inputs kept, the LU of
+        ``E_B`` too (for a :class:`PredictorBasis`).
         """
         qp, n = self.qp, self.qp.n
         if rows.size == 0:  # no equality row under this schedule: every variable stays free
@@ -395,21 +412,14 @@ class Condenser:
             rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
             if rcond >= ELIMINATION_MIN_RCOND:
                 k = free.size
-                data = np.flatnonzero(np.isin(rows, self.data_rows))
-                S = np.zeros((rows.size, data.size))
-                S[data, np.arange(data.size)] = 1.0
-                solved = scipy.linalg.lu_solve(
-                    lu, np.hstack([E[:, free], e, S]), check_finite=False
-                )
+                solved = scipy.linalg.lu_solve(lu, np.hstack([E[:, free], e]), check_finite=False)
                 T = np.zeros((n, k))
                 T[free, np.arange(k)] = 1.0
                 T[basic] = -solved[:, :k]
                 if self._well_conditioned(T):
                     offset = np.zeros((n, e.shape[1]))
-                    offset[basic] = solved[:, k : k + e.shape[1]]
-                    Z = np.zeros((n, data.size))
-                    Z[basic] = solved[:, k + e.shape[1] :]
-                    return _Elimination(T, offset[:, 0], offset[:, 1:], False, "inputs", Z)
+                    offset[basic] = solved[:, k:]
+                    return _Elimination(T, offset[:, 0], offset[:, 1:], False, "inputs", lu)
         # E' [:, pivots] = Q R: the first `rank` pivoted rows of E are independent, and
         # t = Q_r R_r^-T e[pivots[:rank]] solves them with the least norm (t in range(E'))
         Q, R, pivots = scipy.linalg.qr(E.T, pivoting=True, check_finite=False)
@@ -464,26 +474,29 @@ class Condenser:
         shift0, shift_theta = A_in @ t0, A_in @ T_theta
         products = (H, f0, F_theta, G, shift0, shift_theta)
         condensed, index = self._assemble(equality_rows, inequality_rows, elimination, products)
-        if elimination.Z is not None and not elimination.deficient:
-            condensed.basis = self._basis(
-                condensed, equality_rows, elimination, products, A_in, index
-            )
+        if elimination.lu is not None and not elimination.deficient:
+            condensed.basis_source = _BasisSource(equality_rows, elimination, products, A_in, index)
         return condensed
 
-    def _basis(
-        self,
-        condensed: CondensedQP,
-        equality_rows: IntArray,
-        elimination: _Elimination,
-        products: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
-        A_in: FloatArray,
-        index: IntArray,
-    ) -> PredictorBasis:
-        """The :class:`PredictorBasis` of a condensation that keeps the inputs."""
+    def _basis(self, condensed: CondensedQP, source: _BasisSource) -> PredictorBasis:
+        """The :class:`PredictorBasis` of a condensation that keeps the inputs.
+
+        Made by the condenser of this QP or of one that differs from it only
+        in the data rows (what it reads, ``P``, ``q0``, ``Q_theta`` and where
+        the data rows are, is the same).
+        """
         qp = self.qp
-        T, t0, T_theta, Z = elimination.T, elimination.t0, elimination.T_theta, elimination.Z
-        assert Z is not None
-        _, f0, F_theta, G, shift0, shift_theta = products
+        elimination, A_in, index = source.elimination, source.A_in, source.index
+        equality_rows = source.equality_rows
+        T, t0, T_theta = elimination.T, elimination.t0, elimination.T_theta
+        assert elimination.lu is not None
+        _, f0, F_theta, G, shift0, shift_theta = source.products
+        # Z: the columns of E_B^-1 at the data rows among the equalities (zero on the inputs)
+        data = np.flatnonzero(np.isin(equality_rows, self.data_rows))
+        S = np.zeros((equality_rows.size, data.size))
+        S[data, np.arange(data.size)] = 1.0
+        Z = np.zeros((qp.n, data.size))
+        Z[self.basic] = scipy.linalg.lu_solve(elimination.lu, S, check_finite=False)
         PZ = self.P @ Z
         TPZ, AZ, columns = T.T @ PZ, A_in @ Z, self.data_columns
         norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(A_in.shape[0])
@@ -548,6 +561,9 @@ class Condenser:
         there (positive semi-definite with ``P``).
         """
         basis = condensed.basis
+        if basis is None and condensed.basis_source is not None:
+            basis = condensed.basis = self._basis(condensed, condensed.basis_source)
+            condensed.basis_source = None
         if basis is None:
             return self.condense(codes)
         qp, rows, k = self.qp, basis.rows, condensed.n
@@ -595,7 +611,7 @@ class Condenser:
             )
         f0 = basis.f0 + basis.TPZ @ w_t + f_quadratic
         F_theta = basis.F_theta + basis.TPZ @ W_theta + F_quadratic
-        elimination = _Elimination(T, t0, basis.T_theta + Z @ W_theta, False, "inputs", Z)
+        elimination = _Elimination(T, t0, basis.T_theta + Z @ W_theta, False, "inputs")
         products = (
             H,
             f0,

@@ -41,11 +41,15 @@ def test_a_schedule_condensed_again_from_its_basis_equals_its_condensation_from_
     for schedule in case.schedules:
         codes = qp.encode_schedule(schedule)
         old = before.condense(codes)
+        assert old.basis is None  # made at the first update, not by condense()
+        eligible = old.basis_source is not None
         expected = after.condense(codes)
-        if old.basis is not None and full_assembly:
-            old.basis = replace(old.basis, U=None, U_base=None)  # as when a zero row changes
         got = after.recondense(old, codes)
-        if old.basis is not None and expected.method == "inputs":
+        if eligible and full_assembly:
+            assert old.basis is not None
+            old.basis = replace(old.basis, U=None, U_base=None)  # as when a zero row changes
+            got = after.recondense(old, codes)
+        if eligible and expected.method == "inputs":
             assert got.basis is old.basis  # the correction, not a condensation from scratch
             corrected += 1
         assert got.method == expected.method
@@ -174,10 +178,12 @@ def test_schedules_condensed_in_the_background_are_condensed_again_from_their_ba
     solver = MPCSolver(compile_problem(case.problem(0)), "daqp", new_schedules="background")
     solver.set(case.values)
     solver.prepare(case.schedules)
-    bases = {id(entry.condensed.basis) for entry in solver._cache.values()}
     plant, law = case.predictors(1)
     _, first_law = case.predictors(0)
-    for block, predictor in (("plant", plant), ("law", first_law), ("law", law)):
+    solver.update_predictor("plant", plant)
+    solver.wait_for_schedules()
+    bases = {id(future.result().condensed.basis) for future in solver._pending.values()}
+    for block, predictor in (("law", first_law), ("law", law)):
         solver.update_predictor(block, predictor)
         solver.wait_for_schedules()
     condensed = [future.result().condensed for future in solver._pending.values()]
