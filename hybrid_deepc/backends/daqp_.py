@@ -237,7 +237,14 @@ class DaqpBackend(QPBackend):
         self._update_types()
 
     def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
-        """A schedule seen last: ``Model.update`` on its views, ``Model.solve``, timed together."""
+        """A schedule seen last: ``Model.update`` on its views and ``Model.solve``, timed together.
+
+        The step of a control loop: a solved point with a finite ``x'x``
+        (then every entry is finite) is packaged here, in DAQP's order with
+        DAQP's objective (as :meth:`_native_result` would); a failed update,
+        anything but ``solved`` (retried once fresh, :meth:`_solved`) or a
+        non-finite point take the general path.
+        """
         if key != self._key:
             return super().solve_vectors(vectors, key)
         model = self._model
@@ -246,8 +253,22 @@ class DaqpBackend(QPBackend):
         if self._update_flag < 0:
             self._call_s = time.perf_counter() - start
             return self.solve()  # reports the failed update
-        self._call_s = time.perf_counter() - start
-        solution = self._solved(*self._vector_views)
+        x, objective, flag, info = model.solve()
+        call_time = time.perf_counter() - start
+        if flag > 0 and math.isfinite(x.dot(x)):  # 1 and 2: solved (the native path's results)
+            return QPSolution(
+                _SOLVED,
+                x,
+                info["lam"],
+                objective,
+                info["iterations"],
+                info["solve_time"],
+                {"raw_status": flag},
+                call_time,
+                *self._order_back,
+            )
+        self._call_s = call_time
+        solution = self._retried(self._result_of(x, objective, flag, info), *self._vector_views)
         solution.call_time, self._call_s = self._call_s, 0.0
         return solution
 
@@ -282,15 +303,23 @@ class DaqpBackend(QPBackend):
         return self._solved(self._f, self._bu, self._bl)
 
     def _solved(self, f: FloatArray, bupper: FloatArray, blower: FloatArray) -> QPSolution:
-        """``Model.solve``'s result; one that is not ``solved`` is retried once on a new model.
+        """``Model.solve``'s result; one that is not ``solved`` is retried once (:meth:`_retried`).
 
-        ``f``, ``bupper``, ``blower``: the vectors of the last update. The
-        retry sets up a fresh ``daqp.Model`` (a new workspace; the working
-        set of the equality rows) and solves once more (module docstring:
+        ``f``, ``bupper``, ``blower``: the vectors of the last update.
+        """
+        return self._retried(self._result_of(*self._call(self._model.solve)), f, bupper, blower)
+
+    def _retried(
+        self, solution: QPSolution, f: FloatArray, bupper: FloatArray, blower: FloatArray
+    ) -> QPSolution:
+        """``solution``, or when it is not ``solved`` the solve again on a new model.
+
+        The retry sets up a fresh ``daqp.Model`` (a new workspace; the working
+        set of the equality rows) on the vectors ``f``, ``bupper``,
+        ``blower`` of the last update and solves once more (module docstring:
         why); ``info["cold_retry"]`` says it happened, the iterations and
         solver time are those of both solves.
         """
-        solution = self._result_of(*self._call(self._model.solve))
         if solution.status == SolveStatus.SOLVED:
             return solution
         model = self._new_model()

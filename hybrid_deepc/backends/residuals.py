@@ -84,6 +84,9 @@ NULL_RTOL = 1e-10
 #: ``P`` counts as singular (:attr:`Curvature.singular`) below this ratio of its
 #: smallest to its largest eigenvalue.
 SINGULAR_RTOL = 1e-10
+#: Up to this many variables :meth:`Curvature.singular_of` takes the eigenvalues of
+#: the whole ``P`` at once (well under a millisecond), whatever its sparsity.
+DENSE_EIGENVALUES_MAX = 100
 #: Singular values of ``Z' A_S'`` (the active rows seen in the null space of ``P``)
 #: above this times the largest (and 1) cancel the null-space residual exactly.
 CANCEL_RTOL = 1e-12
@@ -177,11 +180,16 @@ class Curvature:
 
     @staticmethod
     def singular_of(P: sp.spmatrix | sp.sparray | FloatArray) -> bool:
-        """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors)."""
+        """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors).
+
+        A small or mostly filled ``P`` (a condensed QP's ``H``) is one dense
+        eigenvalue problem: its eigenvalues are those of its blocks, and one
+        LAPACK call on a few dozen variables costs less than finding the blocks.
+        """
         matrix = sp.csr_matrix(P)
         n = matrix.shape[0]
-        if n > 1 and matrix.nnz == n * n:  # one dense block (a condensed QP's H)
-            eigenvalues = scipy.linalg.eigvalsh(matrix.toarray())
+        if n > 1 and (n <= DENSE_EIGENVALUES_MAX or 2 * matrix.nnz >= n * n):
+            eigenvalues = scipy.linalg.eigvalsh(matrix.toarray(), check_finite=False)
         else:
             eigenvalues = np.empty(n)
             for indices in _blocks(matrix):
