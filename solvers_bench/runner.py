@@ -190,10 +190,15 @@ def run_contenders(
     """Set up, warm up, replay interleaved and score the contenders; one result row each.
 
     The timed replays are interleaved: in round ``r`` every contender that
-    has an ``r``-th step solves it, the first to go rotating from round to
-    round, so that a load on the machine stretches every contender alike and
-    the ratios between them hold. Each contender keeps its own state (its
-    solver, its warm start), so its sequence is what it would be alone.
+    has an ``r``-th step solves it, in an order drawn afresh each round
+    (seeded by ``seed``), so that a load on the machine stretches every
+    contender alike and the ratios between them hold. The order is shuffled,
+    not rotated: under a rotation every contender always follows the same
+    one, and a step after a CasADi or CVXPY step finds the CPU caches
+    emptied (measured: the same solver code 57 us after another DAQP step,
+    123 us after ``casadi:osqp``), so a fixed neighbour, not the code, set
+    the ratios. Each contender keeps its own state (its solver, its warm
+    start), so its sequence is what it would be alone.
     """
     orders = [_replay_order(case, contender, seed) for contender in contenders]
     setup_ms = []
@@ -207,9 +212,9 @@ def run_contenders(
     walls = [np.empty(len(order)) for order in orders]
     count = len(contenders)
     gc.collect()
+    turns = np.random.default_rng(seed)
     for position in range(max((len(order) for order in orders), default=0)):
-        for turn in range(count):
-            which = (position + turn) % count
+        for which in turns.permutation(count).tolist():
             if position >= len(orders[which]):
                 continue
             step = case.steps[orders[which][position]]

@@ -337,6 +337,40 @@ class QPBackend(ABC):
         self.update_vectors(vectors, key)
         return self.solve()
 
+    def solve_affine(
+        self,
+        matrix: FloatArray,
+        theta: FloatArray,
+        offset: FloatArray,
+        vectors: FloatArray,
+        key: int,
+        limit: float,
+    ) -> QPSolution | None:
+        """One step of a fused plan: ``vectors = matrix @ theta + offset``, then :meth:`solve_vectors`.
+
+        The caller's product check is made here, on the product before the
+        offset (whose infinite entries, the absent bounds, meet zero rows of
+        ``matrix``): ``None``, and nothing handed to the solver, when
+        ``(matrix @ theta)`` has a squared norm above ``limit`` or is not
+        finite (the caller names the parameter). Backends whose step is a
+        pair of library calls fuse it all into one function (DAQP).
+
+        Parameters
+        ----------
+        matrix : numpy.ndarray, shape (k, n_theta)
+            Dense, C-contiguous, in the layout :meth:`layout` gives.
+        theta : numpy.ndarray, shape (n_theta,)
+        offset, vectors : numpy.ndarray, shape (k,)
+            ``vectors`` is the caller's buffer (see :meth:`update_vectors`).
+        key : int
+        limit : float
+        """
+        products = matrix.dot(theta, out=vectors)
+        if not products.dot(products) <= limit:
+            return None
+        vectors += offset
+        return self.solve_vectors(vectors, key)
+
     def _call(self, function: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
         """``function(*args, **kwargs)``: a call into the solver library, timed (``call_time``)."""
         start = time.perf_counter()

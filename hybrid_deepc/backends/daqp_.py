@@ -237,14 +237,52 @@ class DaqpBackend(QPBackend):
         self._update_types()
 
     def solve_vectors(self, vectors: FloatArray, key: int) -> QPSolution:
-        """A schedule seen last: ``Model.update`` on its views and ``Model.solve``, timed together.
+        """:meth:`solve_affine` on vectors made by the caller."""
+        solution = self._step(vectors, key, None)
+        assert solution is not None  # no product to check
+        return solution
 
-        The step of a control loop: a solved point with a finite ``x'x``
-        (then every entry is finite) is packaged here, in DAQP's order with
-        DAQP's objective (as :meth:`_native_result` would); a failed update,
-        anything but ``solved`` (retried once fresh, :meth:`_solved`) or a
-        non-finite point take the general path.
+    def solve_affine(
+        self,
+        matrix: FloatArray,
+        theta: FloatArray,
+        offset: FloatArray,
+        vectors: FloatArray,
+        key: int,
+        limit: float,
+    ) -> QPSolution | None:
+        """The product, its check, ``Model.update`` on the views and ``Model.solve``: one function.
+
+        See :meth:`QPBackend.solve_affine <hybrid_deepc.backends.QPBackend.solve_affine>`
+        and :meth:`_step`.
         """
+        return self._step(vectors, key, (matrix, theta, offset, limit))
+
+    def _step(
+        self,
+        vectors: FloatArray,
+        key: int,
+        affine: tuple[FloatArray, FloatArray, FloatArray, float] | None,
+    ) -> QPSolution | None:
+        """One step; with ``affine = (matrix, theta, offset, limit)`` the vectors made first.
+
+        ``vectors = matrix @ theta + offset`` unless the product is out of
+        range (``None``, :meth:`QPBackend.solve_affine`).
+
+        A schedule seen last (``key``) is the step of a control loop:
+        ``Model.update`` on its views and ``Model.solve``, timed together; a
+        solved point with a finite ``x'x`` (then every entry is finite) is
+        packaged here, in DAQP's order with DAQP's objective (as
+        :meth:`_native_result` would). A new key, a failed update, anything
+        but ``solved`` (retried once fresh, :meth:`_retried`) or a non-finite
+        point take the general path.
+        """
+        if affine is not None:
+            matrix, theta, offset, limit = affine
+            products = matrix.dot(theta, out=vectors)
+            if not products.dot(products) <= limit:
+                return None
+            vectors += offset
         if key != self._key:
             return super().solve_vectors(vectors, key)
         model = self._model

@@ -27,6 +27,8 @@ so they are added after the check.
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -57,7 +59,15 @@ class StepPlan:
     ----------
     vectors : numpy.ndarray, shape (k,)
         The buffer :meth:`evaluate` writes (the same array every step).
+    fused : bool
+        The map is folded: :attr:`matrix` (dense, ``k`` rows) and :attr:`offset`
+        give the vectors, ``matrix @ theta + offset``, as a backend's
+        :meth:`~hybrid_deepc.backends.QPBackend.solve_affine` takes them
+        (:attr:`limit` its bound on the product's squared norm, :meth:`reject`
+        the error when it is exceeded).
     """
+
+    limit = _LIMIT
 
     def __init__(
         self, vector_map: VectorMap, source: IntArray, scale: FloatArray, fuse: bool
@@ -67,9 +77,9 @@ class StepPlan:
         self.offset = vector_map.base[source] * scale
         self.vectors = np.empty(source.size)
         matrix = vector_map.matrix
-        self._fused = fuse and isinstance(matrix, np.ndarray)
+        self.fused = self._fused = fuse and isinstance(matrix, np.ndarray)
         if self._fused:
-            self._matrix = np.ascontiguousarray(matrix[rows] * scale[:, None])
+            self._matrix = self.matrix = np.ascontiguousarray(matrix[rows] * scale[:, None])
         else:
             self._matrix = matrix
             self._products = np.empty(matrix.shape[0])
@@ -94,14 +104,27 @@ class StepPlan:
         else:
             products = self._matrix.dot(theta, out=self._products)
         if not products.dot(products) <= _LIMIT or (self._sparse and not all_finite(theta)):
-            self.vector_map.products(theta)  # raises, naming what is wrong
-            raise ParameterError(
-                f"the parameter values make the solver's vectors larger than "
-                f"{MAX_VECTOR_MAGNITUDE:g} in norm: scale the problem"
-            )
+            self.reject(theta)
         if not self._fused:
             products.take(self._rows, out=self.vectors)
             if self._scale is not None:
                 self.vectors *= self._scale
         self.vectors += self.offset
         return self.vectors
+
+    def reject(self, theta: FloatArray) -> NoReturn:
+        """Raise the error of a product out of range (:meth:`evaluate`).
+
+        Raises
+        ------
+        ParameterError
+            Naming the parameter, step and channel of a non-finite entry of
+            ``theta`` (:meth:`VectorMap.products
+            <hybrid_deepc.compile.sparse.VectorMap.products>`), else saying
+            that the vectors are too large.
+        """
+        self.vector_map.products(theta)  # raises, naming what is wrong
+        raise ParameterError(
+            f"the parameter values make the solver's vectors larger than "
+            f"{MAX_VECTOR_MAGNITUDE:g} in norm: scale the problem"
+        )

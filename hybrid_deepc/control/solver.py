@@ -454,29 +454,24 @@ class MPCSolver:
             as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        shapes = self._shapes
-        staged = None
-        for name, value in items.items():
-            if (
-                type(value) is np.ndarray
-                and value.dtype is _FLOAT64
-                and value.shape == shapes.get(name)
-            ):
-                continue
-            if staged is None:
-                staged = {}
-            staged[name] = (self._block(name).indices, self.compiled.check_parameter(name, value))
         views = self._views
-        if staged is None:
-            for name, value in items.items():
-                views[name][...] = value
-        else:
-            for name, value in items.items():
-                if name in staged:
-                    indices, flat = staged[name]
-                    self.theta[indices] = flat
-                else:
-                    views[name][...] = value
+        saved = self.theta.copy()  # put back if a check fails
+        for name, value in items.items():
+            view = views.get(name)
+            if (
+                view is not None
+                and type(value) is np.ndarray
+                and (value.dtype is _FLOAT64 or value.dtype == _FLOAT64)
+                and value.shape == view.shape
+            ):
+                view[...] = value
+                continue
+            try:
+                indices = self._block(name).indices
+                self.theta[indices] = self.compiled.check_parameter(name, value)
+            except BaseException:
+                self.theta[...] = saved
+                raise
         if self._unset:
             self._unset.difference_update(items)
 
@@ -651,9 +646,15 @@ class MPCSolver:
             codes = schedule
         else:
             entry, codes = self._lookup(schedule)
-        backend = entry.backend
-        if warm_start:
-            raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
+        backend, plan = entry.backend, entry.plan
+        if warm_start and plan.fused:
+            raw = backend.solve_affine(
+                plan.matrix, self.theta, plan.offset, plan.vectors, entry.key, plan.limit
+            )
+            if raw is None:
+                plan.reject(self.theta)
+        elif warm_start:
+            raw = backend.solve_vectors(plan.evaluate(self.theta), entry.key)
         else:
             backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
