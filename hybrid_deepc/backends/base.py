@@ -346,7 +346,7 @@ class QPBackend(ABC):
         key: int,
         limit: float,
     ) -> QPSolution | None:
-        """One step of a fused plan: ``vectors = matrix @ theta + offset``, then :meth:`solve_vectors`.
+        """One step of a fused plan: ``vectors = matrix @ theta + offset``, then solved.
 
         The caller's product check is made here, on the product before the
         offset (whose infinite entries, the absent bounds, meet zero rows of
