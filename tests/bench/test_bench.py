@@ -16,6 +16,7 @@ import pytest
 from hybrid_deepc.compile import compile_problem
 from hybrid_deepc.control import MPCSolver
 from hybrid_deepc.data import Trajectory
+from hybrid_deepc.model import HybridMPC
 from hybrid_deepc.predictors import DataTransitionMatrix
 from problems.pogox.control.dapc import DapcConfig, build_hybrid_mpc
 from problems.pogox.estimation.mhe import PogoXEstimator
@@ -27,6 +28,7 @@ from solvers_bench.cases.recording import RecordingSolver, warmup_length
 from solvers_bench.metrics import Scorer, Tier, shifted_geometric_mean
 from solvers_bench.modelling import CasadiModeller, CvxpyModeller
 from solvers_bench.reference import CLARABEL_TIGHT
+from solvers_bench.runner import Case, Contender, Outcome, Reference, Step, run_contenders
 from tests.pogox.test_mhe import synthetic_hops
 
 pytestmark = pytest.mark.integration
@@ -246,3 +248,46 @@ def test_the_adapt_case_reports_every_measurement_against_its_goal(
     assert daqp["schedules"] >= 4  # the four contact-sequence types at least
     report = (tmp_path / "bench.md").read_text()
     assert "## adapt: online adaptation" in report and "solver-refresh hd:daqp/condensed" in report
+
+
+def test_contenders_take_turns_in_an_order_shuffled_every_round() -> None:
+    """Every contender replays every step once, in order, behind every other contender in turn.
+
+    Under a rotation each contender always followed the same one (whose step
+    sets the CPU caches the next one finds).
+    """
+    mpc = HybridMPC(horizon=2, modes=("only",))
+    x, u = mpc.state("x"), mpc.input("u", lb=-1.0, ub=1.0)
+    mpc.constrain(x[:1] == mpc.parameter("x0", dim=1))
+    mpc.constrain(x[1:] == x[:-1] + u)
+    mpc.minimize(x, 1.0)
+    compiled = compile_problem(mpc)
+    log: list[tuple[str, float]] = []
+
+    class Logged(Contender):
+        def __init__(self, name: str) -> None:
+            self.name, self.settings = name, {}
+
+        def prepare(self, case: Case) -> None:
+            pass
+
+        def step(self, step: Step) -> Outcome:
+            log.append((self.name, float(step.values["x0"][0, 0])))
+            return Outcome(False, None, math.nan, 0)
+
+        def decision_vector(self, outcome: Outcome) -> None:
+            return None
+
+    count = 30
+    codes = compiled.encode_schedule(None)
+    steps = [Step({"x0": np.full((1, 1), float(i))}, codes) for i in range(count)]
+    case = Case("toy", "", compiled, steps, writer=None, parameters=None, contenders=[], warmup=0)
+    names = ["a", "b", "c", "d"]
+    reference = Reference(np.zeros(count), 0.0)
+    rows = run_contenders(case, [Logged(name) for name in names], reference, Tier(), seed=0)
+    assert [row["steps"] for row in rows] == [count] * len(names)
+    for name in names:
+        assert [value for who, value in log if who == name] == list(range(count))
+    for name in names:
+        behind = {log[i - 1][0] for i in range(1, len(log)) if log[i][0] == name}
+        assert behind - {name} == set(names) - {name}

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybrid_deepc import MPCSolver
-from hybrid_deepc.backends import BackendError, make_backend
+from hybrid_deepc.backends import BackendError, make_backend, residuals
 from hybrid_deepc.backends.residuals import Curvature
 from hybrid_deepc.compile import ParameterError, compile_problem
 from hybrid_deepc.compile.condensed import Condenser
@@ -109,14 +109,20 @@ def _psd(blocks: list[tuple[int, int]], rng: np.random.Generator) -> sp.csc_matr
     ),
     seed=st.integers(0, 2**16),
     dense=st.booleans(),
+    whole=st.booleans(),
 )
 def test_the_singularity_test_from_eigenvalues_is_the_curvatures(
-    blocks: list[tuple[int, int]], seed: int, dense: bool
+    blocks: list[tuple[int, int]], seed: int, dense: bool, whole: bool
 ) -> None:
+    """Both ways of :meth:`Curvature.singular_of`: one eigenvalue problem, or block by block."""
     P = _psd(blocks, np.random.default_rng(seed))
     given_P = P.toarray() if dense else P
-    assert Curvature.singular_of(given_P) == Curvature.of(given_P).singular
-    assert Curvature.singular_of(given_P) == any(rank < size for size, rank in blocks)
+    limit = residuals.DENSE_EIGENVALUES_MAX if whole else 0  # 0: the blocks, unless half filled
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(residuals, "DENSE_EIGENVALUES_MAX", limit)
+        found = Curvature.singular_of(given_P)
+    assert found == Curvature.of(given_P).singular
+    assert found == any(rank < size for size, rank in blocks)
 
 
 def test_a_condensed_solver_still_rejects_a_non_convex_cost() -> None:
