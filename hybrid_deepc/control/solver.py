@@ -30,7 +30,9 @@ non-finite value written by :meth:`~MPCSolver.set` or through a
 :meth:`~MPCSolver.parameter_view` and names it; ``l <= u`` holds by
 construction), then the backend's update and solve without its own checks
 (the first vectors of every schedule go through them, at setup or in a
-checked update). Values are expanded when read: in the condensed form
+checked update); in the condensed form all of it is one backend call
+(:meth:`QPBackend.solve_affine <hybrid_deepc.backends.QPBackend.solve_affine>`,
+for DAQP one function). Values are expanded when read: in the condensed form
 ``x = T w + t0 + T_theta theta`` on first access, a signal read by name
 only its own rows.
 """
