@@ -30,7 +30,9 @@ non-finite value written by :meth:`~MPCSolver.set` or through a
 :meth:`~MPCSolver.parameter_view` and names it; ``l <= u`` holds by
 construction), then the backend's update and solve without its own checks
 (the first vectors of every schedule go through them, at setup or in a
-checked update). Values are expanded when read: in the condensed form
+checked update); in the condensed form all of it is one backend call
+(:meth:`QPBackend.solve_affine <hybrid_deepc.backends.QPBackend.solve_affine>`,
+for DAQP one function). Values are expanded when read: in the condensed form
 ``x = T w + t0 + T_theta theta`` on first access, a signal read by name
 only its own rows.
 """
@@ -387,7 +389,6 @@ class MPCSolver:
             name: self.theta[block.indices].reshape(block.shape)
             for name, block in compiled.parameters.items()
         }
-        self._shapes = {name: view.shape for name, view in self._views.items()}
         self._unset = set(compiled.parameters)
         self.solves = 0
         # the reported objective of a checked solve (its residual check's scale)
@@ -459,29 +460,24 @@ class MPCSolver:
             as it was).
         """
         items = (dict(values or {}) | kwargs) if kwargs else (values or {})
-        shapes = self._shapes
-        staged = None
-        for name, value in items.items():
-            if (
-                type(value) is np.ndarray
-                and value.dtype is _FLOAT64
-                and value.shape == shapes.get(name)
-            ):
-                continue
-            if staged is None:
-                staged = {}
-            staged[name] = (self._block(name).indices, self.compiled.check_parameter(name, value))
         views = self._views
-        if staged is None:
-            for name, value in items.items():
-                views[name][...] = value
-        else:
-            for name, value in items.items():
-                if name in staged:
-                    indices, flat = staged[name]
-                    self.theta[indices] = flat
-                else:
-                    views[name][...] = value
+        saved = self.theta.copy()  # put back if a check fails
+        for name, value in items.items():
+            view = views.get(name)
+            if (
+                view is not None
+                and type(value) is np.ndarray
+                and (value.dtype is _FLOAT64 or value.dtype == _FLOAT64)
+                and value.shape == view.shape
+            ):
+                view[...] = value
+                continue
+            try:
+                indices = self._block(name).indices
+                self.theta[indices] = self.compiled.check_parameter(name, value)
+            except BaseException:
+                self.theta[...] = saved
+                raise
         if self._unset:
             self._unset.difference_update(items)
 
@@ -656,14 +652,20 @@ class MPCSolver:
             codes = schedule
         else:
             entry, codes = self._lookup(schedule)
-        backend = entry.backend
+        backend, plan = entry.backend, entry.plan
         if backend.verify_residuals:
             self._framed = entry.condensed
             backend.objective_frame = self._objective_frame
-        if warm_start:
-            raw = backend.solve_vectors(entry.plan.evaluate(self.theta), entry.key)
+        if warm_start and plan.fused:
+            raw = backend.solve_affine(
+                plan.matrix, self.theta, plan.offset, plan.vectors, entry.key, plan.limit
+            )
+            if raw is None:
+                plan.reject(self.theta)
+        elif warm_start:
+            raw = backend.solve_vectors(plan.evaluate(self.theta), entry.key)
         else:
-            backend.update_vectors(entry.plan.evaluate(self.theta), entry.key)
+            backend.update_vectors(plan.evaluate(self.theta), entry.key)
             raw = backend.solve(x0=np.zeros(backend.n), y0=np.zeros(backend.m))
         theta = self.theta.copy()
         condensed, expanded = entry.condensed, None
