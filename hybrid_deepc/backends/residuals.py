@@ -90,6 +90,9 @@ NULL_RTOL = 1e-10
 #: ``P`` counts as singular (:attr:`Curvature.singular`) below this ratio of its
 #: smallest to its largest eigenvalue.
 SINGULAR_RTOL = 1e-10
+#: Up to this many variables :meth:`Curvature.singular_of` takes the eigenvalues of
+#: the whole ``P`` at once (well under a millisecond), whatever its sparsity.
+DENSE_EIGENVALUES_MAX = 100
 #: Singular values of ``Z' A_S'`` (the active rows seen in the null space of ``P``)
 #: above this times the largest (and 1) cancel the null-space residual exactly.
 CANCEL_RTOL = 1e-12
@@ -201,22 +204,31 @@ class Curvature:
 
     @staticmethod
     def singular_of(P: sp.spmatrix | sp.sparray | FloatArray) -> bool:
-        """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors)."""
-        if isinstance(P, np.ndarray) and P.shape[0] > 1 and np.count_nonzero(P) == P.size:
-            eigenvalues = np.linalg.eigvalsh(P)  # one dense block (a condensed QP's H)
+        """:attr:`singular` of ``Curvature.of(P)`` from the eigenvalues alone (no eigenvectors).
+
+        A small or mostly filled ``P`` (a condensed QP's ``H``) is one dense
+        eigenvalue problem: its eigenvalues are those of its blocks, and one
+        LAPACK call on a few dozen variables costs less than finding the blocks.
+        A dense array is taken as it is (no sparse conversion); numpy's
+        ``eigvalsh`` (half the call's cost of scipy's at these sizes).
+        """
+        if isinstance(P, np.ndarray):
+            n, filled = P.shape[0], np.count_nonzero(P)
         else:
             matrix = sp.csr_matrix(P)
-            n = matrix.shape[0]
-            if n > 1 and matrix.nnz == n * n:  # the same, given sparse
-                eigenvalues = np.linalg.eigvalsh(matrix.toarray())
-            else:
-                eigenvalues = np.empty(n)
-                for indices in _blocks(matrix):
-                    if indices.size == 1:
-                        eigenvalues[indices] = matrix[indices[0], indices[0]]
-                    else:
-                        block = matrix[indices][:, indices].toarray()
-                        eigenvalues[indices] = np.linalg.eigvalsh(block)
+            n, filled = matrix.shape[0], matrix.nnz
+        if n > 1 and (n <= DENSE_EIGENVALUES_MAX or 2 * filled >= n * n):
+            dense = P if isinstance(P, np.ndarray) else matrix.toarray()
+            eigenvalues = np.linalg.eigvalsh(dense)
+        else:
+            matrix = sp.csr_matrix(P)
+            eigenvalues = np.empty(n)
+            for indices in _blocks(matrix):
+                if indices.size == 1:
+                    eigenvalues[indices] = matrix[indices[0], indices[0]]
+                else:
+                    block = matrix[indices][:, indices].toarray()
+                    eigenvalues[indices] = np.linalg.eigvalsh(block)
         largest = float(eigenvalues.max(initial=0.0))
         eigenvalues = np.where(eigenvalues <= NULL_RTOL * largest, 0.0, eigenvalues)
         return bool(eigenvalues.size) and bool(eigenvalues.min() <= SINGULAR_RTOL * largest)
