@@ -209,8 +209,7 @@ class Curvature:
         A small or mostly filled ``P`` (a condensed QP's ``H``) is one dense
         eigenvalue problem: its eigenvalues are those of its blocks, and one
         LAPACK call on a few dozen variables costs less than finding the blocks.
-        A dense array is taken as it is (no sparse conversion); numpy's
-        ``eigvalsh`` (half the call's cost of scipy's at these sizes).
+        A dense array is taken as it is (no sparse conversion).
         """
         if isinstance(P, np.ndarray):
             n, filled = P.shape[0], np.count_nonzero(P)
@@ -219,7 +218,7 @@ class Curvature:
             n, filled = matrix.shape[0], matrix.nnz
         if n > 1 and (n <= DENSE_EIGENVALUES_MAX or 2 * filled >= n * n):
             dense = P if isinstance(P, np.ndarray) else matrix.toarray()
-            eigenvalues = np.linalg.eigvalsh(dense)
+            eigenvalues = scipy.linalg.eigvalsh(dense, check_finite=False)
         else:
             matrix = sp.csr_matrix(P)
             eigenvalues = np.empty(n)
@@ -228,7 +227,7 @@ class Curvature:
                     eigenvalues[indices] = matrix[indices[0], indices[0]]
                 else:
                     block = matrix[indices][:, indices].toarray()
-                    eigenvalues[indices] = np.linalg.eigvalsh(block)
+                    eigenvalues[indices] = scipy.linalg.eigvalsh(block)
         largest = float(eigenvalues.max(initial=0.0))
         eigenvalues = np.where(eigenvalues <= NULL_RTOL * largest, 0.0, eigenvalues)
         return bool(eigenvalues.size) and bool(eigenvalues.min() <= SINGULAR_RTOL * largest)
