@@ -209,12 +209,18 @@ class Curvature:
         A small or mostly filled ``P`` (a condensed QP's ``H``) is one dense
         eigenvalue problem: its eigenvalues are those of its blocks, and one
         LAPACK call on a few dozen variables costs less than finding the blocks.
+        A dense array is taken as it is (no sparse conversion).
         """
-        matrix = sp.csr_matrix(P)
-        n = matrix.shape[0]
-        if n > 1 and (n <= DENSE_EIGENVALUES_MAX or 2 * matrix.nnz >= n * n):
-            eigenvalues = scipy.linalg.eigvalsh(matrix.toarray(), check_finite=False)
+        if isinstance(P, np.ndarray):
+            n, filled = P.shape[0], np.count_nonzero(P)
         else:
+            matrix = sp.csr_matrix(P)
+            n, filled = matrix.shape[0], matrix.nnz
+        if n > 1 and (n <= DENSE_EIGENVALUES_MAX or 2 * filled >= n * n):
+            dense = P if isinstance(P, np.ndarray) else matrix.toarray()
+            eigenvalues = scipy.linalg.eigvalsh(dense, check_finite=False)
+        else:
+            matrix = sp.csr_matrix(P)
             eigenvalues = np.empty(n)
             for indices in _blocks(matrix):
                 if indices.size == 1:
