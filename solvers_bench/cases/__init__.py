@@ -38,6 +38,8 @@ class Options:
 
 FAST = ["hd:daqp/condensed", "hd:osqp/condensed", "hd:piqp/sparse", "hd:osqp/sparse"]
 ACCURATE_USUAL = ["cvxpy:CLARABEL", "cvxpy:OSQP", "casadi:osqp"]
+#: ``hd:osqp/sparse`` without its residual check, beside it and ``hand:osqp`` in the quick runs.
+UNCHECKED = "hd:osqp/sparse:unchecked"
 
 
 def _cycles(options: Options) -> int:
@@ -47,7 +49,7 @@ def _cycles(options: Options) -> int:
 def dapc(options: Options) -> list[Case]:
     """The DAPC sequential case: every contender (quick: the fast ones and three usual ways)."""
     contenders = (
-        [*FAST, *ANCHORS, "cvxpy:CLARABEL", "casadi:osqp"]
+        [*FAST, UNCHECKED, *ANCHORS, "cvxpy:CLARABEL", "casadi:osqp"]
         if options.quick
         else [*HYBRID, *ANCHORS, *USUAL]
     )
@@ -94,7 +96,7 @@ def deepc(options: Options) -> list[Case]:
 def mhe(options: Options) -> list[Case]:
     """The PogoX MHE."""
     contenders = (
-        ["hd:daqp/condensed", "hd:piqp/sparse", "hd:osqp/sparse", *ANCHORS]
+        ["hd:daqp/condensed", "hd:piqp/sparse", "hd:osqp/sparse", UNCHECKED, *ANCHORS]
         if options.quick
         else [*HYBRID, *ANCHORS, *ACCURATE_USUAL]
     )

@@ -6,7 +6,9 @@ same problem written with parameters in CVXPY or CasADi ``Opti``;
 ``rebuild:<tool>:<solver>`` a fresh CVXPY or CasADi problem every step;
 ``hand:daqp`` and ``hand:osqp`` the anchors, loops written by hand on the
 compiled matrices (:mod:`solvers_bench.contenders.hand`). A ``:default``
-suffix means the solver's default tolerances.
+suffix means the solver's default tolerances; ``:unchecked`` that the
+residual check of every solved point (:mod:`hybrid_deepc.backends.residuals`,
+on by default for OSQP) is turned off, to show what that check costs.
 
 Settings (chosen to reach the accuracy goal, objective error below 1e-4):
 OSQP everywhere (hybrid_deepc, CVXPY, CasADi) runs with :data:`OSQP_ACCURATE`
@@ -47,8 +49,12 @@ ACCURATE = {"osqp": OSQP_ACCURATE, "clarabel": {}, "piqp": {}, "daqp": {}}
 FORMS: tuple[Form, ...] = ("sparse", "condensed")
 
 
-def _compiled(backend: str, form: Form, settings: dict[str, Any]) -> Callable[[], Contender]:
-    suffix = ":default" if settings is OSQP_DEFAULT else ""
+def _compiled(
+    backend: str, form: Form, settings: dict[str, Any], checked: bool = True
+) -> Callable[[], Contender]:
+    suffix = (":default" if settings is OSQP_DEFAULT else "") + ("" if checked else ":unchecked")
+    if not checked:
+        settings = {**settings, "verify_residuals": False}
     return lambda: CompiledContender(f"hd:{backend}/{form}{suffix}", backend, form, settings)
 
 
@@ -69,6 +75,7 @@ CONTENDERS: dict[str, Callable[[], Contender]] = {
     },
     "hd:osqp/sparse:default": _compiled("osqp", "sparse", OSQP_DEFAULT),
     "hd:osqp/condensed:default": _compiled("osqp", "condensed", OSQP_DEFAULT),
+    "hd:osqp/sparse:unchecked": _compiled("osqp", "sparse", OSQP_ACCURATE, checked=False),
     "cvxpy:CLARABEL": _modelled("cvxpy", "CLARABEL", {}),
     "cvxpy:OSQP": _modelled("cvxpy", "OSQP", OSQP_ACCURATE, slow=True),
     "casadi:osqp": _modelled("casadi", "osqp", OSQP_ACCURATE),
@@ -79,7 +86,8 @@ CONTENDERS: dict[str, Callable[[], Contender]] = {
     "hand:osqp": lambda: HandOsqp(OSQP_ACCURATE),
 }
 
-#: The hybrid_deepc contenders (every backend in both forms, plus OSQP's defaults).
+#: The hybrid_deepc contenders (every backend in both forms, plus OSQP's defaults and
+#: OSQP without its residual check).
 HYBRID = [name for name in CONTENDERS if name.startswith("hd:")]
 #: The hand-written anchors (warm-started sequential cases only).
 ANCHORS = [name for name in CONTENDERS if name.startswith("hand:")]
