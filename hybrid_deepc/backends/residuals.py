@@ -73,6 +73,7 @@ relative, as OSQP's stopping test is, and 1e-9 in the null space of ``P``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
@@ -82,6 +83,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph
 
 from hybrid_deepc.arrays import FloatArray
+from hybrid_deepc.numerics import all_finite
 
 #: Inequality rows this close to a bound (relative to ``1 + s_i``) may carry a multiplier.
 NEAR_ACTIVE = 1e-4
@@ -185,12 +187,23 @@ class Curvature:
     weights : numpy.ndarray, shape (n,)
         ``1 / sqrt(lambda_i)`` of the least squares, ``1 / sqrt(NULL_RTOL
         lambda_max)`` (or 1 for ``P = 0``) in the null space.
+    transposed : scipy.sparse.csr_matrix, shape (n, n)
+        ``Q'``, kept for the products of every check (``basis.T`` made anew
+        costs more than the product).
+    curved, flat : numpy.ndarray of int
+        The eigenvectors outside and inside the null space.
+    inverse : numpy.ndarray, shape (len(curved),)
+        ``1 / lambda_i`` of the curved eigenvectors.
     """
 
     basis: sp.csc_matrix
     eigenvalues: FloatArray
     null: np.ndarray
     weights: FloatArray
+    transposed: sp.csr_matrix
+    curved: np.ndarray
+    flat: np.ndarray
+    inverse: FloatArray
 
     @property
     def singular(self) -> bool:
@@ -260,7 +273,17 @@ class Curvature:
             (np.concatenate(values), (np.concatenate(rows), np.concatenate(columns))), (n, n)
         )
         eigenvalues = np.where(null, 0.0, eigenvalues)
-        return cls(basis, eigenvalues, null, 1.0 / np.sqrt(np.where(null, floor, eigenvalues)))
+        curved = np.flatnonzero(~null)
+        return cls(
+            basis,
+            eigenvalues,
+            null,
+            1.0 / np.sqrt(np.where(null, floor, eigenvalues)),
+            sp.csr_matrix(basis.T),
+            curved,
+            np.flatnonzero(null),
+            1.0 / eigenvalues[curved],
+        )
 
 
 def _blocks(matrix: sp.csr_matrix) -> Iterator[np.ndarray]:
@@ -305,7 +328,9 @@ def residuals(
         checking many points on one ``P``).
     y : numpy.ndarray, shape (m,), optional
         The solver's row multipliers in OSQP's convention (``P x + q + A' y = 0``,
-        positive at an upper bound); recovered from ``x`` when not given.
+        positive at an upper bound); recovered from ``x`` when not given. A
+        non-finite ``y`` certifies nothing (every residual but the primal one
+        is infinite).
     frame : ObjectiveFrame, optional
         How the caller's objective differs from ``1/2 x'Px + q'x`` (a dropped
         constant, a cost scaling): :attr:`Residuals.objective` is then the
@@ -317,41 +342,59 @@ def residuals(
         See ``frame``.
     """
     curvature = curvature or Curvature.of(P)
-    Ax = np.asarray(A @ x).ravel()
+    Ax = _product(A, x)
     finite_l, finite_u = np.isfinite(l), np.isfinite(u)
-    bounds = np.maximum(np.where(finite_l, np.abs(l), 0.0), np.where(finite_u, np.abs(u), 0.0))
-    row_scale = 1.0 + np.maximum(np.abs(Ax), bounds)
-    violation = np.maximum(np.where(finite_l, l - Ax, 0.0), np.where(finite_u, Ax - u, 0.0))
-    primal = float((violation / row_scale).max(initial=0.0))
-    near = NEAR_ACTIVE * row_scale
-    equal = finite_l & finite_u & (l == u)
-    at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
-    at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
-    Px = np.asarray(P @ x).ravel()
+    l_finite, u_finite = np.where(finite_l, l, 0.0), np.where(finite_u, u, 0.0)
+    row_scale = np.abs(Ax)
+    np.maximum(row_scale, np.abs(l_finite), out=row_scale)
+    np.maximum(row_scale, np.abs(u_finite), out=row_scale)
+    row_scale += 1.0
+    # l - Ax is -inf where l is absent and Ax - u where u is: those rows add no violation
+    violation = np.maximum(l - Ax, Ax - u)
+    violation /= row_scale
+    primal = float(violation.max(initial=0.0))
+    Px = _product(P, x)
     gradient = Px + q
     if y is None:
+        near = NEAR_ACTIVE * row_scale
+        equal = finite_l & finite_u & (l == u)
+        at_upper = finite_u & ~equal & (np.abs(Ax - u) <= near)
+        at_lower = finite_l & ~equal & ~at_upper & (np.abs(Ax - l) <= near)
         active = np.flatnonzero(equal | at_upper | at_lower)
         y, pull = _multipliers(curvature, gradient, A, active, at_upper, at_lower)
         slack = np.where(at_upper, Ax - u, np.where(finite_l, Ax - l, 0.0))[active]
+        terms = y * slack
+    elif not all_finite(y):  # non-finite multipliers certify nothing
+        return Residuals(primal, math.inf, math.inf, math.inf, math.inf)
     else:
-        y = np.where(((y > 0) & ~finite_u) | ((y < 0) & ~finite_l), 0.0, y)
-        pull = np.asarray(A.T @ y).ravel()
-        slack = np.where(y > 0, Ax - u, np.where(y < 0, Ax - l, 0.0))
+        # a push from a bound the row does not have is dropped; the rest is priced at its bound
+        upper = np.where(finite_u, np.maximum(y, 0.0), 0.0)
+        lower = np.where(finite_l, np.minimum(y, 0.0), 0.0)
+        y = upper + lower
+        pull = _product(A.T, y)
+        terms = upper * (Ax - u_finite) + lower * (Ax - l_finite)
     r = gradient + pull
-    gap = float(np.abs(y * slack).sum())
-    along = curvature.basis.T @ r
-    curved = ~curvature.null
-    bound = 0.5 * float(along[curved] ** 2 @ (1.0 / curvature.eigenvalues[curved])) + gap
+    gap = float(np.abs(terms).sum())
+    along = curvature.transposed @ r
+    bent = along[curvature.curved]
+    bound = 0.5 * float((bent * bent) @ curvature.inverse) + gap
     balance = max(1.0, float(np.abs(q).max(initial=0.0)), float(np.abs(pull).max(initial=0.0)))
     dual_scale = max(balance, float(np.abs(Px).max(initial=0.0)))
-    value = 0.5 * float(x @ Px) + float(q @ x)
+    curving, linear = float(x @ Px), float(q @ x)
     return Residuals(
         primal=primal,
         dual=float(np.abs(r).max(initial=0.0)) / dual_scale,
-        gap=gap / max(1.0, abs(float(x @ Px)), abs(float(q @ x))),
-        objective=_relative_bound(bound, value, frame, tolerance),
-        null_space=float(np.abs(along[curvature.null]).max(initial=0.0)) / balance,
+        gap=gap / max(1.0, abs(curving), abs(linear)),
+        objective=_relative_bound(bound, 0.5 * curving + linear, frame, tolerance),
+        null_space=float(np.abs(along[curvature.flat]).max(initial=0.0)) / balance,
     )
+
+
+def _product(matrix: sp.spmatrix | FloatArray, vector: FloatArray) -> FloatArray:
+    """``matrix @ vector`` as a 1-D array (``ndarray.dot`` for a dense matrix)."""
+    if isinstance(matrix, np.ndarray):
+        return matrix.dot(vector)
+    return np.asarray(matrix @ vector).ravel()
 
 
 def _relative_bound(
@@ -386,8 +429,8 @@ def _multipliers(
         return y, np.zeros_like(gradient)
     rows = A[active]
     columns = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
-    along = curvature.basis.T @ columns
-    toward = curvature.basis.T @ gradient
+    along = curvature.transposed @ columns
+    toward = curvature.transposed @ gradient
     null, curved = curvature.null, ~curvature.null
     cancel, cancel_target = along[null], -toward[null]
     weights = curvature.weights[curved]
