@@ -140,6 +140,7 @@ class QPBackend(ABC):
         self.residual_tier = residual_tier or Tier()
         self.objective_frame: ObjectiveFrame | None = None
         self._A_product: sp.csc_matrix | FloatArray | None = None
+        self._A_transposed: sp.csr_matrix | FloatArray | None = None  # A' of the checks
         self._curvature: Curvature | None = None
         self._kept_bounds: tuple[FloatArray, FloatArray] = (np.empty(0), np.empty(0))
         self.settings = dict(settings)
@@ -271,7 +272,7 @@ class QPBackend(ABC):
         self.P, self._A = P, A
         self._A_pattern = (A.indptr.copy(), A.indices.copy())
         self._P_product = evaluation_copy(P)
-        self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
+        self._keep_products(A)
         self._curvature = curvature if self._keeps_residual_data() else None
         self._call_s = 0.0
 
@@ -378,7 +379,12 @@ class QPBackend(ABC):
     def _matrix_replaced(self, A: sp.csc_matrix) -> None:
         """Keep what the residual and certificate checks read of a new ``A`` (native updates)."""
         self._A = A
+        self._keep_products(A)
+
+    def _keep_products(self, A: sp.csc_matrix) -> None:
+        """``A`` and ``A'`` as the residual checks multiply them (when answers are checked)."""
         self._A_product = evaluation_copy(A) if self._keeps_residual_data() else None
+        self._A_transposed = None if self._A_product is None else self._A_product.T
 
     def layout(self) -> tuple[IntArray, FloatArray]:
         """Where the solver's own vectors come from, for :meth:`update_vectors`.
@@ -554,7 +560,7 @@ class QPBackend(ABC):
             data = (self._P_product, self._q, self._A_product, *self._kept_bounds, x)
             frame = (self.objective_frame, self.residual_tier.dual)
             duals = y if self.checks_with_duals else None
-            found = residuals(*data, self._curvature, duals, *frame)
+            found = residuals(*data, self._curvature, duals, *frame, self._A_transposed)
             if self.checks_with_duals and not found.within(self.residual_tier):
                 found = residuals(*data, self._curvature, None, *frame)
             info["residuals"] = found.as_dict()
@@ -566,6 +572,8 @@ class QPBackend(ABC):
                     reported=status.value,
                     **info,
                 )
+            if objective is None:
+                objective = found.value  # the checked point's 1/2 x'Px + q'x
         if objective is None:
             objective = 0.5 * float(x @ (self._P_product @ x)) + float(self._q @ x)
         x_index, y_order = (None, None) if order is None else order

@@ -143,6 +143,8 @@ class Residuals:
         stationarity residual that ``P`` curves, and the gap.
     null_space : float
         The stationarity residual in the null space of ``P``, relative.
+    value : float
+        The point's ``1/2 x'Px + q'x`` (NaN where not computed); not a residual.
     """
 
     primal: float
@@ -150,6 +152,7 @@ class Residuals:
     gap: float
     objective: float = 0.0
     null_space: float = 0.0
+    value: float = math.nan
 
     def within(self, tier: Tier) -> bool:
         """Whether every residual is within the tier (``objective`` against ``dual``)."""
@@ -306,6 +309,7 @@ def residuals(
     y: FloatArray | None = None,
     frame: ObjectiveFrame | None = None,
     tolerance: float = 0.0,
+    transposed: sp.spmatrix | FloatArray | None = None,
 ) -> Residuals:
     """The residuals of ``x`` (see the module docstring).
 
@@ -340,6 +344,9 @@ def residuals(
         measure given is then the bound itself, an upper estimate).
     tolerance : float, optional
         See ``frame``.
+    transposed : sparse or dense, shape (n, m), optional
+        ``A'`` (pass it with ``y`` when checking many points on one ``A``: a
+        sparse ``A.T`` made anew costs more than its product).
     """
     curvature = curvature or Curvature.of(P)
     Ax = _product(A, x)
@@ -371,7 +378,7 @@ def residuals(
         upper = np.where(finite_u, np.maximum(y, 0.0), 0.0)
         lower = np.where(finite_l, np.minimum(y, 0.0), 0.0)
         y = upper + lower
-        pull = _product(A.T, y)
+        pull = _product(A.T if transposed is None else transposed, y)
         terms = upper * (Ax - u_finite) + lower * (Ax - l_finite)
     r = gradient + pull
     gap = float(np.abs(terms).sum())
@@ -381,12 +388,14 @@ def residuals(
     balance = max(1.0, float(np.abs(q).max(initial=0.0)), float(np.abs(pull).max(initial=0.0)))
     dual_scale = max(balance, float(np.abs(Px).max(initial=0.0)))
     curving, linear = float(x @ Px), float(q @ x)
+    value = 0.5 * curving + linear
     return Residuals(
         primal=primal,
         dual=float(np.abs(r).max(initial=0.0)) / dual_scale,
         gap=gap / max(1.0, abs(curving), abs(linear)),
-        objective=_relative_bound(bound, 0.5 * curving + linear, frame, tolerance),
+        objective=_relative_bound(bound, value, frame, tolerance),
         null_space=float(np.abs(along[curvature.flat]).max(initial=0.0)) / balance,
+        value=value,
     )
 
 
