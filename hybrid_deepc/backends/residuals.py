@@ -190,9 +190,10 @@ class Curvature:
     weights : numpy.ndarray, shape (n,)
         ``1 / sqrt(lambda_i)`` of the least squares, ``1 / sqrt(NULL_RTOL
         lambda_max)`` (or 1 for ``P = 0``) in the null space.
-    transposed : scipy.sparse.csr_matrix, shape (n, n)
+    transposed : scipy.sparse.csr_matrix, shape (n, n), or None
         ``Q'``, kept for the products of every check (``basis.T`` made anew
-        costs more than the product).
+        costs more than the product); ``None`` where ``Q`` is the identity
+        (``P`` diagonal: :meth:`along` is then the vector itself).
     curved, flat : numpy.ndarray of int
         The eigenvectors outside and inside the null space.
     inverse : numpy.ndarray, shape (len(curved),)
@@ -203,10 +204,14 @@ class Curvature:
     eigenvalues: FloatArray
     null: np.ndarray
     weights: FloatArray
-    transposed: sp.csr_matrix
+    transposed: sp.csr_matrix | None
     curved: np.ndarray
     flat: np.ndarray
     inverse: FloatArray
+
+    def along(self, vectors: FloatArray) -> FloatArray:
+        """``Q' vectors``: the coordinates along the eigenvectors, shape (n,) or (n, k)."""
+        return vectors if self.transposed is None else self.transposed @ vectors
 
     @property
     def singular(self) -> bool:
@@ -282,11 +287,22 @@ class Curvature:
             eigenvalues,
             null,
             1.0 / np.sqrt(np.where(null, floor, eigenvalues)),
-            sp.csr_matrix(basis.T),
+            None if _identity(basis) else sp.csr_matrix(basis.T),
             curved,
             np.flatnonzero(null),
             1.0 / eigenvalues[curved],
         )
+
+
+def _identity(matrix: sp.csc_matrix) -> bool:
+    """Whether the square CSC ``matrix`` is the identity (no stored entry off its diagonal)."""
+    n = matrix.shape[0]
+    return (
+        matrix.nnz == n
+        and np.array_equal(matrix.indptr, np.arange(n + 1))
+        and np.array_equal(matrix.indices, np.arange(n))
+        and bool((matrix.data == 1.0).all())
+    )
 
 
 def _blocks(matrix: sp.csr_matrix) -> Iterator[np.ndarray]:
@@ -375,14 +391,13 @@ def residuals(
         return Residuals(primal, math.inf, math.inf, math.inf, math.inf)
     else:
         # a push from a bound the row does not have is dropped; the rest is priced at its bound
-        upper = np.where(finite_u, np.maximum(y, 0.0), 0.0)
-        lower = np.where(finite_l, np.minimum(y, 0.0), 0.0)
-        y = upper + lower
+        pushes_down = y > 0
+        y = np.where(np.where(pushes_down, finite_u, finite_l), y, 0.0)
         pull = _product(A.T if transposed is None else transposed, y)
-        terms = upper * (Ax - u_finite) + lower * (Ax - l_finite)
+        terms = y * np.where(pushes_down, Ax - u_finite, Ax - l_finite)
     r = gradient + pull
     gap = float(np.abs(terms).sum())
-    along = curvature.transposed @ r
+    along = curvature.along(r)
     bent = along[curvature.curved]
     bound = 0.5 * float((bent * bent) @ curvature.inverse) + gap
     balance = max(1.0, float(np.abs(q).max(initial=0.0)), float(np.abs(pull).max(initial=0.0)))
@@ -438,8 +453,8 @@ def _multipliers(
         return y, np.zeros_like(gradient)
     rows = A[active]
     columns = (rows if isinstance(rows, np.ndarray) else rows.toarray()).T
-    along = curvature.transposed @ columns
-    toward = curvature.transposed @ gradient
+    along = curvature.basis.T @ columns
+    toward = curvature.basis.T @ gradient
     null, curved = curvature.null, ~curvature.null
     cancel, cancel_target = along[null], -toward[null]
     weights = curvature.weights[curved]

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from hybrid_deepc.backends import SolveStatus, make_backend
 from hybrid_deepc.backends.certificates import certifies_infeasibility
-from hybrid_deepc.backends.residuals import Tier, residuals
+from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
 from tests.core import fuzz_cases
 from tests.differential.judge import CRITICAL, GENERIC, NATIVE, run_spec
 
@@ -116,6 +116,31 @@ def test_a_broken_equality_is_priced_by_its_multiplier_in_the_objective_bound() 
     assert 0.5 * x @ (P @ x) + q @ x < optimum
     found = residuals(P, q, A, l, u, x)
     assert found.gap * max(1.0, abs(x @ (P @ x)), abs(q @ x)) == pytest.approx(1e-2, rel=1e-3)
+
+
+def test_multipliers_with_a_nan_or_inf_certify_nothing_even_on_a_free_row() -> None:
+    """The exact multipliers certify the optimum; with a NaN or inf anywhere, nothing."""
+    P = sp.identity(2, format="csc")
+    q = np.array([-2.0, 0.0])
+    A = sp.csc_matrix(np.array([[1.0, 0.0], [0.0, 1.0]]))
+    l, u = np.array([-np.inf, -np.inf]), np.array([1.0, np.inf])  # row 1 free
+    x, y = np.array([1.0, 0.0]), np.array([1.0, 0.0])  # P x + q + A' y = 0
+    assert residuals(P, q, A, l, u, x, y=y).within(Tier())
+    for bad in (np.nan, np.inf):
+        found = residuals(P, q, A, l, u, x, y=np.array([1.0, bad]))
+        assert not found.within(Tier())
+
+
+def test_a_diagonal_cost_is_checked_along_its_own_coordinates() -> None:
+    """``Curvature.along``: ``Q' v`` for a coupled ``P``, ``v`` itself for a diagonal one."""
+    diagonal = Curvature.of(sp.csc_matrix(np.diag([2.0, 0.0, 3.0])))
+    coupled = Curvature.of(sp.csc_matrix(np.array([[2.0, 1.0], [1.0, 2.0]])))
+    v = np.array([1.0, -2.0, 0.5])
+    assert diagonal.transposed is None
+    np.testing.assert_array_equal(diagonal.along(v), diagonal.basis.T @ v)
+    w = np.array([1.0, 3.0])
+    np.testing.assert_allclose(coupled.along(w), coupled.basis.T @ w, rtol=0, atol=0)
+    np.testing.assert_allclose(np.abs(coupled.along(w)), [np.sqrt(2.0), 2 * np.sqrt(2.0)])
 
 
 @pytest.mark.parametrize(
