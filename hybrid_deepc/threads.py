@@ -22,6 +22,13 @@ command). Blocks nest: the outermost sets the limit and restores the previous
 counts, of the BLAS libraries loaded when it starts (numpy's and scipy's:
 importing :mod:`hybrid_deepc` loads both; threadpoolctl looks for libraries
 again when modules were imported since it last looked).
+
+``single_blas_thread(openmp=True)`` puts OpenMP's thread pools (of the
+libraries loaded when the block starts) on one thread as well: a sweep's
+one-CPU cell runs under it, so that neither BLAS nor an OpenMP solver
+spreads over the CPUs of the other cells. A block nested in another limits
+what the outer one left unlimited (OpenMP inside a BLAS-only block) and
+restores only that.
 """
 
 from __future__ import annotations
@@ -33,17 +40,18 @@ from contextlib import ContextDecorator
 from types import TracebackType
 from typing import Any
 
-_depth = 0
-_limit: Any = None
+#: The blocks entered on the main thread, outermost first: the thread pools
+#: (``"blas"``, ``"openmp"``) each put on one thread, and threadpoolctl's limit to restore.
+_blocks: list[tuple[frozenset[str], Any]] = []
 _controller: Any = None
 _modules_seen = 0
 
 
 def _blas_controller() -> Any:
-    """The controller of the loaded BLAS libraries (threadpoolctl's), or None without it.
+    """The controller of the loaded BLAS and OpenMP libraries (threadpoolctl's), or None without it.
 
     Made on first use and made again when modules were imported since (they
-    may have loaded another BLAS); looking for libraries takes milliseconds.
+    may have loaded another library); looking for libraries takes milliseconds.
     """
     global _controller, _modules_seen
     if len(sys.modules) != _modules_seen:
@@ -58,20 +66,32 @@ def _blas_controller() -> Any:
 class single_blas_thread(ContextDecorator):
     """BLAS on one thread inside the block (or the decorated function); see the module docstring.
 
+    Parameters
+    ----------
+    openmp : bool, optional
+        OpenMP's thread pools on one thread too (default False: BLAS only).
+
     Examples
     --------
     >>> from hybrid_deepc.threads import single_blas_thread
     >>> with single_blas_thread():
     ...     pass
+    >>> with single_blas_thread(openmp=True):
+    ...     pass
     """
 
+    def __init__(self, openmp: bool = False) -> None:
+        self.pools = frozenset({"blas", "openmp"} if openmp else {"blas"})
+
     def __enter__(self) -> single_blas_thread:
-        global _depth, _limit
         if threading.current_thread() is threading.main_thread():
-            if _depth == 0:
-                controller = _blas_controller()
-                _limit = None if controller is None else controller.limit(limits=1, user_api="blas")
-            _depth += 1
+            limited = frozenset().union(*(pools for pools, _ in _blocks))
+            added = self.pools - limited
+            controller = _blas_controller() if added else None
+            limit = None
+            if controller is not None:
+                limit = controller.limit(limits=dict.fromkeys(sorted(added), 1))
+            _blocks.append((added, limit))
         return self
 
     def __exit__(
@@ -80,9 +100,7 @@ class single_blas_thread(ContextDecorator):
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        global _depth, _limit
         if threading.current_thread() is threading.main_thread():
-            _depth -= 1
-            if _depth == 0 and _limit is not None:
-                _limit.restore_original_limits()
-                _limit = None
+            _, limit = _blocks.pop()
+            if limit is not None:
+                limit.restore_original_limits()

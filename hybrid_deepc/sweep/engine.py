@@ -36,6 +36,7 @@ from hybrid_deepc.sweep.cells import CellCommand, ResolvedCommand, resolve
 from hybrid_deepc.sweep.grid import Cell, SweepSpec
 from hybrid_deepc.sweep.shared import SharedWork, produce, unique
 from hybrid_deepc.sweep.store import ResultStore, Row, make_row
+from hybrid_deepc.threads import single_blas_thread
 
 
 @dataclass(frozen=True)
@@ -161,10 +162,7 @@ def _threads(whole_node: bool) -> contextlib.AbstractContextManager[object]:
     """
     if whole_node:
         return contextlib.nullcontext()
-    with requires_extra("sweep", "hybrid-deepc sweep"):
-        from threadpoolctl import threadpool_limits
-
-    return threadpool_limits(limits=1)
+    return single_blas_thread(openmp=True)
 
 
 def execute_shared(work: SharedWork, cwd: str) -> str:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import ctypes.util
 import threading
 
 import pytest
 
+from hybrid_deepc import threads
 from hybrid_deepc.threads import single_blas_thread
 from tests.core.test_extras import run_without
 
@@ -98,3 +100,50 @@ def test_without_threadpoolctl_the_block_runs_on_the_threads_blas_started_with()
     )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "ran"
+
+
+def pool_threads() -> dict[tuple[str, str], int]:
+    """The thread count of each BLAS and OpenMP library loaded, by (kind, file)."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    return {
+        (info["user_api"], info["filepath"]): info["num_threads"]
+        for info in threadpoolctl.threadpool_info()
+    }
+
+
+@pytest.fixture
+def two_threads_everywhere(monkeypatch: pytest.MonkeyPatch) -> dict[tuple[str, str], int]:
+    """An OpenMP runtime loaded, it and BLAS on two threads around the test: the counts."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    name = ctypes.util.find_library("gomp")
+    if name is None:
+        pytest.skip("no OpenMP runtime (libgomp) on this machine")
+    ctypes.CDLL(name)
+    # a library loaded without an import: have the block look for libraries again
+    monkeypatch.setattr(threads, "_modules_seen", -1)
+    with threadpoolctl.threadpool_limits(limits=2):
+        counts = pool_threads()
+        assert {2} == {n for (kind, _), n in counts.items() if kind == "openmp"}
+        yield counts
+
+
+def test_openmp_goes_on_one_thread_with_the_option_only(
+    two_threads_everywhere: dict[tuple[str, str], int],
+) -> None:
+    def kinds(counts: dict[tuple[str, str], int]) -> dict[str, set[int]]:
+        return {
+            kind: {n for (k, _), n in counts.items() if k == kind} for kind in ("blas", "openmp")
+        }
+
+    with single_blas_thread():
+        assert kinds(pool_threads()) == {"blas": {1}, "openmp": {2}}
+        with single_blas_thread(openmp=True):  # adds OpenMP to the outer block's BLAS
+            assert kinds(pool_threads()) == {"blas": {1}, "openmp": {1}}
+        assert kinds(pool_threads()) == {"blas": {1}, "openmp": {2}}
+    assert pool_threads() == two_threads_everywhere
+    with single_blas_thread(openmp=True):
+        assert kinds(pool_threads()) == {"blas": {1}, "openmp": {1}}
+        with single_blas_thread():
+            assert kinds(pool_threads()) == {"blas": {1}, "openmp": {1}}
+        assert kinds(pool_threads()) == {"blas": {1}, "openmp": {1}}
+    assert pool_threads() == two_threads_everywhere
