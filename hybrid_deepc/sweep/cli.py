@@ -26,6 +26,7 @@ from hybrid_deepc.sweep.report import make_report
 from hybrid_deepc.sweep.store import ResultStore
 
 INTERRUPTED = 130
+RERUN = "interrupted: rerun the same command to finish the sweep"
 
 
 def dry_run(args: argparse.Namespace) -> int:
@@ -62,11 +63,15 @@ def sweep(args: argparse.Namespace) -> int:
     if args.dry_run:
         return dry_run(args)
     spec = build_spec(args.spec, args.grid, args.command)
-    backend = make_backend(args.backend, args.address, args.num_cpus, args.ray_temp_dir)
-    try:
-        outcome = run_sweep(spec, args.out, backend, args.force, progress=not args.no_progress)
-    finally:
-        backend.close()
+    try:  # Ctrl-C before the cells, or as they end, as Ctrl-C among them
+        backend = make_backend(args.backend, args.address, args.num_cpus, args.ray_temp_dir)
+        try:
+            outcome = run_sweep(spec, args.out, backend, args.force, progress=not args.no_progress)
+        finally:
+            backend.close()
+    except KeyboardInterrupt:
+        print(RERUN, file=sys.stderr)
+        return INTERRUPTED
     if args.json:
         print(json.dumps(outcome.rows))
     total = len(spec.cells())
@@ -79,7 +84,7 @@ def sweep(args: argparse.Namespace) -> int:
     for error in outcome.errors:
         print(f"error row {error}", file=sys.stderr)
     if outcome.interrupted:
-        print("interrupted: rerun the same command to finish the sweep", file=sys.stderr)
+        print(RERUN, file=sys.stderr)
         return INTERRUPTED
     return 1 if outcome.errors else 0
 

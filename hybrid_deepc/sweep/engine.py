@@ -11,8 +11,10 @@
    and the table rewritten. A cell whose shared work failed is an error row
    without running.
 
-Ctrl-C stops the sweep between two rows: pending cells are cancelled, the
-finished rows stay, and the outcome says it was interrupted.
+Ctrl-C stops the sweep whenever it comes: pending cells are cancelled (on
+the serial backend the running one too), a row and the table being written
+are finished first (:func:`interrupt_after_block`), the finished rows stay,
+and the outcome says it was interrupted.
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ import contextlib
 import io
 import math
 import os
+import signal
 import socket
 import sys
+import threading
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -206,7 +210,6 @@ def run_sweep(
     ran = 0
     interrupted = False
     bar = _progress_bar(len(plan.to_run), progress)
-    backend.prepare(sorted({planned.resolved.command.module for planned in plan.to_run}))
 
     def shared_done(job: Job, error: str | JobFailure) -> None:
         if isinstance(error, JobFailure):
@@ -215,6 +218,7 @@ def run_sweep(
             failed[job.args[0].key] = f"{job.args[0].description}: {error}"
 
     try:
+        backend.prepare(sorted({planned.resolved.command.module for planned in plan.to_run}))
         for stage in plan.shared:
             bar.set_description(f"shared work ({len(stage)})")
             ready = [work for work in stage if not _blocked(work, plan.to_run, failed)]
@@ -226,8 +230,9 @@ def run_sweep(
             broken = [failed[key] for key in planned.shared if key in failed]
             if broken:
                 message = "shared work failed: " + "; ".join(broken)
-                store.commit(make_row(planned.cell, None, message, 0.0, socket.gethostname()))
-                ran += 1
+                with interrupt_after_block():
+                    store.commit(make_row(planned.cell, None, message, 0.0, socket.gethostname()))
+                    ran += 1
                 bar.update()
             else:
                 runnable.append(planned)
@@ -236,9 +241,10 @@ def run_sweep(
             nonlocal ran
             if isinstance(row, JobFailure):
                 row = make_row(job.args[1], None, row.error, math.nan, "")
-            store.commit(row)
-            store.write_table(cells)
-            ran += 1
+            with interrupt_after_block():  # the row and the table written whole
+                store.commit(row)
+                store.write_table(cells)
+                ran += 1
             bar.update()
             bar.set_postfix_str(f"{row['status']}: {job.args[1].label()}")
 
@@ -255,11 +261,38 @@ def run_sweep(
         interrupted = True
     finally:
         bar.close()
-    rows = store.write_table(cells)
+    with interrupt_after_block():
+        rows = store.write_table(cells)
     errors = [f"{row['cell']}: {row['error']}" for row in rows if row["status"] != "ok"]
     return SweepOutcome(
         rows, ran, len(plan.skipped), interrupted, time.perf_counter() - start, errors
     )
+
+
+@contextlib.contextmanager
+def interrupt_after_block() -> Iterator[None]:
+    """Ctrl-C held back while the block runs, and raised as it ends.
+
+    A row and the table are written whole whenever Ctrl-C comes, and a
+    KeyboardInterrupt never lands inside an import made there (the first table
+    imports pyarrow): a module left half-imported would fail when the table
+    is written again after the interruption. Only where Python's own Ctrl-C
+    handler is in place (the main thread; a handler of the caller's is left alone).
+    """
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
+        yield
+        return
+    received: list[int] = []
+    signal.signal(signal.SIGINT, lambda number, frame: received.append(number))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if received:
+        raise KeyboardInterrupt
 
 
 def _blocked(work: SharedWork, cells: list[PlannedCell], failed: dict[str, str]) -> bool:

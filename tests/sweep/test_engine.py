@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 import math
 import multiprocessing
+import os
+import signal
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -13,9 +15,9 @@ import pytest
 from hybrid_deepc.errors import SweepError
 from hybrid_deepc.sweep.backends import SerialBackend
 from hybrid_deepc.sweep.engine import plan_sweep, run_sweep
-from hybrid_deepc.sweep.grid import SweepSpec
+from hybrid_deepc.sweep.grid import Cell, SweepSpec
 from hybrid_deepc.sweep.shared import SharedWork, produce, unique
-from hybrid_deepc.sweep.store import ResultStore
+from hybrid_deepc.sweep.store import ResultStore, Row
 from tests.sweep.cells import COMMANDS
 
 
@@ -154,3 +156,24 @@ def test_an_unknown_command_is_named(tmp_path: Path) -> None:
     spec = SweepSpec(("cube", "--x", "1"), {"x": ("1",)})
     with pytest.raises(SweepError, match="'cube --x' is not a command that can be swept"):
         plan_sweep(spec, ResultStore(tmp_path), commands=COMMANDS)
+
+
+def test_ctrl_c_while_a_row_is_written_stops_the_sweep_after_the_row_and_table(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    write_table = ResultStore.write_table
+    signalled: list[int] = []
+
+    def ctrl_c_then_write(self: ResultStore, cells: list[Cell]) -> list[Row]:
+        if not signalled:  # Ctrl-C as the first table starts (pyarrow may still be importing)
+            signalled.append(os.getpid())
+            os.kill(os.getpid(), signal.SIGINT)
+        return write_table(self, cells)
+
+    monkeypatch.setattr(ResultStore, "write_table", ctrl_c_then_write)
+    outcome = sweep(tmp_path, {"x": ("1", "2", "3")})
+    assert outcome.interrupted and outcome.ran == 1 and signalled
+    assert [row["square"] for row in outcome.rows] == [1]
+    assert pq.read_table(tmp_path / "out" / "results.parquet").column("square").to_pylist() == [1]
+    assert log(tmp_path) == ["cell 1"]  # the sweep stopped before the next cell
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
