@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -110,21 +112,25 @@ def test_a_saved_cell_reads_back_bit_for_bit_for_its_settings_only(
     assert load_cell(folder, settings_) is None
 
 
-def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
+def test_a_study_of_finished_cells_runs_no_loop_and_tables_them(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from hybrid_deepc.cli import main
+    from hybrid_deepc.sweep.store import ResultStore, make_row
     from problems.pogox.commands import run as run_command
-    from problems.pogox.commands.study import cell_name
+    from problems.pogox.commands.study import study_spec
 
     def no_loop(*_: object) -> None:
-        raise AssertionError("a saved cell was run again")
+        raise AssertionError("a finished cell was run again")
 
     monkeypatch.setattr(run_command, "prepare", no_loop)
     out = tmp_path / "study"
+    store = ResultStore(out)
+    options = {"terrains": ["flex"], "apexes": [1.3], "seeds": [0, 1], "cycles": 4}
+    cells = study_spec(argparse.Namespace(**options, data=None, plan=None)).cells()
     offsets = {("damp", "dapc"): 0.01, ("spring-damper", "sd-mpc"): 0.03, ("damp", "sd-mpc"): 0.04}
-    for seed in (0, 1):
-        folder = out / "logs" / cell_name("flex", 1.3, seed)
+    for seed, cell in zip((0, 1), cells, strict=True):
+        folder = store.cell_folder(cell)
         folder.mkdir(parents=True)
         runs = {}
         for (plan, controller), offset in offsets.items():
@@ -145,8 +151,9 @@ def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
         ]
         reports[1]["fell"] = seed == 1
         save_cell(folder, settings_, runs, reports)
+        store.commit(make_row(cell, {"damp/dapc": {"fell": False}}, "", 1.0, "here"))
     arguments = ["pogox", "study", "--terrains", "flex", "--apexes", "1.3", "--seeds", "0", "1"]
-    assert main([*arguments, "--cycles", "4", "--out", str(out), "--reuse"]) == 0
+    assert main([*arguments, "--cycles", "4", "--out", str(out), "--no-progress"]) == 0
     table = (out / "table.md").read_text()
     # force prediction (same plan) 3*0.01 over 3*0.04, height 0.01 over 0.03 and over 0.04
     assert "| flex | 1.3 | 0.25 [0.25, 0.25] | 0.33 [0.33, 0.33] | 0.25 [0.25, 0.25] |" in table
@@ -155,7 +162,8 @@ def test_a_study_of_saved_cells_runs_no_loop_and_tables_them(
     law = (out / "ground_law.csv").read_text().splitlines()
     assert law[0].startswith("terrain,apex,affine_nrmse,cubic_nrmse")
     assert float(law[1].split(",")[2]) < 1e-9  # the synthetic force is affine in z
-    assert "flex" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "flex" in captured.out and "0 cells run, 2 finished before" in captured.err
 
 
 @pytest.mark.parametrize(
@@ -168,3 +176,56 @@ def test_a_goal_holds_only_when_the_whole_interval_meets_it(
     assert (
         verdict({"ratio": (low + high) / 2, "ratio_low": low, "ratio_high": high}, 0.5) == expected
     )
+
+
+#: Row columns that measure time or memory: they differ between any two runs.
+TIMING = ("wall_s", "host", "step_ms_", "rss_mb", "gc", "steps_over_period")
+
+
+@pytest.mark.integration
+def test_a_study_gives_the_same_rows_and_tables_on_ray_and_serially(
+    tmp_path: Path, mattress_folder: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import tempfile
+
+    from hybrid_deepc.cli import main
+    from hybrid_deepc.sweep.store import read_table
+
+    ray_folder = Path(tempfile.mkdtemp(prefix="hdray", dir="/tmp"))  # a short socket path
+    arguments = ["pogox", "study", "--terrains", "mattress", "--apexes", "1.3", "--seeds", "0"]
+    arguments += ["1", "--cycles", "2", "--data", str(mattress_folder), "--no-progress"]
+    arguments += ["--plan", str(tmp_path / "plan"), "--num-cpus", "2"]
+    arguments += ["--ray-temp-dir", str(ray_folder)]
+    outputs = {}
+    for backend in ("serial", "ray"):
+        out = tmp_path / backend
+        assert main([*arguments, "--backend", backend, "--out", str(out)]) == 0
+        assert "2 cells run, 0 finished before" in capsys.readouterr().err
+        rows = [
+            {
+                k: v
+                for k, v in row.items()
+                if not any(part.startswith(TIMING) for part in k.split("."))
+            }
+            for row in read_table(out)
+        ]
+        tables = {name: (out / name).read_text() for name in ("cells.csv", "table.csv", "runs.csv")}
+        outputs[backend] = (rows, tables)
+    assert [(row["terrain"], row["apex"], row["seed"]) for row in outputs["ray"][0]] == [
+        ("mattress", 1.3, 0),
+        ("mattress", 1.3, 1),
+    ]
+    assert all(row["status"] == "ok" for row in outputs["ray"][0])
+    assert outputs["ray"][0][0]["damp/dapc.height_rmse_m"] > 0
+    assert (
+        outputs["ray"][0][0]["damp/dapc.height_rmse_m"]
+        != outputs["ray"][0][1]["damp/dapc.height_rmse_m"]
+    )
+    assert json.dumps(outputs["ray"][0], sort_keys=True) == json.dumps(
+        outputs["serial"][0], sort_keys=True
+    )
+    assert outputs["ray"][1] == outputs["serial"][1]
+    table = (tmp_path / "ray" / "table.md").read_text()
+    assert "| mattress | 1.3 |" in table and "nan" not in table
+    assert main([*arguments, "--backend", "serial", "--out", str(tmp_path / "ray")]) == 0
+    assert "0 cells run, 2 finished before" in capsys.readouterr().err

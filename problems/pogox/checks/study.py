@@ -5,8 +5,8 @@ closed loops run (``pogox run`` with ``--noise --seed SEED`` and every other
 option at its default, the MHE estimator): the data-augmented pipeline
 (the DAMP plan tracked by dapc), the conventional pipeline (the
 spring-damper plan tracked by sd-mpc) and sd-mpc on the DAMP plan, so that
-dapc and sd-mpc are also compared on the same plan. :func:`study_cell` is a
-plain function of the cell, for a sweep engine to call.
+dapc and sd-mpc are also compared on the same plan. The cell is a plain
+function (:func:`~problems.pogox.commands.study.study_cell`), run on the sweep engine.
 
 Each run is cut into hops at the wraps of its plan clock (the first hop,
 from rest, is left out). Per hop: the squared height errors (stance and

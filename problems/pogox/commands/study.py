@@ -1,20 +1,31 @@
 """``hybrid-deepc pogox study``: the evidence table over terrains, apexes and noise seeds.
 
-Cells one after another (:func:`study_cell` is the plain function a sweep
-engine can call); see :mod:`problems.pogox.checks.study` for what is measured.
-Outputs in ``--out`` (default ``runs/pogox-study``): ``cells.csv`` (every
-cell, comparison and metric), ``table.csv`` and ``table.md`` (seeds pooled
-per terrain and apex), ``ratios.png`` (a heatmap of the pooled ratios) and
-``runs.csv`` (each run's own metrics: fell, fallbacks, ...) and
-``ground_law.csv`` (per terrain and apex, how far the leg force in the runs'
-contacts is from an affine law: :mod:`problems.pogox.checks.ground_law`). Each cell's
-folder ``logs/<terrain>-<apex>-<seed>`` keeps its runs' logs and the saved
-cell (:func:`~problems.pogox.checks.study.save_cell`); with ``--reuse`` a
-cell saved there with the same cycles is read back instead of run again, so
-that a study cut short goes on where it stopped and a table over more cells
-reuses the cells already run. A saved cell does not know the code that ran
-it: after a change to the controllers, the plans or the plant, study into a
-new ``--out`` (or drop ``--reuse``).
+The cells (a terrain, an apex and a noise seed each: :func:`study_cell`) run
+on the sweep engine (:func:`hybrid_deepc.sweep.engine.run_sweep`), serially by
+default (``--backend serial``, as one process) or on Ray (``--backend ray``
+with ``--num-cpus`` and ``--address``, as ``hybrid-deepc sweep``); the shared
+work, a terrain's dataset and the DAMP and spring-damper plans of each
+terrain and apex, is made once before the cells. See
+:mod:`problems.pogox.checks.study` for what is measured.
+
+``--out`` (default ``runs/pogox-study``) is the sweep's results folder
+(``sweep.json``, ``rows/``, ``results.parquet`` and ``results.csv``: one row
+per cell with its runs' own metrics) and holds the study's outputs:
+``cells.csv`` (every cell, comparison and metric), ``table.csv`` and
+``table.md`` (seeds pooled per terrain and apex), ``ratios.png`` (a heatmap
+of the pooled ratios), ``runs.csv`` (each run's own metrics: fell,
+fallbacks, ...) and ``ground_law.csv`` (per terrain and apex, how far the leg
+force in the runs' contacts is from an affine law:
+:mod:`problems.pogox.checks.ground_law`). Each cell's folder
+``cells/<key>`` keeps its runs' logs and the saved cell
+(:func:`~problems.pogox.checks.study.save_cell`), read back for the tables.
+
+Resumable as any sweep: the same command into the same ``--out`` runs only
+the cells without a finished row (a study cut short goes on where it stopped,
+a table over more seeds runs only the new cells), ``--force`` runs them all
+again. A finished cell does not know the code that ran it: after a change to
+the controllers, the plans or the plant, study into a new ``--out`` or with
+``--force``.
 """
 
 from __future__ import annotations
@@ -22,10 +33,17 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from hybrid_deepc.sweep.backends import make_backend
+from hybrid_deepc.sweep.cells import CellCommand
+from hybrid_deepc.sweep.engine import SweepOutcome, run_sweep
+from hybrid_deepc.sweep.grid import Cell, SweepSpec
+from hybrid_deepc.sweep.shared import SharedWork
+from hybrid_deepc.sweep.store import ResultStore
 from problems.pogox.checks.ground_law import ground_law
 from problems.pogox.checks.study import (
     RUNS,
@@ -40,7 +58,8 @@ from problems.pogox.checks.study import (
 from problems.pogox.commands import run as run_command
 from problems.pogox.control.recorder import read_log
 from problems.pogox.robot.params import SimulationParams
-from problems.pogox.types import Record
+from problems.pogox.sweep import run_shared
+from problems.pogox.types import PogoXError, Record
 
 TERRAINS = ("mattress", "air-mattress", "flex")
 APEXES = (1.0, 1.3, 1.6)
@@ -73,51 +92,123 @@ def verdict(row: Record, bound: float) -> str:
     return "no" if float(row["ratio_low"]) > bound else "open"
 
 
-def cell_name(terrain: str, apex: float, seed: int) -> str:
-    """The folder of a cell's logs and saved results, e.g. ``mattress-1.30-0``."""
-    return f"{terrain}-{apex:.2f}-{seed}"
+#: The words of a study cell's command (the sweep's command; not a command of the CLI).
+CELL_WORDS = ("pogox", "study")
+#: A study cell as the sweep engine runs it (:func:`sweep_cell`, :func:`sweep_shared`).
+STUDY_CELL = CellCommand("problems.pogox.commands.study", "sweep_cell", "sweep_shared", "pogox")
 
 
 def study_cell(
     terrain: str,
     apex: float,
     seed: int,
-    cycles: int = 10,
-    out: Path | None = None,
-    reuse: bool = False,
+    cycles: int,
+    folder: Path,
+    data: str | None = None,
+    plan: str | None = None,
 ) -> tuple[dict[tuple[str, str], Hops], list[Record]]:
     """The three runs of one cell: their hops and their own metrics.
 
-    Every option but the terrain, apex, noise seed and cycles is at ``pogox
-    compare``'s default (MHE, sensor noise on); the dataset and the plans are
-    collected and planned when not cached. The cell is saved in its folder
-    under ``out``; with ``reuse`` a cell saved there for the same settings is
-    read back instead of run.
+    Every option but the terrain, apex, noise seed and cycles (and the
+    dataset and plan folders, when given) is at ``pogox compare``'s default
+    (MHE, sensor noise on); the dataset and the plans are collected and
+    planned when not cached. The runs' logs and the cell
+    (:func:`~problems.pogox.checks.study.save_cell`) are saved in ``folder``.
     """
-    out = out or Path("runs") / "pogox-study" / "logs"
-    folder = out / cell_name(terrain, apex, seed)
-    settings: dict[str, object] = {"terrain": terrain, "apex": apex, "seed": seed, "cycles": cycles}
-    saved = load_cell(folder, settings) if reuse else None
-    if saved is not None:
-        return saved
     parser = argparse.ArgumentParser()
     run_command.register_compare(parser.add_subparsers())
-    arguments = ["compare", "--terrain", terrain, "--apex", str(apex), "--noise"]
-    arguments += ["--seed", str(seed), "--cycles", str(cycles), "--json", "--out", str(folder)]
-    args = parser.parse_args(arguments)
+    options = compare_options(terrain, apex, seed, cycles, data, plan)
+    args = parser.parse_args(["compare", *options, "--json", "--out", str(folder)])
     references, models, folder = run_command.prepare(args)
     dt = SimulationParams().dt
     hops, reports = {}, []
-    for plan, controller in RUNS:
-        reference = references[plan]
-        result = run_command.run_one(controller, args, reference, models, folder, plan)
-        hops[(plan, controller)] = split_hops(result.samples, apex, reference.touchdown_time, dt)
+    for plan_name, controller in RUNS:
+        reference = references[plan_name]
+        result = run_command.run_one(controller, args, reference, models, folder, plan_name)
+        hops[(plan_name, controller)] = split_hops(
+            result.samples, apex, reference.touchdown_time, dt
+        )
         reports.append(
             {"terrain": terrain, "apex": apex, "seed": seed}
             | {k: v for k, v in run_command.summary(result).items() if k != "solve_ms"}
         )
-    save_cell(folder, settings, hops, reports)
+    save_cell(folder, cell_settings(terrain, apex, seed, cycles), hops, reports)
     return hops, reports
+
+
+def cell_settings(terrain: str, apex: float, seed: int, cycles: int) -> dict[str, object]:
+    """What a saved cell is checked against when it is read back."""
+    return {"terrain": terrain, "apex": apex, "seed": seed, "cycles": cycles}
+
+
+def compare_options(
+    terrain: str, apex: float, seed: int, cycles: int, data: str | None, plan: str | None
+) -> list[str]:
+    """The ``pogox compare`` (and ``pogox run``) options of a cell's runs."""
+    options = ["--terrain", terrain, "--apex", str(apex), "--noise", "--seed", str(seed)]
+    options += ["--cycles", str(cycles)]
+    options += ["--data", data] if data else []
+    return options + (["--plan", plan] if plan else [])
+
+
+def cell_parser() -> argparse.ArgumentParser:
+    """The options of one study cell (the words after :data:`CELL_WORDS`)."""
+    parser = argparse.ArgumentParser(prog="hybrid-deepc pogox study (cell)")
+    parser.add_argument("--terrain", required=True, choices=TERRAINS)
+    parser.add_argument("--apex", type=float, required=True)
+    parser.add_argument("--seed", type=int, required=True)
+    parser.add_argument("--cycles", type=int, required=True)
+    parser.add_argument("--data")
+    parser.add_argument("--plan")
+    parser.add_argument("--out", type=Path, required=True, help="the cell's own folder")
+    return parser
+
+
+def sweep_cell(options: Sequence[str]) -> dict[str, object]:
+    """One study cell as a sweep runs it: each run's own metrics, by ``plan/controller``."""
+    args = cell_parser().parse_args(options)
+    _, reports = study_cell(
+        args.terrain, args.apex, args.seed, args.cycles, args.out, args.data, args.plan
+    )
+    axes = ("terrain", "apex", "seed")
+    return {
+        f"{report['plan']}/{report['controller']}": {
+            k: v for k, v in report.items() if k not in axes
+        }
+        for report in reports
+    }
+
+
+def sweep_shared(options: Sequence[str]) -> list[SharedWork]:
+    """What a study cell needs made first: those of a ``pogox run`` on its terrain and apex."""
+    args = cell_parser().parse_args([*options, "--out", "."])
+    return run_shared(
+        compare_options(args.terrain, args.apex, args.seed, args.cycles, args.data, args.plan)
+    )
+
+
+def study_spec(args: argparse.Namespace) -> SweepSpec:
+    """The study as a sweep: terrain x apex x seed (terrain slowest, seed fastest).
+
+    Raises
+    ------
+    PogoXError
+        For ``--data`` with several terrains, or ``--plan`` with several
+        terrains or apexes (one folder cannot hold them).
+    """
+    if args.data and len(args.terrains) > 1:
+        raise PogoXError(f"--data is one terrain's dataset: got terrains {args.terrains}")
+    if args.plan and len(args.terrains) * len(args.apexes) > 1:
+        raise PogoXError("--plan holds the plans of one terrain and one apex")
+    command = [*CELL_WORDS, "--cycles", str(args.cycles)]
+    command += ["--data", str(Path(args.data).resolve())] if args.data else []
+    command += ["--plan", str(Path(args.plan).resolve())] if args.plan else []
+    axes = {
+        "terrain": tuple(args.terrains),
+        "apex": tuple(str(float(apex)) for apex in args.apexes),
+        "seed": tuple(str(seed) for seed in args.seeds),
+    }
+    return SweepSpec(tuple(command), axes)
 
 
 def markdown(rows: list[Record], reports: list[Record]) -> str:
@@ -174,10 +265,61 @@ def heatmap(rows: list[Record], path: Path) -> None:
     plt.close(figure)
 
 
+def run_cells(args: argparse.Namespace, spec: SweepSpec) -> SweepOutcome:
+    """The study's cells on the sweep engine, on the backend of ``args``."""
+    backend = make_backend(args.backend, args.address, args.num_cpus, args.ray_temp_dir)
+    try:
+        return run_sweep(
+            spec,
+            args.out,
+            backend,
+            args.force,
+            progress=not args.no_progress,
+            commands={".".join(CELL_WORDS): STUDY_CELL},
+        )
+    finally:
+        backend.close()
+
+
 def run(args: argparse.Namespace) -> int:
-    """Handler of ``pogox study``."""
+    """Handler of ``pogox study``: the cells on the sweep engine, then the tables.
+
+    Exit status 0, 1 when some cell is an error row (its terrain and apex are
+    left out of the tables), 130 after Ctrl-C (the tables of the cells
+    finished; the same command finishes the study).
+    """
+    spec = study_spec(args)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        outcome = run_cells(args, spec)
+    except KeyboardInterrupt:
+        outcome = None
+    else:
+        print(
+            f"study: {outcome.ran} cells run, {outcome.skipped} finished before "
+            f"({outcome.wall_s:.1f} s on the {args.backend} backend)",
+            file=sys.stderr,
+        )
+    finished = {row["cell"] for row in ResultStore(out).rows().values() if row["status"] == "ok"}
+    tabulate(args, spec.cells(), ResultStore(out), finished)
+    if outcome is None or outcome.interrupted:
+        print("interrupted: rerun the same command to finish the study", file=sys.stderr)
+        return 130
+    for error in outcome.errors:
+        print(f"error row {error}", file=sys.stderr)
+    return 1 if outcome.errors else 0
+
+
+def tabulate(
+    args: argparse.Namespace, cells: list[Cell], store: ResultStore, finished: set[str]
+) -> None:
+    """The tables and plots of the study over the terrains and apexes whose cells all finished.
+
+    Cells are read back in the sweep's order (terrain, apex, seed), so the
+    bootstrap draws, and the tables, do not depend on the backend or on the
+    order the cells finished in.
+    """
+    out = Path(args.out)
     rng = np.random.default_rng(args.bootstrap_seed)
     cell_rows: list[Record] = []
     pooled_rows: list[Record] = []
@@ -185,40 +327,46 @@ def run(args: argparse.Namespace) -> int:
     law_rows: list[Record] = []
     for terrain in args.terrains:
         for apex in args.apexes:
+            group = [c for c in cells if (c.axes["terrain"], c.axes["apex"]) == (terrain, apex)]
+            loaded = [
+                load_cell(store.cell_folder(cell), cell_settings(terrain, apex, seed, args.cycles))
+                for cell, seed in zip(group, args.seeds, strict=True)
+                if cell.key in finished
+            ]
+            saved = [cell for cell in loaded if cell is not None]
+            if len(saved) < len(group):
+                print(f"{terrain} {apex} m: not every cell finished; left out", file=sys.stderr)
+                continue
             seeds: list[dict[tuple[str, str], Hops]] = []
-            for seed in args.seeds:
-                hops, cell_reports = study_cell(
-                    terrain, apex, seed, args.cycles, out / "logs", args.reuse
-                )
+            for seed, (hops, cell_reports) in zip(args.seeds, saved, strict=True):
                 seeds.append(hops)
                 reports += cell_reports
                 cell = {"terrain": terrain, "apex": apex, "seed": seed}
                 cell_rows += comparison_rows(cell, hops, rng)
-                write_csv(cell_rows, out / "cells.csv")
-                write_csv(reports, out / "runs.csv")
                 print(json.dumps({"cell": cell, "runs": cell_reports}), flush=True)
             pooled = {key: merge([s[key] for s in seeds]) for key in RUNS}
             pooled_rows += comparison_rows({"terrain": terrain, "apex": apex}, pooled, rng)
-            write_csv(pooled_rows, out / "table.csv")
-            (out / "table.md").write_text(markdown(pooled_rows, reports) + "\n")
-            heatmap(pooled_rows, out / "ratios.png")
             logs = [
                 read_log(path)
-                for seed in args.seeds
-                for path in sorted(
-                    (out / "logs" / cell_name(terrain, apex, seed)).glob("*_log.csv")
-                )
+                for cell in group
+                for path in sorted(store.cell_folder(cell).glob("*_log.csv"))
             ]
             if logs:
                 law_rows.append({"terrain": terrain, "apex": apex} | ground_law(logs))
-                write_csv(law_rows, out / "ground_law.csv")
             else:
                 print(
                     f"no run logs of {terrain} {apex} m: left out of ground_law.csv",
                     file=sys.stderr,
                 )
-    print(markdown(pooled_rows, reports))
-    return 0
+    if cell_rows:
+        write_csv(cell_rows, out / "cells.csv")
+        write_csv(reports, out / "runs.csv")
+        write_csv(pooled_rows, out / "table.csv")
+        (out / "table.md").write_text(markdown(pooled_rows, reports) + "\n")
+        heatmap(pooled_rows, out / "ratios.png")
+        print(markdown(pooled_rows, reports))
+    if law_rows:
+        write_csv(law_rows, out / "ground_law.csv")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -232,9 +380,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--cycles", type=int, default=10, help="plan periods per run")
     parser.add_argument("--bootstrap-seed", type=int, default=0)
     parser.add_argument("--out", default="runs/pogox-study", help="output folder")
+    parser.add_argument("--data", help="the dataset folder (one terrain; default its cache)")
+    parser.add_argument("--plan", help="the plan folder (one terrain, one apex; default its cache)")
     parser.add_argument(
-        "--reuse",
-        action="store_true",
-        help="read back the cells saved in --out for the same cycles instead of running them",
+        "--backend",
+        choices=("serial", "ray"),
+        default="serial",
+        help="where the cells run: this process (default) or Ray",
     )
+    parser.add_argument("--num-cpus", type=int, help="CPUs of the local Ray (default all cores)")
+    parser.add_argument(
+        "--address", help="join a running Ray cluster: auto, or ray://host:port (default: local)"
+    )
+    parser.add_argument(
+        "--ray-temp-dir", type=Path, help="session folder of the local Ray (a short path)"
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="run the cells finished in --out again"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(handler=run)
