@@ -290,10 +290,11 @@ def run(args: argparse.Namespace) -> int:
     """
     spec = study_spec(args)
     out = Path(args.out)
+    outcome: SweepOutcome | None = None
     try:
         outcome = run_cells(args, spec)
     except KeyboardInterrupt:
-        outcome = None
+        pass
     else:
         print(
             f"study: {outcome.ran} cells run, {outcome.skipped} finished before "
