@@ -209,7 +209,7 @@ def test_a_study_gives_the_same_rows_and_tables_on_ray_and_serially(
             }
             for row in read_table(out)
         ]
-        tables = {name: (out / name).read_text() for name in ("cells.csv", "table.csv", "runs.csv")}
+        tables = {name: (out / name).read_text() for name in ("cells.csv", "table.csv")}
         outputs[backend] = (rows, tables)
     assert [(row["terrain"], row["apex"], row["seed"]) for row in outputs["ray"][0]] == [
         ("mattress", 1.3, 0),

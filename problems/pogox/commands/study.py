@@ -58,7 +58,6 @@ from problems.pogox.checks.study import (
 from problems.pogox.commands import run as run_command
 from problems.pogox.control.recorder import read_log
 from problems.pogox.robot.params import SimulationParams
-from problems.pogox.sweep import run_shared
 from problems.pogox.types import PogoXError, Record
 
 TERRAINS = ("mattress", "air-mattress", "flex")
@@ -181,6 +180,8 @@ def sweep_cell(options: Sequence[str]) -> dict[str, object]:
 
 def sweep_shared(options: Sequence[str]) -> list[SharedWork]:
     """What a study cell needs made first: those of a ``pogox run`` on its terrain and apex."""
+    from problems.pogox.sweep import run_shared  # it imports this package's commands
+
     args = cell_parser().parse_args([*options, "--out", "."])
     return run_shared(
         compare_options(args.terrain, args.apex, args.seed, args.cycles, args.data, args.plan)
