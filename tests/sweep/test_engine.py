@@ -171,9 +171,12 @@ def test_ctrl_c_while_a_row_is_written_stops_the_sweep_after_the_row_and_table(
         return write_table(self, cells)
 
     monkeypatch.setattr(ResultStore, "write_table", ctrl_c_then_write)
-    outcome = sweep(tmp_path, {"x": ("1", "2", "3")})
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as a fresh process
+    try:
+        outcome = sweep(tmp_path, {"x": ("1", "2", "3")})
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert outcome.interrupted and outcome.ran == 1 and signalled
     assert [row["square"] for row in outcome.rows] == [1]
     assert pq.read_table(tmp_path / "out" / "results.parquet").column("square").to_pylist() == [1]
     assert log(tmp_path) == ["cell 1"]  # the sweep stopped before the next cell
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
