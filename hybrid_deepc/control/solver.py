@@ -522,8 +522,12 @@ class MPCSolver:
         (:meth:`QPBackend.update_matrix <hybrid_deepc.backends.QPBackend.update_matrix>`:
         OSQP and PIQP in place, the others set up again) and each kept
         schedule a new plan from its new vector map. Condensed form: each kept
-        (prepared or seen) schedule is condensed again and a new backend set
-        up on it before the call returns; with ``new_schedules="background"``
+        (prepared or seen) schedule is condensed again, by the rank-``r``
+        correction of its first condensation
+        (:meth:`Condenser.recondense <hybrid_deepc.compile.condensed.Condenser.recondense>`),
+        and a new backend set up like its old one
+        (:meth:`QPBackend.setup_like <hybrid_deepc.backends.QPBackend.setup_like>`)
+        before the call returns; with ``new_schedules="background"``
         the call returns once the shared sparse stand-in has the new ``A``,
         and the worker thread condenses every kept or pending schedule again
         while the solves of those schedules run on the sparse form (as for a
@@ -568,9 +572,8 @@ class MPCSolver:
         if condenser is not None and not self._background:
             for codes, entry in self._cache.items():
                 kept = entry.backend if self._given_instance else None
-                condensed.append(
-                    (codes, self._condensed_entry(codes, self.theta, 0, False, condenser, kept))
-                )
+                updated = self._condensed_entry(codes, self.theta, 0, False, condenser, kept, entry)
+                condensed.append((codes, updated))
         if self._sparse_backend is not None:  # in place: after everything else that may raise
             recent = self._sparse_entries.items() or self._cache.items()
             vector_map = compiled.vector_map(recent[-1][0])
@@ -580,13 +583,21 @@ class MPCSolver:
         for codes, entry in condensed:
             self._cache.store(codes, replace(entry, key=self._next_key()))
         if self._background:  # the sparse stand-in serves them until condensed again
+            # each schedule's entry of the old QP, if made: condensed again from its basis
+            previous = {
+                key: future.result()
+                for key, future in self._pending.items()
+                if future.done() and not future.cancelled() and future.exception() is None
+            }
             for future in self._pending.values():
                 future.cancel()
-            stale += [codes for codes, _ in self._cache.items()]
+            kept_entries = self._cache.items()
+            stale += [codes for codes, _ in kept_entries]
+            previous |= {codes.tobytes(): entry for codes, entry in kept_entries}
             self._pending.clear()
             self._cache.clear()
             for codes in stale:
-                self._condense_in_background(codes)
+                self._condense_in_background(codes, previous.get(codes.tobytes()))
             if stale and self._sparse_backend is None:  # set up now, not in a control step
                 self._sparse_entries.store(stale[-1], self._sparse_entry(stale[-1]))
         sparse_caches = [self._sparse_entries] + ([self._cache] if self.form == "sparse" else [])
@@ -740,8 +751,11 @@ class MPCSolver:
             entry = self._sparse_entries.store(codes.copy(), self._sparse_entry(codes))
         return entry
 
-    def _condense_in_background(self, codes: IntArray) -> None:
-        """Queue ``codes`` for the worker thread (condensed on the current parameter values)."""
+    def _condense_in_background(self, codes: IntArray, previous: _Scheduled | None = None) -> None:
+        """Queue ``codes`` for the worker thread (condensed on the current parameter values).
+
+        ``previous``: its entry before a predictor update (see :meth:`_condensed_entry`).
+        """
         if self._worker is None:
             self._worker = ThreadPoolExecutor(1, thread_name_prefix="condense")
         condenser = self._checked_condenser()
@@ -752,6 +766,8 @@ class MPCSolver:
             self._next_key(),
             False,
             condenser,
+            None,
+            previous,
         )
 
     def _scheduled(self, codes: IntArray) -> _Scheduled:
@@ -802,19 +818,32 @@ class MPCSolver:
         reuse: bool,
         condenser: Condenser | None = None,
         backend: QPBackend | None = None,
+        previous: _Scheduled | None = None,
     ) -> _Scheduled:
         """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
 
         ``reuse``: take the kept backend instance if there is one (not from a
         worker thread, which only makes new ones). ``condenser``: another
         QP's (default: this solver's). ``backend``: set this one up again.
+        ``previous``: the schedule's entry before a predictor update (its
+        condensation made again from its basis, :meth:`Condenser.recondense
+        <hybrid_deepc.compile.condensed.Condenser.recondense>`, and a new
+        backend set up like its backend, :meth:`QPBackend.setup_like
+        <hybrid_deepc.backends.QPBackend.setup_like>`).
         """
-        condensed = (condenser or self._checked_condenser()).condense(codes)
+        condenser = condenser or self._checked_condenser()
+        if previous is None or previous.condensed is None:
+            condensed = condenser.condense(codes)
+        else:
+            condensed = condenser.recondense(previous.condensed, codes)
         vector_map = condensed.vector_map
         f, lo, hi = vector_map.vectors(vector_map.products(theta))
         # H = T' P T, symmetrised, of the compiled P checked once: convex
         if backend is not None:
             backend.setup(condensed.H, f, condensed.G, lo, hi, convex=True)
+        elif previous is not None:
+            backend = make_backend(self._solver_name, **self._settings)
+            backend.setup_like(previous.backend, condensed.H, f, condensed.G, lo, hi)
         elif reuse:
             backend = self._set_up(condensed.H, f, condensed.G, lo, hi, convex=True)
         else:
