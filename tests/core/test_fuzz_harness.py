@@ -16,7 +16,8 @@ import pytest
 from tests import fuzz
 from tests.core import fuzz_cases
 from tests.differential import reference as ref
-from tests.differential.judge import NATIVE, Backend, Outcome, Verdict, run_spec
+from tests.differential.judge import NATIVE, Backend, Outcome, Verdict, judge, run_spec
+from tests.differential.library import LibraryResult
 from tests.differential.spec import ProblemSpec
 
 #: The stand-in judge's failure: horizons from this one on.
@@ -68,3 +69,20 @@ def test_a_reference_point_that_breaks_the_dynamics_is_no_reference() -> None:
     assert not references[1].feasible and not references[1].infeasible
     outcome = run_spec(spec, NATIVE)
     assert outcome.skipped and not outcome.verdicts
+
+
+def test_an_uncertified_infeasibility_verdict_is_a_documented_limit_and_nothing_else_is() -> None:
+    """PIQP said ``primal_infeasible`` on a feasible condensed DeePC draw whose optimum is 8.3e7;
+    its Farkas vector failed the library's check, so the status is ``numerical_error`` with the
+    solver's verdict in ``info["reported"]`` (docs/backends.rst): the judge counts that as a
+    limit. Was: ``unexpected_status``. A ``numerical_error`` without that verdict still is one."""
+    piqp = next(backend for backend in NATIVE if backend.name == "piqp")
+    feasible = ref.Reference(None, {}, "optimal", 8.25e7)  # type: ignore[arg-type]
+    uncertified = LibraryResult("numerical_error", float("nan"), None, "primal_infeasible")
+    assert judge(piqp, uncertified, feasible) == (
+        "limit",
+        "numerical_error: uncertified primal_infeasible",
+    )
+    assert judge(piqp, LibraryResult("numerical_error", float("nan"), None), feasible)[0] == (
+        "unexpected_status"
+    )

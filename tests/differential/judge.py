@@ -33,7 +33,11 @@ Verdicts (those in :data:`FAILURES` make a test or a fuzz run fail; ``agree``,
     (:attr:`Backend.interior_point`) on a draw whose optimal set is
     unbounded (:func:`tests.differential.limits.optimal_set_ray` finds a
     ray of it in the schedule's compiled QP): the central path has no limit
-    (docs/backends.rst), detail ``"<status>: unbounded optimal set"``.
+    (docs/backends.rst), detail ``"<status>: unbounded optimal set"``. And:
+    ``numerical_error`` where the solver said infeasible and the library's
+    check of its certificate failed (docs/backends.rst: solvers' own tests
+    fire on feasible problems whose points are large), detail
+    ``"numerical_error: uncertified <verdict>"``.
 ``infeasible``
     Not solved with a failure status on a draw the reference finds infeasible.
 ``false_infeasible``
@@ -250,6 +254,8 @@ def judge(backend: Backend, result: LibraryResult, reference: ref.Reference) -> 
             return "infeasible", result.status
         if result.status in backend.limits:
             return "limit", result.status
+        if result.status == "numerical_error" and result.reported in INFEASIBLE_STATUSES:
+            return "limit", f"numerical_error: uncertified {result.reported}"
         if result.status in INFEASIBLE_STATUSES:
             return (
                 "false_infeasible",

@@ -112,6 +112,8 @@ class LibraryResult:
     status: str
     objective: float
     values: dict[str, np.ndarray] | None
+    #: The solver's own verdict where the library turned it down (``info["reported"]``).
+    reported: str | None = None
 
 
 def solve_all(
@@ -134,6 +136,7 @@ def solve_all(
                 solution.status.value,
                 float(solution.objective),
                 {name: np.array(value) for name, value in values.items()} if values else None,
+                solution.raw.info.get("reported"),
             )
         )
     return results
