@@ -9,7 +9,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from hybrid_deepc.backends import (
@@ -33,6 +33,11 @@ TIGHT = {
     "qpsolvers:scs": {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iters": 200_000},
 }
 BACKENDS = list(TIGHT)
+#: OSQP's ADMM may stall on a draw (an answer it does not claim): its documented limits.
+ADMM, ADMM_LIMITS = (
+    {"osqp", "cvxpy:OSQP"},
+    {SolveStatus.MAX_ITERATIONS, SolveStatus.SOLVED_INACCURATE},
+)
 # Backends that certify infeasibility; qpsolvers only says "not found".
 CERTIFYING = ["osqp", "clarabel", "piqp", "daqp", "cvxpy", "cvxpy:OSQP"]
 #: Backends whose solver passes an infeasibility certificate on (checked by the backend).
@@ -151,6 +156,7 @@ def solved_by(name: str, qp: QP) -> tuple[QPBackend, object]:
     m=st.integers(0, 18),
     seed=st.integers(0, 2**32 - 1),
 )
+@example(n=2, m=5, seed=583028245)  # OSQP stalls (ADMM_LIMITS); every other backend matches
 def test_every_backend_matches_reference(n: int, m: int, seed: int) -> None:
     qp = random_qp(n, m, seed)
     expected = reference(qp)
@@ -159,6 +165,8 @@ def test_every_backend_matches_reference(n: int, m: int, seed: int) -> None:
         if unconstrained and name == "qpsolvers:scs":
             continue  # qpsolvers solves it by LSQR itself, with an absolute 1e-8 residual check
         backend, solution = solved_by(name, qp)
+        if name in ADMM and solution.status in ADMM_LIMITS:
+            continue
         assert_matches(backend, qp, solution, expected)
 
 
