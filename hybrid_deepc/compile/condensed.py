@@ -50,6 +50,7 @@ computed per distinct schedule and cached.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -374,6 +375,7 @@ class Condenser:
         self.qp = qp
         self.A = qp.A.toarray()
         self.P = qp.P.toarray()
+        self.P_sparse = sp.csr_matrix(qp.P)
         self.Q_theta = qp.Q_theta.toarray()
         self.L_theta = qp.L_theta.toarray()
         self.U_theta = qp.U_theta.toarray()
@@ -430,20 +432,21 @@ class Condenser:
         )
         return _Elimination(Q[:, rank:], offset[:, 0], offset[:, 1:], rank < rows.size, "nullspace")
 
-    def _well_conditioned(self, T: FloatArray) -> bool:
+    def _well_conditioned(self, T: FloatArray) -> NDArray[np.bool_]:
         """Whether the input elimination's ``T`` has ``cond(T) <= ELIMINATION_MAX_COND``.
 
         ``cond(T)^2 = cond(T'T)``, ``T'T = I + B'B``: eigenvalues of a small
         matrix, no SVD; ``T`` in the signals' units, ``B = D_basic B_hat
-        D_inputs^-1`` (see the module docstring).
+        D_inputs^-1`` (see the module docstring). ``T`` of shape ``(n, k)``
+        or a stack ``(s, n, k)``: a bool or one per matrix of the stack.
         """
-        B = T[self.basic] * self.unit_ratio
+        B = T[..., self.basic, :] * self.unit_ratio
         with np.errstate(over="ignore", invalid="ignore"):
-            gram = np.eye(B.shape[1]) + B.T @ B
-        if not np.isfinite(gram).all():  # entries beyond 1e154: as ill-conditioned as can be
-            return False
-        eigenvalues = np.linalg.eigvalsh(gram)
-        return bool(eigenvalues[-1] <= ELIMINATION_MAX_COND**2 * eigenvalues[0])
+            gram = np.eye(B.shape[-1]) + B.swapaxes(-1, -2) @ B
+        # entries beyond 1e154: as ill-conditioned as can be
+        finite = np.isfinite(gram).all(axis=(-2, -1))
+        eigenvalues = np.linalg.eigvalsh(np.where(finite[..., None, None], gram, 1.0))
+        return finite & (eigenvalues[..., -1] <= ELIMINATION_MAX_COND**2 * eigenvalues[..., 0])
 
     def _rows(self, codes: IntArray) -> tuple[IntArray, IntArray]:
         """The active equality rows and bounded active inequality rows under ``codes``."""
@@ -554,75 +557,136 @@ class Condenser:
         the schedule is condensed from scratch (:meth:`condense`) instead
         when there is none, when the correction overflows, or when the new
         elimination would not keep the inputs: ``C`` with a reciprocal
-        condition below :data:`ELIMINATION_MIN_RCOND` or a new ``T``
+        condition (1-norm) below :data:`ELIMINATION_MIN_RCOND` or a new ``T``
         conditioned worse than :data:`ELIMINATION_MAX_COND`. The result is
         the elimination through the new equalities, as :meth:`condense`
         would make it, to rounding; ``H`` is ``T' P T`` of the new ``T``, as
-        there (positive semi-definite with ``P``).
+        there (positive semi-definite with ``P``). :meth:`recondense_all`
+        with one schedule.
         """
-        basis = condensed.basis
-        if basis is None and condensed.basis_source is not None:
-            basis = condensed.basis = self._basis(condensed, condensed.basis_source)
-            condensed.basis_source = None
-        if basis is None:
-            return self.condense(codes)
-        qp, rows, k = self.qp, basis.rows, condensed.n
-        a = self.A[np.ix_(rows, basis.columns)]
-        target = np.hstack([np.zeros((rows.size, k)), qp.l0[rows, None], self.L_theta[rows]])
-        C = a @ basis.Z[basis.columns]
-        lu = scipy.linalg.lu_factor(C, check_finite=False)
-        norm = np.abs(C).sum(axis=0).max()
-        rcond = scipy.linalg.lapack.dgecon(lu[0], norm, norm="1")[0] if norm > 0 else 0.0
-        if not rcond >= ELIMINATION_MIN_RCOND:
-            return self.condense(codes)
-        with np.errstate(over="ignore", invalid="ignore"):
-            W = scipy.linalg.lu_solve(lu, target - a @ basis.Y, check_finite=False)
-        W_T, w_t, W_theta = W[:, :k], W[:, k], W[:, k + 1 :]
-        Z = basis.Z
-        T = basis.T + Z @ W_T
-        if not (np.isfinite(W).all() and self._well_conditioned(T)):
-            return self.condense(codes)
-        # H as condense() makes it (T' P T symmetrised: PSD as P, to rounding), not low-rank
-        H = T.T @ (self.P @ T)
-        H = 0.5 * (H + H.T)
-        G = basis.G + basis.AZ @ W_T
-        t0 = basis.t0 + Z @ w_t
-        norms = np.linalg.norm(G, axis=1) if G.size else np.zeros(0)
-        fixed = norms <= FIXED_ROW_RTOL * max(norms.max(initial=0.0), 1.0)
-        f_quadratic = W_T.T @ (basis.g + basis.ZPZ @ w_t)
-        F_quadratic = W_T.T @ (basis.g_theta + basis.ZPZ @ W_theta)
-        if basis.U is not None and basis.U_base is not None and np.array_equal(fixed, basis.fixed):
-            # the same rows: the compact map changes in place of its rows (class docstring)
-            vector_map = condensed.vector_map
-            matrix = basis.U @ W_theta
-            matrix += basis.matrix
-            matrix[basis.f_rows] += F_quadratic
-            base = basis.U_base @ w_t
-            base += basis.vector_base
-            base[:k] += f_quadratic
-            return replace(
-                condensed,
-                H=H,
-                G=G[~fixed],
-                T=T,
-                t0=t0,
-                equality_A=self.A[condensed.equality_rows],
-                vector_map=replace(vector_map, matrix=matrix, base=base),
+        return self.recondense_all([(condensed, codes)])[0]
+
+    @single_blas_thread()
+    def recondense_all(
+        self, schedules: Sequence[tuple[CondensedQP, IntArray]]
+    ) -> list[CondensedQP]:
+        """:meth:`recondense` of each ``(condensed, codes)``, the corrections made together.
+
+        Schedules whose bases have the same data rows, pattern columns and
+        shapes (those of one problem, usually all) are corrected as one
+        stack: each product, factorisation and eigenvalue problem of the
+        correction is one batched call over the stack instead of one small
+        call per schedule. Each result is the one :meth:`recondense` gives
+        (the same operations on each schedule's arrays).
+        """
+        results: list[CondensedQP | None] = [None] * len(schedules)
+        groups: dict[tuple[object, ...], list[int]] = {}
+        for i, (condensed, codes) in enumerate(schedules):
+            basis = condensed.basis
+            if basis is None and condensed.basis_source is not None:
+                basis = condensed.basis = self._basis(condensed, condensed.basis_source)
+                condensed.basis_source = None
+            if basis is None:
+                results[i] = self.condense(codes)
+                continue
+            key = (
+                basis.rows.tobytes(),
+                basis.columns.tobytes(),
+                basis.Z.shape,
+                basis.G.shape,
+                None if basis.U is None or basis.U_base is None else basis.U.shape,
+                basis.vector_base.shape,
             )
-        f0 = basis.f0 + basis.TPZ @ w_t + f_quadratic
-        F_theta = basis.F_theta + basis.TPZ @ W_theta + F_quadratic
-        elimination = _Elimination(T, t0, basis.T_theta + Z @ W_theta, False, "inputs")
-        products = (
-            H,
-            f0,
-            F_theta,
-            G,
-            basis.shift0 + basis.AZ @ w_t,
-            basis.shift_theta + basis.AZ @ W_theta,
-        )
-        recondensed, _ = self._assemble(*self._rows(codes), elimination, products)
-        recondensed.basis = basis
-        return recondensed
+            groups.setdefault(key, []).append(i)
+        for members in groups.values():
+            corrected = self._corrected([schedules[i] for i in members])
+            for i, result in zip(members, corrected, strict=True):
+                results[i] = result
+        return [result for result in results if result is not None]
+
+    def _corrected(self, schedules: list[tuple[CondensedQP, IntArray]]) -> list[CondensedQP]:
+        """The rank-``r`` corrections of schedules whose bases share rows, columns and shapes."""
+        bases = [condensed.basis for condensed, _ in schedules]
+        assert all(basis is not None for basis in bases)
+        first = bases[0]
+        assert first is not None
+        qp, rows, columns, k = self.qp, first.rows, first.columns, schedules[0][0].n
+
+        def stack(name: str) -> FloatArray:
+            return np.stack([getattr(basis, name) for basis in bases])
+
+        a = self.A[np.ix_(rows, columns)]
+        target = np.hstack([np.zeros((rows.size, k)), qp.l0[rows, None], self.L_theta[rows]])
+        Z = stack("Z")
+        C = a @ Z[:, columns]
+        usable = _reciprocal_conditions(C) >= ELIMINATION_MIN_RCOND
+        W = np.zeros((len(bases), rows.size, target.shape[1]))
+        with np.errstate(over="ignore", invalid="ignore"):
+            residuals = np.stack([target - a @ basis.Y for basis in bases])
+            W[usable] = np.linalg.solve(C[usable], residuals[usable])
+        usable &= np.isfinite(W).all(axis=(1, 2))
+        W[~usable] = 0.0  # condensed from scratch below; zero keeps the products finite
+        W_T, w_t, W_theta = W[:, :, :k], W[:, :, k], W[:, :, k + 1 :]
+        W_T_t = W_T.transpose(0, 2, 1)
+        T = stack("T") + Z @ W_T
+        usable &= self._well_conditioned(T)
+        # H as condense() makes it (T' P T symmetrised: PSD as P, to rounding), not low-rank
+        n = T.shape[1]  # P T of the whole stack as one product
+        PT = (self.P_sparse @ T.transpose(1, 0, 2).reshape(n, -1)).reshape(n, len(bases), k)
+        H = T.transpose(0, 2, 1) @ PT.transpose(1, 0, 2)
+        H = 0.5 * (H + H.transpose(0, 2, 1))
+        AZ = stack("AZ")
+        G = stack("G") + AZ @ W_T
+        t0 = stack("t0") + (Z @ w_t[:, :, None])[:, :, 0]
+        ZPZ = stack("ZPZ")
+        f_quadratic = (W_T_t @ (stack("g") + (ZPZ @ w_t[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
+        F_quadratic = W_T_t @ (stack("g_theta") + ZPZ @ W_theta)
+        norms = np.linalg.norm(G, axis=2)
+        fixed = norms <= FIXED_ROW_RTOL * np.maximum(norms.max(axis=1, initial=0.0), 1.0)[:, None]
+        compact = first.U is not None and first.U_base is not None
+        if compact:  # the compact maps change in place of their rows (PredictorBasis)
+            matrices = stack("U") @ W_theta  # plus each map's matrix below
+            bases_vectors = (stack("U_base") @ w_t[:, :, None])[:, :, 0] + stack("vector_base")
+        results = []
+        for i, ((condensed, codes), basis) in enumerate(zip(schedules, bases, strict=True)):
+            assert basis is not None
+            if not usable[i]:
+                results.append(self.condense(codes))
+            elif compact and np.array_equal(fixed[i], basis.fixed):
+                matrix, base = matrices[i], bases_vectors[i]
+                matrix += basis.matrix
+                matrix[basis.f_rows] += F_quadratic[i]
+                base[:k] += f_quadratic[i]
+                vector_map = replace(condensed.vector_map, matrix=matrix, base=base)
+                results.append(
+                    replace(
+                        condensed,
+                        H=H[i],
+                        G=G[i][~fixed[i]],
+                        T=T[i],
+                        t0=t0[i],
+                        equality_A=self.A[condensed.equality_rows],
+                        vector_map=vector_map,
+                    )
+                )
+            else:
+                f0 = basis.f0 + basis.TPZ @ w_t[i] + f_quadratic[i]
+                F_theta = basis.F_theta + basis.TPZ @ W_theta[i] + F_quadratic[i]
+                elimination = _Elimination(
+                    T[i], t0[i], basis.T_theta + basis.Z @ W_theta[i], False, "inputs"
+                )
+                products = (
+                    H[i],
+                    f0,
+                    F_theta,
+                    G[i],
+                    basis.shift0 + basis.AZ @ w_t[i],
+                    basis.shift_theta + basis.AZ @ W_theta[i],
+                )
+                recondensed, _ = self._assemble(*self._rows(codes), elimination, products)
+                recondensed.basis = basis
+                results.append(recondensed)
+        return results
 
     def _assemble(
         self,
@@ -689,6 +753,24 @@ class Condenser:
             vector_map=vector_map,
         )
         return condensed, index
+
+
+def _reciprocal_conditions(C: FloatArray) -> FloatArray:
+    """The reciprocal 1-norm condition numbers of the square matrices of the stack ``C``.
+
+    ``1 / (|C|_1 |C^-1|_1)`` per matrix, shape ``(s,)``; zero for a singular
+    one (no inverse) and for a zero matrix, NaN where the inverse overflows.
+    """
+    norms = np.abs(C).sum(axis=-2).max(axis=-1, initial=0.0)
+    try:
+        inverses = np.linalg.inv(C)
+    except np.linalg.LinAlgError:  # one of them singular: each on its own
+        if C.shape[0] == 1:
+            return np.zeros(1)
+        return np.concatenate([_reciprocal_conditions(matrix[None]) for matrix in C])
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        inverse_norms = np.abs(inverses).sum(axis=-2).max(axis=-1, initial=0.0)
+        return np.where(norms > 0, 1.0 / (norms * inverse_norms), 0.0)
 
 
 def condense(qp: CompiledQP, codes: IntArray) -> CondensedQP:

@@ -570,9 +570,23 @@ class MPCSolver:
             condenser = Condenser(compiled)
         condensed: list[tuple[IntArray, _Scheduled]] = []
         if condenser is not None and not self._background:
-            for codes, entry in self._cache.items():
+            kept_entries = self._cache.items()
+            # every schedule's correction at once (one batched call per step of it)
+            corrected = iter(
+                condenser.recondense_all(
+                    [
+                        (entry.condensed, codes)
+                        for codes, entry in kept_entries
+                        if entry.condensed is not None
+                    ]
+                )
+            )
+            for codes, entry in kept_entries:
+                again = next(corrected) if entry.condensed is not None else None
                 kept = entry.backend if self._given_instance else None
-                updated = self._condensed_entry(codes, self.theta, 0, False, condenser, kept, entry)
+                updated = self._condensed_entry(
+                    codes, self.theta, 0, False, condenser, kept, entry, again
+                )
                 condensed.append((codes, updated))
         if self._sparse_backend is not None:  # in place: after everything else that may raise
             recent = self._sparse_entries.items() or self._cache.items()
@@ -819,6 +833,7 @@ class MPCSolver:
         condenser: Condenser | None = None,
         backend: QPBackend | None = None,
         previous: _Scheduled | None = None,
+        recondensed: CondensedQP | None = None,
     ) -> _Scheduled:
         """Condense ``codes`` and set a backend up on its first vectors (those of ``theta``).
 
@@ -829,10 +844,14 @@ class MPCSolver:
         condensation made again from its basis, :meth:`Condenser.recondense
         <hybrid_deepc.compile.condensed.Condenser.recondense>`, and a new
         backend set up like its backend, :meth:`QPBackend.setup_like
-        <hybrid_deepc.backends.QPBackend.setup_like>`).
+        <hybrid_deepc.backends.QPBackend.setup_like>`). ``recondensed``: that
+        condensation, made already (:meth:`Condenser.recondense_all
+        <hybrid_deepc.compile.condensed.Condenser.recondense_all>`).
         """
         condenser = condenser or self._checked_condenser()
-        if previous is None or previous.condensed is None:
+        if recondensed is not None:
+            condensed = recondensed
+        elif previous is None or previous.condensed is None:
             condensed = condenser.condense(codes)
         else:
             condensed = condenser.recondense(previous.condensed, codes)
