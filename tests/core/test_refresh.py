@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from hybrid_deepc import MPCSolver, compile_problem
 from hybrid_deepc.backends import BackendError, SolveStatus, make_backend
-from hybrid_deepc.compile.condensed import Condenser
+from hybrid_deepc.compile.condensed import CondensedQP, Condenser, _reciprocal_conditions
 
 from .test_predictor_updates import Case, cases, small_case, solutions
 
@@ -52,23 +52,64 @@ def test_a_schedule_condensed_again_from_its_basis_equals_its_condensation_from_
         if eligible and expected.method == "inputs":
             assert got.basis is old.basis  # the correction, not a condensation from scratch
             corrected += 1
-        assert got.method == expected.method
-        np.testing.assert_array_equal(got.check_rows, expected.check_rows)
-        scale = 1.0 + np.abs(expected.H).max()
-        np.testing.assert_allclose(got.H, expected.H, rtol=0, atol=1e-10 * scale)
+        assert_same_condensation(got, expected, theta)
+
+
+def assert_same_condensation(got: CondensedQP, expected: CondensedQP, theta: np.ndarray) -> None:
+    """The same method, checked rows, ``H``, ``G``, vectors at ``theta``, expansion, to rounding."""
+    assert got.method == expected.method
+    np.testing.assert_array_equal(got.check_rows, expected.check_rows)
+    scale = 1.0 + np.abs(expected.H).max()
+    np.testing.assert_allclose(got.H, expected.H, rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(
+        got.G, expected.G, rtol=0, atol=1e-10 * (1 + np.abs(expected.G).max(initial=0))
+    )
+    for g, e in zip(got.vectors(theta), expected.vectors(theta), strict=True):
+        finite = np.isfinite(e)
+        np.testing.assert_array_equal(np.isfinite(g), finite)
         np.testing.assert_allclose(
-            got.G, expected.G, rtol=0, atol=1e-10 * (1 + np.abs(expected.G).max())
+            g[finite], e[finite], rtol=0, atol=1e-9 * (1 + np.abs(e[finite]).max(initial=0))
         )
-        for g, e in zip(got.vectors(theta), expected.vectors(theta), strict=True):
-            finite = np.isfinite(e)
-            np.testing.assert_array_equal(np.isfinite(g), finite)
-            np.testing.assert_allclose(
-                g[finite], e[finite], rtol=0, atol=1e-9 * (1 + np.abs(e[finite]).max(initial=0))
-            )
-        w = np.sin(np.arange(expected.n))
-        np.testing.assert_allclose(
-            got.expand(w, theta), expected.expand(w, theta), rtol=0, atol=1e-9
-        )
+    w = np.sin(np.arange(expected.n))
+    np.testing.assert_allclose(got.expand(w, theta), expected.expand(w, theta), rtol=0, atol=1e-9)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case=cases(), theta_scale=st.floats(0.1, 3.0), data=st.data())
+def test_schedules_condensed_again_together_equal_their_condensations_from_scratch(
+    case: Case, theta_scale: float, data: st.DataObject
+) -> None:
+    """Every schedule at once (repeated, some assembled anew): each as condensed from scratch.
+
+    The stack of corrections holds schedules of different groups (bases
+    whose maps are assembled anew beside ones changed in place) and the
+    same schedule more than once; each result is also the one schedule's
+    correction on its own.
+    """
+    qp, new = updated(case)
+    before, after = Condenser(qp), Condenser(new)
+    theta = theta_scale * np.cos(np.arange(qp.n_theta))
+    chosen = data.draw(
+        st.lists(st.sampled_from(range(len(case.schedules))), min_size=1, max_size=6),
+        label="schedules",
+    )
+    codes = [qp.encode_schedule(case.schedules[i]) for i in chosen]
+    olds = [before.condense(c) for c in codes]
+    assembled = data.draw(st.lists(st.booleans(), min_size=len(olds), max_size=len(olds)))
+    for old, anew in zip(olds, assembled, strict=True):
+        if old.basis_source is not None:
+            old.basis = before._basis(old, old.basis_source)
+            old.basis_source = None
+            if anew:
+                old.basis = replace(old.basis, U=None, U_base=None)
+    together = after.recondense_all(list(zip(olds, codes, strict=True)))
+    assert len(together) == len(codes)
+    for old, c, got in zip(olds, codes, together, strict=True):
+        expected = after.condense(c)
+        if old.basis is not None and expected.method == "inputs":
+            assert got.basis is old.basis  # corrected, not condensed from scratch
+        assert_same_condensation(got, expected, theta)
+        assert_same_condensation(got, after.recondense(old, c), theta)
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -192,3 +233,40 @@ def test_schedules_condensed_in_the_background_are_condensed_again_from_their_ba
     fresh.set(case.values)
     for got, expected in zip(solutions(solver, case), solutions(fresh, case), strict=True):
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-7 * (1 + np.abs(expected).max()))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    size=st.integers(1, 5),
+    matrices=st.integers(1, 5),
+    singular=st.lists(st.integers(0, 4), max_size=3),
+    data=st.data(),
+)
+def test_reciprocal_conditions_of_a_stack_are_numpys_one_norm_conditions(
+    size: int, matrices: int, singular: list[int], data: st.DataObject
+) -> None:
+    """Each matrix's ``1 / cond_1``; zero for a singular one (a zero row), the others unspoilt."""
+    entries = st.floats(-10, 10, allow_nan=False).filter(lambda v: v == 0 or abs(v) > 1e-3)
+    C = np.array(
+        data.draw(
+            st.lists(
+                st.lists(
+                    st.lists(entries, min_size=size, max_size=size), min_size=size, max_size=size
+                ),
+                min_size=matrices,
+                max_size=matrices,
+            ),
+            label="C",
+        )
+    )
+    for index in singular:
+        if index < matrices:
+            C[index, 0] = 0.0
+    got = _reciprocal_conditions(C)
+    assert got.shape == (matrices,)
+    for matrix, value in zip(C, got, strict=True):
+        expected = 1.0 / np.linalg.cond(matrix, 1) if np.linalg.matrix_rank(matrix) == size else 0.0
+        if expected == 0.0 or not np.isfinite(expected):
+            assert value < 1e-12
+        else:
+            np.testing.assert_allclose(value, expected, rtol=1e-6)
