@@ -444,7 +444,7 @@ class Condenser:
         with np.errstate(over="ignore", invalid="ignore"):
             gram = np.eye(B.shape[-1]) + B.swapaxes(-1, -2) @ B
         # entries beyond 1e154: as ill-conditioned as can be
-        finite = np.isfinite(gram).all(axis=(-2, -1))
+        finite = np.asarray(np.isfinite(gram).all(axis=(-2, -1)))
         eigenvalues = np.linalg.eigvalsh(np.where(finite[..., None, None], gram, 1.0))
         return finite & (eigenvalues[..., -1] <= ELIMINATION_MAX_COND**2 * eigenvalues[..., 0])
 
@@ -606,10 +606,11 @@ class Condenser:
 
     def _corrected(self, schedules: list[tuple[CondensedQP, IntArray]]) -> list[CondensedQP]:
         """The rank-``r`` corrections of schedules whose bases share rows, columns and shapes."""
-        bases = [condensed.basis for condensed, _ in schedules]
-        assert all(basis is not None for basis in bases)
+        bases: list[PredictorBasis] = []
+        for condensed, _ in schedules:
+            assert condensed.basis is not None
+            bases.append(condensed.basis)
         first = bases[0]
-        assert first is not None
         qp, rows, columns, k = self.qp, first.rows, first.columns, schedules[0][0].n
 
         def stack(name: str) -> FloatArray:
@@ -649,7 +650,6 @@ class Condenser:
             bases_vectors = (stack("U_base") @ w_t[:, :, None])[:, :, 0] + stack("vector_base")
         results = []
         for i, ((condensed, codes), basis) in enumerate(zip(schedules, bases, strict=True)):
-            assert basis is not None
             if not usable[i]:
                 results.append(self.condense(codes))
             elif compact and np.array_equal(fixed[i], basis.fixed):
