@@ -25,7 +25,14 @@ problem passes only if all its feasible points lie beyond it).
 
 Dual infeasibility (unboundedness): a direction ``d`` with ``Pd = 0``,
 ``Ad`` in the recession cone of the bounds and ``q'd < 0``, each to
-:data:`UNBOUNDEDNESS_RTOL` (:func:`certifies_unboundedness`).
+:data:`UNBOUNDEDNESS_RTOL` (:func:`certifies_unboundedness`), and whose
+inexact ``Pd`` still lets the objective fall far: along ``x + t d`` it falls
+at least until ``t = -q'd / d'Pd``, its *reach*, which must be at least
+:data:`INFEASIBILITY_RADIUS` times ``max(1, largest finite |l_i|, |u_i|)``
+(an optimum, if any, lies beyond that). Without the reach a direction along
+an eigenvalue of ``P`` of 2.4e-15 (its largest 14) with ``q'd`` of -1e-7
+passed for a problem whose optimum is 42.14 (OSQP's verdict on a
+condensed DeePC draw); its reach is 4e7.
 
 Interior-point certificates are only as exact as the solver's tolerances
 (PIQP's ``A'y`` of 5e-7 on a two-variable example), so a certificate that
@@ -142,15 +149,18 @@ def certifies_unboundedness(
     the measures of the passing direction, else of the given one (normalised to
     ``||d||_inf = 1``): ``curvature`` (``||Pd||_inf``), ``recession`` (largest
     ``(Ad)_i`` past a finite bound, relative to the row's largest entry),
-    ``descent`` (``q'd``) and ``refined`` (the cutoff of the refinement, 0
-    for ``d`` as given).
+    ``descent`` (``q'd``), ``reach`` (``-q'd / d'Pd``, infinite where
+    ``d'Pd <= 0``) and ``refined`` (the cutoff of the refinement, 0 for ``d``
+    as given).
     """
-    found = {"curvature": np.nan, "recession": np.nan, "descent": 0.0}
+    found = {"curvature": np.nan, "recession": np.nan, "descent": 0.0, "reach": np.nan}
     if d is None or d.shape != q.shape or not np.isfinite(d).all():
         return False, found
     row_size = np.maximum(1.0, abs(A).max(axis=1).toarray().ravel()) if A.shape[0] else l
     P_size = max(1.0, float(abs(P).max()))
     descent_needed = -UNBOUNDEDNESS_RTOL * max(1.0, float(np.abs(q).max(initial=0.0)))
+    finite = np.concatenate((l[np.isfinite(l)], u[np.isfinite(u)]))
+    reach_needed = INFEASIBILITY_RADIUS * max(1.0, float(np.abs(finite).max(initial=0.0)))
     two_sided = np.isfinite(l) & np.isfinite(u)
     given, outward = d, np.zeros(l.shape)
     for cutoff in (0.0, *REFINEMENT_CUTOFFS):
@@ -169,10 +179,13 @@ def certifies_unboundedness(
         out = np.maximum(np.where(u < np.inf, Ad, -np.inf), np.where(l > -np.inf, -Ad, -np.inf))
         if cutoff == 0.0:
             given, outward = d, out
+        Pd = P @ d
+        descent, along = float(q @ d), float(d @ Pd)
         measures = {
-            "curvature": float(np.abs(P @ d).max(initial=0.0)) / P_size,
+            "curvature": float(np.abs(Pd).max(initial=0.0)) / P_size,
             "recession": float((np.maximum(out, 0.0) / row_size).max(initial=0.0)),
-            "descent": float(q @ d),
+            "descent": descent,
+            "reach": -descent / along if along > 0.0 else np.inf,
             "refined": cutoff,
         }
         if cutoff == 0.0:  # the given direction's measures are reported unless one passes
@@ -181,6 +194,7 @@ def certifies_unboundedness(
             measures["curvature"] <= UNBOUNDEDNESS_RTOL
             and measures["recession"] <= UNBOUNDEDNESS_RTOL
             and measures["descent"] < descent_needed
+            and measures["reach"] >= reach_needed
         ):
             return True, measures
     return False, found

@@ -18,7 +18,7 @@ import pytest
 import scipy.sparse as sp
 
 from hybrid_deepc.backends import SolveStatus, make_backend
-from hybrid_deepc.backends.certificates import certifies_infeasibility
+from hybrid_deepc.backends.certificates import certifies_infeasibility, certifies_unboundedness
 from hybrid_deepc.backends.residuals import Curvature, Tier, residuals
 from tests.core import fuzz_cases
 from tests.differential.judge import CRITICAL, GENERIC, NATIVE, run_spec
@@ -255,3 +255,19 @@ def test_osqp_at_tolerances_the_caller_set_is_residual_checked() -> None:
     assert not critical, [(v.backend, v.form, v.schedule, v.kind, v.detail) for v in critical]
     agreeing = {(v.backend, v.form) for v in outcome.verdicts if v.kind == "agree"}
     assert ("osqp", "condensed") in agreeing or ("piqp", "sparse") in agreeing
+
+
+@pytest.mark.parametrize(("curvature", "unbounded"), [(1e-14, False), (1e-18, True), (0.0, True)])
+def test_a_direction_is_no_unboundedness_proof_unless_the_objective_falls_far_along_it(
+    curvature: float, unbounded: bool
+) -> None:
+    """``min 1/2 (x1^2 + e x2^2) - 1e-6 x2``: bounded for ``e > 0``, its optimum at
+    ``x2 = 1e-6 / e``; ``d = (0, 1)`` has ``||Pd||`` below 1e-9 and ``q'd < 0`` for any
+    small ``e``. It proves unboundedness only when the reach ``-q'd / d'Pd`` is beyond the
+    radius (1e9): ``e = 1e-14`` (optimum at 1e8) is no proof (was: accepted)."""
+    P = sp.csc_matrix(np.diag([1.0, curvature]))
+    q, A = np.array([0.0, -1e-6]), sp.csc_matrix((0, 2))
+    proved, found = certifies_unboundedness(np.array([0.0, 1.0]), P, q, A, np.zeros(0), np.zeros(0))
+    assert proved is unbounded
+    assert found["curvature"] <= 1e-9 and found["descent"] < 0
+    assert found["reach"] == pytest.approx(1e-6 / curvature if curvature else np.inf)
