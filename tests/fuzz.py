@@ -10,7 +10,8 @@ Failing examples are kept in an example database (``.hypothesis/fuzz`` by
 default) and replayed first by the next run.
 
 Only critical verdicts (a wrong optimum, objective or infeasible point
-reported solved, an untyped exception: :data:`tests.differential.judge.CRITICAL`)
+reported solved, an infeasibility verdict on a problem the reference solves,
+an untyped exception: :data:`tests.differential.judge.CRITICAL`)
 are shrunk; the other disagreements (failure statuses on feasible draws, the
 documented solver limits) are counted and listed.
 

@@ -85,10 +85,14 @@ FAILURES = frozenset(
     }
 )
 #: The verdicts a long fuzzing run stops and shrinks for: a wrong answer reported
-#: solved, or an untyped exception. The other FAILURES (a failure status on a
-#: feasible draw, a typed error on a valid one) fail the suite's derandomized
-#: examples but are only counted and listed by the fuzzer.
-CRITICAL = frozenset({"wrong_optimum", "wrong_objective", "solved_infeasible", "crash"})
+#: solved, a certified infeasibility verdict on a problem the reference solves
+#: (every such verdict carries a checked certificate, so it claims a proof), or
+#: an untyped exception. The other FAILURES (a failure status on a feasible
+#: draw, a typed error on a valid one) fail the suite's derandomized examples
+#: but are only counted and listed by the fuzzer.
+CRITICAL = frozenset(
+    {"wrong_optimum", "wrong_objective", "solved_infeasible", "false_infeasible", "crash"}
+)
 INFEASIBLE_STATUSES = frozenset({"primal_infeasible", "dual_infeasible"})
 
 
