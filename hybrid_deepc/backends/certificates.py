@@ -71,6 +71,12 @@ REFINEMENT_CUTOFFS = (1e-9, 1e-6, 1e-3)
 VANISHED = 1e-6
 
 
+def _radius(l: FloatArray, u: FloatArray) -> float:
+    """:data:`INFEASIBILITY_RADIUS` times ``max(1, largest finite |l_i|, |u_i|)``."""
+    bounds = np.concatenate((l[np.isfinite(l)], u[np.isfinite(u)]))
+    return INFEASIBILITY_RADIUS * max(1.0, float(np.abs(bounds).max(initial=1.0)))
+
+
 def _null_projection(matrix: sp.csc_matrix, vector: FloatArray) -> FloatArray:
     """``vector`` minus its least-squares component in the row space of ``matrix``."""
     if matrix.shape[0] == 0:
@@ -103,8 +109,7 @@ def certifies_infeasibility(
         residual``, 0 when ``s >= 0``), ``required`` (the radius accepted) and
         ``refined`` (the cutoff of the refinement, 0 for ``y`` as given).
     """
-    bounds = np.concatenate([l[np.isfinite(l)], u[np.isfinite(u)]])
-    required = INFEASIBILITY_RADIUS * max(1.0, float(np.abs(bounds).max(initial=1.0)))
+    required = _radius(l, u)
     found = {"support": np.nan, "residual": np.nan, "radius": np.nan, "required": required}
     if y is None or y.shape != l.shape or not np.isfinite(y).all():
         return False, found
@@ -159,8 +164,7 @@ def certifies_unboundedness(
     row_size = np.maximum(1.0, abs(A).max(axis=1).toarray().ravel()) if A.shape[0] else l
     P_size = max(1.0, float(abs(P).max()))
     descent_needed = -UNBOUNDEDNESS_RTOL * max(1.0, float(np.abs(q).max(initial=0.0)))
-    finite = np.concatenate((l[np.isfinite(l)], u[np.isfinite(u)]))
-    reach_needed = INFEASIBILITY_RADIUS * max(1.0, float(np.abs(finite).max(initial=0.0)))
+    reach_needed = _radius(l, u)
     two_sided = np.isfinite(l) & np.isfinite(u)
     given, outward = d, np.zeros(l.shape)
     for cutoff in (0.0, *REFINEMENT_CUTOFFS):
